@@ -1,0 +1,250 @@
+"""Journal-bearing force model: Reynolds FE + LCP cavitation + misalignment (paper section 2).
+
+    from rotorbearing import JournalBearing
+    jb = JournalBearing(radius=0.05, clearance=170e-6, length=0.02, viscosity=0.021, density=880)
+    res = jb.evaluate(r=[0, -50e-6], v=[0, 0], omega=2 * np.pi * 21, a=[0, 0])
+    res.force, res.stiffness, res.damping
+
+Eccentricity (paper: _B e = r - a), extended by an angular misalignment:
+    e(z) = r - a + tilt * (z_offset + z),   z in [-L/2, L/2] along the bearing,
+with tilt = (tilt_x, tilt_y) the slope of the journal axis relative to the bearing axis.
+Force (eq. 13), linearisation (eqs. 16, 17): K_f = -dF/dr, D_f = -dF/dr' with the
+cavitation set frozen at the solution (exact derivatives of the active branch).
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .kinematics import film_kinematics
+from .reynolds.assembly import ReynoldsOperators
+from .reynolds.lcp import LCPResult, solve_lcp
+from .reynolds.mesh import structured_film_mesh
+from .rig import TABLE_1, RigParameters
+
+__all__ = ["JournalBearing", "BearingResult", "BearingInputError"]
+
+_COMPLEX_STEP = 1e-30  # relative to the clearance; complex-step derivatives have no cancellation error
+
+
+class BearingInputError(ValueError):
+    """Input outside the model's domain (the message names the value and the limit)."""
+
+
+@dataclass
+class BearingResult:
+    """Output of :meth:`JournalBearing.evaluate` (SI units)."""
+
+    force: np.ndarray  # (2,) fluid force on the journal, N (eq. 13)
+    stiffness: np.ndarray | None  # (2, 2) K_f = -dF/dr, N/m (eq. 17)
+    damping: np.ndarray | None  # (2, 2) D_f = -dF/dv, N s/m (eq. 17)
+    eccentricity_ratio: float  # |e| / clearance at the bearing's mid-plane
+    h_min: float  # minimum film thickness over the whole film, m
+    p_max: float  # peak pressure, Pa
+    pressure: np.ndarray  # nodal pressure on all nodes, Pa
+    lcp: LCPResult
+
+
+def _finite_vector(name, value, size=2):
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size != size:
+        raise BearingInputError(f"{name} must have {size} components, got {arr.size}: {value!r}")
+    if not np.all(np.isfinite(arr)):
+        raise BearingInputError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+class JournalBearing:
+    """One hydrodynamic journal bearing (Reynolds FE, Q8 elements, Reynolds cavitation as LCP).
+
+    Parameters carry the bearing FMU's names: radius (bearing shell radius R2, m),
+    clearance (radial, m; journal radius R1 = R2 - clearance), length (m), viscosity
+    (Pa s), density (kg/m^3), n_circumferential x n_axial elements (16 x 3 as in the
+    paper), tilt_x, tilt_y (rad) and z_offset (m) for angular misalignment, p_end_1,
+    p_end_2 (Pa) the prescribed pressure at the axial ends z = -L/2 and z = +L/2.
+    """
+
+    PARAMETERS = ("radius", "clearance", "length", "viscosity", "density", "n_circumferential", "n_axial",
+                  "tilt_x", "tilt_y", "z_offset", "p_end_1", "p_end_2", "lcp_method")
+
+    def __init__(self, *, radius=TABLE_1.bearing_radius_m, clearance=TABLE_1.radial_clearance_m,
+                 length=TABLE_1.bearing_length_m, viscosity=TABLE_1.viscosity_Pa_s,
+                 density=TABLE_1.density_kg_per_m3, n_circumferential=16, n_axial=3, tilt_x=0.0, tilt_y=0.0,
+                 z_offset=0.0, p_end_1=0.0, p_end_2=0.0, lcp_method="bpp", **unknown):
+        if unknown:
+            raise BearingInputError(f"unknown option(s) {sorted(unknown)}; known: {list(self.PARAMETERS)}")
+        for name, value in (("radius", radius), ("clearance", clearance), ("length", length),
+                            ("viscosity", viscosity), ("density", density)):
+            if not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(value) or value <= 0:
+                raise BearingInputError(f"{name} must be a finite number > 0, got {value!r}")
+        if clearance >= radius:
+            raise BearingInputError(f"clearance = {clearance} m must be smaller than radius = {radius} m")
+        for name, value in (("tilt_x", tilt_x), ("tilt_y", tilt_y), ("z_offset", z_offset),
+                            ("p_end_1", p_end_1), ("p_end_2", p_end_2)):
+            if not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(value):
+                raise BearingInputError(f"{name} must be a finite number, got {value!r}")
+        for name, value in (("p_end_1", p_end_1), ("p_end_2", p_end_2)):
+            if value < 0:
+                raise BearingInputError(f"{name} = {value} Pa must be >= 0 (gauge pressure above cavitation)")
+        if lcp_method not in ("bpp", "pgs"):
+            raise BearingInputError(f"lcp_method must be 'bpp' or 'pgs', got {lcp_method!r}")
+        try:
+            mesh = structured_film_mesh(n_circumferential, n_axial, radius, length)
+        except ValueError as exc:
+            raise BearingInputError(str(exc)) from None
+        self.radius, self.clearance, self.length = float(radius), float(clearance), float(length)
+        self.viscosity, self.density = float(viscosity), float(density)
+        self.tilt = np.array([tilt_x, tilt_y], dtype=float)
+        self.z_offset = float(z_offset)
+        self.p_end = (float(p_end_1), float(p_end_2))
+        self.lcp_method = lcp_method
+        self.journal_radius = self.radius - self.clearance
+        self.mesh = mesh
+        self.ops = ReynoldsOperators(mesh)
+        self.p_dirichlet = np.zeros(mesh.n_nodes)
+        self.p_dirichlet[self.ops.end_1] = self.p_end[0]
+        self.p_dirichlet[self.ops.end_2] = self.p_end[1]
+        self._has_end_pressure = any(p != 0 for p in self.p_end)
+        self.warm_start: np.ndarray | None = None  # active set of the last solve
+
+    @classmethod
+    def from_rig(cls, rig: RigParameters, **options) -> "JournalBearing":
+        return cls(**rig.bearing_kwargs(), **options)
+
+    @property
+    def parameters(self) -> dict:
+        return dict(radius=self.radius, clearance=self.clearance, length=self.length, viscosity=self.viscosity,
+                    density=self.density, n_circumferential=self.mesh.n_circumferential, n_axial=self.mesh.n_axial,
+                    tilt_x=float(self.tilt[0]), tilt_y=float(self.tilt[1]), z_offset=self.z_offset,
+                    p_end_1=self.p_end[0], p_end_2=self.p_end[1], lcp_method=self.lcp_method)
+
+    # -- state for FMU get/set state ---------------------------------------------------------
+    def get_state(self):
+        return None if self.warm_start is None else self.warm_start.copy()
+
+    def set_state(self, state):
+        self.warm_start = None if state is None else np.array(state, dtype=bool)
+
+    # -- kinematics ------------------------------------------------------------------------------
+    def _eccentricity_at_points(self, r, a):
+        e0 = r - a + self.tilt * self.z_offset
+        return e0[0] + self.tilt[0] * self.ops.z_q, e0[1] + self.tilt[1] * self.ops.z_q, e0
+
+    def _check_film(self, r, a):
+        """h_min = c - max |e(z)| over the bearing (|e(z)| is convex in z: its max is at an end)."""
+        e0 = r - a + self.tilt * self.z_offset
+        ends = [e0 + self.tilt * (s * self.length / 2) for s in (-1, 1)]
+        e_max = max(float(np.hypot(*e)) for e in ends)
+        h_min = self.clearance - e_max
+        if h_min <= 0:
+            raise BearingInputError(
+                f"film thickness <= 0: eccentricity |e| = {e_max:.6g} m (r - a = {(r - a).tolist()} m, "
+                f"tilt = {self.tilt.tolist()} rad) reaches the clearance {self.clearance:.6g} m"
+            )
+        return h_min, e0
+
+    def _kinematics(self, e_x, e_y, v, omega):
+        return film_kinematics(e_x, e_y, v[0], v[1], omega, self.ops.cos_phi, self.ops.sin_phi,
+                               self.journal_radius, self.radius)
+
+    def _validated(self, r, v, omega, a):
+        r = _finite_vector("r", r)
+        v = _finite_vector("v", v)
+        a = _finite_vector("a", a)
+        omega = float(omega)
+        if not math.isfinite(omega):
+            raise BearingInputError(f"omega must be finite, got {omega}")
+        return r, v, omega, a
+
+    # -- the model ---------------------------------------------------------------------------------
+    def assemble(self, r, v, omega, a=(0.0, 0.0)):
+        """The paper's discrete operators on all nodes: A(q), b(q, q'), N, W(q) (eqs. 3 and 13)."""
+        r, v, omega, a = self._validated(r, v, omega, a)
+        self._check_film(r, a)
+        e_x, e_y, _ = self._eccentricity_at_points(r, a)
+        kin = self._kinematics(e_x, e_y, v, omega)
+        A, b, W = self.ops.full_matrices(kin, self.density, self.viscosity)
+        return A, b, self.ops.mass_matrix, W
+
+    def evaluate(self, r, v, omega, a=(0.0, 0.0), linearize=True) -> BearingResult:
+        """Fluid force (eq. 13) and, if ``linearize``, K_f and D_f (eq. 17) at journal state (r, v).
+
+        r, v: journal centre position (m) and velocity (m/s) in the bearing frame; omega:
+        journal speed (rad/s); a: parallel misalignment, the bearing centre (m).
+        """
+        r, v, omega, a = self._validated(r, v, omega, a)
+        h_min, e0 = self._check_film(r, a)
+        ops = self.ops
+        e_x, e_y, _ = self._eccentricity_at_points(r, a)
+        kin = self._kinematics(e_x, e_y, v, omega)
+        k_q = ops.poiseuille_coefficient(kin.h, self.density, self.viscosity)
+        element_A = ops.element_poiseuille(k_q)
+        element_b = ops.element_rhs(kin, self.density)
+        A_ff, b_f = ops.free_system(element_A, element_b, self.p_dirichlet if self._has_end_pressure else None)
+        if self.lcp_method == "bpp":
+            lcp = solve_lcp(A_ff, b_f, "bpp", active_set=self.warm_start)
+        else:
+            lcp = solve_lcp(A_ff, b_f, "pgs")
+        if not lcp.success:
+            raise RuntimeError(f"cavitation LCP failed: {lcp.message}")
+        self.warm_start = lcp.active_set.copy()
+        P = self.p_dirichlet.copy()
+        P[ops.free] = lcp.pressure
+        p_q = ops.pressure_at_points(P)
+        force = ops.force(p_q, kin.normal_x, kin.normal_y)
+        stiffness = damping = None
+        if linearize:
+            stiffness, damping = self._linearize(e_x, e_y, v, omega, P, p_q, kin, lcp)
+        return BearingResult(force=force, stiffness=stiffness, damping=damping,
+                             eccentricity_ratio=float(np.hypot(*e0) / self.clearance), h_min=h_min,
+                             p_max=float(P.max()), pressure=P, lcp=lcp)
+
+    def force(self, r, v, omega, a=(0.0, 0.0)) -> np.ndarray:
+        """Only the fluid force F_f (eq. 13), N."""
+        return self.evaluate(r, v, omega, a, linearize=False).force
+
+    def _linearize(self, e_x, e_y, v, omega, P, p_q, kin, lcp):
+        """K_f, D_f (eq. 17): exact derivatives with the cavitation set frozen.
+
+        With the set F fixed, P_F = A_FF^-1 b_F, so dP_F = A_FF^-1 (db_F - dA_F. P) and
+        dF = dW P + W dP.  The point-wise derivatives of h, v1, dh/dt and n1 with respect
+        to (r_x, r_y, v_x, v_y) come from a complex step through the kinematics
+        (exact to round-off); the linear algebra reuses the final Cholesky factor.
+        """
+        ops = self.ops
+        step = _COMPLEX_STEP * self.clearance
+        seeds = 1j * step * np.eye(4)[:, :, None, None]  # direction d perturbs one of (rx, ry, vx, vy)
+        kin_c = film_kinematics(e_x + seeds[:, 0], e_y + seeds[:, 1], v[0] + seeds[:, 2], v[1] + seeds[:, 3],
+                                omega, ops.cos_phi, ops.sin_phi, self.journal_radius, self.radius)
+        dk = ops.poiseuille_coefficient(kin_c.h, self.density, self.viscosity).imag / step  # (4, ne, nq)
+        db_e = ops.element_rhs(kin_c, self.density).imag / step  # (4, ne, 8)
+        dnx = kin_c.normal_x.imag / step
+        dny = kin_c.normal_y.imag / step
+        P_e = P[self.mesh.elements]  # (ne, 8)
+        GP = np.einsum("qij,ej->eqi", ops.G, P_e)
+        dAP_e = np.einsum("deq,eqi->dei", dk, GP)
+        rhs_e = db_e - dAP_e
+        F_idx = np.flatnonzero(lcp.active_set)
+        dP = np.zeros((4, self.mesh.n_nodes))
+        if F_idx.size:
+            rhs = np.stack([ops.scatter_vector(rhs_e[d])[ops.free][F_idx] for d in range(4)], axis=1)
+            from scipy.linalg import lapack
+
+            sol, info = lapack.dpotrs(lcp.cholesky, rhs, lower=1)
+            if info != 0:
+                raise np.linalg.LinAlgError(f"dpotrs failed (info={info})")
+            dP[:, ops.free[F_idx]] = sol.T
+        dp_q = dP[:, self.mesh.elements] @ ops.N.T  # (4, ne, nq)
+        w = ops.weights
+        dF = np.empty((4, 2))
+        dF[:, 0] = -((dnx * p_q + kin.normal_x * dp_q) * w).sum(axis=(1, 2))
+        dF[:, 1] = -((dny * p_q + kin.normal_y * dp_q) * w).sum(axis=(1, 2))
+        stiffness = -dF[:2].T  # K[i, j] = -dF_i/dr_j
+        damping = -dF[2:].T
+        return stiffness, damping
+
+    def copy(self) -> "JournalBearing":
+        return copy.deepcopy(self)
