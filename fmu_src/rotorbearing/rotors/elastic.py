@@ -63,7 +63,9 @@ mode shapes. ``n_modes`` is that total and must be even.
 The 12-mode model has exactly the full model's 6 lowest frequencies per plane;
 its static compliance at the disk is 6.1e-7 (relative) below the full FE
 model's (modal truncation error, default mesh): a central load excites almost
-only the first symmetric mode.
+only the first symmetric mode. At a journal the error is 1.1e-6, and for a
+tilting load (opposite forces at the two journals) 1.2e-4. The six frequencies
+per plane are 38.6, 246.7 (disk tilting), 732.0, 849.5, 2250.0 and 2309.4 Hz.
 """
 from __future__ import annotations
 
