@@ -65,15 +65,17 @@ class JournalBearing:
     (Pa s), density (kg/m^3), n_circumferential x n_axial elements (16 x 3 as in the
     paper), tilt_x, tilt_y (rad) and z_offset (m) for angular misalignment, p_end_1,
     p_end_2 (Pa) the prescribed pressure at the axial ends z = -L/2 and z = +L/2.
+    film_start_angle (rad, optional, for comparisons with Raimondi & Boyd): also
+    prescribe p = 0 on the axial node line at that angle (their film starts at h_max).
     """
 
     PARAMETERS = ("radius", "clearance", "length", "viscosity", "density", "n_circumferential", "n_axial",
-                  "tilt_x", "tilt_y", "z_offset", "p_end_1", "p_end_2", "lcp_method")
+                  "tilt_x", "tilt_y", "z_offset", "p_end_1", "p_end_2", "lcp_method", "film_start_angle")
 
     def __init__(self, *, radius=TABLE_1.bearing_radius_m, clearance=TABLE_1.radial_clearance_m,
                  length=TABLE_1.bearing_length_m, viscosity=TABLE_1.viscosity_Pa_s,
                  density=TABLE_1.density_kg_per_m3, n_circumferential=16, n_axial=3, tilt_x=0.0, tilt_y=0.0,
-                 z_offset=0.0, p_end_1=0.0, p_end_2=0.0, lcp_method="bpp", **unknown):
+                 z_offset=0.0, p_end_1=0.0, p_end_2=0.0, lcp_method="bpp", film_start_angle=None, **unknown):
         if unknown:
             raise BearingInputError(f"unknown option(s) {sorted(unknown)}; known: {list(self.PARAMETERS)}")
         for name, value in (("radius", radius), ("clearance", clearance), ("length", length),
@@ -103,7 +105,14 @@ class JournalBearing:
         self.lcp_method = lcp_method
         self.journal_radius = self.radius - self.clearance
         self.mesh = mesh
-        self.ops = ReynoldsOperators(mesh)
+        zero_nodes = None
+        if film_start_angle is not None:  # Raimondi & Boyd's p = 0 on one axial line (for comparisons)
+            gap = np.angle(np.exp(1j * (mesh.node_phi - film_start_angle)))
+            zero_nodes = np.flatnonzero(np.abs(gap) < 1e-9)
+            if zero_nodes.size == 0:
+                raise BearingInputError(f"film_start_angle = {film_start_angle} rad is not on a node line of the mesh")
+        self.film_start_angle = film_start_angle
+        self.ops = ReynoldsOperators(mesh, zero_pressure_nodes=zero_nodes)
         self.p_dirichlet = np.zeros(mesh.n_nodes)
         self.p_dirichlet[self.ops.end_1] = self.p_end[0]
         self.p_dirichlet[self.ops.end_2] = self.p_end[1]
@@ -231,12 +240,7 @@ class JournalBearing:
         dP = np.zeros((4, self.mesh.n_nodes))
         if F_idx.size:
             rhs = np.stack([ops.scatter_vector(rhs_e[d])[ops.free][F_idx] for d in range(4)], axis=1)
-            from scipy.linalg import lapack
-
-            sol, info = lapack.dpotrs(lcp.cholesky, rhs, lower=1)
-            if info != 0:
-                raise np.linalg.LinAlgError(f"dpotrs failed (info={info})")
-            dP[:, ops.free[F_idx]] = sol.T
+            dP[:, ops.free[F_idx]] = lcp.factor.solve(rhs).T
         dp_q = dP[:, self.mesh.elements] @ ops.N.T  # (4, ne, nq)
         w = ops.weights
         dF = np.empty((4, 2))

@@ -17,15 +17,19 @@ computes point values and scatters them with ``np.bincount``.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from .element import gauss_square, shape_functions
 from .mesh import FilmMesh
 
 
+DENSE_LIMIT = 1500  # free nodes up to which A_ff is dense (the paper's 16 x 3 mesh has 112)
+
+
 class ReynoldsOperators:
     """State-independent pieces of the assembly, for one mesh and one set of end pressures."""
 
-    def __init__(self, mesh: FilmMesh, quadrature_order: int = 3):
+    def __init__(self, mesh: FilmMesh, quadrature_order: int = 3, zero_pressure_nodes=None):
         self.mesh = mesh
         xi, eta, weights = gauss_square(quadrature_order)
         N, dN_dxi, dN_deta = shape_functions(xi, eta)
@@ -52,6 +56,8 @@ class ReynoldsOperators:
         self.end_2 = mesh.end_nodes(2)
         dirichlet = np.zeros(n, bool)
         dirichlet[self.end_1] = dirichlet[self.end_2] = True
+        if zero_pressure_nodes is not None:
+            dirichlet[zero_pressure_nodes] = True
         self.free = np.flatnonzero(~dirichlet)
         self.dirichlet = np.flatnonzero(dirichlet)
         self.n_free = self.free.size
@@ -73,10 +79,11 @@ class ReynoldsOperators:
 
     # -- scatter helpers ---------------------------------------------------------------
     def _assemble_full(self, element_matrices):
+        """Sparse (CSR) global matrix on all nodes from element matrices (ne, 64)."""
         n = self.mesh.n_nodes
         rows = np.repeat(self.mesh.elements, 8, axis=1).ravel()
         cols = np.tile(self.mesh.elements, (1, 8)).ravel()
-        return np.bincount(rows * n + cols, weights=np.ravel(element_matrices), minlength=n * n).reshape(n, n)
+        return sp.coo_matrix((np.ravel(element_matrices), (rows, cols)), shape=(n, n)).tocsr()
 
     def scatter_vector(self, element_vectors):
         """Sum element vectors (ne, 8) into a nodal vector."""
@@ -99,7 +106,11 @@ class ReynoldsOperators:
     def free_system(self, element_A, element_b, p_dirichlet):
         """A_ff and b_f - A_fd p_d on the free nodes."""
         nf = self.n_free
-        A_ff = np.bincount(self._ff_flat, weights=element_A.ravel()[self._ff], minlength=nf * nf).reshape(nf, nf)
+        if nf <= DENSE_LIMIT:
+            A_ff = np.bincount(self._ff_flat, weights=element_A.ravel()[self._ff], minlength=nf * nf).reshape(nf, nf)
+        else:
+            A_ff = sp.csr_matrix((element_A.ravel()[self._ff], (self._ff_flat // nf, self._ff_flat % nf)),
+                                 shape=(nf, nf))
         b = self.scatter_vector(element_b)[self.free]
         if p_dirichlet is not None:
             b -= np.bincount(

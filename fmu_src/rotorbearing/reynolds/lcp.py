@@ -17,6 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 from scipy.linalg import lapack
 
 __all__ = ["LCPResult", "solve_lcp", "block_principal_pivoting", "projected_gauss_seidel"]
@@ -39,24 +41,32 @@ class LCPResult:
     message: str
     murty_steps: int = 0
     method: str = "bpp"
-    cholesky: object = field(default=None, repr=False)  # factor of A_FF of the final set
+    factor: object = field(default=None, repr=False)  # SubsetFactor of A_FF of the final set
 
     def complementarity_error(self) -> float:
         return float(np.max(np.abs(self.pressure * self.residual), initial=0.0))
 
 
-def _cholesky(matrix):
-    c, info = lapack.dpotrf(matrix, lower=1, clean=0, overwrite_a=0)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"Poiseuille matrix not positive definite (dpotrf info={info})")
-    return c
+class SubsetFactor:
+    """Factor of the principal submatrix A[idx, idx]: dense Cholesky, or sparse LU for big meshes."""
 
+    def __init__(self, A, idx):
+        self.sparse = sp.issparse(A)
+        if self.sparse:
+            self._lu = spla.splu(A[idx][:, idx].tocsc())
+        else:
+            c, info = lapack.dpotrf(A[np.ix_(idx, idx)], lower=1, clean=0, overwrite_a=0)
+            if info != 0:
+                raise np.linalg.LinAlgError(f"Poiseuille matrix not positive definite (dpotrf info={info})")
+            self._c = c
 
-def _cho_solve(c, rhs):
-    x, info = lapack.dpotrs(c, rhs, lower=1)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"dpotrs failed (info={info})")
-    return x
+    def solve(self, rhs):
+        if self.sparse:
+            return self._lu.solve(np.asarray(rhs, dtype=float))
+        x, info = lapack.dpotrs(self._c, rhs, lower=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"dpotrs failed (info={info})")
+        return x
 
 
 def block_principal_pivoting(A, b, active_set=None, max_iter=None, max_full_swaps=3) -> LCPResult:
@@ -84,8 +94,8 @@ def block_principal_pivoting(A, b, active_set=None, max_iter=None, max_full_swap
         P[:] = 0.0
         if F.any():
             idx = np.flatnonzero(F)
-            chol = _cholesky(A[np.ix_(idx, idx)])
-            P[idx] = _cho_solve(chol, b[idx])
+            chol = SubsetFactor(A, idx)
+            P[idx] = chol.solve(b[idx])
         else:
             chol = None
         w = A @ P - b
@@ -118,6 +128,7 @@ def projected_gauss_seidel(A, b, x0=None, tol=1e-13, max_iter=200000, omega=1.0)
     """
     n = b.shape[0]
     P = np.zeros(n) if x0 is None else np.array(x0, dtype=float)
+    A = A.toarray() if sp.issparse(A) else A
     diag = np.diag(A).copy()
     scale = max(float(np.max(np.abs(b))), 1e-300)
     for it in range(1, max_iter + 1):
@@ -138,7 +149,8 @@ def solve_lcp(A, b, method="bpp", **options) -> LCPResult:
     methods = {"bpp": block_principal_pivoting, "pgs": projected_gauss_seidel}
     if method not in methods:
         raise ValueError(f"unknown LCP method {method!r}; choose one of {sorted(methods)}")
-    return methods[method](np.asarray(A, float), np.asarray(b, float), **options)
+    A = A if sp.issparse(A) else np.asarray(A, float)
+    return methods[method](A, np.asarray(b, float), **options)
 
 
 def lumped_mass_form_is_p_matrix(A, N) -> tuple[bool, np.ndarray]:
@@ -147,7 +159,7 @@ def lumped_mass_form_is_p_matrix(A, N) -> tuple[bool, np.ndarray]:
     Returns (False, offending indices) when some diagonal entry is negative: then the
     1x1 principal minor is negative and the LCP can have several or no solutions.
     """
-    lumped = N.sum(axis=1)
-    M = A / lumped[:, None]
-    negative = np.flatnonzero(np.diag(M) <= 0)
+    lumped = np.asarray(N.sum(axis=1)).ravel()
+    diag = np.asarray(A.diagonal()).ravel()
+    negative = np.flatnonzero(diag / lumped <= 0)
     return negative.size == 0, negative
