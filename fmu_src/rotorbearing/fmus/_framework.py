@@ -1,0 +1,460 @@
+"""A tiny framework for thin, correct pythonfmu co-simulation slaves.
+
+A wrapper declares its interface as a tuple of :class:`Variable` (made with
+:func:`parameter`, :func:`input_`, :func:`output`) and implements two hooks:
+
+``build_model(p)``
+    return the core-model object for the parameter dict ``p`` (raise
+    ``ValueError`` for invalid parameters).  Called lazily, again whenever a
+    parameter changed.
+``compute_outputs(model, u, t)``
+    return a dict of output values for the input dict ``u`` (raise
+    ``ValueError`` for bad inputs).  Outputs are computed lazily on the first
+    read after any input/parameter change, so a read after ``fmi2SetReal``
+    returns values for those inputs, with or without a ``fmi2DoStep``.
+
+Dynamic models (rotors) also implement ``advance(model, u, t, dt)``, which
+integrates the model's internal state over one communication step (and must
+leave it unchanged when it raises).
+
+What the framework takes care of, so a wrapper does not have to:
+
+* **FMU state**: ``fmi2GetFMUstate`` snapshots *everything* (variable values,
+  the framework's bookkeeping and the model's internal state, e.g. numpy arrays
+  and warm-start active sets) by deep copy; ``fmi2SetFMUstate`` restores a deep
+  copy, so one saved state can be restored any number of times and a
+  rolled-back ``doStep`` repeats bit-identically.  pythonfmu's default saves
+  only the registered variables (and as JSON); serialisation here is pickle.
+* **Errors never crash the importer**: pythonfmu turns any Python exception into
+  ``fmi2Fatal`` *and* frees the Python instance (later calls then touch freed
+  objects).  Every FMI entry point here catches exceptions, logs a message
+  naming the offending value and reports through the status channel instead:
+  bad inputs -> ``do_step`` returns False (``fmi2Discard``); invalid
+  parameters -> a message with status ``fmi2Error``.  The status shim compiled
+  into each FMU by :mod:`._build` makes the FMI function return the worst
+  status logged during the call (so invalid parameters give ``fmi2Error`` from
+  ``fmi2ExitInitializationMode`` / ``fmi2DoStep``).
+* **Model description**: causality/variability/initial, descriptions, SI units
+  and the ModelStructure (output dependencies, InitialUnknowns) are derived from
+  the declarations; :mod:`._build` writes them into the built FMU.
+
+Everything in this package imports its siblings relatively, so the package can
+be bundled into an FMU under a content-hashed name (see :mod:`._build`).
+"""
+from __future__ import annotations
+
+import copy
+import math
+import pickle
+import sys
+import traceback
+from dataclasses import dataclass
+from typing import Any, ClassVar, Mapping, Sequence
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.variables import Boolean, Integer, Real
+
+__all__ = ["Variable", "parameter", "input_", "output", "FmuSlave", "STATE_FORMAT"]
+
+STATE_FORMAT = "rotorbearing-fmu-state/1"
+
+#: references to the slave scripts' module dicts, see FmuSlave.__init__
+_PINNED_GLOBALS: list = []
+
+_STATUS_NAMES = {Fmi2Status.warning: "warning", Fmi2Status.discard: "discard", Fmi2Status.error: "error"}
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One FMI scalar variable of a wrapper.
+
+    ``depends_on`` (outputs only): names of the inputs the output depends on
+    algebraically (direct feedthrough); ``None`` means all inputs, ``()`` none
+    (e.g. a rotor's position output, which depends on its state only).
+    """
+
+    name: str
+    causality: str  # "parameter" | "input" | "output"
+    description: str
+    unit: str | None = None
+    start: Any = None
+    type: type = float
+    variability: str = "continuous"
+    depends_on: tuple[str, ...] | None = None
+
+    def __post_init__(self):
+        if self.causality not in ("parameter", "input", "output"):
+            raise ValueError(f"{self.name}: unknown causality {self.causality!r}")
+        if self.type not in (float, int, bool):
+            raise ValueError(f"{self.name}: type must be float, int or bool")
+        if self.causality != "output" and self.start is None:
+            raise ValueError(f"{self.name}: {self.causality} needs a start value")
+        if not self.description:
+            raise ValueError(f"{self.name}: every variable needs a description")
+
+
+def parameter(name, start, unit, description, *, type=float, tunable=False) -> Variable:
+    """A parameter (``fixed`` unless ``tunable``); ``unit=None`` for integers/booleans."""
+    return Variable(name, "parameter", description, unit, start, type, "tunable" if tunable else "fixed")
+
+
+def input_(name, start, unit, description, *, type=float) -> Variable:
+    """A continuous (Real) or discrete (Integer/Boolean) input."""
+    return Variable(name, "input", description, unit, start, type, "continuous" if type is float else "discrete")
+
+
+def output(name, unit, description, *, depends_on=None, type=float) -> Variable:
+    """A calculated output; ``depends_on`` lists its direct-feedthrough inputs (None = all)."""
+    deps = None if depends_on is None else tuple(depends_on)
+    return Variable(name, "output", description, unit, None, type,
+                    "continuous" if type is float else "discrete", deps)
+
+
+_CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input, "output": Fmi2Causality.output}
+_VARIABILITY = {v.name: v for v in Fmi2Variability}
+_PY_TYPE = {float: Real, int: Integer, bool: Boolean}
+
+
+def _fmt(value) -> str:
+    return repr(float(value)) if isinstance(value, float) else repr(value)
+
+
+class FmuSlave(Fmi2Slave):
+    """Base class of all rotorbearing slaves (abstract: subclass and declare ``variables``)."""
+
+    #: the FMU's modelName and modelIdentifier (file name of the .fmu and its binary)
+    model_name: ClassVar[str] = ""
+    #: one-line description written into the modelDescription
+    model_description: ClassVar[str] = ""
+    variables: ClassVar[tuple[Variable, ...]] = ()
+    #: (start, stop, step) of the default experiment
+    experiment: ClassVar[tuple[float, float, float] | None] = None
+    #: set by the generated slave script: the content hash of the bundled package
+    build_id: ClassVar[str] = "dev"
+
+    # pythonfmu reads these through getattr on the class
+    author = "rotorbearing"
+    license = "MIT"
+    version = "0.1.0"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        cls = type(self)
+        # pythonfmu 0.7's C++ findClass() does Py_DECREF(PyModule_GetDict(module)) on a
+        # *borrowed* reference each time an instance is created: without compensation
+        # the second instantiation of an FMU in a process finds the script module's
+        # dict freed (AttributeError -> fmi2Fatal, or a segfault).  Each instance adds
+        # the reference back (leaking one reference per Reset, harmless).
+        module = sys.modules.get(cls.__module__)
+        if module is not None and cls.__module__ != __name__:
+            _PINNED_GLOBALS.append(module.__dict__)
+        if cls.model_name:
+            self.modelName = cls.model_name
+        if cls.model_description:
+            self.description = cls.model_description
+        if cls.experiment is not None:
+            from pythonfmu.default_experiment import DefaultExperiment
+
+            start, stop, step = cls.experiment
+            self.default_experiment = DefaultExperiment(start_time=start, stop_time=stop, step_size=step)
+        self._by_name = {v.name: v for v in cls.variables}
+        self._values: dict[str, Any] = {}
+        self._model = None
+        self._model_params: dict | None = None  # parameters the current model was built with
+        self._outputs_valid = False
+        self._problem: tuple[Fmi2Status, str] | None = None  # why the last computation failed
+        self._time = 0.0
+        self._initialized = False
+        for v in cls.variables:
+            self._values[v.name] = v.start if v.causality != "output" else (math.nan if v.type is float else v.type(0))
+            self._register(v)
+
+    # ------------------------------------------------------------------ variables
+    def _register(self, v: Variable):
+        name = v.name
+        kwargs = dict(causality=_CAUSALITY[v.causality], description=v.description,
+                      variability=_VARIABILITY[v.variability])
+        if v.causality == "output":
+            getter = lambda: self._get_output(name)  # noqa: E731
+            setter = None
+        else:
+            getter = lambda: self._values[name]  # noqa: E731
+            setter = lambda value: self._set_value(name, value)  # noqa: E731
+            if v.causality == "parameter":
+                kwargs["initial"] = Fmi2Initial.exact
+        self.register_variable(_PY_TYPE[v.type](name, getter=getter, setter=setter, **kwargs))
+
+    def _set_value(self, name, value):
+        v = self._by_name[name]
+        self._values[name] = v.type(value)
+        self._outputs_valid = False
+
+    def _get_output(self, name):
+        if not self._outputs_valid:
+            self._refresh()
+            if self._problem is not None:
+                status, msg = self._problem
+                # the doStep that follows reports the failure with its status
+                self.log(f"{msg}; outputs are NaN", Fmi2Status.warning)
+        return self._values[name]
+
+    def parameters(self) -> dict:
+        return {v.name: self._values[v.name] for v in self.variables if v.causality == "parameter"}
+
+    def inputs(self) -> dict:
+        return {v.name: self._values[v.name] for v in self.variables if v.causality == "input"}
+
+    # ------------------------------------------------------------------ hooks
+    def build_model(self, p: Mapping[str, Any]):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def compute_outputs(self, model, u: Mapping[str, Any], t: float) -> Mapping[str, Any]:  # pragma: no cover
+        raise NotImplementedError
+
+    def advance(self, model, u: Mapping[str, Any], t: float, dt: float) -> None:
+        """Integrate internal state over [t, t+dt] (algebraic models: nothing)."""
+
+    def save_model_state(self, model):
+        """Snapshot of the model's internal state (default: the whole object, deep-copied)."""
+        get_state = getattr(model, "get_state", None)
+        if callable(get_state) and callable(getattr(model, "set_state", None)):
+            return ("state", copy.deepcopy(get_state()))
+        return ("object", copy.deepcopy(model))
+
+    def restore_model_state(self, model, saved):
+        """Return the model with ``saved`` (from :meth:`save_model_state`) restored."""
+        kind, data = saved
+        if kind == "object":
+            return copy.deepcopy(data)
+        model.set_state(copy.deepcopy(data))
+        return model
+
+    # ------------------------------------------------------------------ core logic
+    def _check_finite(self, kind: str, values: Mapping[str, Any]) -> str | None:
+        for name, value in values.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                return f"{kind} {name} = {value!r} is not finite"
+        return None
+
+    def _ensure_model(self) -> bool:
+        """Build the model if needed; on invalid parameters set ``_problem`` (error)."""
+        params = self.parameters()
+        if self._model is not None and params == self._model_params:
+            return True
+        msg = self._check_finite("parameter", params)
+        if msg is None:
+            try:
+                model = self.build_model(params)
+            except ValueError as e:
+                msg = f"invalid parameter: {e} (parameters: {_describe(params)})"
+            except Exception as e:  # a bug in the core: report, never raise into pythonfmu
+                msg = f"building the model failed: {type(e).__name__}: {e}\n{traceback.format_exc()}"
+            else:
+                old, self._model, self._model_params = self._model, model, params
+                if old is not None:
+                    self.on_rebuild(old, model)
+                return True
+        self._problem = (Fmi2Status.error, msg)
+        self._set_outputs_nan()
+        self._outputs_valid = True
+        return False
+
+    def on_rebuild(self, old_model, new_model) -> None:
+        """Called when a tunable parameter change rebuilt the model (carry state over here)."""
+
+    def _set_outputs_nan(self):
+        for v in self.variables:
+            if v.causality == "output" and v.type is float:
+                self._values[v.name] = math.nan
+
+    def _refresh(self) -> bool:
+        """Compute outputs for the current inputs/parameters; True on success."""
+        self._problem = None
+        if not self._ensure_model():
+            return False
+        u = self.inputs()
+        msg = self._check_finite("input", u)
+        if msg is None:
+            try:
+                out = self.compute_outputs(self._model, u, self._time)
+            except ValueError as e:
+                msg = f"bad input: {e} (inputs: {_describe(u)})"
+            except Exception as e:
+                msg = f"computing outputs failed: {type(e).__name__}: {e}\n{traceback.format_exc()}"
+                self._problem = (Fmi2Status.error, msg)
+                self._set_outputs_nan()
+                self._outputs_valid = True
+                return False
+            else:
+                for name, value in out.items():
+                    self._values[name] = self._by_name[name].type(value)
+                self._outputs_valid = True
+                return True
+        self._problem = (Fmi2Status.discard, msg)
+        self._set_outputs_nan()
+        self._outputs_valid = True
+        return False
+
+    def _report(self, where: str) -> None:
+        status, msg = self._problem
+        self.log(f"{where}: {msg}", status)
+
+    # ------------------------------------------------------------------ FMI entry points
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._time = float(start_time)
+
+    def exit_initialization_mode(self):
+        try:
+            self._initialized = True
+            if not self._refresh():
+                status, _ = self._problem
+                if status == Fmi2Status.error:
+                    self._report("fmi2ExitInitializationMode")
+                else:  # bad initial inputs may still be changed before the first step
+                    self.log(f"fmi2ExitInitializationMode: {self._problem[1]}", Fmi2Status.warning)
+        except Exception as e:
+            self.log(f"fmi2ExitInitializationMode failed: {type(e).__name__}: {e}", Fmi2Status.error)
+
+    def do_step(self, current_time, step_size):
+        try:
+            self._time = float(current_time)
+            if not self._ensure_model():
+                self._report(f"fmi2DoStep at t={current_time!r}")
+                return False
+            if not self._outputs_valid or self._problem is not None:
+                self._refresh()
+                if self._problem is not None:
+                    self._report(f"fmi2DoStep at t={current_time!r}")
+                    return False
+            u = self.inputs()
+            try:
+                self.advance(self._model, u, float(current_time), float(step_size))
+            except ValueError as e:
+                self._problem = (Fmi2Status.discard, f"bad input: {e} (inputs: {_describe(u)})")
+                self._report(f"fmi2DoStep at t={current_time!r}")
+                return False
+            self._time = float(current_time) + float(step_size)
+            if type(self).advance is not FmuSlave.advance:  # dynamic: outputs change with the state
+                self._outputs_valid = False
+                if not self._refresh():
+                    self._report(f"fmi2DoStep at t={current_time!r}")
+                    return False
+            return True
+        except Exception as e:
+            self.log(f"fmi2DoStep failed: {type(e).__name__}: {e}\n{traceback.format_exc()}", Fmi2Status.error)
+            return False
+
+    # getters/setters: never let an exception reach pythonfmu (fatal + freed instance)
+    def _guard_get(self, method, vrs, fill):
+        try:
+            return method(self, vrs)
+        except Exception as e:
+            self.log(f"get of value references {list(vrs)} failed: {type(e).__name__}: {e}", Fmi2Status.error)
+            return [fill] * len(vrs)
+
+    def _guard_set(self, method, vrs, values):
+        try:
+            method(self, vrs, values)
+        except Exception as e:
+            self.log(f"set of value references {list(vrs)} to {list(values)} failed: {type(e).__name__}: {e}",
+                     Fmi2Status.error)
+
+    def get_real(self, vrs):
+        return self._guard_get(Fmi2Slave.get_real, vrs, math.nan)
+
+    def get_integer(self, vrs):
+        return self._guard_get(Fmi2Slave.get_integer, vrs, 0)
+
+    def get_boolean(self, vrs):
+        return self._guard_get(Fmi2Slave.get_boolean, vrs, False)
+
+    def get_string(self, vrs):
+        return self._guard_get(Fmi2Slave.get_string, vrs, "")
+
+    def set_real(self, vrs, values):
+        self._guard_set(Fmi2Slave.set_real, vrs, values)
+
+    def set_integer(self, vrs, values):
+        self._guard_set(Fmi2Slave.set_integer, vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._guard_set(Fmi2Slave.set_boolean, vrs, values)
+
+    def set_string(self, vrs, values):
+        self._guard_set(Fmi2Slave.set_string, vrs, values)
+
+    # ------------------------------------------------------------------ FMU state
+    # pythonfmu's C wrapper keeps the object returned by _get_fmu_state as the
+    # fmi2FMUstate (a new reference, freed by fmi2FreeFMUstate), passes it back
+    # unchanged to _set_fmu_state, and calls the *class* attributes
+    # _fmu_state_to_bytes / _fmu_state_from_bytes for (de)serialisation.
+    def _get_fmu_state(self):
+        try:
+            state = {
+                "format": STATE_FORMAT,
+                "model_name": self.modelName,
+                "build_id": type(self).build_id,
+                "values": dict(self._values),
+                "time": self._time,
+                "outputs_valid": self._outputs_valid,
+                "problem": self._problem,
+                "initialized": self._initialized,
+                "model_params": dict(self._model_params) if self._model_params is not None else None,
+                "model": self.save_model_state(self._model) if self._model is not None else None,
+            }
+            return copy.deepcopy(state)
+        except Exception as e:
+            self.log(f"fmi2GetFMUstate failed: {type(e).__name__}: {e}", Fmi2Status.error)
+            return {"format": "invalid", "reason": f"fmi2GetFMUstate failed: {e}"}
+
+    def _set_fmu_state(self, state):
+        try:
+            if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+                reason = state.get("reason", "unknown format") if isinstance(state, dict) else type(state).__name__
+                self.log(f"fmi2SetFMUstate: not a valid state of this FMU ({reason})", Fmi2Status.error)
+                return
+            if state["model_name"] != self.modelName or state["build_id"] != type(self).build_id:
+                self.log(f"fmi2SetFMUstate: state of {state['model_name']} build {state['build_id']} given to "
+                         f"{self.modelName} build {type(self).build_id}", Fmi2Status.error)
+                return
+            state = copy.deepcopy(state)  # the importer may restore the same state again
+            self._values.update(state["values"])
+            self._time = state["time"]
+            self._initialized = state["initialized"]
+            saved_params, saved_model = state["model_params"], state["model"]
+            if saved_model is None:
+                self._model, self._model_params = None, None
+            else:
+                kind = saved_model[0]
+                if kind == "object":
+                    self._model = self.restore_model_state(None, saved_model)
+                else:
+                    if self._model is None or self._model_params != saved_params:
+                        self._model = self.build_model(saved_params)
+                    self._model = self.restore_model_state(self._model, saved_model)
+                self._model_params = saved_params
+            self._outputs_valid = state["outputs_valid"]
+            self._problem = state["problem"]
+        except Exception as e:
+            self.log(f"fmi2SetFMUstate failed: {type(e).__name__}: {e}", Fmi2Status.error)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes):
+        try:
+            return pickle.loads(data)
+        except Exception as e:
+            return {"format": "invalid", "reason": f"cannot deserialize FMU state: {type(e).__name__}: {e}"}
+
+
+def _describe(values: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k}={_fmt(v)}" for k, v in values.items())
+
+
+def interface_table(cls) -> Sequence[Variable]:
+    """The declared variables of a slave class (used by the builder)."""
+    return cls.variables

@@ -1,0 +1,281 @@
+"""C source of the FMI 2.0 status shim put in front of pythonfmu's binary (Linux).
+
+pythonfmu 0.7's C++ wrapper (libpythonfmu-export) has three defects an importer
+can feel; the shim, compiled into ``binaries/linux64/<modelIdentifier>.so`` of
+each FMU, loads the unchanged pythonfmu library (``pythonfmu-export.so`` next to
+it, ``RTLD_LOCAL``) and forwards every ``fmi2*`` call, fixing:
+
+1. **Status**: pythonfmu can only return fmi2OK, fmi2Discard (``do_step`` returned
+   False) or fmi2Fatal (a Python exception).  The shim passes its own logger to
+   pythonfmu and returns the worst of (pythonfmu's status, the statuses of the
+   messages the slave logged during the call, Warning..Error).  A slave reports
+   an invalid parameter by logging with ``Fmi2Status.error`` and the FMI
+   function returns fmi2Error.
+2. **Logging**: pythonfmu drops every message, errors included, unless debug
+   logging is on, and passes the message as a printf *format* (a '%' in it is
+   undefined behaviour).  The shim keeps pythonfmu's logging on, forwards
+   warnings/errors always and other messages only when the importer enabled
+   debug logging (``loggingOn`` / ``fmi2SetDebugLogging`` with categories), with
+   '%' escaped.
+3. **After fmi2Fatal** pythonfmu has already released its Python objects;
+   calling it again (fmi2FreeInstance included) releases them twice.  The shim
+   answers fmi2Error to every later call and does not forward fmi2FreeInstance.
+   Also, ``fmi2GetFMUstate`` with a non-NULL state (meaning: overwrite it)
+   leaked the old state; the shim frees it.
+"""
+
+SHIM_C = r"""
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <libgen.h>
+
+typedef void* fmi2Component;
+typedef void* fmi2ComponentEnvironment;
+typedef void* fmi2FMUstate;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Integer;
+typedef int fmi2Boolean;
+typedef char fmi2Char;
+typedef const fmi2Char* fmi2String;
+typedef char fmi2Byte;
+typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
+typedef int fmi2Type;
+typedef int fmi2StatusKind;
+typedef void (*fmi2CallbackLogger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String, ...);
+typedef struct {
+    fmi2CallbackLogger logger;
+    void* (*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void*);
+    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
+    fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
+
+#define EXPORT __attribute__((visibility("default")))
+
+typedef struct {
+    void* real;
+    fmi2CallbackFunctions user;
+    fmi2CallbackFunctions inner;
+    int userLogging;
+    char** categories;
+    size_t nCategories;
+    int worst;
+    int dead;
+} Shim;
+
+static void* lib = NULL;
+static char libError[1024] = "";
+
+#define R(name) static void* r_##name = NULL;
+R(fmi2Instantiate) R(fmi2FreeInstance) R(fmi2SetupExperiment) R(fmi2EnterInitializationMode)
+R(fmi2ExitInitializationMode) R(fmi2Terminate) R(fmi2Reset) R(fmi2GetReal) R(fmi2GetInteger)
+R(fmi2GetBoolean) R(fmi2GetString) R(fmi2SetReal) R(fmi2SetInteger) R(fmi2SetBoolean) R(fmi2SetString)
+R(fmi2GetFMUstate) R(fmi2SetFMUstate) R(fmi2FreeFMUstate) R(fmi2SerializedFMUstateSize)
+R(fmi2SerializeFMUstate) R(fmi2DeSerializeFMUstate) R(fmi2GetDirectionalDerivative)
+R(fmi2SetRealInputDerivatives) R(fmi2GetRealOutputDerivatives) R(fmi2DoStep) R(fmi2CancelStep)
+R(fmi2GetStatus) R(fmi2GetRealStatus) R(fmi2GetIntegerStatus) R(fmi2GetBooleanStatus) R(fmi2GetStringStatus)
+#undef R
+
+static int loadLibrary(void) {
+    if (lib) return 1;
+    Dl_info info;
+    if (!dladdr((void*)&loadLibrary, &info) || !info.dli_fname) {
+        snprintf(libError, sizeof libError, "cannot locate the FMU binary");
+        return 0;
+    }
+    char self[4096];
+    snprintf(self, sizeof self, "%s", info.dli_fname);
+    char path[4200];
+    snprintf(path, sizeof path, "%s/pythonfmu-export.so", dirname(self));
+    lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) {
+        snprintf(libError, sizeof libError, "cannot load %s: %s", path, dlerror());
+        return 0;
+    }
+#define L(name) r_##name = dlsym(lib, #name); if (!r_##name) { snprintf(libError, sizeof libError, "missing " #name); return 0; }
+    L(fmi2Instantiate) L(fmi2FreeInstance) L(fmi2SetupExperiment) L(fmi2EnterInitializationMode)
+    L(fmi2ExitInitializationMode) L(fmi2Terminate) L(fmi2Reset) L(fmi2GetReal) L(fmi2GetInteger)
+    L(fmi2GetBoolean) L(fmi2GetString) L(fmi2SetReal) L(fmi2SetInteger) L(fmi2SetBoolean) L(fmi2SetString)
+    L(fmi2GetFMUstate) L(fmi2SetFMUstate) L(fmi2FreeFMUstate) L(fmi2SerializedFMUstateSize)
+    L(fmi2SerializeFMUstate) L(fmi2DeSerializeFMUstate) L(fmi2GetDirectionalDerivative)
+    L(fmi2SetRealInputDerivatives) L(fmi2GetRealOutputDerivatives) L(fmi2DoStep) L(fmi2CancelStep)
+    L(fmi2GetStatus) L(fmi2GetRealStatus) L(fmi2GetIntegerStatus) L(fmi2GetBooleanStatus) L(fmi2GetStringStatus)
+#undef L
+    return 1;
+}
+
+static int categoryEnabled(Shim* s, fmi2String category) {
+    if (!s->userLogging) return 0;
+    if (s->nCategories == 0) return 1;
+    if (!category) return 0;
+    for (size_t i = 0; i < s->nCategories; i++)
+        if (strcmp(s->categories[i], category) == 0 || strcmp(s->categories[i], "logAll") == 0) return 1;
+    return 0;
+}
+
+static void forward(Shim* s, fmi2String instanceName, fmi2Status status, fmi2String category, fmi2String message) {
+    if (!s->user.logger) return;
+    if (!(status >= fmi2Warning || categoryEnabled(s, category))) return;
+    size_t n = strlen(message);
+    char* escaped = (char*)malloc(2 * n + 1);
+    if (!escaped) return;
+    char* p = escaped;
+    for (size_t i = 0; i < n; i++) { *p++ = message[i]; if (message[i] == '%') *p++ = '%'; }
+    *p = 0;
+    s->user.logger(s->user.componentEnvironment, instanceName, status, category, escaped);
+    free(escaped);
+}
+
+/* pythonfmu calls this with the message as the only format argument (no varargs). */
+static void shimLogger(fmi2ComponentEnvironment env, fmi2String instanceName, fmi2Status status,
+                       fmi2String category, fmi2String message, ...) {
+    Shim* s = (Shim*)env;
+    if (status > s->worst && status <= fmi2Error) s->worst = status;
+    forward(s, instanceName, status, category, message ? message : "");
+}
+
+static fmi2Status merge(Shim* s, fmi2Status st) {
+    if (st == fmi2Fatal) { s->dead = 1; return st; }
+    if (s->worst > (int)st) return (fmi2Status)s->worst;
+    return st;
+}
+
+#define S ((Shim*)c)
+#define GUARD if (!c) return fmi2Error; if (S->dead) { forward(S, "", fmi2Error, "logStatusError", "FMU instance unusable after an earlier fmi2Fatal"); return fmi2Error; } S->worst = fmi2OK;
+#define FWD(name, sig, ...) return merge(S, ((fmi2Status (*) sig) r_##name)(S->real, __VA_ARGS__))
+#define FWD0(name) return merge(S, ((fmi2Status (*)(void*)) r_##name)(S->real))
+
+EXPORT const char* fmi2GetTypesPlatform(void) { return "default"; }
+EXPORT const char* fmi2GetVersion(void) { return "2.0"; }
+
+EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String guid,
+        fmi2String resources, const fmi2CallbackFunctions* functions, fmi2Boolean visible, fmi2Boolean loggingOn) {
+    if (!loadLibrary()) {
+        if (functions && functions->logger)
+            functions->logger(functions->componentEnvironment, instanceName, fmi2Fatal, "logStatusFatal", "%s", libError);
+        return NULL;
+    }
+    Shim* s = (Shim*)calloc(1, sizeof(Shim));
+    if (!s) return NULL;
+    if (functions) s->user = *functions;
+    s->inner = s->user;
+    s->inner.logger = shimLogger;
+    s->inner.componentEnvironment = s;
+    s->userLogging = loggingOn ? 1 : 0;
+    typedef void* (*inst_t)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions*, fmi2Boolean, fmi2Boolean);
+    s->real = ((inst_t)r_fmi2Instantiate)(instanceName, fmuType, guid, resources, &s->inner, visible, 1);
+    if (!s->real) { free(s); return NULL; }
+    return s;
+}
+
+static void freeCategories(Shim* s) {
+    for (size_t i = 0; i < s->nCategories; i++) free(s->categories[i]);
+    free(s->categories);
+    s->categories = NULL;
+    s->nCategories = 0;
+}
+
+EXPORT void fmi2FreeInstance(fmi2Component c) {
+    if (!c) return;
+    if (!S->dead) ((void (*)(void*)) r_fmi2FreeInstance)(S->real);
+    freeCategories(S);
+    free(S);
+}
+
+EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n, const fmi2String categories[]) {
+    if (!c) return fmi2Error;
+    freeCategories(S);
+    S->userLogging = loggingOn ? 1 : 0;
+    if (n > 0 && categories) {
+        S->categories = (char**)calloc(n, sizeof(char*));
+        if (!S->categories) return fmi2Error;
+        for (size_t i = 0; i < n; i++) S->categories[i] = strdup(categories[i] ? categories[i] : "");
+        S->nCategories = n;
+    }
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real start, fmi2Boolean stopDef, fmi2Real stop) {
+    GUARD FWD(fmi2SetupExperiment, (void*, fmi2Boolean, fmi2Real, fmi2Real, fmi2Boolean, fmi2Real), tolDef, tol, start, stopDef, stop);
+}
+EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c) { GUARD FWD0(fmi2EnterInitializationMode); }
+EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c) { GUARD FWD0(fmi2ExitInitializationMode); }
+EXPORT fmi2Status fmi2Terminate(fmi2Component c) { GUARD FWD0(fmi2Terminate); }
+EXPORT fmi2Status fmi2Reset(fmi2Component c) { GUARD FWD0(fmi2Reset); }
+
+#define GETSET(name, T) \
+EXPORT fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, T value[]) { \
+    GUARD FWD(name, (void*, const fmi2ValueReference*, size_t, T*), vr, nvr, value); }
+GETSET(fmi2GetReal, fmi2Real)
+GETSET(fmi2GetInteger, fmi2Integer)
+GETSET(fmi2GetBoolean, fmi2Boolean)
+GETSET(fmi2GetString, fmi2String)
+GETSET(fmi2SetReal, const fmi2Real)
+GETSET(fmi2SetInteger, const fmi2Integer)
+GETSET(fmi2SetBoolean, const fmi2Boolean)
+GETSET(fmi2SetString, const fmi2String)
+
+EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* state) {
+    GUARD
+    fmi2FMUstate old = state ? *state : NULL;
+    fmi2Status st = ((fmi2Status (*)(void*, fmi2FMUstate*)) r_fmi2GetFMUstate)(S->real, state);
+    if (st <= fmi2Warning && old && old != *state)
+        ((fmi2Status (*)(void*, fmi2FMUstate*)) r_fmi2FreeFMUstate)(S->real, &old);
+    return merge(S, st);
+}
+EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
+    GUARD FWD(fmi2SetFMUstate, (void*, fmi2FMUstate), state);
+}
+EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* state) {
+    GUARD
+    if (!state || !*state) return fmi2OK;
+    fmi2Status st = ((fmi2Status (*)(void*, fmi2FMUstate*)) r_fmi2FreeFMUstate)(S->real, state);
+    *state = NULL;
+    return merge(S, st);
+}
+EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t* size) {
+    GUARD FWD(fmi2SerializedFMUstateSize, (void*, fmi2FMUstate, size_t*), state, size);
+}
+EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size) {
+    GUARD FWD(fmi2SerializeFMUstate, (void*, fmi2FMUstate, fmi2Byte*, size_t), state, bytes, size);
+}
+EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate* state) {
+    GUARD FWD(fmi2DeSerializeFMUstate, (void*, const fmi2Byte*, size_t, fmi2FMUstate*), bytes, size, state);
+}
+EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) {
+    GUARD FWD(fmi2GetDirectionalDerivative, (void*, const fmi2ValueReference*, size_t, const fmi2ValueReference*, size_t, const fmi2Real*, fmi2Real*), u, nu, z, nz, dv, dz);
+}
+EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+        const fmi2Integer order[], const fmi2Real value[]) {
+    GUARD FWD(fmi2SetRealInputDerivatives, (void*, const fmi2ValueReference*, size_t, const fmi2Integer*, const fmi2Real*), vr, nvr, order, value);
+}
+EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+        const fmi2Integer order[], fmi2Real value[]) {
+    GUARD FWD(fmi2GetRealOutputDerivatives, (void*, const fmi2ValueReference*, size_t, const fmi2Integer*, fmi2Real*), vr, nvr, order, value);
+}
+EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior) {
+    GUARD FWD(fmi2DoStep, (void*, fmi2Real, fmi2Real, fmi2Boolean), t, h, noSetPrior);
+}
+EXPORT fmi2Status fmi2CancelStep(fmi2Component c) { GUARD FWD0(fmi2CancelStep); }
+EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status* value) {
+    GUARD FWD(fmi2GetStatus, (void*, fmi2StatusKind, fmi2Status*), s, value);
+}
+EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real* value) {
+    GUARD FWD(fmi2GetRealStatus, (void*, fmi2StatusKind, fmi2Real*), s, value);
+}
+EXPORT fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer* value) {
+    GUARD FWD(fmi2GetIntegerStatus, (void*, fmi2StatusKind, fmi2Integer*), s, value);
+}
+EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean* value) {
+    GUARD FWD(fmi2GetBooleanStatus, (void*, fmi2StatusKind, fmi2Boolean*), s, value);
+}
+EXPORT fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String* value) {
+    GUARD FWD(fmi2GetStringStatus, (void*, fmi2StatusKind, fmi2String*), s, value);
+}
+"""
