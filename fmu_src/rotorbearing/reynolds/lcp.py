@@ -69,7 +69,7 @@ class SubsetFactor:
         return x
 
 
-def block_principal_pivoting(A, b, active_set=None, max_iter=None, max_full_swaps=3) -> LCPResult:
+def block_principal_pivoting(A, b, active_set=None, max_iter=None, max_full_swaps=3, murty_only=False) -> LCPResult:
     """Block principal pivoting (Judice & Pires 1994) with Murty's single-pivot fallback.
 
     Solves 0 <= P ⊥ A P - b >= 0 for symmetric positive definite A.  Each step solves
@@ -77,10 +77,11 @@ def block_principal_pivoting(A, b, active_set=None, max_iter=None, max_full_swap
     in F, w_i < 0 outside F).  If the number of infeasibilities fails to drop for
     ``max_full_swaps`` steps, Murty's rule (exchange only the largest infeasible
     index) takes over until it drops again; Murty's rule is finite for P-matrices,
-    which guarantees termination.  ``active_set`` warm-starts F.
+    which guarantees termination.  ``active_set`` warm-starts F; ``murty_only`` uses
+    single pivots throughout (for tests of the fallback).
     """
     n = b.shape[0]
-    max_iter = 10 * n + 50 if max_iter is None else max_iter
+    max_iter = (10 * n + 50) * (20 if murty_only else 1) if max_iter is None else max_iter
     F = np.zeros(n, bool) if active_set is None else np.array(active_set, dtype=bool, copy=True)
     if F.shape != (n,):
         raise ValueError(f"warm-start active set has shape {F.shape}, expected ({n},)")
@@ -107,11 +108,11 @@ def block_principal_pivoting(A, b, active_set=None, max_iter=None, max_full_swap
             w[F] = 0.0
             np.maximum(P, 0.0, out=P)
             return LCPResult(P, w, F, it, True, "converged", murty, "bpp", chol)
-        if n_bad < best_infeasible:
+        if n_bad < best_infeasible and not murty_only:
             best_infeasible = n_bad
             swaps_left = max_full_swaps
             F ^= bad
-        elif swaps_left > 0:
+        elif swaps_left > 0 and not murty_only:
             swaps_left -= 1
             F ^= bad
         else:  # Murty's least-index rule on the largest index, as in Judice & Pires

@@ -1,0 +1,23 @@
+import csv
+import sys
+from pathlib import Path
+
+import pytest
+
+TESTS = Path(__file__).parent
+REFERENCE = TESTS / "reference"
+sys.path.insert(0, str(TESTS))  # short_bearing_reference and other test-side references
+
+
+def read_reference_csv(name):
+    """Rows of a published table in tests/reference (its first line names its source)."""
+    with open(REFERENCE / name) as fh:
+        lines = [line for line in fh if not line.startswith('"#')]
+    return [{k: (float(v) if k != "L_over_D" else v) for k, v in row.items()} for row in csv.DictReader(lines)]
+
+
+@pytest.fixture
+def paper_bearing():
+    from rotorbearing import JournalBearing
+
+    return JournalBearing()
