@@ -1,0 +1,91 @@
+"""Command line: `rotorbearing build | reproduce | bench | mesh-study | virtual-rig | diagnose`."""
+from __future__ import annotations
+
+import os
+
+# ~100 unknowns: multithreaded BLAS is much slower than one thread at this size (measured)
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+
+def cmd_build(args):
+    from .fmus._build import build_all
+
+    build_all(out_dir=args.out, force=args.force)
+
+
+def cmd_bench(args):
+    if args.what == "bearing":
+        from .studies.bearing_study import bench_bearing
+
+        bench_bearing()
+    elif args.what == "experiments":
+        try:
+            from .experiments.bench import bench_experiments
+        except ImportError:
+            sys.exit("bench experiments: not available yet (experiments module missing)")
+        bench_experiments()
+
+
+def cmd_mesh_study(args):
+    from .studies.bearing_study import mesh_convergence, mesh_convergence_markdown
+
+    text = mesh_convergence_markdown(mesh_convergence())
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(text)
+    print(text)
+
+
+def cmd_reproduce(args):
+    try:
+        from .experiments.reproduce import reproduce
+    except ImportError:
+        reproduce = None
+    if reproduce is None:
+        print("experiments not available yet: running the bearing study instead", file=sys.stderr)
+        cmd_mesh_study(argparse.Namespace(out=str(Path(args.out) / "mesh_convergence.md")))
+        from .studies.bearing_study import bench_bearing
+
+        bench_bearing()
+        return
+    reproduce(data_dir=args.data, out_dir=args.out)
+
+
+def cmd_virtual_rig(args, rest):
+    from .virtual_rig import main_virtual_rig
+
+    main_virtual_rig(rest)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="rotorbearing", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("build", help="build models/*.fmu (and the SSP of the coupled system)")
+    p.add_argument("--out", default="models")
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=cmd_build)
+    p = sub.add_parser("reproduce", help="build FMUs, run experiments 1 and 2, write the report")
+    p.add_argument("--data", default=None, help="measurement folder (default: the shipped synthetic folder)")
+    p.add_argument("--out", default="results")
+    p.set_defaults(func=cmd_reproduce)
+    p = sub.add_parser("bench", help="benchmarks (print, never assert)")
+    p.add_argument("what", choices=["bearing", "experiments"])
+    p.set_defaults(func=cmd_bench)
+    p = sub.add_parser("mesh-study", help="mesh convergence table of the bearing model")
+    p.add_argument("--out", default="docs/mesh_convergence.md")
+    p.set_defaults(func=cmd_mesh_study)
+    p = sub.add_parser("virtual-rig", help="write a synthetic measurement folder", add_help=False)
+    p.set_defaults(func=None, raw=True)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] == "virtual-rig":
+        return cmd_virtual_rig(None, argv[1:])
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    main()
