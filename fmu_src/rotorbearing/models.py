@@ -1,0 +1,569 @@
+"""Monolithic reference models of the paper (section 4): A1, A2, B1, B2 as plain ODEs, no FMI.
+
+    A1  LAVAL rotor, nonlinear fluid forces            m r'' + c r = F_f,1 + F_f,2 + F_ext      (eq. 14)
+    A2  LAVAL rotor, forces linearised at r_bar        m r'' + (c + 2K_f)(r - r_bar) + 2D_f r' = F_ext  (eq. 18)
+    B1  elastic rotor (12 Ritz modes), nonlinear       M q'' + C q = T_1^T F_f,1 + T_2^T F_f,2 + T_d^T F_ext  (eq. 19)
+    B2  elastic rotor, linearised at q_bar             M q'' + (C + sum T^T K_f T)(q - q_bar) + sum T^T D_f T q' = T_d^T F_ext  (eq. 20)
+
+Everything is written for a :class:`~.rotors.StructuralModel` (``M``, ``C``, ports ``T_k``)
+plus one :class:`~.bearing.JournalBearing` per bearing port, so A and B share all code.
+Bearing ``k`` sees the journal at ``r_k = T_k q`` (velocity ``T_k q'``) and the bearing
+centre at the (common, parallel) misalignment ``a``; its eccentricity is ``r_k - a``.
+Gravity is cancelled by the constant preload (``F_p = -F_g``) and does not appear.
+
+Equilibrium (eq. 15 and its elastic analogue)
+    R(q) = C q - sum_k T_k^T F_k(T_k q, 0, Omega, a) = 0,
+    dR/dq = C + sum_k T_k^T K_f,k T_k                      (K_f = -dF/dr, exact for the frozen cavitation set)
+solved by damped Newton with step limiting (no journal may move more than ``max_step`` clearances per
+iteration nor leave ``max_eccentricity`` of the clearance) and backtracking on the residual norm.
+
+Time integration: ``scipy.integrate.solve_ivp`` with an implicit method, ``rtol = 1e-6`` and an
+absolute tolerance per state component that means 1e-6 of the clearance at the rotor's ports
+(positions) and 1e-6 of clearance * Omega (velocities); the state is measured from the equilibrium.
+Default method: Radau (implicit Runge-Kutta, order 5, A- and L-stable). BDF (the family of the
+paper's ode15s) works for the LAVAL rotor but not well for the elastic one: the higher bending and
+tilting modes (246 ... 2310 Hz) are only lightly damped by the bearings, their eigenvalues sit close
+to the imaginary axis, where BDF of order 3..5 is not stable, so BDF is forced to small steps and low
+orders (B2 at 21 rev/s: ~22000 right-hand sides and 650 Jacobians with BDF versus ~700 and 2 with
+Radau) -- very likely the reason for the paper's large B1/B2 times in Table 2.
+The Jacobian is analytic: constant for A2/B2; for A1/B1 it is built from K_f, D_f of each bearing
+evaluated at the state the integrator asks for (BDF asks rarely: it reuses the Jacobian over
+many steps, so the cost is dominated by the force-only evaluations of the right-hand side).
+
+Performance note: when two bearings are identical (same parameters, no tilt) and sit on the same
+port (the LAVAL rotor: both ports are the identity), their forces are equal and are computed once
+(the paper's ``2 F_f``); the elastic rotor's two journals move differently and cost two evaluations.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+import scipy.integrate
+import scipy.linalg
+
+from .bearing import BearingInputError, BearingResult, JournalBearing
+from .rig import TABLE_1, RigParameters
+from .rotors import ElasticRotor, LavalRotor, StructuralModel
+
+__all__ = [
+    "MODEL_NAMES",
+    "RotorBearingSystem",
+    "EquilibriumResult",
+    "EquilibriumError",
+    "equilibrium",
+    "make_system",
+    "unbalance_force",
+    "OrbitODE",
+    "harmonic_response",
+    "linear_modes",
+    "transient_revolutions",
+    "OrbitResult",
+    "simulate_orbit",
+]
+
+MODEL_NAMES = ("A1", "A2", "B1", "B2")
+
+
+class EquilibriumError(RuntimeError):
+    """The static equilibrium could not be found (the message says where and why)."""
+
+
+# ----------------------------------------------------------------------------- system
+class RotorBearingSystem:
+    """A rotor structural model with one journal bearing per bearing port, at fixed speed.
+
+    Parameters
+    ----------
+    rotor : StructuralModel (``LavalRotor`` or ``ElasticRotor``)
+    bearings : one :class:`JournalBearing` per ``rotor.bearing_ports`` (distinct instances:
+        each keeps its own warm-start active set)
+    misalignment_m : (a_x, a_y), the bearing centre (the same for both bearings), m
+    omega : rotor speed, rad/s
+    """
+
+    def __init__(self, rotor: StructuralModel, bearings: Sequence[JournalBearing], misalignment_m, omega: float):
+        bearings = list(bearings)
+        if len(bearings) != rotor.n_bearings:
+            raise ValueError(f"rotor has {rotor.n_bearings} bearing ports but {len(bearings)} bearings were given")
+        if len({id(b) for b in bearings}) != len(bearings):
+            raise ValueError("use one JournalBearing instance per bearing (each keeps its own warm start)")
+        a = np.asarray(misalignment_m, dtype=float).reshape(-1)
+        if a.size != 2 or not np.all(np.isfinite(a)):
+            raise ValueError(f"misalignment_m must be two finite numbers, got {misalignment_m!r}")
+        omega = float(omega)
+        if not math.isfinite(omega):
+            raise ValueError(f"omega must be finite, got {omega}")
+        self.rotor = rotor
+        self.bearings = bearings
+        self.a = a
+        self.omega = omega
+        self.clearance = min(b.clearance for b in bearings)
+        # bearings whose force is identical to an earlier one's: same port, same parameters, no tilt
+        self._source = list(range(len(bearings)))
+        for k in range(len(bearings)):
+            for j in range(k):
+                if self._source[j] == j and self._same(j, k):
+                    self._source[k] = j
+                    break
+        self.n_force_evaluations = 0  # bearing evaluations actually computed (diagnostics)
+
+    def _same(self, j, k) -> bool:
+        bj, bk = self.bearings[j], self.bearings[k]
+        if not np.array_equal(self.rotor.bearing_ports[j], self.rotor.bearing_ports[k]):
+            return False
+        if np.any(bj.tilt != 0) or np.any(bk.tilt != 0):
+            return False
+        pj, pk = dict(bj.parameters), dict(bk.parameters)
+        pj.pop("z_offset"), pk.pop("z_offset")
+        return pj == pk and bj.film_start_angle == bk.film_start_angle
+
+    @property
+    def n_q(self) -> int:
+        return self.rotor.n_q
+
+    @property
+    def speed_rps(self) -> float:
+        return self.omega / (2 * math.pi)
+
+    def journal_states(self, q, qdot=None):
+        """[(r_k, v_k)] of every bearing's journal."""
+        q = np.asarray(q, dtype=float)
+        qdot = np.zeros_like(q) if qdot is None else np.asarray(qdot, dtype=float)
+        return [(T @ q, T @ qdot) for T in self.rotor.bearing_ports]
+
+    def bearing_results(self, q, qdot=None, linearize=True) -> list[BearingResult]:
+        """Evaluate every bearing at the journal states of (q, q'); BearingInputError if a film closes."""
+        states = self.journal_states(q, qdot)
+        results: list = [None] * len(self.bearings)
+        for k, (r, v) in enumerate(states):
+            s = self._source[k]
+            if s != k:
+                results[k] = results[s]
+                continue
+            results[k] = self.bearings[k].evaluate(r, v, self.omega, self.a, linearize=linearize)
+            self.n_force_evaluations += 1
+        return results
+
+    def fluid_forces(self, q, qdot=None) -> list[np.ndarray]:
+        return [res.force for res in self.bearing_results(q, qdot, linearize=False)]
+
+    def generalized_fluid_force(self, results) -> np.ndarray:
+        return self.rotor.generalized_force([res.force for res in results])
+
+    def fluid_matrices(self, results):
+        """Generalised fluid stiffness and damping ``sum T^T K_k T``, ``sum T^T D_k T`` (n_q x n_q)."""
+        n = self.n_q
+        Kq, Dq = np.zeros((n, n)), np.zeros((n, n))
+        for T, res in zip(self.rotor.bearing_ports, results):
+            Kq += T.T @ res.stiffness @ T
+            Dq += T.T @ res.damping @ T
+        return Kq, Dq
+
+    def centred_guess(self) -> np.ndarray:
+        """q whose journals all sit at the bearing centre a (minimum-strain-energy solution)."""
+        T = np.vstack(self.rotor.bearing_ports)
+        Cinv_Tt = np.linalg.solve(self.rotor.stiffness_matrix, T.T)
+        target = np.tile(self.a, self.rotor.n_bearings)
+        lam, *_ = np.linalg.lstsq(T @ Cinv_Tt, target, rcond=None)
+        return Cinv_Tt @ lam
+
+    def max_eccentricity_ratio(self, q) -> float:
+        """Largest |r_k - a| / clearance_k over the bearings (mid-plane)."""
+        return max(float(np.hypot(*(r - self.a))) / b.clearance
+                   for (r, _), b in zip(self.journal_states(q), self.bearings))
+
+    def __repr__(self) -> str:
+        return (f"RotorBearingSystem({type(self.rotor).__name__}, {len(self.bearings)} bearings, "
+                f"a={self.a.tolist()} m, {self.speed_rps:.6g} rev/s)")
+
+
+def make_system(rig: RigParameters = TABLE_1, model: str = "A", misalignment_m=(0.0, 0.0), speed_rps: float | None = None,
+                *, tilt_rad=(0.0, 0.0), rotor: StructuralModel | None = None, n_modes: int = 12,
+                **bearing_options) -> RotorBearingSystem:
+    """Build the rig's system: model "A" (LAVAL, eq. 14) or "B" (elastic, 12 Ritz modes, eq. 19).
+
+    ``model`` may also be a model name ("A1", "B2", ...): its letter decides the rotor.
+    Bearing k gets ``z_offset = rig.bearing_axial_positions_m[k]`` and the angular misalignment
+    ``tilt_rad`` (journal axis slope relative to the bearing axis); ``bearing_options`` go to
+    every :class:`JournalBearing` (e.g. ``viscosity=...``, ``p_end_1=...``, mesh size).
+    ``rotor`` reuses an already built rotor (the elastic one takes ~0.1 s to build).
+    """
+    letter = str(model).upper()[:1]
+    if letter not in ("A", "B"):
+        raise ValueError(f"model must be 'A' (LAVAL) or 'B' (elastic) or one of {MODEL_NAMES}, got {model!r}")
+    if rotor is None:
+        rotor = LavalRotor(rig) if letter == "A" else ElasticRotor(rig, n_modes=n_modes)
+    speed = rig.orbit_speed_rps if speed_rps is None else float(speed_rps)
+    tilt = np.asarray(tilt_rad, dtype=float).reshape(2)
+    kwargs = {**rig.bearing_kwargs(), **bearing_options}
+    bearings = [JournalBearing(**kwargs, tilt_x=float(tilt[0]), tilt_y=float(tilt[1]), z_offset=float(z))
+                for z in rig.bearing_axial_positions_m]
+    return RotorBearingSystem(rotor, bearings, misalignment_m, 2 * math.pi * speed)
+
+
+# ----------------------------------------------------------------------------- equilibrium
+@dataclass
+class EquilibriumResult:
+    """Static equilibrium of a :class:`RotorBearingSystem` (eq. 15 / eq. 19 with q' = 0)."""
+
+    q: np.ndarray  # generalised coordinates
+    journal_positions: list  # r_k = T_k q per bearing, m
+    disk_position: np.ndarray  # T_d q, m
+    forces: list  # F_k per bearing, N
+    stiffness: list  # K_f,k per bearing, N/m
+    damping: list  # D_f,k per bearing, N s/m
+    bearing_results: list  # full BearingResult per bearing
+    stiffness_q: np.ndarray  # sum T^T K_k T
+    damping_q: np.ndarray  # sum T^T D_k T
+    jacobian: np.ndarray  # dR/dq = C + stiffness_q
+    residual_norm: float  # |C q - sum T^T F_k|, N (generalised)
+    force_scale: float  # |C q| + |sum T^T F|, for relative checks
+    iterations: int
+
+    @property
+    def eccentricity_ratios(self) -> list:
+        return [res.eccentricity_ratio for res in self.bearing_results]
+
+    def misalignment_sensitivity(self, system: RotorBearingSystem) -> np.ndarray:
+        """d q / d a (n_q x 2): R(q, a) = 0 with dF/da = +K_f gives J dq = sum T^T K_k da."""
+        rhs = sum(T.T @ K for T, K in zip(system.rotor.bearing_ports, self.stiffness))
+        return np.linalg.solve(self.jacobian, rhs)
+
+
+def equilibrium(system: RotorBearingSystem, q0=None, *, tol: float = 1e-12, max_iter: int = 60,
+                max_step: float = 0.25, max_eccentricity: float = 0.995) -> EquilibriumResult:
+    """Solve ``C q = sum_k T_k^T F_k(T_k q, 0, Omega, a)`` by Newton with the analytic Jacobian.
+
+    q0: starting guess (e.g. the previous speed's solution -- continuation); default: the journals
+    at the bearing centre. Converged when the journal update is below ``tol`` clearances and the
+    residual below ``1e-9`` of the force scale. Raises :class:`EquilibriumError` on failure.
+    """
+    rotor = system.rotor
+    C = rotor.stiffness_matrix
+    c_ref = system.clearance
+    ports = rotor.bearing_ports
+    q = system.centred_guess() if q0 is None else np.array(q0, dtype=float).reshape(rotor.n_q)
+
+    def evaluate(qq):
+        res = system.bearing_results(qq, None, linearize=True)
+        f = system.generalized_fluid_force(res)
+        R = C @ qq - f
+        scale = float(np.linalg.norm(C @ qq) + np.linalg.norm(f))
+        return res, R, scale
+
+    if system.max_eccentricity_ratio(q) >= max_eccentricity:
+        raise EquilibriumError(f"starting guess has eccentricity ratio {system.max_eccentricity_ratio(q):.4g} "
+                               f">= {max_eccentricity}; {system!r}")
+    try:
+        res, R, scale = evaluate(q)
+    except BearingInputError as exc:
+        raise EquilibriumError(f"bearing rejects the starting guess: {exc}") from exc
+    last_msg = ""
+    for it in range(1, max_iter + 1):
+        Kq, _ = system.fluid_matrices(res)
+        J = C + Kq
+        try:
+            dq = -np.linalg.solve(J, R)
+        except np.linalg.LinAlgError as exc:
+            raise EquilibriumError(f"singular equilibrium Jacobian at iteration {it}: {exc}") from exc
+        # step limiting: journal moves of at most max_step clearances ...
+        moves = [float(np.hypot(*(T @ dq))) for T in ports]
+        alpha = min(1.0, max_step * c_ref / max(max(moves), 1e-300))
+        # ... and journals stay inside max_eccentricity of the clearance
+        for T, b in zip(ports, system.bearings):
+            e0 = T @ q - system.a
+            de = T @ dq
+            lim = max_eccentricity * b.clearance
+            # largest s in (0, alpha] with |e0 + s de| <= lim (quadratic in s)
+            A2, B2, C2 = de @ de, 2 * e0 @ de, e0 @ e0 - lim**2
+            if A2 > 0 and (e0 + alpha * de) @ (e0 + alpha * de) > lim**2:
+                disc = max(B2 * B2 - 4 * A2 * C2, 0.0)
+                alpha = min(alpha, 0.9 * (-B2 + math.sqrt(disc)) / (2 * A2))
+        R_norm = float(np.linalg.norm(R))
+        step_ok = False
+        for _ in range(30):  # backtracking on the residual norm
+            q_try = q + alpha * dq
+            try:
+                res_t, R_t, scale_t = evaluate(q_try)
+            except BearingInputError as exc:
+                last_msg = str(exc)
+                alpha *= 0.5
+                continue
+            if np.linalg.norm(R_t) <= (1 - 1e-4 * alpha) * R_norm or R_norm <= 1e-9 * scale:
+                step_ok = True
+                break
+            alpha *= 0.5
+        if not step_ok:
+            raise EquilibriumError(f"Newton line search failed at iteration {it} (|R| = {R_norm:.3e} N, "
+                                   f"scale {scale:.3e} N) for {system!r}. {last_msg}")
+        q, res, R, scale = q_try, res_t, R_t, scale_t
+        journal_step = alpha * max(moves) / c_ref
+        if journal_step <= tol and float(np.linalg.norm(R)) <= 1e-9 * max(scale, 1e-300):
+            break
+        if alpha == 1.0 and journal_step <= 1e-3 * tol:
+            break
+    else:
+        raise EquilibriumError(f"Newton did not converge in {max_iter} iterations (|R| = {np.linalg.norm(R):.3e} N, "
+                               f"last journal step {journal_step:.3e} clearances) for {system!r}")
+    Kq, Dq = system.fluid_matrices(res)
+    return EquilibriumResult(
+        q=q, journal_positions=[T @ q for T in ports], disk_position=rotor.disk_position(q),
+        forces=[r_.force for r_ in res], stiffness=[r_.stiffness for r_ in res], damping=[r_.damping for r_ in res],
+        bearing_results=res, stiffness_q=Kq, damping_q=Dq, jacobian=C + Kq,
+        residual_norm=float(np.linalg.norm(R)), force_scale=scale, iterations=it,
+    )
+
+
+# ----------------------------------------------------------------------------- dynamics
+def unbalance_force(rig: RigParameters, omega: float, extra: Callable | None = None) -> Callable:
+    """F_ext(t) on the disk: ``m_u e_u Omega^2 (cos Omega t, sin Omega t)`` (+ ``extra(t)`` if given)."""
+    amp = rig.unbalance_kg_m * omega**2
+
+    def F(t):
+        f = np.array([amp * math.cos(omega * t), amp * math.sin(omega * t)])
+        if extra is not None:
+            f = f + np.asarray(extra(t), dtype=float)
+        return f
+
+    return F
+
+
+class OrbitODE:
+    """First-order ODE of model A1/A2/B1/B2 for ``solve_ivp``, state ``y = (q - q_bar, q')``.
+
+    The state is measured from the static equilibrium ``q_bar`` (``eq.q``): the same ODE as in
+    ``(q, q')``, but the tolerances then refer to the vibration, not to the (much larger)
+    equilibrium offset, and round-off does not eat the small orbit.
+    ``linear=False`` (A1, B1): the bearings' nonlinear force at every right-hand-side call;
+    ``linear=True`` (A2, B2): ``F_k = F0_k - K_k (r_k - r0_k) - D_k r_k'`` around ``eq`` (eqs. 16, 18, 20).
+    """
+
+    def __init__(self, system: RotorBearingSystem, eq: EquilibriumResult, F_ext: Callable | None, linear: bool):
+        self.system, self.eq, self.F_ext, self.linear = system, eq, F_ext, linear
+        rotor = system.rotor
+        n = rotor.n_q
+        self.n = n
+        self.Minv = np.linalg.inv(rotor.mass_matrix)
+        self.C = np.array(rotor.stiffness_matrix)
+        self.Td = rotor.disk_port
+        self.nfev_rhs = 0
+        self.njev = 0
+        self.q0 = eq.q.copy()
+        self.f0 = system.rotor.generalized_force(eq.forces)  # = C q_bar at the equilibrium
+        if linear:
+            A = np.zeros((2 * n, 2 * n))
+            A[:n, n:] = np.eye(n)
+            A[n:, :n] = -self.Minv @ (self.C + eq.stiffness_q)
+            A[n:, n:] = -self.Minv @ eq.damping_q
+            self.A = A
+
+    def rhs(self, t, y):
+        self.nfev_rhs += 1
+        n = self.n
+        dq, qd = y[:n], y[n:]
+        if self.linear:
+            dy = self.A @ y
+        else:
+            res = self.system.bearing_results(self.q0 + dq, qd, linearize=False)
+            f = self.system.generalized_fluid_force(res)
+            dy = np.empty(2 * n)
+            dy[:n] = qd
+            # C q_bar = f0 exactly up to the equilibrium residual; subtracting it keeps the small terms exact
+            dy[n:] = self.Minv @ ((f - self.f0) - self.C @ dq)
+        if self.F_ext is not None:
+            dy[n:] += self.Minv @ (self.Td.T @ self.F_ext(t))
+        return dy
+
+    def jac(self, t, y):
+        self.njev += 1
+        if self.linear:
+            return self.A
+        n = self.n
+        res = self.system.bearing_results(self.q0 + y[:n], y[n:], linearize=True)
+        Kq, Dq = self.system.fluid_matrices(res)
+        J = np.zeros((2 * n, 2 * n))
+        J[:n, n:] = np.eye(n)
+        J[n:, :n] = -self.Minv @ (self.C + Kq)
+        J[n:, n:] = -self.Minv @ Dq
+        return J
+
+    def atol(self, rel: float = 1e-6) -> np.ndarray:
+        """Per-component absolute tolerance: ``rel`` clearance at the ports for positions, times Omega for velocities.
+
+        A generalised coordinate q_i moves the ports by |T[:, i]| per unit; its scale is the clearance
+        divided by the largest such participation (for the LAVAL rotor simply the clearance).
+        """
+        rotor = self.system.rotor
+        ports = list(rotor.bearing_ports) + [rotor.disk_port]
+        part = np.max(np.stack([np.hypot(T[0], T[1]) for T in ports]), axis=0)
+        part = np.maximum(part, 1e-12 * part.max())
+        pos = rel * self.system.clearance / part
+        return np.concatenate([pos, pos * abs(self.system.omega)])
+
+
+def harmonic_response(system: RotorBearingSystem, eq: EquilibriumResult, force_amplitude: complex | np.ndarray):
+    """Steady response of the linearised model (eq. 18 / 20) to a disk force ``Re(F_hat e^{i Omega t})``.
+
+    Solves ``(C + K_q - Omega^2 M + i Omega D_q) q_hat = T_d^T F_hat`` algebraically; returns q_hat
+    (complex n_q vector, ``q(t) = q_bar + Re(q_hat e^{i Omega t})``). The unbalance has
+    ``F_hat = m_u e_u Omega^2 (1, -i)``.
+    """
+    rotor, W = system.rotor, system.omega
+    Z = rotor.stiffness_matrix + eq.stiffness_q - W**2 * rotor.mass_matrix + 1j * W * eq.damping_q
+    return np.linalg.solve(Z, rotor.disk_port.T @ np.asarray(force_amplitude, dtype=complex))
+
+
+def linear_modes(system: RotorBearingSystem, eq: EquilibriumResult) -> np.ndarray:
+    """Eigenvalues (1/s) of the linearised model (eq. 18 / 20), sorted by frequency."""
+    ode = OrbitODE(system, eq, None, linear=True)
+    lam = np.linalg.eigvals(ode.A)
+    return lam[np.argsort(np.abs(lam.imag))]
+
+
+def transient_revolutions(system: RotorBearingSystem, eq: EquilibriumResult, decay: float = 1e-6,
+                          max_frequency_factor: float = 20.0) -> float:
+    """Revolutions for the free vibration of the linearised system to decay by ``decay``.
+
+    Considers the modes up to ``max_frequency_factor`` x the speed (faster modes are strongly damped
+    by the implicit integrator and hardly excited by a 1X force); raises ValueError if one is unstable.
+    """
+    lam = linear_modes(system, eq)
+    W = abs(system.omega)
+    sel = lam[np.abs(lam.imag) <= max_frequency_factor * W] if np.any(np.abs(lam.imag) <= max_frequency_factor * W) else lam
+    sigma = -sel.real
+    if np.any(sigma <= 0):
+        raise ValueError(f"linearised system is unstable at {system.speed_rps:.4g} rev/s: eigenvalue(s) "
+                         f"{sel[sigma <= 0]} -- no steady unbalance orbit")
+    return float(math.log(1 / decay) / sigma.min() * W / (2 * math.pi))
+
+
+@dataclass
+class OrbitResult:
+    """Steady unbalance orbit of one model over whole revolutions (t = 0: unbalance along +x)."""
+
+    model: str
+    speed_rps: float
+    times: np.ndarray  # (n,) s, from 0 over n_revolutions_record revolutions (endpoint excluded)
+    disk: np.ndarray  # (n, 2) disk centre, m (absolute: inertial frame)
+    journals: np.ndarray  # (n_bearings, n, 2) journal centres, m
+    q: np.ndarray  # (n, n_q) generalised coordinates
+    equilibrium: EquilibriumResult
+    run_time_s: float  # time.perf_counter around solve_ivp only
+    setup_time_s: float  # equilibrium + linearisation before integrating
+    nfev: int  # right-hand-side evaluations (solve_ivp's count, incl. finite differences if any)
+    njev: int  # Jacobian evaluations
+    nlu: int
+    n_bearing_evaluations: int  # bearing solves during the integration
+    n_revolutions_transient: float
+    n_revolutions_record: int
+    samples_per_revolution: int
+    periodicity_error: float  # max |orbit(last rev) - orbit(rev before)| / semi-major axis (nan if 1 rev)
+    method: str
+    start: str
+    transient_estimate_revolutions: float  # from the linearised eigenvalues (decay 1e-6)
+    message: str = ""
+
+    @property
+    def positions(self) -> np.ndarray:
+        """The disk (journal) centre r, the paper's orbit."""
+        return self.disk
+
+    @property
+    def equilibrium_position(self) -> np.ndarray:
+        return self.equilibrium.disk_position
+
+    def last_revolution(self):
+        n = self.samples_per_revolution
+        return self.times[-n:] - self.times[-n], self.disk[-n:]
+
+
+def simulate_orbit(model_name: str, rig: RigParameters = TABLE_1, misalignment_m=(0.0, 0.0), speed_rps: float | None = 21.0,
+                   n_revolutions_transient: float | None = None, n_revolutions_record: int = 2, *,
+                   samples_per_revolution: int = 128, start: str = "equilibrium", method: str = "Radau",
+                   rtol: float = 1e-6, atol_rel: float = 1e-6, analytic_jacobian: bool = True,
+                   extra_force: Callable | None = None, system: RotorBearingSystem | None = None,
+                   rotor: StructuralModel | None = None, eq: EquilibriumResult | None = None,
+                   transient_decay: float = 1e-6, **bearing_options) -> OrbitResult:
+    """Steady unbalance orbit of model A1, A2, B1 or B2.
+
+    The state starts at the static equilibrium (``start="equilibrium"``: the unbalance switches on at
+    t = 0 and the free vibration it starts decays through the bearing damping) or at the linearised
+    model's steady harmonic response (``start="harmonic"``: then only the nonlinear part of the
+    transient is left, far shorter for A1/B1 and none at all for A2/B2). The integration runs
+    ``n_revolutions_transient`` revolutions (default: the linearised eigenvalues' estimate for a decay
+    of ``transient_decay``, rounded up to whole revolutions) and records ``n_revolutions_record``
+    whole revolutions after that, sampled uniformly, with times shifted so that t = 0 is an instant at
+    which the unbalance points along +x. ``periodicity_error`` compares the last two recorded
+    revolutions.
+    """
+    name = str(model_name).upper()
+    if name not in MODEL_NAMES:
+        raise ValueError(f"model_name must be one of {MODEL_NAMES}, got {model_name!r}")
+    if start not in ("equilibrium", "harmonic"):
+        raise ValueError(f"start must be 'equilibrium' or 'harmonic', got {start!r}")
+    if int(n_revolutions_record) < 1:
+        raise ValueError("n_revolutions_record must be >= 1")
+    n_rec = int(n_revolutions_record)
+    t_setup = time.perf_counter()
+    if system is None:
+        system = make_system(rig, name, misalignment_m, speed_rps, rotor=rotor, **bearing_options)
+    if eq is None:
+        eq = equilibrium(system)
+    linear = name.endswith("2")
+    W = system.omega
+    F_ext = unbalance_force(rig, W, extra_force)
+    ode = OrbitODE(system, eq, F_ext, linear=linear)
+    try:
+        estimate = transient_revolutions(system, eq, transient_decay)
+    except ValueError:
+        estimate = float("nan")
+    if n_revolutions_transient is None:
+        if not math.isfinite(estimate):
+            raise ValueError("linearised system unstable: give n_revolutions_transient explicitly")
+        n_tr = float(math.ceil(estimate)) if start == "equilibrium" else float(max(2, math.ceil(estimate / 3)))
+    else:
+        n_tr = float(n_revolutions_transient)
+    n = system.n_q
+    y0 = np.zeros(2 * n)  # deviation from the equilibrium, velocity
+    if start == "harmonic":
+        q_hat = harmonic_response(system, eq, rig.unbalance_kg_m * W**2 * np.array([1.0, -1.0j]))
+        y0 = np.concatenate([q_hat.real, (1j * W * q_hat).real])
+    period = 2 * math.pi / W
+    n_tr_whole = math.ceil(n_tr)  # the record starts at a whole revolution (unbalance along +x)
+    t0_rec = n_tr_whole * period
+    n_samp = n_rec * samples_per_revolution
+    t_eval = t0_rec + period * np.arange(n_samp) / samples_per_revolution
+    t_end = t0_rec + n_rec * period
+    setup_time = time.perf_counter() - t_setup
+    n_eval_before = system.n_force_evaluations
+    jac = ode.jac if analytic_jacobian else None
+    t_run = time.perf_counter()
+    sol = scipy.integrate.solve_ivp(ode.rhs, (0.0, t_end), y0, method=method, t_eval=t_eval, rtol=rtol,
+                                    atol=ode.atol(atol_rel), jac=jac)
+    run_time = time.perf_counter() - t_run
+    if not sol.success:
+        raise RuntimeError(f"{name}: solve_ivp failed: {sol.message}")
+    qs = eq.q + sol.y[:n].T
+    rotor_ = system.rotor
+    disk = qs @ rotor_.disk_port.T
+    journals = np.stack([qs @ T.T for T in rotor_.bearing_ports])
+    periodicity = float("nan")
+    if n_rec >= 2:
+        spr = samples_per_revolution
+        last, prev = disk[-spr:], disk[-2 * spr:-spr]
+        from .experiments.orbit import orbit_metrics  # lazy: experiments imports models
+
+        semi = orbit_metrics(sol.t[-spr:] - sol.t[-spr], last, W).semi_major
+        periodicity = float(np.max(np.hypot(*(last - prev).T)) / semi) if semi > 0 else float("nan")
+    return OrbitResult(
+        model=name, speed_rps=system.speed_rps, times=sol.t - t0_rec, disk=disk, journals=journals, q=qs,
+        equilibrium=eq, run_time_s=run_time, setup_time_s=setup_time, nfev=int(sol.nfev), njev=int(sol.njev),
+        nlu=int(sol.nlu), n_bearing_evaluations=system.n_force_evaluations - n_eval_before,
+        n_revolutions_transient=float(n_tr_whole), n_revolutions_record=n_rec,
+        samples_per_revolution=samples_per_revolution, periodicity_error=periodicity, method=method, start=start,
+        transient_estimate_revolutions=estimate, message=sol.message,
+    )
