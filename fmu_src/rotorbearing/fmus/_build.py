@@ -41,6 +41,8 @@ PACKAGE_NAME = PACKAGE_DIR.name
 #: wrapper registry: model name -> (module inside rotorbearing.fmus, class name)
 FMUS = {
     "JournalBearing": ("journal_bearing", "JournalBearingSlave"),
+    "LavalRotor": ("laval_rotor", "LavalRotorSlave"),
+    "ElasticRotor": ("elastic_rotor", "ElasticRotorSlave"),
 }
 
 #: SI units used by our variables -> exponents of the SI base units
