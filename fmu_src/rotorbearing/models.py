@@ -30,6 +30,16 @@ The Jacobian is analytic: constant for A2/B2; for A1/B1 it is built from K_f, D_
 evaluated at the state the integrator asks for (BDF asks rarely: it reuses the Jacobian over
 many steps, so the cost is dominated by the force-only evaluations of the right-hand side).
 
+Measured (Table 1, a = [-0.15, 0.07] mm, 21 rev/s, default tolerances, one core)
+    slowest decay of the linearised free vibration: 98.8 1/s (LAVAL, the 13 Hz rotor mode), 72 1/s
+    (elastic: the 247 Hz disk-tilting mode, not excited by a central unbalance), so a decay of 1e-6
+    takes 2.9 (A) / 4.0 (B) revolutions: the default transient is 3 (A) / 5 (B) revolutions from the
+    equilibrium, and running 12 instead changes the orbit by 3e-5 (A1) / 2e-4 (B1) of its semi-major
+    axis, the integration tolerance level (also the revolution-to-revolution repeat error).
+    run time of the integration (Radau, analytic Jacobian): A1 0.12 s, A2 0.013 s, B1 0.28 s (2.4 x A1),
+    B2 0.018 s; the Jacobian is evaluated twice per run, so jac=None (finite differences) costs the same.
+    With BDF: A1 0.06 s but B1 9.4 s (157 x A1) and B2 0.9 s -- the pattern of the paper's Table 2.
+
 Performance note: when two bearings are identical (same parameters, no tilt) and sit on the same
 port (the LAVAL rotor: both ports are the identity), their forces are equal and are computed once
 (the paper's ``2 F_f``); the elastic rotor's two journals move differently and cost two evaluations.
