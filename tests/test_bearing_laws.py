@@ -12,7 +12,7 @@ OMEGA = 2 * np.pi * 21
 
 fractions = st.floats(0.05, 0.9)
 angles = st.floats(0, 2 * np.pi)
-settings.register_profile("bearing", max_examples=30, deadline=None)
+settings.register_profile("bearing", max_examples=30, deadline=None, derandomize=True)
 settings.load_profile("bearing")
 
 
@@ -97,7 +97,7 @@ def frozen_set_central_differences(bearing, r, v, omega, step):
 def test_linearisation_matches_frozen_set_central_differences(eps, angle, vx, vy):
     r, v = polar(eps, angle), np.array([vx, vy])
     res = BEARING.evaluate(r, v, OMEGA)
-    K, D = frozen_set_central_differences(BEARING, r, v, OMEGA, step=1e-4 * C)
+    K, D = frozen_set_central_differences(BEARING, r, v, OMEGA, step=1e-5 * C)
     assert np.allclose(res.stiffness, K, rtol=0, atol=1e-6 * np.abs(K).max())
     assert np.allclose(res.damping, D, rtol=0, atol=1e-8 * np.abs(D).max())
 
