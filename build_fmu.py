@@ -13,6 +13,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent / "fmu_src"))
 
 from rotorbearing.fmus import build_all  # noqa: E402
+from rotorbearing.cosim.ssp import write_system_ssp  # noqa: E402
 
 
 def main(argv=None):
@@ -21,6 +22,7 @@ def main(argv=None):
     parser.add_argument("--force", action="store_true", help="rebuild even if up to date")
     args = parser.parse_args(argv)
     build_all(args.out, force=args.force)
+    write_system_ssp(args.out)  # models/RotorBearingSystem.ssp (rotor + two bearings, SSP 1.0)
 
 
 if __name__ == "__main__":

@@ -30,8 +30,8 @@ import numpy as np
 
 from ..rig import TABLE_1, RigParameters
 
-__all__ = ["PAPER_MISALIGNMENT_M", "ROTOR_MODELS", "SystemSpec", "system_spec", "connections",
-           "equilibrium_start", "ssd_xml", "write_ssp", "write_system_ssp", "read_ssd_summary",
+__all__ = ["PAPER_MISALIGNMENT_M", "ROTOR_MODELS", "SystemSpec", "system_spec", "spec_from_system", "make_system",
+           "core_equilibrium", "connections", "ssd_xml", "write_ssp", "write_system_ssp", "read_ssd_summary",
            "fmpy_ssp_parameter_set", "NS"]
 
 #: the paper's misalignment a = [-0.15 mm, 0.07 mm] (section 5, Fig. 6)
@@ -87,77 +87,87 @@ class SystemSpec:
         return {c: Path(models_dir) / f"{m}.fmu" for c, m in self.components.items()}
 
 
-def _rotor_parameters(rotor_model: str, rig: RigParameters, n_modes: int):
-    """(FMU parameter dict of the rotor structure, core StructuralModel the FMU will build)."""
-    if rotor_model == "LavalRotor":
-        from ..fmus.laval_rotor import laval_parameters
-        from ..rotors import LavalRotor
-
-        return laval_parameters(rig), LavalRotor(rig)
-    if rotor_model == "ElasticRotor":
-        from ..fmus.elastic_rotor import elastic_core, elastic_parameters
-
-        p = elastic_parameters(rig, n_modes=n_modes)
-        p["end_rotational_stiffness_N_m_per_rad"] = 0.0
-        return p, elastic_core(p)
-    raise ValueError(f"rotor_model must be one of {ROTOR_MODELS}, got {rotor_model!r}")
+def bearing_instance(k: int) -> str:
+    """SSP / libcosim instance name of bearing k (1-based)."""
+    return f"bearing_{k}"
 
 
-def bearing_parameters(rig: RigParameters, k: int, n_circumferential: int = 16, n_axial: int = 3,
-                       tilt_rad=(0.0, 0.0), p_end=(0.0, 0.0)) -> dict:
-    """JournalBearing.fmu parameters of bearing ``k`` (0-based) of the rig."""
-    p = dict(rig.bearing_kwargs())
-    p.update(n_circumferential=int(n_circumferential), n_axial=int(n_axial), tilt_x=float(tilt_rad[0]),
-             tilt_y=float(tilt_rad[1]), z_offset=float(rig.bearing_axial_positions_m[k]),
-             p_end_1=float(p_end[0]), p_end_2=float(p_end[1]))
-    return p
-
-
-def equilibrium_start(rotor, rig: RigParameters, misalignment_m, omega: float, bearing_params: list):
-    """Static equilibrium (models.equilibrium: Newton, C q = sum T^T F_k) for the FMUs' parameters."""
+def core_equilibrium(system):
+    """Static equilibrium of a :class:`~.system.CosimSystem` with the core models
+    (:func:`..models.equilibrium`: Newton on ``C q = sum T_k^T F_k``; same rotor and bearing
+    parameters as the FMUs get)."""
     from ..bearing import JournalBearing
     from ..models import RotorBearingSystem, equilibrium
 
-    bearings = [JournalBearing(**p) for p in bearing_params]
-    return equilibrium(RotorBearingSystem(rotor, bearings, misalignment_m, omega))
+    bearings = [JournalBearing(**system.bearing_parameters(k)) for k in range(len(system.bearing_names()))]
+    return equilibrium(RotorBearingSystem(system.core_rotor(), bearings, system.misalignment_m, system.omega))
+
+
+def spec_from_system(system, q0=None, qd0=None, *, step_size: float = 1e-4, stop_time: float = 0.3,
+                     unbalance_kg_m: float | None = None) -> SystemSpec:
+    """The :class:`SystemSpec` of R's shared :class:`~.system.CosimSystem` (same parameters,
+    constant inputs and connections as the fmpy masters use), started at ``q0`` (default: the
+    static equilibrium, :func:`core_equilibrium`).  Bearings are renamed ``bearing_k``."""
+    eq = None
+    if q0 is None:
+        eq = core_equilibrium(system)
+        q0 = eq.q
+    q0 = np.asarray(q0, dtype=float)
+    rename = {b: bearing_instance(k) for k, b in enumerate(system.bearing_names(), start=1)}
+    rename["rotor"] = "rotor"
+    params, consts = system.parameters(), system.constant_inputs()
+    out = {}
+    for inst, model in system.components().items():
+        out[rename[inst]] = {**params[inst], **consts.get(inst, {})}
+    out["rotor"].update(system.initial_state_parameters(q0, qd0))
+    if unbalance_kg_m is not None:
+        out["rotor"]["unbalance_kg_m"] = float(unbalance_kg_m)
+    # start values of the connected journal-state inputs: libcosim evaluates the bearings in
+    # initialisation mode before the rotor's outputs arrive, and the FMU's default r would lie
+    # outside the clearance for a large misalignment (NaN outputs)
+    rotor = system.core_rotor()
+    qd = np.zeros_like(q0) if qd0 is None else np.asarray(qd0, dtype=float)
+    for k, T in enumerate(rotor.bearing_ports, start=1):
+        r, v = T @ q0, T @ qd
+        out[bearing_instance(k)].update(r_x=float(r[0]), r_y=float(r[1]), v_x=float(v[0]), v_y=float(v[1]))
+    for inst, p in out.items():  # plain Python scalars (ints stay ints: Integer parameters)
+        for name, v in p.items():
+            p[name] = v if isinstance(v, (str, int)) and not isinstance(v, bool) else float(v)
+    comps = {rename[i]: m for i, m in system.components().items()}
+    cons = [(rename[a], x, rename[b], y) for a, x, b, y in system.connections()]
+    return SystemSpec(rotor_model=system.components()["rotor"], components=comps, parameters=out,
+                      connections=cons, step_size=float(step_size), stop_time=float(stop_time), equilibrium=eq,
+                      info=dict(model=system.model_name, speed_rps=system.omega / (2 * math.pi),
+                                misalignment_m=list(system.misalignment_m), fluid_model=system.fluid_model,
+                                q0=q0.tolist()))
+
+
+def make_system(rotor_model: str = "LavalRotor", rig: RigParameters = TABLE_1, *,
+                misalignment_m=PAPER_MISALIGNMENT_M, speed_rps: float | None = None,
+                fluid_model: str = "nonlinear", models_dir="models", n_modes: int = 12, tilt_rad=(0.0, 0.0),
+                unbalance: bool = True, **bearing_options):
+    """R's :class:`~.system.CosimSystem` for the rig (``rotor_model`` "LavalRotor"/"ElasticRotor")."""
+    from .system import CosimSystem
+
+    names = {"LavalRotor": "laval", "ElasticRotor": "elastic", "laval": "laval", "elastic": "elastic"}
+    if rotor_model not in names:
+        raise ValueError(f"rotor_model must be one of {ROTOR_MODELS}, got {rotor_model!r}")
+    return CosimSystem(rig=rig, rotor=names[rotor_model], fluid_model=fluid_model,
+                       misalignment_m=tuple(misalignment_m), tilt_rad=tuple(tilt_rad), speed_rps=speed_rps,
+                       unbalance=unbalance, models_dir=models_dir, n_modes=n_modes,
+                       bearing_options=dict(bearing_options))
 
 
 def system_spec(rotor_model: str = "LavalRotor", rig: RigParameters = TABLE_1, *,
                 misalignment_m=PAPER_MISALIGNMENT_M, speed_rps: float | None = None,
                 fluid_model: str = "nonlinear", unbalance_kg_m: float | None = None,
-                unbalance_phase_rad: float = 0.0, step_size: float = 1e-4, stop_time: float = 0.3,
-                n_modes: int = 12, n_circumferential: int = 16, n_axial: int = 3, tilt_rad=(0.0, 0.0),
-                start_at_equilibrium: bool = True) -> SystemSpec:
+                step_size: float = 1e-4, stop_time: float = 0.3, n_modes: int = 12, tilt_rad=(0.0, 0.0),
+                q0=None, models_dir="models", **bearing_options) -> SystemSpec:
     """The rotor + two bearings system of the rig, started at the static equilibrium."""
-    speed = rig.orbit_speed_rps if speed_rps is None else float(speed_rps)
-    omega = 2 * math.pi * speed
-    a = [float(x) for x in np.asarray(misalignment_m, dtype=float).reshape(2)]
-    n_b = len(rig.bearing_axial_positions_m)
-    rotor_p, rotor = _rotor_parameters(rotor_model, rig, n_modes)
-    bearings = [bearing_parameters(rig, k, n_circumferential, n_axial, tilt_rad) for k in range(n_b)]
-    eq = equilibrium_start(rotor, rig, a, omega, bearings) if start_at_equilibrium else None
-    rp = dict(rotor_p)
-    rp.update(unbalance_kg_m=float(rig.unbalance_kg_m if unbalance_kg_m is None else unbalance_kg_m),
-              unbalance_phase_rad=float(unbalance_phase_rad), fluid_model=str(fluid_model), omega=omega,
-              F_ext_x=0.0, F_ext_y=0.0, r_init_x=0.0, r_init_y=0.0, v_init_x=0.0, v_init_y=0.0)
-    if eq is not None:
-        if rotor_model == "LavalRotor":
-            rp.update(r_init_x=float(eq.q[0]), r_init_y=float(eq.q[1]))
-        else:  # q(t0) = q_s(r_init = 0) + q0 = q0
-            rp.update({f"q0_{i}": float(x) for i, x in enumerate(eq.q, start=1)})
-    params = {"rotor": rp}
-    for k, bp in enumerate(bearings, start=1):
-        params[f"bearing_{k}"] = dict(bp, omega=omega, a_x=a[0], a_y=a[1])
-        # start values of the connected journal-state inputs: the masters evaluate the bearing in
-        # initialisation mode before the rotor's outputs arrive (the FMU's default r would lie
-        # outside the clearance for a large misalignment, giving NaN outputs)
-        r0 = eq.journal_positions[k - 1] if eq is not None else a
-        params[f"bearing_{k}"].update(r_x=float(r0[0]), r_y=float(r0[1]), v_x=0.0, v_y=0.0)
-    comps = {"rotor": rotor_model, **{f"bearing_{k}": BEARING_MODEL for k in range(1, n_b + 1)}}
-    return SystemSpec(rotor_model=rotor_model, components=comps, parameters=params,
-                      connections=connections(n_b), step_size=float(step_size), stop_time=float(stop_time),
-                      equilibrium=eq,
-                      info=dict(speed_rps=speed, misalignment_m=a, fluid_model=fluid_model))
+    system = make_system(rotor_model, rig, misalignment_m=misalignment_m, speed_rps=speed_rps,
+                         fluid_model=fluid_model, models_dir=models_dir, n_modes=n_modes, tilt_rad=tilt_rad,
+                         **bearing_options)
+    return spec_from_system(system, q0, step_size=step_size, stop_time=stop_time, unbalance_kg_m=unbalance_kg_m)
 
 
 # ----------------------------------------------------------------------------- model descriptions
