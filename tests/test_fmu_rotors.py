@@ -1,0 +1,225 @@
+"""LavalRotor.fmu and ElasticRotor.fmu run by fmpy (builds and FMU runs in subprocesses, because
+all pythonfmu FMUs of a process share one Python interpreter)."""
+import json
+import math
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from rotorbearing.fmus._rotor import expm
+from rotorbearing.rig import TABLE_1
+from rotorbearing.rotors import ElasticRotor
+
+
+def run_py(code, *args, timeout=120):
+    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code), *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, f"subprocess failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    out = tmp_path_factory.mktemp("models")
+    run_py("""
+        import sys, json
+        from rotorbearing.fmus import build_all
+        print(json.dumps([str(p) for p in build_all(sys.argv[1], verbose=False)]))
+        """, out)
+    return out
+
+
+PORTS_IN = ([f"F{k}_{c}" for k in (1, 2) for c in "xy"]
+            + [f"{m}{k}_{ij}" for k in (1, 2) for m in "KD" for ij in ("xx", "xy", "yx", "yy")]
+            + ["omega", "F_ext_x", "F_ext_y"])
+PORTS_OUT = [f"{p}{k}_{c}" for k in (1, 2) for p in "rv" for c in "xy"] + ["disk_x", "disk_y", "disk_v_x", "disk_v_y"]
+
+
+@pytest.mark.parametrize("name", ["LavalRotor", "ElasticRotor"])
+def test_validate_and_same_ports(models, name):
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    path = models / f"{name}.fmu"
+    assert validate_fmu(str(path)) == []
+    md = read_model_description(str(path))
+    v = {x.name: x for x in md.modelVariables}
+    assert sorted(n for n, x in v.items() if x.causality == "input") == sorted(PORTS_IN)
+    assert sorted(n for n, x in v.items() if x.causality == "output") == sorted(PORTS_OUT)
+    assert v["fluid_model"].type == "String" and v["fluid_model"].start == "nonlinear"
+    assert all(x.description for x in v.values())
+    assert all(x.unit for x in v.values() if x.type == "Real")
+    assert v["F1_x"].unit == "N" and v["K2_xy"].unit == "N/m" and v["D1_yy"].unit == "N.s/m"
+    assert v["unbalance_kg_m"].unit == "kg.m"
+    for o in md.outputs:  # positions depend on the state only (no direct feedthrough)
+        assert o.dependencies == []
+
+
+@pytest.mark.parametrize("name", ["LavalRotor", "ElasticRotor"])
+def test_default_experiment_runs(models, name):
+    res = run_py("""
+        import sys, json
+        from fmpy import simulate_fmu
+        r = simulate_fmu(sys.argv[1], start_values={"r_init_x": 1e-5}, output=["disk_x", "r1_x"])
+        print(json.dumps([r["time"].tolist(), r["disk_x"].tolist()]))
+        """, models / f"{name}.fmu")
+    t, x = np.array(res[0]), np.array(res[1])
+    assert t[-1] == pytest.approx(0.1) and x[0] == pytest.approx(1e-5, rel=1e-12)
+    assert np.all(np.abs(x) <= 1.0001e-5)  # free undamped vibration, no growth
+
+
+def test_laval_free_vibration_matches_closed_form(models):
+    """No bearing force: m r'' + c r = 0 -> r = r0 cos(w t) + v0/w sin(w t), w = sqrt(c/m)."""
+    m, c = 4.0, 3.0e5
+    res = run_py("""
+        import sys, json
+        from rotorbearing.fmus._harness import FmuHarness
+        h = FmuHarness(sys.argv[1], "free")
+        assert h.initialize(rotor_mass_kg=4.0, shaft_stiffness_N_per_m=3.0e5, r_init_x=1e-5, v_init_y=2e-3) == 0, h.messages
+        out, t = [], 0.0
+        for i in range(300):
+            assert h.step(t, 7e-4) == 0, h.messages
+            t += 7e-4
+            out.append([t] + h.get("disk_x", "disk_y", "v1_x", "r2_y"))
+        h.close()
+        print(json.dumps(out))
+        """, models / "LavalRotor.fmu")
+    a = np.array(res)
+    t, w = a[:, 0], math.sqrt(c / m)
+    np.testing.assert_allclose(a[:, 1], 1e-5 * np.cos(w * t), rtol=0, atol=1e-16)
+    np.testing.assert_allclose(a[:, 2], 2e-3 / w * np.sin(w * t), rtol=0, atol=1e-16)
+    np.testing.assert_allclose(a[:, 3], -1e-5 * w * np.sin(w * t), rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(a[:, 4], a[:, 2])  # both journals = disk for the LAVAL rotor
+
+
+def test_unbalance_and_linearized_capture_laval(models):
+    """A constant stiffness/damping force from the 'bearings' + unbalance: the steady response is the
+    closed-form harmonic one; 'linearized' freezes the inputs of the first step."""
+    m, c, K, D, U, W = 5.0, 295e3, 2e5, 2e3, 5e-4, 2 * math.pi * 21
+    res = run_py("""
+        import sys, json, math
+        from rotorbearing.fmus._harness import FmuHarness
+        K, D, W = 2e5, 2e3, 2 * math.pi * 21
+        out = {}
+        for model in ("nonlinear", "linearized"):
+            h = FmuHarness(sys.argv[1], model)
+            h._call(h.fmu.setupExperiment, None, 0.0); h._call(h.fmu.enterInitializationMode)
+            h.fmu.setString([h.vars["fluid_model"].valueReference], [model])
+            h.set(unbalance_kg_m=5e-4, omega=W)
+            h._call(h.fmu.exitInitializationMode)
+            t, rows = 0.0, []
+            for i in range(1500):
+                r = h.get("r1_x", "r1_y", "v1_x", "v1_y")
+                # 'bearings': F = -K r - D v for both, each with half of K and D; inputs change every step
+                kk, dd = (K / 2, D / 2) if (model == "nonlinear" or i == 0) else (1e9, 1e9)
+                vals = {}
+                for k in (1, 2):
+                    vals.update({f"F{k}_x": -kk * r[0] - dd * r[2], f"F{k}_y": -kk * r[1] - dd * r[3],
+                                 f"K{k}_xx": kk, f"K{k}_yy": kk, f"D{k}_xx": dd, f"D{k}_yy": dd})
+                h.set(**vals)
+                assert h.step(t, 1e-3) == 0, h.messages
+                t += 1e-3
+                rows.append([t] + h.get("disk_x", "disk_y"))
+            out[model] = rows
+            h.close()
+        print(json.dumps(out))
+        """, models / "LavalRotor.fmu")
+    # steady state of m r'' + D r' + (c + K) r = U W^2 e^{iWt}
+    z = U * W**2 / (c + K - m * W**2 + 1j * W * D)
+    for model in ("nonlinear", "linearized"):
+        a = np.array(res[model])
+        t, tail = a[:, 0], slice(-200, None)
+        expect = z * np.exp(1j * W * t)
+        np.testing.assert_allclose(a[tail, 1], expect.real[tail], rtol=0, atol=1e-8 * abs(z))
+        np.testing.assert_allclose(a[tail, 2], expect.imag[tail], rtol=0, atol=1e-8 * abs(z))
+
+
+def test_elastic_free_vibration_matches_modes(models):
+    """No bearing force: each modal coordinate q_i = q0_i cos(omega_i t)."""
+    rotor = ElasticRotor(TABLE_1)
+    res = run_py("""
+        import sys, json
+        from rotorbearing.fmus._harness import FmuHarness
+        h = FmuHarness(sys.argv[1], "free")
+        assert h.initialize(q0_1=1e-5, q0_3=2e-7, q0_8=-1e-6) == 0, h.messages
+        out, t = [], 0.0
+        for i in range(100):
+            assert h.step(t, 1e-3) == 0, h.messages
+            t += 1e-3
+            out.append([t] + h.get("disk_x", "disk_y", "r1_x", "r2_y"))
+        h.close()
+        print(json.dumps(out))
+        """, models / "ElasticRotor.fmu")
+    a = np.array(res)
+    t = a[:, 0]
+    w = np.concatenate([rotor.omega_rad_per_s] * 2)
+    q0 = np.zeros(12)
+    q0[[0, 2, 7]] = 1e-5, 2e-7, -1e-6
+    q = q0[None, :] * np.cos(np.outer(t, w))
+    for col, (port, comp) in zip((1, 2, 3, 4), ((rotor.disk_port, 0), (rotor.disk_port, 1),
+                                                (rotor.bearing_ports[0], 0), (rotor.bearing_ports[1], 1))):
+        np.testing.assert_allclose(a[:, col], q @ port[comp], rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("name", ["LavalRotor", "ElasticRotor"])
+def test_rollback_is_bit_identical(models, name):
+    res = run_py("""
+        import sys, json, math
+        from rotorbearing.fmus._harness import FmuHarness
+        h = FmuHarness(sys.argv[1], "roll")
+        h._call(h.fmu.setupExperiment, None, 0.0); h._call(h.fmu.enterInitializationMode)
+        h.fmu.setString([h.vars["fluid_model"].valueReference], [sys.argv[2]])
+        h.set(unbalance_kg_m=5e-4, r_init_x=1e-5)
+        h._call(h.fmu.exitInitializationMode)
+        outs = ["r1_x", "r1_y", "v2_x", "v2_y", "disk_x", "disk_y"]
+        def run(t0):
+            out, t = [], t0
+            for i in range(20):
+                r = h.get("r1_x", "r1_y")
+                h.set(F1_x=-1e5 * r[0], F1_y=-1e5 * r[1] + i, K1_xx=1e5, K1_yy=1e5, D1_xy=50.0 * i, D2_yx=-30.0)
+                assert h.step(t, 2e-3) == 0, h.messages
+                t += 2e-3
+                out.append([repr(x) for x in h.get(*outs)])
+            return out
+        run(0.0)
+        s = h.get_state()
+        first = run(0.04)
+        h.set_state(s); second = run(0.04)
+        s2 = h.deserialize(h.serialize(s)); h.set_state(s2); third = run(0.04)
+        h.close()
+        print(json.dumps([first, second, third]))
+        """, models / f"{name}.fmu", "linearized" if name == "ElasticRotor" else "nonlinear")
+    assert res[0] == res[1] == res[2]
+
+
+def test_invalid_parameters_report_error(models):
+    res = run_py("""
+        import sys, json
+        from rotorbearing.fmus._harness import FmuHarness
+        r = {}
+        h = FmuHarness(sys.argv[1], "bad")
+        h._call(h.fmu.setupExperiment, None, 0.0); h._call(h.fmu.enterInitializationMode)
+        h.fmu.setString([h.vars["fluid_model"].valueReference], ["quadratic"])
+        r["model"] = [h._call(h.fmu.exitInitializationMode)[0], h.messages[-1][2], h.step(0.0, 1e-3)]
+        h.close()
+        h = FmuHarness(sys.argv[1], "mass")
+        r["mass"] = [h.initialize(rotor_mass_kg=-1.0), h.messages[-1][2]]
+        h.close()
+        print(json.dumps(r))
+        """, models / "LavalRotor.fmu")
+    assert res["model"][0] == 3 and res["model"][2] == 3 and "quadratic" in res["model"][1]
+    assert res["mass"][0] == 3 and "rotor_mass_kg" in res["mass"][1]
+
+
+def test_own_expm_matches_scipy():
+    import scipy.linalg
+
+    rng = np.random.default_rng(3)
+    for n, scale in ((7, 1.0), (27, 50.0), (5, 1e-3)):
+        A = rng.standard_normal((n, n)) * scale
+        ref = scipy.linalg.expm(A)
+        np.testing.assert_allclose(expm(A), ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    np.testing.assert_allclose(expm(np.zeros((3, 3))), np.eye(3), rtol=0, atol=1e-15)
