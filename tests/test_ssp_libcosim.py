@@ -195,3 +195,22 @@ def test_ssp_in_libcosim_equals_programmatic_setup(runs):
     np.testing.assert_allclose(ssp, prog, rtol=0, atol=1e-15)
     np.testing.assert_allclose(np.array(lc["ssp_disk"]), np.array(lc["prog_disk"]), rtol=0, atol=1e-15)
     assert np.abs(ssp[-1] - ssp[0]).max() > 1e-7  # it moved (unbalance switched on)
+
+
+def test_ssp_runs_in_fmpy_ssp(models):
+    """fmpy.ssp (a second SSP importer) runs the same archive.  Not compared closely: it starts
+    every connector at 0 (the rotor's first step sees F = K = D = 0, a kick of a few um) and
+    applies only the parameter set it is given (the SSD's, via fmpy_ssp_parameter_set)."""
+    out = run_py("""
+        import sys, json
+        from fmpy.ssp.simulation import simulate_ssp
+        from rotorbearing.cosim.ssp import fmpy_ssp_parameter_set
+        ssp = sys.argv[1]
+        res = simulate_ssp(ssp, stop_time=0.01, step_size=1e-4, parameter_set=fmpy_ssp_parameter_set(ssp))
+        print(json.dumps(dict(n=len(res), x=res["rotor.r1_x"].tolist(), y=res["rotor.r1_y"].tolist(),
+                              fx=res["bearing_1.F_x"].tolist())))
+        """, models / "RotorBearingSystem.ssp")
+    xy = np.column_stack([out["x"], out["y"]])
+    a = np.array(PAPER_MISALIGNMENT_M)
+    assert out["n"] in (100, 101) and np.all(np.isfinite(xy)) and np.all(np.isfinite(out["fx"]))
+    assert np.hypot(*(xy - a).T).max() < TABLE_1.radial_clearance_m
