@@ -10,9 +10,17 @@ The archive holds ``SystemStructure.ssd`` at its root and the FMUs under ``resou
   ssd:ParameterValues``): the rig's bearing geometry and oil, each bearing's ``z_offset`` =
   ``rig.bearing_axial_positions_m[k]``, the speed ``omega`` and the misalignment ``a_x, a_y``
   (constant inputs set as start values), the rotor parameters, the unbalance, the fluid model
-  and the rotor's initial state = the static equilibrium (:func:`equilibrium_start`);
+  and the rotor's initial state = the static equilibrium (:func:`core_equilibrium`), also
+  given to the bearings as start values of their journal-state inputs;
 * ``ssd:DefaultExperiment`` with the OSP annotation ``osp:FixedStepAlgorithm baseStepSize``
   (libcosim's SSP parser takes the master step from there).
+
+The system itself (FMUs, parameters, constant inputs, connections) is taken from the shared
+:class:`~.system.CosimSystem` that the fmpy masters (:mod:`.masters`) run, so the SSP and the
+masters describe the same system (bearings renamed ``bearing_k`` here).  Unlike
+``CosimSystem.write_ssp`` this file declares connectors only for connected/observed variables
+(fmpy.ssp would overwrite unconnected input connectors with 0), sets the constant inputs as
+parameter values, the equilibrium start, and the DefaultExperiment/OSP step that libcosim needs.
 
 Loadable by libcosim (``CosimExecution.from_ssp_file(path)`` accepts the ``.ssp`` archive, a
 directory holding ``SystemStructure.ssd`` or the ``.ssd`` file itself) and by ``fmpy.ssp``
