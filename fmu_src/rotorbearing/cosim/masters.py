@@ -224,6 +224,7 @@ class CoSimulation:
         self.equilibrium: FmuEquilibrium | None = None
         self.t = 0.0
         self._rotor_initialized = False
+        self._frozen = None
         params, consts = system.parameters(), system.constant_inputs()
         for inst in self.bearings:
             self._check(inst, inst.call(inst.fmu.setupExperiment, None, 0.0)[0], "setupExperiment")
@@ -280,8 +281,13 @@ class CoSimulation:
 
     def run(self, t_end: float, step: float, method: str = "gs", *, rollback: bool = True, iterations: int = 1,
             max_halvings: int = 8, record_every: int = 1, progress: bool | None = None,
-            strict: bool = False) -> CosimResult:
-        """Run from the current time to ``t_end`` with communication step ``step``."""
+            strict: bool = False, skip_linearized: bool = True) -> CosimResult:
+        """Run from the current time to ``t_end`` with communication step ``step``.
+
+        ``skip_linearized``: for ``fluid_model="linearized"`` evaluate the bearings only before the
+        first step (the rotor FMU freezes those inputs); ``forces`` then holds the linearised force.
+        ``progress``: None = a progress line on stderr once a run takes longer than 2 s.
+        """
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if not self._rotor_initialized:
@@ -315,6 +321,13 @@ class CoSimulation:
 
         if failure is None:
             record(t, y, bo)
+        # the linearized rotor captures F, K, D at its first step and ignores later force inputs: the
+        # bearings need not be evaluated after that (their force is recorded as the linearised one)
+        frozen = None
+        if self.system.fluid_model == "linearized" and skip_linearized:
+            if self._frozen is None and failure is None:
+                self._frozen = (bo.copy(), [x.copy() for x in rv])
+            frozen = self._frozen
         h_nominal = float(step)
         h = h_nominal
         halvings = 0
@@ -343,7 +356,10 @@ class CoSimulation:
                     break
                 y_new = self._rotor_journals()
                 rv_new = [y_new[4 * k:4 * k + 4] for k in range(nb)]
-                bo_new, st_b, msg_b = self.evaluate_bearings(rv_new)
+                if frozen is not None:  # linearized rotor ignores the bearings: record its frozen force
+                    bo_new, st_b, msg_b = self._linearized_force(frozen, rv_new), 0, ""
+                else:
+                    bo_new, st_b, msg_b = self.evaluate_bearings(rv_new)
                 if st_b >= 2:
                     ok = False
                     fail_here = CosimFailure(t + h_try, msg_b.split(":")[0], _STATUS[st_b], msg_b)
@@ -412,6 +428,15 @@ class CoSimulation:
         if failure is not None and strict:
             raise CosimError(failure, res)
         return res
+
+    @staticmethod
+    def _linearized_force(frozen, rv_new) -> np.ndarray:
+        bo0, rv0 = frozen
+        out = bo0.copy()
+        for k in range(len(rv_new)):
+            K, D = bo0[k, 2:6].reshape(2, 2), bo0[k, 6:10].reshape(2, 2)
+            out[k, :2] = bo0[k, :2] - K @ (rv_new[k][:2] - rv0[k][:2]) - D @ (rv_new[k][2:] - rv0[k][2:])
+        return out
 
     def close(self):
         for inst in [self.rotor, *self.bearings]:
