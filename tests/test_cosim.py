@@ -147,6 +147,13 @@ def test_elastic_rotor_swap_runs_and_linearized_model(runs):
     # the paper: all four models give nearly the same orbit
     assert semi_major(*last_rev(b1)) == pytest.approx(s_a1, rel=0.15)
     assert semi_major(*last_rev(a2)) == pytest.approx(s_a1, rel=0.05)
+    # through FMUs == monolithic reference (B1, A2) within 1 % of the semi-major axis
+    from rotorbearing.models import simulate_orbit
+
+    for name, run in (("B1", b1), ("A2", a2)):
+        mono = simulate_orbit(name, TABLE_1, A, TABLE_1.orbit_speed_rps, n_revolutions_record=1)
+        assert semi_major(*last_rev(run)) == pytest.approx(semi_major(*mono.last_revolution()), rel=1e-2), name
+    assert a2["n_eval"] == 2  # linearized: bearings evaluated once (before the first step)
     # elastic: both journals move (here nearly alike: symmetric rig) and differ from the disk
     j1, d = np.array(b1["j1"]), np.array(b1["disk"])
     assert np.max(np.abs(j1 - d)) > 0
