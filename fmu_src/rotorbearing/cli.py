@@ -24,11 +24,9 @@ def cmd_bench(args):
 
         bench_bearing()
     elif args.what == "experiments":
-        try:
-            from .experiments.bench import bench_experiments
-        except ImportError:
-            sys.exit("bench experiments: not available yet (experiments module missing)")
-        bench_experiments()
+        from .experiments.bench import bench_experiments
+
+        bench_experiments(args.data)
 
 
 def cmd_mesh_study(args):
@@ -41,17 +39,8 @@ def cmd_mesh_study(args):
 
 
 def cmd_reproduce(args):
-    try:
-        from .experiments.reproduce import reproduce
-    except ImportError:
-        reproduce = None
-    if reproduce is None:
-        print("experiments not available yet: running the bearing study instead", file=sys.stderr)
-        cmd_mesh_study(argparse.Namespace(out=str(Path(args.out) / "mesh_convergence.md")))
-        from .studies.bearing_study import bench_bearing
+    from .experiments.reproduce import reproduce
 
-        bench_bearing()
-        return
     reproduce(data_dir=args.data, out_dir=args.out)
 
 
@@ -74,6 +63,7 @@ def main(argv=None):
     p.set_defaults(func=cmd_reproduce)
     p = sub.add_parser("bench", help="benchmarks (print, never assert)")
     p.add_argument("what", choices=["bearing", "experiments"])
+    p.add_argument("--data", default=None, help="measurement folder for `bench experiments`")
     p.set_defaults(func=cmd_bench)
     p = sub.add_parser("mesh-study", help="mesh convergence table of the bearing model")
     p.add_argument("--out", default="docs/mesh_convergence.md")
