@@ -1,0 +1,547 @@
+"""Virtual test rig: synthetic measurement folders from a TRUTH model (paper, section 5).
+
+    from rotorbearing.virtual_rig import generate
+    generate("out/none")                                             # the baseline rig
+    generate("out/tilt", effect="angular_misalignment", params={"tilt_x_rad": 2e-3})
+    generate("out/paper", effect={"angular_misalignment": {"tilt_x_rad": 2e-3},
+                                  "third_harmonic_excitation": {"backward_amplitude_N": 4.0}})
+
+    python -m rotorbearing.virtual_rig --out DIR --effect angular_misalignment \
+        --param tilt_x_rad=2e-3 --effect third_harmonic_excitation --param backward_amplitude_N=4 --seed 1
+
+Truth model: the Laval rotor (eq. 14, ``m r'' + c r = F_f,1 + F_f,2 + F_ext``, the preload
+cancelling gravity) on two journal bearings, each a :class:`~.bearing.JournalBearing` at its
+own axial position (so that an angular misalignment makes them differ), with nonlinear
+fluid forces on a Reynolds mesh of :data:`TRUTH_MESH` elements (see :func:`mesh_study`:
+its discretisation error in the coefficients is ~0.3 % or less at 3 rev/s, well below the
+default 3 % coefficient noise, while the paper's 16 x 3 mesh is off by up to ~9 %).
+
+What a folder holds (``docs/rig-data-format.md``): rig.json (with the noise levels and a
+description saying the data are synthetic -- the effect itself is NOT in the description,
+so a folder can serve as a blind benchmark), equilibrium.csv and coefficients.csv at
+:data:`DEFAULT_SPEEDS`, orbit.csv at ``rig.orbit_speed_rps`` computed in the time domain
+(Radau, from the equilibrium, transient run out), and truth.json.
+
+Effects (the contract's vocabulary, :data:`EFFECTS` with their neutral defaults):
+
+* ``angular_misalignment`` (tilt_x_rad, tilt_y_rad): e(z) = e + tilt z over both bearings,
+  z measured from the disk centre (JournalBearing tilt_x/tilt_y, z_offset = bearing position);
+* ``third_harmonic_excitation`` (forward_/backward_amplitude_N, forward_/backward_phase_rad):
+  F_x + i F_y = Ff e^{i(3 Omega t + phi_f)} + Fb e^{-i(3 Omega t + phi_b)} on the disk;
+* ``viscosity_change`` (factor): true / nominal viscosity;
+* ``groove_pressure`` (pressure_Pa): pressure at the groove-side film edge of both bearings
+  (the edge facing the disk centre: p_end_2 for a bearing at negative z, p_end_1 at positive z).
+
+Several effects at once: pass a list of names or a dict ``{name: {param: value}}``.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .bearing import BearingInputError, JournalBearing
+from .datafolder import write_folder
+from .rig import TABLE_1, RigParameters
+
+__all__ = [
+    "EFFECTS",
+    "DEFAULT_SPEEDS",
+    "TRUTH_MESH",
+    "ORBIT_MESH",
+    "VirtualRigError",
+    "TruthModel",
+    "GenerationReport",
+    "normalize_effects",
+    "generate",
+    "mesh_study",
+    "main_virtual_rig",
+]
+
+#: effect name -> parameter names with their neutral (no-effect) defaults
+EFFECTS: dict[str, dict[str, float]] = {
+    "none": {},
+    "angular_misalignment": {"tilt_x_rad": 0.0, "tilt_y_rad": 0.0},
+    "third_harmonic_excitation": {
+        "forward_amplitude_N": 0.0,
+        "forward_phase_rad": 0.0,
+        "backward_amplitude_N": 0.0,
+        "backward_phase_rad": 0.0,
+    },
+    "viscosity_change": {"factor": 1.0},
+    "groove_pressure": {"pressure_Pa": 0.0},
+}
+
+#: speeds of equilibrium.csv and coefficients.csv (rev/s), 3 .. 100 as in the paper's Figs. 6 and 7
+DEFAULT_SPEEDS = (3, 4, 5, 6, 8, 10, 12, 15, 20, 25, 30, 40, 50, 60, 70, 80, 90, 100)
+
+#: Reynolds mesh of the truth model's equilibria and coefficients (circumferential x axial
+#: elements per bearing), from :func:`mesh_study`
+TRUTH_MESH = (128, 16)
+#: Reynolds mesh of the truth model's orbit integration (thousands of force evaluations): at
+#: 21 rev/s its orbit differs from the 128 x 16 one by < 0.07 um (noise: 1 um)
+ORBIT_MESH = (64, 12)
+
+#: the paper's misalignment a = [-0.15 mm, 0.07 mm] (section 5, Fig. 6)
+PAPER_MISALIGNMENT_M = (-0.15e-3, 0.07e-3)
+
+
+class VirtualRigError(ValueError):
+    """Bad generator input (unknown effect or parameter, ...); the message lists the valid ones."""
+
+
+# ---------------------------------------------------------------------------------------------
+# effects
+# ---------------------------------------------------------------------------------------------
+def _valid_effects_text() -> str:
+    return "; ".join(f"{name}({', '.join(p) if p else '-'})" for name, p in EFFECTS.items())
+
+
+def _check_params(name: str, params: dict) -> dict:
+    valid = EFFECTS[name]
+    out = dict(valid)
+    for key, value in (params or {}).items():
+        if key not in valid:
+            raise VirtualRigError(
+                f"effect '{name}' has no parameter '{key}'; valid: {list(valid) if valid else 'none'}"
+            )
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise VirtualRigError(f"effect '{name}': parameter '{key}' must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise VirtualRigError(f"effect '{name}': parameter '{key}' must be finite, got {value}")
+        out[key] = value
+    if name == "viscosity_change" and out["factor"] <= 0:
+        raise VirtualRigError(f"effect 'viscosity_change': factor must be > 0, got {out['factor']}")
+    if name == "groove_pressure" and out["pressure_Pa"] < 0:
+        raise VirtualRigError(f"effect 'groove_pressure': pressure_Pa must be >= 0, got {out['pressure_Pa']}")
+    return out
+
+
+def normalize_effects(effect="none", params=None) -> dict[str, dict[str, float]]:
+    """``{name: {param: value}}`` (all parameters filled in) from the forms :func:`generate` accepts.
+
+    effect: a name, a list of names, or a dict ``{name: params}``. params: for a single name,
+    its parameters; for a list, a dict ``{name: params}``. ``"none"`` is dropped.
+    """
+    if isinstance(effect, str):
+        spec = {effect: params or {}}
+    elif isinstance(effect, dict):
+        if params:
+            raise VirtualRigError("give the parameters inside the effect dict, not also as params")
+        spec = dict(effect)
+    else:
+        names = list(effect)
+        params = params or {}
+        stray = set(params) - set(names)
+        if stray:
+            raise VirtualRigError(f"params for effect(s) {sorted(stray)} that are not in the effect list {names}")
+        spec = {n: params.get(n, {}) for n in names}
+    out = {}
+    for name, p in spec.items():
+        if name not in EFFECTS:
+            raise VirtualRigError(f"unknown effect '{name}'; valid: {_valid_effects_text()}")
+        if name == "none":
+            if p:
+                raise VirtualRigError("effect 'none' takes no parameters")
+            continue
+        if not isinstance(p, dict):
+            raise VirtualRigError(f"parameters of effect '{name}' must be a dict, got {p!r}")
+        out[name] = _check_params(name, p)
+    return out
+
+
+def _truth_dict(effects: dict, misalignment) -> dict:
+    a = [float(misalignment[0]), float(misalignment[1])]
+    if not effects:
+        return {"effect": "none", "parameters": {}, "misalignment_m": a}
+    if len(effects) == 1:
+        (name, p), = effects.items()
+        return {"effect": name, "parameters": dict(p), "misalignment_m": a}
+    return {"effect": list(effects), "parameters": {n: dict(p) for n, p in effects.items()}, "misalignment_m": a}
+
+
+# ---------------------------------------------------------------------------------------------
+# truth model
+# ---------------------------------------------------------------------------------------------
+class TruthModel:
+    """Laval rotor on the rig's two bearings, each at its axial position, with the effects applied."""
+
+    def __init__(self, rig: RigParameters = TABLE_1, effects: dict | None = None,
+                 misalignment_m=PAPER_MISALIGNMENT_M, mesh=TRUTH_MESH):
+        self.rig = rig
+        self.effects = normalize_effects(effects if effects is not None else {})
+        self.a = np.array(misalignment_m, dtype=float).reshape(2)
+        self.mesh = (int(mesh[0]), int(mesh[1]))
+        self.m = rig.rotor_mass_kg
+        self.c = rig.shaft_stiffness_N_per_m
+        tilt = self.effects.get("angular_misalignment", EFFECTS["angular_misalignment"])
+        factor = self.effects.get("viscosity_change", {"factor": 1.0})["factor"]
+        p_groove = self.effects.get("groove_pressure", {"pressure_Pa": 0.0})["pressure_Pa"]
+        self.tilt = np.array([tilt["tilt_x_rad"], tilt["tilt_y_rad"]])
+        kw = rig.bearing_kwargs()
+        kw["viscosity"] = kw["viscosity"] * factor
+        self.bearings = []
+        for z in rig.bearing_axial_positions_m:
+            # groove side = the film edge facing the disk centre (z = 0)
+            ends = {"p_end_2": p_groove} if z < 0 else {"p_end_1": p_groove}
+            self.bearings.append(JournalBearing(**kw, n_circumferential=self.mesh[0], n_axial=self.mesh[1],
+                                                tilt_x=float(self.tilt[0]), tilt_y=float(self.tilt[1]),
+                                                z_offset=float(z), **ends))
+        # without tilt the two bearings are mirror images in z: same force, evaluate one
+        pos = rig.bearing_axial_positions_m
+        self._mirror = bool(np.all(self.tilt == 0) and abs(pos[0] + pos[1]) < 1e-15)
+        third = self.effects.get("third_harmonic_excitation", EFFECTS["third_harmonic_excitation"])
+        self.third = third
+        self.n_force_evaluations = 0
+
+    # fluid forces of both bearings
+    def fluid(self, r, v, omega, linearize=True):
+        """Sum over both bearings: force (2,), stiffness (2, 2), damping (2, 2) (None if not linearize)."""
+        bearings = self.bearings[:1] if self._mirror else self.bearings
+        res = [b.evaluate(r, v, omega, self.a, linearize=linearize) for b in bearings]
+        self.n_force_evaluations += len(res)
+        n = 2.0 if self._mirror else 1.0
+        F = n * sum(x.force for x in res)
+        if not linearize:
+            return F, None, None
+        return F, n * sum(x.stiffness for x in res), n * sum(x.damping for x in res)
+
+    def external_force(self, t, omega):
+        """Unbalance m_u e_u Omega^2 (cos Omega t, sin Omega t) plus the 3X excitation, on the disk."""
+        f = self.rig.unbalance_kg_m * omega**2 * np.exp(1j * omega * t)
+        th = self.third
+        if th["forward_amplitude_N"] or th["backward_amplitude_N"]:
+            f = f + th["forward_amplitude_N"] * np.exp(1j * (3 * omega * t + th["forward_phase_rad"]))
+            f = f + th["backward_amplitude_N"] * np.exp(-1j * (3 * omega * t + th["backward_phase_rad"]))
+        return np.array([np.real(f), np.imag(f)])
+
+    def equilibrium(self, speed_rps, r0=None, tol=1e-13, max_iter=60):
+        """Static equilibrium c r = F_1 + F_2 (eq. 15), Newton with the bearings' stiffness as Jacobian.
+
+        Returns r (2,), and the PAIR's stiffness and damping there (2, 2 each).
+        """
+        omega = 2 * np.pi * float(speed_rps)
+        r = self.a.copy() if r0 is None else np.array(r0, dtype=float)
+        F, K, D = self.fluid(r, np.zeros(2), omega)
+        R = self.c * r - F
+        for _ in range(max_iter):
+            step = -np.linalg.solve(self.c * np.eye(2) + K, R)
+            lam = 1.0
+            while True:
+                trial = r + lam * step
+                try:
+                    Ft, Kt, Dt = self.fluid(trial, np.zeros(2), omega)
+                    Rt = self.c * trial - Ft
+                    if np.linalg.norm(Rt) <= np.linalg.norm(R) or lam < 1e-3:
+                        break
+                except BearingInputError:
+                    if lam < 1e-3:
+                        raise
+                lam *= 0.5
+            r, R, K, D = trial, Rt, Kt, Dt
+            if np.linalg.norm(lam * step) < tol:
+                break
+        else:
+            raise RuntimeError(f"equilibrium at {speed_rps} rev/s did not converge (|R| = {np.linalg.norm(R):.3g} N)")
+        return r, K, D
+
+    def orbit(self, speed_rps, t_eval, r_start, transient_revolutions=3, rtol=1e-6, method="BDF"):
+        """Time-domain orbit (nonlinear fluid forces; implicit BDF or Radau with the bearings'
+        K, D as Jacobian) at t_eval, started at rest at r_start at t = -transient_revolutions /
+        speed. Returns positions (n, 2) and the solver result."""
+        omega = 2 * np.pi * float(speed_rps)
+        m, c = self.m, self.c
+        t0 = -transient_revolutions / float(speed_rps)
+
+        def rhs(t, y):
+            F, _, _ = self.fluid(y[:2], y[2:], omega, linearize=False)
+            acc = (F - c * y[:2] + self.external_force(t, omega)) / m
+            return np.concatenate([y[2:], acc])
+
+        def jac(t, y):
+            _, K, D = self.fluid(y[:2], y[2:], omega)
+            J = np.zeros((4, 4))
+            J[:2, 2:] = np.eye(2)
+            J[2:, :2] = -(c * np.eye(2) + K) / m
+            J[2:, 2:] = -D / m
+            return J
+
+        y0 = np.concatenate([np.asarray(r_start, float), np.zeros(2)])
+        scale = self.rig.radial_clearance_m
+        atol = rtol * scale * np.array([1.0, 1.0, omega, omega])
+        sol = solve_ivp(rhs, (t0, float(t_eval[-1])), y0, method=method, jac=jac, t_eval=t_eval,
+                        rtol=rtol, atol=atol, first_step=1e-3 / float(speed_rps))
+        if not sol.success:
+            raise RuntimeError(f"orbit integration failed: {sol.message}")
+        return sol.y[:2].T, sol
+
+
+def mean_coefficients_one_bearing(K_pair, D_pair) -> tuple[float, float, float, float]:
+    """The contract's K, k, D, d of ONE bearing (half of the pair's total)."""
+    K, D = 0.5 * np.asarray(K_pair), 0.5 * np.asarray(D_pair)
+    return ((K[0, 0] + K[1, 1]) / 2, (K[0, 1] + K[1, 0]) / 2, (D[0, 0] + D[1, 1]) / 2, (D[0, 1] + D[1, 0]) / 2)
+
+
+# ---------------------------------------------------------------------------------------------
+# generator
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class GenerationReport:
+    """What :func:`generate` did (noise-free truth values included, for tests and scoring)."""
+
+    path: Path
+    truth: dict
+    speeds: np.ndarray
+    equilibrium_abs: np.ndarray  # (n, 2) noise-free absolute equilibrium positions, m
+    reference_position: np.ndarray  # (2,) noise-free equilibrium at reference_speed_rps
+    coefficients: np.ndarray  # (n, 4) noise-free K, k, D, d of one bearing
+    orbit_t: np.ndarray | None = None
+    orbit_rel: np.ndarray | None = None  # (n, 2) noise-free orbit minus reference position
+    orbit_periodicity_m: float | None = None  # max |x(t) - x(t - T)| over the last revolution
+    mesh: tuple = TRUTH_MESH
+    orbit_mesh: tuple | None = None
+    seconds: float = 0.0
+    force_evaluations: int = 0
+    timings: dict = field(default_factory=dict)
+
+
+def _description(rig, effects, mesh, seed, noise_pos, noise_rel, orbit_spec, extra=""):
+    text = (
+        "SYNTHETIC data (not measured): generated by rotorbearing.virtual_rig.generate "
+        f"(truth model: Laval rotor + two Reynolds-FE journal bearings with nonlinear fluid forces, "
+        f"{mesh[0]}x{mesh[1]} elements per bearing; orbit by time integration from the equilibrium, "
+        f"{orbit_spec}; seed {seed}; Gaussian noise {noise_pos:g} m on positions and {noise_rel:g} "
+        f"relative on coefficients). The unmodelled effect(s) and the misalignment are recorded in "
+        f"truth.json only, which a diagnosis must not read."
+    )
+    return text + (" " + extra if extra else "")
+
+
+def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNMENT_M, seed=0,
+             rig: RigParameters = TABLE_1, *, speeds=DEFAULT_SPEEDS, noise_position_m=1e-6,
+             noise_coefficient_rel=0.03, orbit=True, orbit_revolutions=4, samples_per_revolution=64,
+             transient_revolutions=3, mesh=TRUTH_MESH, orbit_mesh=ORBIT_MESH, orbit_rtol=1e-6,
+             orbit_method="BDF", description=None,
+             description_extra="", write_truth=True, verbose=False) -> GenerationReport:
+    """Write a synthetic measurement folder to ``out_dir``; returns a :class:`GenerationReport`.
+
+    effect/params: see :func:`normalize_effects` (e.g. ``effect="groove_pressure",
+    params={"pressure_Pa": 1e5}`` or ``effect={"angular_misalignment": {...}, ...}``).
+    speeds: equilibrium/coefficient speeds (rev/s, strictly increasing). The orbit is at
+    ``rig.orbit_speed_rps`` over ``orbit_revolutions`` whole revolutions of
+    ``samples_per_revolution`` samples, t = 0 when the unbalance points along +x, after
+    ``transient_revolutions`` of run-out from rest at the equilibrium (the last run-out
+    revolution is compared with the first sampled one: ``report.orbit_periodicity_m``).
+    Equilibria and coefficients use ``mesh``, the orbit ``orbit_mesh``. All positions are
+    relative to the (noise-free) equilibrium at ``rig.reference_speed_rps``; noise is
+    i.i.d. Gaussian (``seed``), written into rig.json as the contract defines.
+    """
+    t_start = time.perf_counter()
+    effects = normalize_effects(effect, params)
+    speeds = np.asarray(speeds, dtype=float)
+    if speeds.ndim != 1 or speeds.size < 1 or np.any(np.diff(speeds) <= 0) or np.any(speeds <= 0):
+        raise VirtualRigError(f"speeds must be positive and strictly increasing, got {speeds.tolist()}")
+    if noise_position_m < 0 or noise_coefficient_rel < 0:
+        raise VirtualRigError("noise levels must be >= 0")
+    model = TruthModel(rig, effects, misalignment_m, mesh)
+    rng = np.random.default_rng(seed)
+    timings = {}
+
+    # experiment 1: equilibria and coefficients, continuation from high to low speed
+    t1 = time.perf_counter()
+    all_speeds = sorted(set(speeds.tolist()) | {float(rig.reference_speed_rps)}, reverse=True)
+    sol = {}
+    r = None
+    for s in all_speeds:
+        r, K, D = model.equilibrium(s, r0=r)
+        sol[s] = (r, K, D)
+    ref = sol[float(rig.reference_speed_rps)][0]
+    eq_abs = np.array([sol[s][0] for s in speeds])
+    coef = np.array([mean_coefficients_one_bearing(sol[s][1], sol[s][2]) for s in speeds])
+    timings["equilibria_s"] = time.perf_counter() - t1
+
+    eq_rel = eq_abs - ref
+    eq_noisy = eq_rel + noise_position_m * rng.standard_normal(eq_rel.shape)
+    sig = noise_coefficient_rel * np.column_stack([coef[:, 0], coef[:, 0], coef[:, 2], coef[:, 2]])
+    coef_noisy = coef + np.abs(sig) * rng.standard_normal(coef.shape)
+
+    report = GenerationReport(path=Path(out_dir), truth=_truth_dict(effects, misalignment_m), speeds=speeds,
+                              equilibrium_abs=eq_abs, reference_position=ref, coefficients=coef,
+                              mesh=model.mesh)
+    orbit_table = None
+    orbit_spec = "no orbit"
+    if orbit:
+        t2 = time.perf_counter()
+        f = float(rig.orbit_speed_rps)
+        n = int(orbit_revolutions) * int(samples_per_revolution)
+        if n < 4 or transient_revolutions < 1:
+            raise VirtualRigError("need orbit_revolutions * samples_per_revolution >= 4 and transient_revolutions >= 1")
+        T = 1.0 / f
+        t = np.arange(n) * (T / samples_per_revolution)
+        # the last run-out revolution before t = 0 is sampled too, to check that the transient has died out
+        t_pre = t[:samples_per_revolution] - T
+        omodel = model if tuple(orbit_mesh) == model.mesh else TruthModel(rig, effects, misalignment_m, orbit_mesh)
+        near = sol[f][0] if f in sol else eq_abs[np.argmin(np.abs(speeds - f))]
+        r_orbit_start = omodel.equilibrium(f, r0=near)[0]
+        pos, _ = omodel.orbit(f, np.concatenate([t_pre, t]), r_orbit_start,
+                              transient_revolutions=transient_revolutions, rtol=orbit_rtol, method=orbit_method)
+        model.n_force_evaluations += omodel.n_force_evaluations if omodel is not model else 0
+        pre, pos = pos[:samples_per_revolution], pos[samples_per_revolution:]
+        report.orbit_mesh = omodel.mesh
+        report.orbit_periodicity_m = float(np.max(np.abs(pos[:samples_per_revolution] - pre)))
+        report.orbit_t = t
+        report.orbit_rel = pos - ref
+        orbit_noisy = report.orbit_rel + noise_position_m * rng.standard_normal(pos.shape)
+        orbit_table = np.column_stack([t, orbit_noisy])
+        orbit_spec = (f"{orbit_revolutions} revolutions x {samples_per_revolution} samples at {f:g} rev/s after "
+                      f"{transient_revolutions} revolutions of run-out, {orbit_method} on a {orbit_mesh[0]}x"
+                      f"{orbit_mesh[1]} mesh")
+        timings["orbit_s"] = time.perf_counter() - t2
+
+    if description is None:
+        description = _description(rig, effects, model.mesh, seed, noise_position_m, noise_coefficient_rel,
+                                   orbit_spec, description_extra)
+    rig_out = rig.replace(noise_position_m=float(noise_position_m), noise_coefficient_rel=float(noise_coefficient_rel),
+                          description=description)
+    write_folder(out_dir, rig_out,
+                 equilibrium=np.column_stack([speeds, eq_noisy]),
+                 coefficients=np.column_stack([speeds, coef_noisy]),
+                 orbit=orbit_table,
+                 truth=report.truth if write_truth else None)
+    report.seconds = time.perf_counter() - t_start
+    report.force_evaluations = model.n_force_evaluations
+    report.timings = timings
+    if verbose:
+        print(f"wrote {out_dir} in {report.seconds:.1f} s ({model.n_force_evaluations} bearing evaluations)")
+    return report
+
+
+# ---------------------------------------------------------------------------------------------
+# mesh study
+# ---------------------------------------------------------------------------------------------
+def mesh_study(speed_rps=3.0, meshes=((16, 3), (32, 6), (64, 12), TRUTH_MESH), reference_mesh=(384, 32),
+               rig: RigParameters = TABLE_1, misalignment_m=PAPER_MISALIGNMENT_M, equilibrium_mesh=None):
+    """Coefficients at ``speed_rps`` on several meshes against a finer reference mesh.
+
+    All meshes are evaluated at one state, the equilibrium on ``equilibrium_mesh`` (default: the
+    reference mesh; one bearing, no effect), so only the bearing's discretisation differs. Errors are relative to the direct coefficient,
+    as the contract's noise is (K for K and k, D for D and d). Returns a list of dicts.
+    """
+    r = TruthModel(rig, {}, misalignment_m, (32, 6)).equilibrium(speed_rps)[0]
+    eq_mesh = reference_mesh if equilibrium_mesh is None else equilibrium_mesh
+    if tuple(eq_mesh) != (32, 6):
+        r = TruthModel(rig, {}, misalignment_m, eq_mesh).equilibrium(speed_rps, r0=r)[0]
+    omega = 2 * np.pi * speed_rps
+    rows = []
+    ref = None
+    for mesh in list(meshes) + [reference_mesh]:
+        b = JournalBearing(**rig.bearing_kwargs(), n_circumferential=mesh[0], n_axial=mesh[1])
+        t0 = time.perf_counter()
+        res = b.evaluate(r, [0, 0], omega, misalignment_m)
+        dt = time.perf_counter() - t0
+        K, D = res.stiffness, res.damping
+        vals = np.array([(K[0, 0] + K[1, 1]) / 2, (K[0, 1] + K[1, 0]) / 2, (D[0, 0] + D[1, 1]) / 2,
+                         (D[0, 1] + D[1, 0]) / 2])
+        rows.append(dict(mesh=tuple(mesh), K=vals[0], k=vals[1], D=vals[2], d=vals[3], force=res.force.copy(),
+                         seconds=dt))
+        if tuple(mesh) == tuple(reference_mesh):
+            ref = rows[-1]
+    for row in rows:
+        row["err_rel"] = {
+            "K": (row["K"] - ref["K"]) / ref["K"], "k": (row["k"] - ref["k"]) / ref["K"],
+            "D": (row["D"] - ref["D"]) / ref["D"], "d": (row["d"] - ref["d"]) / ref["D"],
+        }
+        row["max_err_rel"] = max(abs(v) for v in row["err_rel"].values())
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------
+# command line
+# ---------------------------------------------------------------------------------------------
+class _EffectAction(argparse.Action):
+    def __call__(self, parser, namespace, value, option_string=None):
+        effects = getattr(namespace, "effects", None) or []
+        if option_string == "--effect":
+            if value not in EFFECTS:
+                parser.error(f"unknown effect '{value}'; valid: {_valid_effects_text()}")
+            if any(name == value for name, _ in effects):
+                parser.error(f"effect '{value}' given twice")
+            effects.append((value, {}))
+        else:  # --param KEY=VALUE, for the effect given before it
+            if not effects:
+                parser.error(f"--param {value}: give --effect NAME before its parameters")
+            name, params = effects[-1]
+            if "=" not in value:
+                parser.error(f"--param {value}: expected KEY=VALUE")
+            key, text = (s.strip() for s in value.split("=", 1))
+            valid = EFFECTS[name]
+            if key not in valid:
+                parser.error(f"effect '{name}' has no parameter '{key}'; valid: {list(valid) if valid else 'none'}")
+            try:
+                params[key] = float(text)
+            except ValueError:
+                parser.error(f"--param {value}: '{text}' is not a number")
+        namespace.effects = effects
+
+
+def _parser():
+    p = argparse.ArgumentParser(
+        prog="python -m rotorbearing.virtual_rig",
+        description="Write a synthetic rig measurement folder (docs/rig-data-format.md) from the truth model.",
+        epilog="effects and their parameters: " + _valid_effects_text(),
+    )
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--effect", action=_EffectAction, metavar="NAME", help="an effect (repeatable)")
+    p.add_argument("--param", action=_EffectAction, metavar="KEY=VALUE",
+                   help="a parameter of the --effect given before it (repeatable)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--misalignment-m", type=float, nargs=2, default=PAPER_MISALIGNMENT_M, metavar=("AX", "AY"))
+    p.add_argument("--unbalance-kg-m", type=float, default=None, help="override rig unbalance_kg_m")
+    p.add_argument("--noise-position-m", type=float, default=1e-6)
+    p.add_argument("--noise-coefficient-rel", type=float, default=0.03)
+    p.add_argument("--mesh", default=f"{TRUTH_MESH[0]}x{TRUTH_MESH[1]}", help="truth mesh NCxNA")
+    p.add_argument("--orbit-mesh", default=f"{ORBIT_MESH[0]}x{ORBIT_MESH[1]}", help="orbit mesh NCxNA")
+    p.add_argument("--speeds", default=None, help="comma-separated speeds in rev/s")
+    p.add_argument("--note", default="", help="text appended to rig.json's description")
+    p.add_argument("--no-truth", action="store_true", help="do not write truth.json")
+    p.add_argument("--no-orbit", action="store_true", help="do not write orbit.csv")
+    p.add_argument("--orbit-revolutions", type=int, default=4)
+    p.add_argument("--samples-per-revolution", type=int, default=64)
+    p.set_defaults(effects=[])
+    return p
+
+
+def main_virtual_rig(argv=None) -> int:
+    parser = _parser()
+    ns = parser.parse_args(argv)
+    meshes = []
+    for opt, text in (("--mesh", ns.mesh), ("--orbit-mesh", ns.orbit_mesh)):
+        try:
+            nc, na = (int(v) for v in text.lower().split("x"))
+        except ValueError:
+            parser.error(f"{opt} {text}: expected NCxNA, e.g. 128x16")
+        meshes.append((nc, na))
+    speeds = DEFAULT_SPEEDS if ns.speeds is None else [float(s) for s in ns.speeds.split(",")]
+    rig = TABLE_1 if ns.unbalance_kg_m is None else TABLE_1.replace(unbalance_kg_m=ns.unbalance_kg_m)
+    effect = {name: params for name, params in ns.effects} or "none"
+    try:
+        report = generate(ns.out, effect=effect, misalignment_m=tuple(ns.misalignment_m), seed=ns.seed, rig=rig,
+                          speeds=speeds, noise_position_m=ns.noise_position_m,
+                          noise_coefficient_rel=ns.noise_coefficient_rel, mesh=meshes[0], orbit_mesh=meshes[1], write_truth=not ns.no_truth,
+                          orbit=not ns.no_orbit, description_extra=ns.note, verbose=True, orbit_revolutions=ns.orbit_revolutions,
+                          samples_per_revolution=ns.samples_per_revolution)
+    except VirtualRigError as exc:
+        parser.error(str(exc))
+    print(f"timings {report.timings}; orbit periodicity residual {report.orbit_periodicity_m} m")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main_virtual_rig())
