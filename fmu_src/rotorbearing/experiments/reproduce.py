@@ -108,7 +108,7 @@ def _plot_coefficients(out, curve, measured):
 
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
     for ax, name, unit in zip(axes.ravel(), ("K", "k", "D", "d"), ("N/m", "N/m", "N s/m", "N s/m")):
-        ax.plot(curve.speeds_rps, getattr(curve, name), "b.-", label="model A1 (16 x 3)")
+        ax.plot(curve.speeds_rps, getattr(curve, name), "b.-", label="model A1")
         if measured is not None:
             col = {"K": "K_N_per_m", "k": "k_N_per_m", "D": "D_Ns_per_m", "d": "d_Ns_per_m"}[name]
             ax.plot(measured["speed_rps"], measured[col], "ko", mfc="none", label="measured")
@@ -158,7 +158,10 @@ def _plot_orbits(out, orbits, measured_orbit, a, reference_position):
     return "fig8_orbits.png"
 
 
-def experiment_1(folder, out):
+IDENTIFICATION_MESH = (32, 6)  # 16 x 3 biases a by ~2 um against a converged truth; 32 x 6 by ~0.6 um
+
+
+def experiment_1(folder, out, identification_mesh=IDENTIFICATION_MESH):
     rig = folder.rig
     if folder.equilibrium is None:
         raise SystemExit(f"{folder.path}: experiment 1 needs equilibrium.csv")
@@ -166,7 +169,8 @@ def experiment_1(folder, out):
     measured = np.column_stack([folder.equilibrium["x_m"], folder.equilibrium["y_m"]])
     _progress(f"experiment 1: identifying the misalignment from {speeds.size} equilibrium positions")
     t0 = time.perf_counter()
-    fit = identify_misalignment(rig, speeds, measured, rig.noise_position_m)
+    fit = identify_misalignment(rig, speeds, measured, rig.noise_position_m,
+                                n_circumferential=identification_mesh[0], n_axial=identification_mesh[1])
     a = np.asarray(fit.a, float)
     curve = fit.curve
     _progress(f"experiment 1: a = [{a[0] * 1e3:.4f}, {a[1] * 1e3:.4f}] mm +- [{fit.ci95[0] * UM:.2f}, "
@@ -182,16 +186,19 @@ def experiment_1(folder, out):
     ]
     _progress("experiment 1: the same equilibria through the FMUs")
     positions_fmu = fmu_equilibria(rig, a, speeds)
-    fmu_deviation = float(np.max(np.hypot(*(positions_fmu - curve.positions).T)) / rig.radial_clearance_m)
+    paper_mesh_curve = equilibrium_curve(rig, a, speeds)  # the FMUs' 16 x 3 mesh, monolithic
+    fmu_deviation = float(np.max(np.hypot(*(positions_fmu - paper_mesh_curve.positions).T)) / rig.radial_clearance_m)
     coeff_gap = {}
     if folder.coefficients is not None:
         mc = folder.coefficients
-        sim = equilibrium_curve(rig, a, np.asarray(mc["speed_rps"], float))
+        sim = equilibrium_curve(rig, a, np.asarray(mc["speed_rps"], float), n_circumferential=identification_mesh[0],
+                                n_axial=identification_mesh[1])
         for name, col in (("K", "K_N_per_m"), ("k", "k_N_per_m"), ("D", "D_Ns_per_m"), ("d", "d_Ns_per_m")):
             scale = np.abs(sim.K if name in "Kk" else sim.D)
             coeff_gap[name] = float(np.sqrt(np.mean(((getattr(sim, name) - mc[col]) / scale) ** 2)))
     summary = dict(
         misalignment_m=a.tolist(), misalignment_ci95_m=np.asarray(fit.ci95).tolist(),
+        identification_mesh=list(identification_mesh),
         position_residual_rms_m=float(fit.residual_rms), speeds_rps=speeds.tolist(),
         fmu_vs_monolithic_equilibrium_max_over_clearance=fmu_deviation,
         coefficient_rms_gap_rel=coeff_gap, files=files,
@@ -288,7 +295,12 @@ def _report(out, summary):
         "",
         "![equilibrium](fig6_equilibrium.png)",
         "",
-        "Mean coefficients of one bearing, simulated (16 x 3) against measured: rms gap relative to the",
+        f"Identification and the curves of Figs. 6 and 7 use a {e1['identification_mesh'][0]} x "
+        f"{e1['identification_mesh'][1]} mesh (the paper's 16 x 3 biases a by about 2 um against a converged "
+        "model); the FMU route uses 16 x 3 and agrees with the monolithic 16 x 3 equilibria to "
+        f"{e1['fmu_vs_monolithic_equilibrium_max_over_clearance']:.1e} of the clearance.",
+        "",
+        "Mean coefficients of one bearing, simulated against measured: rms gap relative to the",
         "direct coefficient: " + ", ".join(f"{k} {v:.3f}" for k, v in e1["coefficient_rms_gap_rel"].items()),
         "",
         "![coefficients](fig7_coefficients.png)",
@@ -319,7 +331,7 @@ def _report(out, summary):
     (out / "report.md").write_text("\n".join(lines))
 
 
-def reproduce(data_dir=None, out_dir="results"):
+def reproduce(data_dir=None, out_dir="results", identification_mesh=IDENTIFICATION_MESH):
     start = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -333,7 +345,7 @@ def reproduce(data_dir=None, out_dir="results"):
     folder = read_folder(data_dir or SHIPPED_FOLDER)
     for note in folder.notes:
         _progress(note)
-    e1, fit = experiment_1(folder, out)
+    e1, fit = experiment_1(folder, out, identification_mesh)
     e2, _ = experiment_2(folder, np.asarray(e1["misalignment_m"]), out)
     summary = dict(data_folder=str(folder.path), data_description=folder.rig.description,
                    experiment1=e1, experiment2=e2, run_time_s=time.perf_counter() - start)
