@@ -126,3 +126,14 @@ def test_tilt_enters_as_eccentricity_along_the_bearing():
     F_t = tilted.force(r, [0, 0], OMEGA)
     F_s = shifted.force(r + np.array([1e-3 * 0.02, 0.0]), [0, 0], OMEGA)
     assert np.allclose(F_t, F_s, rtol=1e-3)
+
+
+@given(eps=st.floats(0, 0.9), angle=angles)
+def test_uniform_pressure_exerts_no_net_force(eps, angle):
+    """Equal end pressures, journal at rest, no rotation: p = p0 everywhere and F = 0 for any e."""
+    jb = JournalBearing(p_end_1=2e5, p_end_2=2e5)
+    res = jb.evaluate(polar(eps, angle), [0, 0], 0.0)
+    assert np.allclose(res.pressure, 2e5, rtol=1e-12)
+    scale = 2e5 * jb.length * 2 * np.pi * jb.radius
+    assert np.abs(res.force).max() < 1e-12 * scale
+    assert np.abs(res.stiffness).max() < 1e-12 * scale / jb.clearance

@@ -1,4 +1,7 @@
 """rotorbearing: rotors in hydrodynamic journal bearings, as a physics core and FMI 2.0 FMUs."""
+from ._blas import set_environment as _one_blas_thread
+
+_one_blas_thread()
 from .rig import TABLE_1, RigParameters, load_rig, save_rig
 
 __all__ = ["TABLE_1", "RigParameters", "load_rig", "save_rig", "JournalBearing"]

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._blas import limit_blas_threads
 from .kinematics import film_kinematics
 from .reynolds.assembly import ReynoldsOperators
 from .reynolds.lcp import LCPResult, solve_lcp
@@ -78,6 +79,7 @@ class JournalBearing:
                  z_offset=0.0, p_end_1=0.0, p_end_2=0.0, lcp_method="bpp", film_start_angle=None, **unknown):
         if unknown:
             raise BearingInputError(f"unknown option(s) {sorted(unknown)}; known: {list(self.PARAMETERS)}")
+        limit_blas_threads()
         for name, value in (("radius", radius), ("clearance", clearance), ("length", length),
                             ("viscosity", viscosity), ("density", density)):
             if not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(value) or value <= 0:

@@ -1,15 +1,9 @@
 """Command line: `rotorbearing build | reproduce | bench | mesh-study | virtual-rig | diagnose`."""
 from __future__ import annotations
 
-import os
-
-# ~100 unknowns: multithreaded BLAS is much slower than one thread at this size (measured)
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
-import argparse  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import sys
+from pathlib import Path
 
 
 def cmd_build(args):

@@ -1,0 +1,37 @@
+"""One BLAS thread: at this project's matrix sizes (~100-1000 unknowns) multithreaded BLAS is much
+slower, and on a loaded machine catastrophically so (measured: a 32 x 6 bearing evaluation took 2.8 s
+instead of 22 ms with OpenBLAS threads competing for 2 busy cores).
+
+Environment variables only act before numpy is first imported; hosts (fmpy, FMU importers, user
+scripts) usually import numpy first, so the limit is also applied at run time with threadpoolctl.
+Set ROTORBEARING_BLAS_THREADS to another number to override (process-wide).
+"""
+from __future__ import annotations
+
+import os
+
+_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+_applied = False
+
+
+def threads() -> int:
+    return max(1, int(os.environ.get("ROTORBEARING_BLAS_THREADS", "1")))
+
+
+def set_environment() -> None:
+    """Before numpy is imported: ask for one BLAS thread unless the user chose otherwise."""
+    for var in _VARS:
+        os.environ.setdefault(var, str(threads()))
+
+
+def limit_blas_threads() -> None:
+    """Process-wide limit of the BLAS thread pools already loaded (once)."""
+    global _applied
+    if _applied:
+        return
+    _applied = True
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # the environment variables are then the only lever
+        return
+    threadpool_limits(limits=threads(), user_api="blas")
