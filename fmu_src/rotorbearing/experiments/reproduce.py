@@ -323,6 +323,16 @@ def _report(out, summary):
         for row in e2["table2"]:
             lines.append(f"| {row['model']} | {row['run_time_s']:.3f} | {100 * row['relative_time']:.1f} % | "
                          f"{100 * row['orbit_error']:.2f} % |")
+    lines += ["", "Accuracy against communication step (A1 through the FMUs; max orbit deviation from the "
+              "monolithic A1 over one revolution, relative to the semi-major axis):", "",
+              "| step | Gauss-Seidel with Jacobians | zero-order hold |", "|---|---|---|"]
+    by_step = {}
+    for r in e2["step_study"]:
+        by_step.setdefault(r["steps_per_revolution"], {})[r["method"]] = r
+    for n, runs in sorted(by_step.items()):
+        cell = lambda m: ("failed" if runs[m]["failed"] else f"{runs[m]['orbit_error']:.2e}") if m in runs else "-"  # noqa: E731
+        lines.append(f"| P/{n} ({runs[next(iter(runs))]['step_s'] * 1e3:.3f} ms) | {cell('gs')} | {cell('jacobi')} |")
+    lines += ["", "![step study](fig9_step_study.png)"]
     if e2.get("measured_orbit"):
         mo = e2["measured_orbit"]
         lines += ["", f"Measured orbit: semi-major {mo['semi_major_m'] * UM:.2f} um, semi-minor "
