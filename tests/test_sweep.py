@@ -289,3 +289,10 @@ def test_cli_helpers(monkeypatch):
     assert sweep._resolve_backend(3, None) == ("local", 3, None)
     with pytest.raises(ValueError):
         sweep._resolve_backend(0, None)
+
+
+def test_progress_line_without_tqdm(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "tqdm.auto", None)  # import of tqdm.auto now fails
+    res = run_sweep(failing_task, _tasks(4), workers=1, progress=True, desc="plain")
+    err = capsys.readouterr().err
+    assert len(res.results) == 3 and "plain: 4/4 tasks (1 failed)" in err

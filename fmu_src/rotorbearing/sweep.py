@@ -28,6 +28,8 @@ Contract for ``func`` (it runs in a worker process)
       task's result depend on which tasks ran before it in the same worker.
     * It must be importable on the workers: a module-level function of an installed package (this
       package, installed on every node of an external cluster) or of ``__main__`` (pickled by value).
+      A script that starts local workers must keep its sweep under ``if __name__ == "__main__":``
+      (the worker processes are spawned and import the main module, as with ``multiprocessing``).
     * Each worker process runs one task at a time (``threads_per_worker=1``) with
       ``OPENBLAS_NUM_THREADS = OMP_NUM_THREADS = MKL_NUM_THREADS = 1`` (the rig's matrices are small:
       multithreaded BLAS only adds overhead); Dask's nanny sets the same for ``dask worker``, and each
@@ -198,7 +200,7 @@ def _run_one(func: Callable, task: dict, task_id, seed: int) -> dict:
     for k, v in BLAS_ENV.items():  # for any subprocess the task starts (BLAS of this process is set at spawn)
         os.environ.setdefault(k, v)
     limit_blas_threads()  # and at run time, for workers started without these variables (threadpoolctl)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         result = _encode(func(task, task_rng(seed, task_id)))
         json.dumps(result)
@@ -208,7 +210,7 @@ def _run_one(func: Callable, task: dict, task_id, seed: int) -> dict:
         error, tb = f"{type(exc).__name__}: {exc}", traceback.format_exc()
     return {"id": task_id, "status": status, "seed": int(seed), "task": task, "result": result,
             "error": error, "traceback": tb, "elapsed_s": time.perf_counter() - t0,
-            "worker": _worker_name(), "pid": os.getpid()}
+            "cpu_s": time.process_time() - c0, "worker": _worker_name(), "pid": os.getpid()}
 
 
 def _worker_name() -> str:
@@ -248,6 +250,7 @@ class SweepResult:
     n_workers: int
     reused: list = field(default_factory=list)  # ids taken from ``out`` without running
     workers_of: dict = field(default_factory=dict, repr=False)  # id -> worker address ("serial")
+    cpu_s: dict = field(default_factory=dict, repr=False)  # id -> CPU seconds of the task's process
 
     @property
     def ids(self) -> list:
@@ -446,13 +449,14 @@ def run_sweep(func: Callable[[dict, np.random.Generator], Any], tasks: Sequence[
         bar.close()
         writer.close()
 
-    results, failures, timings, workers_of = {}, [], {}, {}
+    results, failures, timings, workers_of, cpu = {}, [], {}, {}, {}
     for tid, _ in items:
         rec = records.get(tid)
         if rec is None:  # only if interrupted by KeyboardInterrupt etc. -- not reached normally
             continue
         timings[tid] = float(rec.get("elapsed_s", 0.0))
         workers_of[tid] = rec.get("worker", "")
+        cpu[tid] = float(rec.get("cpu_s", 0.0))
         if rec["status"] == "ok":
             results[tid] = _decode(json.loads(json.dumps(rec["result"])))
         else:
@@ -461,16 +465,20 @@ def run_sweep(func: Callable[[dict, np.random.Generator], Any], tasks: Sequence[
     return SweepResult(tasks=task_of, results=results, failures=failures, timings=timings,
                        wall_s=time.perf_counter() - t_start, startup_s=startup, backend=backend,
                        n_workers=n_workers or 1, reused=[tid for tid, _ in items if tid in stored],
-                       workers_of=workers_of)
+                       workers_of=workers_of, cpu_s=cpu)
 
 
 def _connect(kind: str, n_workers: int | None, address: str | None):
     import logging
+    import multiprocessing
 
     from distributed import Client, LocalCluster
 
     if kind == "scheduler":
         return Client(address, timeout="30s"), None
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        raise RuntimeError("run_sweep with local workers was called while a spawned worker process imported the "
+                           "main module: put the script's sweep under `if __name__ == \"__main__\":`")
     cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                            scheduler_port=0, dashboard_address=":0", env=dict(BLAS_ENV),
                            silence_logs=logging.ERROR)
@@ -613,7 +621,8 @@ def _bench(args) -> None:
         walls[w] = r.wall_s
         print(f"orbits {args.orbit_model} {len(tasks):3d} speeds, workers={w}: wall {r.wall_s:7.3f} s "
               f"(start-up {r.startup_s:.3f} s, sum of task times {sum(r.timings.values()):.3f} s, "
-              f"mean task {np.mean(list(r.timings.values())):.3f} s)", flush=True)
+              f"of which CPU {sum(r.cpu_s.values()):.3f} s; mean task {np.mean(list(r.timings.values())):.3f} s)",
+              flush=True)
     print(f"orbit sweep speed-up with 2 workers: {walls[1] / walls[2]:.2f} x", flush=True)
     tiny = [{"id": i} for i in range(args.tiny)]
     r1 = mod.run_sweep(mod._tiny_task, tiny, workers=1, progress=False)
