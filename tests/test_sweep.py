@@ -296,3 +296,14 @@ def test_progress_line_without_tqdm(monkeypatch, capsys):
     res = run_sweep(failing_task, _tasks(4), workers=1, progress=True, desc="plain")
     err = capsys.readouterr().err
     assert len(res.results) == 3 and "plain: 4/4 tasks (1 failed)" in err
+
+
+def test_equilibria_command_resumes_from_its_out_file(tmp_path, capsys):
+    argv = ["equilibria", "--speeds", "10:40:3", "--misalignment-mm", "-0.15", "0.07", "--workers", "1",
+            "--out", str(tmp_path / "eq.jsonl"), "--quiet"]
+    assert sweep.main(argv) == 0
+    first = capsys.readouterr()
+    assert first.out.splitlines()[0].startswith("speed_rps,x_m,y_m,K_N_per_m") and len(first.out.splitlines()) == 4
+    assert sweep.main(argv) == 0
+    again = capsys.readouterr()
+    assert again.out == first.out and "3 reused" in again.err

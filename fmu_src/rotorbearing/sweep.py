@@ -47,7 +47,9 @@ Failures, progress, resume
 
 Command-line tools add ``--workers`` and ``--scheduler`` with :func:`add_sweep_arguments` and pass
 ``**sweep_options(args)`` on. Demonstration: :func:`equilibrium_sweep` (experiment 1's speeds, one
-Laval equilibrium per task). ``python -m rotorbearing.sweep bench`` times sweeps with 1 and 2 workers.
+Laval equilibrium per task; ``python -m rotorbearing.sweep equilibria --speeds 3:100:16 [--workers N |
+--scheduler ADDRESS] [--out FILE]`` prints them as CSV). ``python -m rotorbearing.sweep bench`` times
+sweeps with 1 and 2 workers.
 """
 from __future__ import annotations
 
@@ -635,6 +637,23 @@ def _bench(args) -> None:
     print(f"tiny-task results identical with 1 and 2 workers: {same}; load average now {os.getloadavg()[0]:.2f}")
 
 
+def _equilibria_command(args) -> None:
+    from . import sweep as mod
+    from .rig import TABLE_1, load_rig
+
+    rig = load_rig(args.rig) if args.rig else TABLE_1
+    start, stop, n = (float(v) for v in args.speeds.split(":"))
+    speeds = np.linspace(start, stop, int(n))
+    eq = mod.equilibrium_sweep(rig, np.asarray(args.misalignment_mm) * 1e-3, speeds, model=args.model, out=args.out,
+                               progress=not args.quiet, **sweep_options(args))
+    print(eq.sweep.summary(), file=sys.stderr)
+    for f in eq.sweep.failures:
+        print(f, file=sys.stderr)
+    print("speed_rps,x_m,y_m,K_N_per_m,k_N_per_m,D_N_s_per_m,d_N_s_per_m")
+    for s_, (x, y), K, k, D, d in zip(eq.speeds_rps, eq.positions, eq.K, eq.k, eq.D, eq.d):
+        print(f"{s_:.6g},{x:.9e},{y:.9e},{K:.9e},{k:.9e},{D:.9e},{d:.9e}")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rotorbearing.sweep", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -643,9 +662,20 @@ def main(argv=None) -> int:
     bench.add_argument("--orbits", type=int, default=8, help="orbit tasks (default 8)")
     bench.add_argument("--orbit-model", default="A1", help="orbit model of the heavy tasks, 10..30 rev/s (default A1)")
     bench.add_argument("--tiny", type=int, default=400, help="tiny tasks for the per-task overhead (default 400)")
+    eqp = sub.add_parser("equilibria", help="experiment 1's equilibria, one speed per task, as CSV on stdout")
+    eqp.add_argument("--speeds", default="3:100:16", metavar="START:STOP:N", help="linspace of speeds, rev/s")
+    eqp.add_argument("--misalignment-mm", type=float, nargs=2, default=(0.0, 0.0), metavar=("AX", "AY"),
+                     help="parallel misalignment a in mm (default 0 0)")
+    eqp.add_argument("--model", default="A", help='"A" (LAVAL, default) or "B" (elastic)')
+    eqp.add_argument("--rig", default=None, help="rig.json or data folder (default: Table 1)")
+    eqp.add_argument("--out", default=None, help="JSON-lines record file; rerun with the same file to resume")
+    eqp.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_sweep_arguments(eqp)
     args = parser.parse_args(argv)
     if args.command == "bench":
         _bench(args)
+    elif args.command == "equilibria":
+        _equilibria_command(args)
     return 0
 
 
