@@ -1,4 +1,4 @@
-"""Command line: `rotorbearing build | reproduce | bench | mesh-study | virtual-rig | diagnose`."""
+"""Command line: `rotorbearing build | reproduce | bench | mesh-study | virtual-rig | diagnose | blind-benchmark`."""
 from __future__ import annotations
 
 import argparse
@@ -41,7 +41,23 @@ def cmd_reproduce(args):
 def cmd_virtual_rig(args, rest):
     from .virtual_rig import main_virtual_rig
 
-    main_virtual_rig(rest)
+    return main_virtual_rig(rest)
+
+
+def cmd_diagnose(args, rest):
+    from .diagnosis import main_diagnose
+
+    return main_diagnose(rest)
+
+
+def cmd_blind_benchmark(args, rest):
+    from .diagnosis import main_blind_benchmark
+
+    return main_blind_benchmark(rest)
+
+
+# commands that parse their own arguments
+PASSTHROUGH = {"virtual-rig": cmd_virtual_rig, "diagnose": cmd_diagnose, "blind-benchmark": cmd_blind_benchmark}
 
 
 def main(argv=None):
@@ -62,11 +78,13 @@ def main(argv=None):
     p = sub.add_parser("mesh-study", help="mesh convergence table of the bearing model")
     p.add_argument("--out", default="docs/mesh_convergence.md")
     p.set_defaults(func=cmd_mesh_study)
-    p = sub.add_parser("virtual-rig", help="write a synthetic measurement folder", add_help=False)
-    p.set_defaults(func=None, raw=True)
+    for name, help_text in (("virtual-rig", "write a synthetic measurement folder (--help for options)"),
+                            ("diagnose", "diagnose the sim-to-real gap of a measurement folder (--help)"),
+                            ("blind-benchmark", "score the diagnosis on generated folders with hidden effects (--help)")):
+        sub.add_parser(name, help=help_text, add_help=False)
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv and argv[0] == "virtual-rig":
-        return cmd_virtual_rig(None, argv[1:])
+    if argv and argv[0] in PASSTHROUGH:
+        return PASSTHROUGH[argv[0]](None, argv[1:])
     args = parser.parse_args(argv)
     return args.func(args)
 
