@@ -1,0 +1,106 @@
+"""Model-based diagnosis of a rig measurement folder (issue 5).
+
+    from rotorbearing.diagnosis import diagnose
+    result = diagnose("path/to/folder", out_dir="diag")    # writes diagnosis.json, diagnosis.md, plots
+    result["verdict"]["status"], result["verdict"]["effects"], result["baseline"]["misalignment_m"]
+
+    rotorbearing diagnose DATA_DIR --out DIR
+    rotorbearing blind-benchmark --cases N --seed S --out DIR
+
+Pipeline (:mod:`.decide`): calibrate the baseline (parallel misalignment a, unbalance magnitude/phase as a
+nuisance), map the gap (:mod:`.gap`), try each candidate effect implemented in the model
+(:mod:`.effects`, :mod:`.fit`), greedy forward selection by BIC with a held-out check, report
+(:mod:`.report`). The folder's truth.json is never opened.
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["diagnose", "main_diagnose", "main_blind_benchmark", "limit_blas_threads"]
+
+
+def limit_blas_threads(n: int = 1) -> bool:
+    """Use ``n`` BLAS threads (the matrices here are ~100..1000 unknowns: on a loaded 2-core machine a
+    multithreaded OpenBLAS made a 32x6 bearing solve ~100x slower). Returns True if a library was found."""
+    found = False
+    try:
+        with open("/proc/self/maps") as fh:
+            libs = {line.split()[-1] for line in fh if "openblas" in line.lower() and line.strip().endswith(".so")
+                    or ("openblas" in line.lower() and ".so" in line)}
+    except OSError:
+        return False
+    for lib in libs:
+        try:
+            h = ctypes.CDLL(lib)
+        except OSError:
+            continue
+        for sym in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads64_",
+                    "openblas_set_num_threads"):
+            fn = getattr(h, sym, None)
+            if fn is not None:
+                fn(int(n))
+                found = True
+                break
+    return found
+
+
+def diagnose(data_dir, out_dir=None, *, plots=True, log=None, **options) -> dict:
+    """Diagnose the measurement folder ``data_dir``; write the report to ``out_dir`` if given."""
+    from ..datafolder import read_folder
+    from .decide import run_diagnosis
+    from .report import write_report
+
+    limit_blas_threads(1)
+    folder = read_folder(data_dir)
+    result, internals = run_diagnosis(folder, log=log, **options)
+    if out_dir is not None:
+        write_report(out_dir, result, internals, plots=plots)
+    return result
+
+
+def main_diagnose(argv=None) -> int:
+    from ..datafolder import DataFolderError
+
+    p = argparse.ArgumentParser(prog="rotorbearing diagnose",
+                                description="Diagnose a rig measurement folder: baseline calibration, gap map, "
+                                            "candidate effects, verdict (writes diagnosis.json, diagnosis.md, plots).")
+    p.add_argument("data_dir")
+    p.add_argument("--out", required=True)
+    p.add_argument("--mesh", default="16x3", help="fit mesh NCxNA (default 16x3, with a frozen fine-mesh correction)")
+    p.add_argument("--fine-mesh", default="64x12", help="correction mesh NCxNA, or 'none'")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    ns = p.parse_args(argv)
+
+    def mesh(text):
+        if text.lower() == "none":
+            return None
+        try:
+            a, b = (int(v) for v in text.lower().split("x"))
+        except ValueError:
+            p.error(f"mesh {text!r}: expected NCxNA, e.g. 64x12")
+        return (a, b)
+
+    t0 = time.perf_counter()
+    try:
+        res = diagnose(ns.data_dir, ns.out, plots=not ns.no_plots, log=None if ns.quiet else print,
+                       mesh=mesh(ns.mesh), fine_mesh=mesh(ns.fine_mesh))
+    except DataFolderError as exc:
+        print(f"rotorbearing diagnose: error: {exc}", file=sys.stderr)
+        return 2
+    v = res["verdict"]
+    print(f"status: {v['status']}; effects: {', '.join(v['effects']) or '-'}")
+    print(v["summary"])
+    print(f"wrote {Path(ns.out) / 'diagnosis.json'} and diagnosis.md ({time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+def main_blind_benchmark(argv=None) -> int:
+    from .blind import main as _main
+
+    limit_blas_threads(1)
+    return _main(argv)

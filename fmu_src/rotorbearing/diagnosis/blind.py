@@ -1,0 +1,236 @@
+"""Blind benchmark: random hidden effects -> virtual rig -> diagnosis (without truth) -> score.
+
+Case i uses seed S + i for everything random in it (effect sizes, misalignment, noise), and its hidden
+effect is :data:`CASE_TYPES` [i mod len], so a case does not depend on N or on the order of the runs.
+
+Ranges (uniform unless said; stated in the report):
+  misalignment     the paper's a = (-0.15, 0.07) mm plus N(0, 8 um) per component
+  angular          |tilt| in [0.4, 1.0] mrad, direction uniform
+  third harmonic   backward amplitude [4, 12] N, forward amplitude [0, 0.3] x backward, phases uniform
+  viscosity        factor 1 +- [0.10, 0.25] (sign random)
+  groove pressure  [0.2, 0.6] bar
+  noise            rig.json's: 1 um on positions, 3 % on coefficients (the virtual rig's defaults)
+
+Generation settings that differ from the diagnosis model (so model-form differences are exercised):
+Reynolds mesh :data:`GEN_MESH` (diagnosis: 16x3 fits + 64x12 correction) for equilibria/coefficients;
+the orbit by time integration of the nonlinear model (the generator's BDF, 3 revolutions of run-out, 4
+recorded revolutions x 64 samples) on :data:`GEN_ORBIT_MESH` (diagnosis: linearised response + a frozen
+nonlinear A1 correction on 16x3); speeds :data:`GEN_SPEEDS`. The generator's default truth mesh
+(128x16) takes minutes per folder; 80x12 differs from it by < ~1 % in the coefficients (mesh study).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["CASE_TYPES", "draw_case", "run_case", "run_benchmark", "score", "main"]
+
+CASE_TYPES = (
+    ("none",), ("angular_misalignment",), ("third_harmonic_excitation",), ("viscosity_change",), ("groove_pressure",),
+    ("none",), ("angular_misalignment", "third_harmonic_excitation"), ("viscosity_change", "angular_misalignment"),
+    ("groove_pressure", "third_harmonic_excitation"), ("angular_misalignment",),
+)
+GEN_MESH = (80, 12)
+GEN_ORBIT_MESH = (32, 6)
+GEN_SPEEDS = (3, 4, 5, 6, 8, 10, 12, 15, 20, 25, 30, 40, 50, 70, 100)
+PAPER_A = (-0.15e-3, 0.07e-3)
+
+
+def draw_case(seed: int, index: int):
+    """(effect dict, misalignment) of case ``index`` with seed ``seed`` (= S + index)."""
+    rng = np.random.default_rng(seed)
+    kinds = CASE_TYPES[index % len(CASE_TYPES)]
+    effects = {}
+    for k in kinds:
+        if k == "angular_misalignment":
+            m, phi = rng.uniform(0.4e-3, 1.0e-3), rng.uniform(0, 2 * math.pi)
+            effects[k] = {"tilt_x_rad": m * math.cos(phi), "tilt_y_rad": m * math.sin(phi)}
+        elif k == "third_harmonic_excitation":
+            fb = rng.uniform(4.0, 12.0)
+            effects[k] = {"backward_amplitude_N": fb, "backward_phase_rad": rng.uniform(-math.pi, math.pi),
+                          "forward_amplitude_N": fb * rng.uniform(0, 0.3), "forward_phase_rad": rng.uniform(-math.pi, math.pi)}
+        elif k == "viscosity_change":
+            effects[k] = {"factor": 1.0 + rng.choice([-1, 1]) * rng.uniform(0.10, 0.25)}
+        elif k == "groove_pressure":
+            effects[k] = {"pressure_Pa": rng.uniform(0.2e5, 0.6e5)}
+    a = (PAPER_A[0] + rng.normal(0, 8e-6), PAPER_A[1] + rng.normal(0, 8e-6))
+    return effects, a
+
+
+def _param_error(name, true, est):
+    """Relative error of the effect's size (tilt up to sign; viscosity: of factor - 1; 3X: backward amplitude)."""
+    if name == "angular_misalignment":
+        t = np.array([true.get("tilt_x_rad", 0), true.get("tilt_y_rad", 0)])
+        e = np.array([est["tilt_x_rad"], est["tilt_y_rad"]])
+        return float(min(np.linalg.norm(e - t), np.linalg.norm(e + t)) / max(np.linalg.norm(t), 1e-12))
+    if name == "viscosity_change":
+        return float(abs(est["factor"] - true["factor"]) / max(abs(true["factor"] - 1), 1e-12))
+    if name == "groove_pressure":
+        return float(abs(est["pressure_Pa"] - true["pressure_Pa"]) / max(true["pressure_Pa"], 1e-12))
+    if name == "third_harmonic_excitation":
+        return float(abs(est["backward_amplitude_N"] - true["backward_amplitude_N"]) / max(true["backward_amplitude_N"], 1e-12))
+    return float("nan")
+
+
+def run_case(out_root, seed: int, index: int, generate_kwargs=None):
+    from ..datafolder import read_truth, truth_effects
+    from ..virtual_rig import generate
+    from . import diagnose, limit_blas_threads
+
+    limit_blas_threads(1)
+    effects, a = draw_case(seed, index)
+    folder = Path(out_root) / f"case_{index:03d}"
+    t0 = time.perf_counter()
+    kw = dict(mesh=GEN_MESH, orbit_mesh=GEN_ORBIT_MESH, speeds=GEN_SPEEDS)
+    kw.update(generate_kwargs or {})
+    generate(folder / "data", effect=effects or "none", misalignment_m=a, seed=seed, **kw)
+    t_gen = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    try:
+        res = diagnose(folder / "data", folder / "diagnosis", plots=False)
+        err = None
+    except Exception as exc:  # noqa: BLE001 - a failed case is scored as wrong, not fatal
+        res, err = None, f"{type(exc).__name__}: {exc}"
+    t_diag = time.perf_counter() - t1
+    truth = truth_effects(read_truth(folder / "data"))  # scoring only, after the diagnosis
+    return dict(index=index, seed=seed, truth=truth, truth_misalignment_m=list(a), error=err,
+                status=None if res is None else res["verdict"]["status"],
+                effects=[] if res is None else res["verdict"]["effects"],
+                parameters={} if res is None else res["verdict"]["effect_parameters"],
+                misalignment_m=None if res is None else res["final_misalignment_m"],
+                candidates=[] if res is None else [
+                    {k: c.get(k) for k in ("name", "held_out_reduction", "qualifies")} | {
+                        "delta_bic": c.get("information_criterion", {}).get("delta_bic")} for c in res["candidates"]],
+                confounded=[] if res is None else res["verdict"]["confounded"],
+                generate_s=t_gen, diagnose_s=t_diag)
+
+
+def score(cases):
+    singles = [c for c in cases if len(c["truth"]) == 1]
+    pairs = [c for c in cases if len(c["truth"]) == 2]
+    nones = [c for c in cases if len(c["truth"]) == 0]
+    top1 = [bool(c["effects"]) and c["effects"][0] == next(iter(c["truth"])) for c in singles]
+    exact_single = [set(c["effects"]) == set(c["truth"]) for c in singles]
+    set_acc = [set(c["effects"]) == set(c["truth"]) for c in pairs]
+    false_alarm = [c["status"] != "none" for c in nones]
+    perr, ho, a_err = [], [], []
+    per_effect = {}
+    for c in cases:
+        for name, true in c["truth"].items():
+            d = per_effect.setdefault(name, {"n": 0, "found": 0, "errors": []})
+            d["n"] += 1
+            if name in c["effects"]:
+                d["found"] += 1
+                e = _param_error(name, true, c["parameters"][name])
+                perr.append(e)
+                d["errors"].append(e)
+        for cand in c["candidates"]:
+            if cand["name"] in c["effects"] and cand.get("held_out_reduction") is not None:
+                ho.append(cand["held_out_reduction"])
+        if c["misalignment_m"] is not None:
+            a_err.append(float(np.hypot(*(np.array(c["misalignment_m"]) - np.array(c["truth_misalignment_m"])))))
+    med = lambda v: float(np.median(v)) if v else float("nan")  # noqa: E731
+    frac = lambda v: float(np.mean(v)) if v else float("nan")  # noqa: E731
+    return dict(
+        n_cases=len(cases), n_single=len(singles), n_pairs=len(pairs), n_none=len(nones),
+        top1_accuracy_single=frac(top1), exact_set_accuracy_single=frac(exact_single),
+        set_accuracy_pairs=frac(set_acc), false_alarm_rate_none=frac(false_alarm),
+        median_parameter_error_rel=med(perr), median_held_out_reduction=med(ho),
+        median_misalignment_error_m=med(a_err),
+        median_diagnose_s=med([c["diagnose_s"] for c in cases]), max_diagnose_s=max([c["diagnose_s"] for c in cases], default=float("nan")),
+        median_generate_s=med([c["generate_s"] for c in cases]),
+        errors=sum(1 for c in cases if c["error"]),
+        per_effect={k: {"n": v["n"], "found": v["found"], "median_parameter_error_rel": med(v["errors"])}
+                    for k, v in per_effect.items()},
+    )
+
+
+def table(summary, cases):
+    s = summary
+    L = ["| metric | value |", "|---|---|",
+         f"| cases (none / single / pairs) | {s['n_cases']} ({s['n_none']} / {s['n_single']} / {s['n_pairs']}) |",
+         f"| top-1 accuracy, single effects | {s['top1_accuracy_single']:.2f} |",
+         f"| exact-set accuracy, single effects | {s['exact_set_accuracy_single']:.2f} |",
+         f"| set accuracy, pairs | {s['set_accuracy_pairs']:.2f} |",
+         f"| false-alarm rate, none | {s['false_alarm_rate_none']:.2f} |",
+         f"| median parameter error (relative to the effect size) | {s['median_parameter_error_rel']:.3f} |",
+         f"| median held-out gap reduction (accepted effects) | {s['median_held_out_reduction']:.3f} |",
+         f"| median misalignment error | {s['median_misalignment_error_m'] * 1e6:.2f} um |",
+         f"| diagnosis run time per case (median / max) | {s['median_diagnose_s']:.1f} s / {s['max_diagnose_s']:.1f} s |",
+         f"| generation run time per case (median) | {s['median_generate_s']:.1f} s |",
+         f"| failed cases | {s['errors']} |", "",
+         "| effect | cases | found | median parameter error |", "|---|---|---|---|"]
+    for k, v in s["per_effect"].items():
+        L.append(f"| {k} | {v['n']} | {v['found']} | {v['median_parameter_error_rel']:.3f} |")
+    L += ["", "| case | truth | diagnosed (status) | parameter errors | diagnose s |", "|---|---|---|---|---|"]
+    for c in cases:
+        errs = ", ".join(f"{n} {_param_error(n, t, c['parameters'][n]):.2f}" for n, t in c["truth"].items() if n in c["effects"])
+        L.append(f"| {c['index']} | {'+'.join(c['truth']) or 'none'} | {'+'.join(c['effects']) or '-'} ({c['status']}) "
+                 f"| {errs} | {c['diagnose_s']:.1f} |")
+    return "\n".join(L)
+
+
+def run_benchmark(n_cases: int, seed: int, out_dir, jobs: int = 1, log=print, generate_kwargs=None):
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    args = [(str(out / "cases"), seed + i, i, generate_kwargs) for i in range(n_cases)]
+    cases = []
+    t0 = time.perf_counter()
+    if jobs > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(jobs) as pool:
+            for c in pool.imap_unordered(_run_case_star, args):
+                cases.append(c)
+                _progress(log, c, t0)
+                _write(out, cases)
+    else:
+        for a in args:
+            c = run_case(*a)
+            cases.append(c)
+            _progress(log, c, t0)
+            _write(out, cases)
+    cases.sort(key=lambda c: c["index"])
+    summary = _write(out, cases)
+    return summary, cases
+
+
+def _run_case_star(a):
+    return run_case(*a)
+
+
+def _progress(log, c, t0):
+    log(f"case {c['index']:3d}: truth {'+'.join(c['truth']) or 'none'} -> {'+'.join(c['effects']) or '-'} ({c['status']})"
+        f"{' ERROR ' + c['error'] if c['error'] else ''}  gen {c['generate_s']:.0f} s, diag {c['diagnose_s']:.0f} s "
+        f"[{time.perf_counter() - t0:.0f} s]")
+
+
+def _write(out, cases):
+    cases = sorted(cases, key=lambda c: c["index"])
+    summary = score(cases)
+    (out / "benchmark.json").write_text(json.dumps({"summary": summary, "cases": cases, "settings": dict(
+        case_types=[list(t) for t in CASE_TYPES], gen_mesh=GEN_MESH, gen_orbit_mesh=GEN_ORBIT_MESH,
+        gen_speeds=GEN_SPEEDS)}, indent=2, default=float) + "\n")
+    doc = (__doc__ or "").strip()
+    (out / "benchmark.md").write_text("# Blind benchmark of `rotorbearing diagnose`\n\n" + table(summary, cases) +
+                                      "\n\n## Settings\n\n```\n" + doc + "\n```\n")
+    return summary
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="rotorbearing blind-benchmark",
+                                description="Random hidden effects through the virtual rig, diagnosed blind, scored.")
+    p.add_argument("--cases", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True)
+    p.add_argument("--jobs", type=int, default=1, help="parallel cases (processes)")
+    ns = p.parse_args(argv)
+    summary, cases = run_benchmark(ns.cases, ns.seed, ns.out, jobs=ns.jobs)
+    print(table(summary, cases))
+    print(f"wrote {Path(ns.out) / 'benchmark.json'} and benchmark.md")
+    return 0

@@ -1,0 +1,360 @@
+"""Calibrate the baseline, map the gap, try every candidate effect, decide (greedy forward selection).
+
+Decision rule (documented in the report):
+
+* a candidate qualifies when, refitted together with the baseline parameters (and the effects already
+  accepted), it lowers BIC = chi^2 + p ln n by more than :data:`BIC_THRESHOLD` (10: "very strong" evidence)
+  AND its held-out improvement is significant: fitted on one fold (alternate speeds and one half of the
+  orbit's revolutions) and predicting the other, both ways, chi^2_before - chi^2_after on the held-out
+  folds exceeds the chi^2(p_added) quantile at 1 - :data:`HELD_OUT_ALPHA`;
+* the qualifying candidate with the best BIC is accepted; its corrections are refreshed and the model is
+  refitted; selection stops when the remaining gap map shows no significant cell (Holm, family-wise 0.01)
+  or no candidate qualifies;
+* status: ``none`` (no effect accepted, baseline gap not significant), ``explained`` (effects accepted,
+  remaining gap not significant), ``unexplained`` (a significant gap remains; the effects accepted so far,
+  if any, are still listed).
+* confounding: two qualifying candidates within :data:`CONFOUND_BIC` of each other, or whose fitted
+  changes of the prediction are nearly parallel (|cos| > 0.9), are reported as confounded, with the
+  observable/speed cell where their predictions differ most (the measurement that separates them).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import scipy.stats
+
+from .effects import CANDIDATES, EFFECT_PARAMETERS, contract_parameters
+from .fit import DEFAULT_MESH, FINE_MESH, Problem
+from .gap import MODEL_FLOOR, build_observations, gap_map
+
+__all__ = ["run_diagnosis", "BIC_THRESHOLD", "HELD_OUT_ALPHA", "CONFOUND_BIC", "ALPHA"]
+
+ALPHA = 0.01
+BIC_THRESHOLD = 10.0
+HELD_OUT_ALPHA = 0.01
+CONFOUND_BIC = 6.0
+
+_SEPARATE_HINTS = {
+    frozenset(("viscosity_change", "groove_pressure")): (
+        "the oil temperature/viscosity directly, or the film pressure at the groove-side edge; in the data, "
+        "the coefficients at the highest speeds (viscosity scales K and D at all speeds, the groove pressure "
+        "mostly where the film is thin)"),
+    frozenset(("angular_misalignment", "viscosity_change")): (
+        "the coupling damping d and the equilibrium curve at low speed (tilt changes d at 3-20 rev/s)"),
+    frozenset(("angular_misalignment", "groove_pressure")): (
+        "the direct damping D and d at low speed, or the axial pressure distribution"),
+}
+
+
+def _initial_theta(obs, rig):
+    c = rig.radial_clearance_m
+    if obs.eq_speeds is not None:
+        i = int(np.argmin(obs.eq_speeds))
+        x = obs.values[2 * i]
+        y = obs.values[2 * i + 1]
+        a0 = -1.2 * np.array([x, y])
+        n = float(np.hypot(*a0))
+        if n > 0.9 * c:
+            a0 *= 0.9 * c / n
+        if n < 0.05 * c:
+            a0 = np.array([-0.5 * c, 0.2 * c])
+    else:
+        a0 = np.array([-0.5 * c, 0.2 * c])
+    return {"a_x": float(a0[0]), "a_y": float(a0[1])}
+
+
+def _folds(obs):
+    f = obs.fold
+    return [(f != k, f == k) for k in (0, 1) if np.any(f == k) and np.any(f != k)]
+
+
+def _held_out(problem, effects, fit, log):
+    """Sum over both folds of the held-out chi^2 of ``effects`` fitted on the other fold."""
+    total = 0.0
+    for train, test in _folds(problem.obs):
+        ff = problem.fit(effects, fit.theta, mask=train, max_iter=3)
+        ev = problem.evaluate(ff.theta, effects, mask=test, lin_fixed=ff.lin, solve_lin=False)
+        total += ev.chi2
+    return total
+
+
+def _cells_sigma(gm):
+    return {f"{c['observable']} @ {c['range']}": round(c["sigma"], 2) for c in gm.cells}
+
+
+def _parameters_with_ci(effect, fit):
+    """Contract parameters and 95 % half-widths (delta method for amplitude/phase)."""
+    theta, lin = fit.theta, fit.lin
+    vals = contract_parameters(effect, theta, lin)
+    se = fit.stderr()
+    ci = {}
+    if effect == "angular_misalignment":
+        ci = {"tilt_x_rad": 1.96 * se["tilt_x"], "tilt_y_rad": 1.96 * se["tilt_y"]}
+    elif effect == "viscosity_change":
+        ci = {"factor": 1.96 * se["factor"]}
+    elif effect == "groove_pressure":
+        ci = {"pressure_Pa": 1.96 * se["pressure"]}
+    elif effect == "third_harmonic_excitation":
+        C = fit.lin_cov
+        names = fit.lin_names
+        for key, amp, ph, sgn in (("ff", "forward_amplitude_N", "forward_phase_rad", 1),
+                                  ("fb", "backward_amplitude_N", "backward_phase_rad", -1)):
+            i, j = names.index(f"{key}_re"), names.index(f"{key}_im")
+            re, im = lin[f"{key}_re"], lin[f"{key}_im"]
+            vr, vi, cv = C[i, i], C[j, j], C[i, j]
+            a2 = max(re * re + im * im, 1e-300)
+            var_a = (re * re * vr + im * im * vi + 2 * re * im * cv) / a2
+            var_p = (im * im * vr + re * re * vi - 2 * re * im * cv) / a2**2
+            ci[amp] = 1.96 * math.sqrt(max(var_a, 0))
+            ci[ph] = min(math.pi, 1.96 * math.sqrt(max(var_p, 0)))
+    return {k: float(v) for k, v in vals.items()}, {k: float(v) for k, v in ci.items()}
+
+
+def _baseline_summary(fit, rig):
+    se = fit.stderr()
+    out = {"misalignment_m": [fit.theta["a_x"], fit.theta["a_y"]],
+           "misalignment_ci95_m": [1.96 * se["a_x"], 1.96 * se["a_y"]],
+           "chi2": fit.chi2, "n_obs": fit.n_obs, "n_params": fit.n_params}
+    if "u_re" in fit.lin:
+        u = complex(fit.lin["u_re"], fit.lin["u_im"])
+        C = fit.lin_cov[:2, :2]
+        a2 = max(abs(u) ** 2, 1e-300)
+        var_a = (u.real**2 * C[0, 0] + u.imag**2 * C[1, 1] + 2 * u.real * u.imag * C[0, 1]) / a2
+        var_p = (u.imag**2 * C[0, 0] + u.real**2 * C[1, 1] - 2 * u.real * u.imag * C[0, 1]) / a2**2
+        out["unbalance_kg_m"] = abs(u)
+        out["unbalance_ci95_kg_m"] = 1.96 * math.sqrt(max(var_a, 0))
+        out["unbalance_phase_rad"] = float(np.angle(u))
+        out["unbalance_phase_ci95_rad"] = 1.96 * math.sqrt(max(var_p, 0))
+        out["unbalance_rig_json_kg_m"] = rig.unbalance_kg_m
+    return out
+
+
+#: starting grid of each candidate's nonlinear parameters (the tilt enters evenly -- the two bearings sit
+#: symmetric about the disk, so the Laval model's force sum is the same for tilt and -tilt -- and its
+#: gradient vanishes at zero tilt: a fit must not start there). Viscosity and groove pressure move the
+#: whole equilibrium curve, so at each of their grid points the misalignment is refitted first.
+PRESCAN = {
+    "angular_misalignment": [dict(tilt_x=m * math.cos(a), tilt_y=m * math.sin(a)) for m in (3e-4, 7e-4)
+                             for a in (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4)],
+    "viscosity_change": [dict(factor=f) for f in (0.75, 0.9, 1.1, 1.3)],
+    "groove_pressure": [dict(pressure=p) for p in (1e4, 3e4, 6e4, 1.2e5)],
+}
+_PRESCAN_REFIT_A = {"viscosity_change", "groove_pressure"}
+
+
+def _prescan(problem, effects, c, cur):
+    """Best starting point of candidate ``c`` on its grid (other parameters at the current fit)."""
+    grid = PRESCAN.get(c)
+    theta = dict(cur.theta)
+    if not grid:
+        return theta
+    best, best_chi2 = None, cur.chi2 * 1.0000001 if c not in _PRESCAN_REFIT_A else math.inf
+    others = tuple(e for e in effects if e != c)
+    for g in grid:
+        th = {**theta, **g}
+        try:
+            if c in _PRESCAN_REFIT_A:
+                r = problem.fit(others, th, max_iter=2)
+                th, chi2 = r.theta, r.chi2
+            else:
+                chi2 = problem.evaluate(th, effects).chi2
+        except Exception:  # noqa: BLE001 - e.g. the film closes at a large tilt: skip that start
+            continue
+        if chi2 < best_chi2:
+            best, best_chi2 = th, chi2
+    if best is None:  # no grid point beats the current fit: start just off the neutral value
+        best = {**theta, **grid[0]}
+    return best
+
+
+def _separating_cell(problem, pa, pb):
+    obs = problem.obs
+    d = np.abs(pa - pb) / obs.sigma
+    cells = {}
+    for i, v in enumerate(d):
+        if np.isfinite(v):
+            cells.setdefault(obs.cell[i], []).append(v)
+    best = max(cells.items(), key=lambda kv: math.sqrt(np.mean(np.square(kv[1]))))
+    return best[0], float(math.sqrt(np.mean(np.square(best[1])))), float(np.max(best[1]))
+
+
+def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=CANDIDATES, alpha=ALPHA,
+                  nonlinear_orbit=True, log=None):
+    """Diagnose a :class:`~rotorbearing.datafolder.MeasurementFolder`; returns (result dict, internals)."""
+    t0 = time.perf_counter()
+    say = log or (lambda *_: None)
+    rig = folder.rig
+    obs = build_observations(folder)
+    problem = Problem(obs, rig, mesh=mesh, fine_mesh=fine_mesh, nonlinear_orbit=nonlinear_orbit)
+    notes = list(folder.notes) + list(obs.notes)
+    cands = [c for c in candidates if c != "third_harmonic_excitation" or obs.has_orbit()]
+    if len(cands) < len(candidates):
+        notes.append("third_harmonic_excitation not tried: no orbit")
+
+    # 1. baseline calibration (coarse, then with fine-mesh and nonlinear-orbit corrections, twice)
+    base = problem.fit((), _initial_theta(obs, rig), max_iter=15)
+    problem.refresh_corrections(base.theta, base.lin, ())
+    base = problem.fit((), base.theta, max_iter=6)
+    if "noise_coefficient_rel" in obs.estimated:
+        co = [i for i in range(obs.n) if obs.kind[i] == "coef"]
+        if co:
+            direct = obs.sigma_noise[co] / (folder.rig.noise_coefficient_rel or 0.03)
+            rel = (obs.values[co] - base.pred[co]) / direct
+            est = math.sqrt(max(np.mean(rel**2) - MODEL_FLOOR["coefficient_rel"] ** 2, 1e-6))
+            obs.sigma_noise[co] = est * direct
+            obs.estimated["noise_coefficient_rel"] = est
+            notes.append(f"noise_coefficient_rel estimated as {est:.3g} from the baseline residuals (the coefficient "
+                         "part of the gap map is then not a test of the baseline, only of structure)")
+            base = problem.fit((), base.theta, max_iter=4)
+    say(f"baseline: a = ({base.theta['a_x'] * 1e6:.2f}, {base.theta['a_y'] * 1e6:.2f}) um, chi2 = {base.chi2:.1f} "
+        f"over {obs.n} observations ({time.perf_counter() - t0:.1f} s)")
+    gap0 = gap_map(obs, base.z, alpha)
+    say("gap: " + gap0.words)
+
+    # 2./3./4. candidates, greedy forward selection
+    current = ()
+    cur = base
+    cur_ho = _held_out(problem, current, cur, say)
+    baseline_ho = cur_ho
+    candidates_out = []
+    rounds = []
+    confounded = []
+    gap_now = gap0
+    chi2_thr = {p: float(scipy.stats.chi2.isf(HELD_OUT_ALPHA, p)) for p in range(1, 8)}
+    fits = {(): base}
+    corrs = {(): problem.get_corrections()}
+    while True:
+        remaining = [c for c in cands if c not in current]
+        if not remaining:
+            break
+        tried = []
+        saved = problem.get_corrections()
+        ho_of = {}
+        for c in remaining:
+            eff = current + (c,)
+            problem.set_corrections(saved)
+            try:
+                start = _prescan(problem, eff, c, cur)
+                f = problem.fit(eff, start, max_iter=8)
+                # each candidate is compared at fine-mesh accuracy: its own corrections at its own fit
+                problem.refresh_corrections(f.theta, f.lin, eff)
+                f = problem.fit(eff, f.theta, max_iter=5)
+                corrs[eff] = problem.get_corrections()
+                ho = _held_out(problem, eff, f, say)
+            except Exception as exc:  # noqa: BLE001 - a candidate that cannot be evaluated is reported, not fatal
+                tried.append(dict(name=c, error=f"{type(exc).__name__}: {exc}"))
+                say(f"  {c}: failed ({exc})")
+                continue
+            ho_of[eff] = ho
+            p_add = f.n_params - cur.n_params
+            d_bic = f.bic() - cur.bic()
+            ho_gain = cur_ho - ho
+            red = 1.0 - ho / cur_ho if cur_ho > 0 else 0.0
+            ok = d_bic < -BIC_THRESHOLD and ho_gain > chi2_thr.get(p_add, chi2_thr[7])
+            gm = gap_map(obs, f.z, alpha)
+            params, ci = _parameters_with_ci(c, f)
+            entry = dict(name=c, parameters=params, parameters_ci95=ci, gap_before=_cells_sigma(gap_now),
+                         gap_after=_cells_sigma(gm), gap_after_summary=gm.words, held_out_reduction=red,
+                         held_out_chi2_before=cur_ho, held_out_chi2_after=ho,
+                         held_out_significant=bool(ho_gain > chi2_thr.get(p_add, chi2_thr[7])),
+                         information_criterion=dict(chi2=f.chi2, aic=f.aic(), bic=f.bic(), delta_aic=f.aic() - cur.aic(),
+                                                    delta_bic=d_bic, n_params=f.n_params, n_obs=f.n_obs),
+                         qualifies=bool(ok), on_top_of=list(current),
+                         misalignment_m=[f.theta["a_x"], f.theta["a_y"]])
+            tried.append(entry)
+            fits[eff] = f
+            say(f"  {'+'.join(eff)}: dBIC {d_bic:+.1f}, held-out chi2 {cur_ho:.1f} -> {ho:.1f} (reduction {red:+.3f}) "
+                f"({'qualifies' if ok else 'no'}) params {params}")
+        problem.set_corrections(saved)
+        rounds.append(dict(on_top_of=list(current), tried=tried))
+        if not current:
+            candidates_out = tried
+        good = sorted([t for t in tried if t.get("qualifies")], key=lambda t: t["information_criterion"]["delta_bic"])
+        if not good:
+            break
+        best = good[0]
+        for other in good[1:]:
+            fa, fb = fits[current + (best["name"],)], fits[current + (other["name"],)]
+            da = (fa.pred - cur.pred) / obs.sigma
+            db = (fb.pred - cur.pred) / obs.sigma
+            ok = np.isfinite(da) & np.isfinite(db)
+            cosang = float(np.dot(da[ok], db[ok]) / max(np.linalg.norm(da[ok]) * np.linalg.norm(db[ok]), 1e-300))
+            close = other["information_criterion"]["delta_bic"] - best["information_criterion"]["delta_bic"] < CONFOUND_BIC
+            if close or abs(cosang) > 0.9:
+                cell, rms, mx = _separating_cell(problem, fa.pred, fb.pred)
+                hint = _SEPARATE_HINTS.get(frozenset((best["name"], other["name"])), "")
+                confounded.append(dict(
+                    effects=[best["name"], other["name"]], delta_bic_difference=other["information_criterion"]["delta_bic"]
+                    - best["information_criterion"]["delta_bic"], prediction_change_cosine=cosang,
+                    separating_measurement=f"{cell[0]} at {cell[1]} (the two fitted models differ there by rms "
+                                           f"{rms:.1f} sigma, max {mx:.1f} sigma)" + (f"; also: {hint}" if hint else "")))
+        current = current + (best["name"],)
+        problem.set_corrections(corrs[current])
+        cur = fits[current]
+        cur_ho = ho_of[current]
+        gap_now = gap_map(obs, cur.z, alpha)
+        say(f"accepted {best['name']}: remaining {gap_now.words}")
+        if not gap_now.significant:
+            break
+    # refit baseline with final corrections for a consistent before/after comparison of curves
+    final = cur
+    gap_final = gap_map(obs, final.z, alpha)
+    if not current:
+        status = "unexplained" if gap0.significant else "none"
+    else:
+        status = "unexplained" if gap_final.significant else "explained"
+    # correlations between parameters of different accepted effects
+    correlations = []
+    if len(current) > 1 and final.cov is not None:
+        sd = np.sqrt(np.maximum(np.diag(final.cov), 1e-300))
+        R = final.cov / np.outer(sd, sd)
+        for i, ni in enumerate(final.names):
+            for j, nj in enumerate(final.names):
+                if j > i and abs(R[i, j]) > 0.9:
+                    correlations.append(dict(parameters=[ni, nj], correlation=float(R[i, j])))
+    effects_out = []
+    for e in current:
+        params, ci = _parameters_with_ci(e, final)
+        effects_out.append(dict(name=e, parameters=params, parameters_ci95=ci))
+    verdict = dict(status=status, effects=list(current), effect_parameters={e["name"]: e["parameters"] for e in effects_out},
+                   details=effects_out, remaining_gap=gap_final.words if gap_final.significant else "",
+                   confounded=confounded, parameter_correlations=correlations)
+    words = _verdict_words(status, effects_out, gap0, gap_final, confounded)
+    verdict["summary"] = words
+    result = dict(
+        folder=str(folder.path), verdict=verdict, baseline=_baseline_summary(base, rig),
+        final_misalignment_m=[final.theta["a_x"], final.theta["a_y"]],
+        gap_baseline=gap0.to_dict(), gap_final=gap_final.to_dict(), candidates=candidates_out, rounds=rounds,
+        model=dict(rotor="Laval (model A), two JournalBearings at their axial positions", mesh=list(mesh),
+                   correction_mesh=list(fine_mesh) if fine_mesh else None,
+                   orbit="linearised harmonic response + frozen nonlinear correction from one A1 time-domain run"
+                   if nonlinear_orbit else "linearised harmonic response",
+                   model_form_floor=MODEL_FLOOR, decision=dict(alpha_familywise=alpha, bic_threshold=BIC_THRESHOLD,
+                                                              held_out_alpha=HELD_OUT_ALPHA, confound_bic=CONFOUND_BIC),
+                   corrections=problem.correction_log),
+        noise=dict(noise_position_m=folder.rig.noise_position_m, noise_coefficient_rel=folder.rig.noise_coefficient_rel,
+                   estimated=obs.estimated),
+        baseline_held_out_chi2=baseline_ho, notes=notes, runtime_s=time.perf_counter() - t0,
+        model_evaluations=problem.nfev, bearing_solves=problem.model.n_force_evaluations
+        + (problem.fine.n_force_evaluations if problem.fine else 0),
+    )
+    internals = dict(obs=obs, problem=problem, base=base, final=final, gap0=gap0, gap_final=gap_final, fits=fits)
+    return result, internals
+
+
+def _verdict_words(status, effects, gap0, gap_final, confounded):
+    if status == "none":
+        return "No unmodelled effect: the calibrated baseline fits every observable within noise (" + gap0.words + ")."
+    parts = []
+    if effects:
+        parts.append("Effects that explain the gap: " + "; ".join(
+            f"{e['name']} (" + ", ".join(f"{k} = {v:.4g} +- {e['parameters_ci95'].get(k, float('nan')):.2g}"
+                                         for k, v in e["parameters"].items()) + ")" for e in effects) + ".")
+    parts.append("Baseline " + gap0.words + ".")
+    if status == "unexplained":
+        parts.append("Remaining " + gap_final.words + ": no candidate explains it.")
+    for c in confounded:
+        parts.append(f"Confounded: {c['effects'][0]} vs {c['effects'][1]}; separate them by {c['separating_measurement']}.")
+    return " ".join(parts)

@@ -1,0 +1,201 @@
+"""The diagnosis model: Laval rotor (model A) on the rig's two bearings, with every candidate effect
+implemented in the physics (not as a curve fit).
+
+Parameters (``theta``, a dict) of the nonlinear part:
+
+* ``a_x``, ``a_y`` -- parallel misalignment (m), always fitted (experiment 1);
+* ``tilt_x``, ``tilt_y`` -- angular misalignment (rad): JournalBearing tilt with z_offset = the bearing's
+  axial position, so that e(z) = e + tilt z over both bearings;
+* ``factor`` -- viscosity_change, true / nominal viscosity (multiplies JournalBearing.viscosity);
+* ``pressure`` -- groove_pressure (Pa) at the groove-side film edge: p_end_2 for the bearing at negative
+  axial position, p_end_1 for the positive one.
+
+Linear parameters (solved by weighted linear least squares inside every evaluation, "variable
+projection"): the complex unbalance ``u`` (kg m, nuisance: magnitude and phase of the 1X forcing) and,
+for third_harmonic_excitation, the complex 3X force amplitudes ``ff`` (forward) and ``fb`` (backward)
+with F_x + i F_y = ff e^{3 i Omega t} + fb e^{-3 i Omega t} (ff = Ff e^{i phi_f}, fb = Fb e^{-i phi_b}).
+
+Orbit harmonics come from the linearised rotor model at the orbit speed (the paper's A2,
+``(c + K - w^2 m + i w D) r_hat = F_hat`` with the pair's K, D), which is exact for the response
+that is linear in the force; what the nonlinear film adds (2X, mean shift, a little 1X/3X) is taken
+from one time-domain run of the nonlinear model (A1) at the calibrated parameters and kept as a
+frozen correction (see :mod:`.fit`).
+"""
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+
+import numpy as np
+
+from ..bearing import BearingInputError, JournalBearing
+from ..rig import RigParameters
+
+__all__ = ["CANDIDATES", "EFFECT_PARAMETERS", "NONLINEAR", "DiagnosisModel", "ModelState", "harmonic_basis",
+           "contract_parameters", "EquilibriumFailure"]
+
+#: contract parameter names of each candidate effect
+EFFECT_PARAMETERS = {
+    "angular_misalignment": ("tilt_x_rad", "tilt_y_rad"),
+    "third_harmonic_excitation": ("forward_amplitude_N", "forward_phase_rad", "backward_amplitude_N",
+                                  "backward_phase_rad"),
+    "viscosity_change": ("factor",),
+    "groove_pressure": ("pressure_Pa",),
+}
+CANDIDATES = tuple(EFFECT_PARAMETERS)
+
+#: nonlinear model parameters per effect: (name, neutral value, finite-difference step, lower, upper)
+NONLINEAR = {
+    "baseline": (("a_x", None, 0.4e-6, None, None), ("a_y", None, 0.4e-6, None, None)),
+    "angular_misalignment": (("tilt_x", 0.0, 1e-5, -5e-3, 5e-3), ("tilt_y", 0.0, 1e-5, -5e-3, 5e-3)),
+    "viscosity_change": (("factor", 1.0, 1e-3, 0.3, 3.0),),
+    "groove_pressure": (("pressure", 0.0, 1e3, 0.0, 1e6),),
+    "third_harmonic_excitation": (),  # linear only
+}
+
+
+class EquilibriumFailure(RuntimeError):
+    pass
+
+
+class ModelState:
+    """Equilibria of one parameter set: per speed r (2,), pair stiffness K (2, 2), pair damping D (2, 2)."""
+
+    def __init__(self, theta, r, K, D):
+        self.theta, self.r, self.K, self.D = dict(theta), r, K, D
+
+
+class DiagnosisModel:
+    """Laval rotor, two JournalBearings with ``mesh`` = (n_circumferential, n_axial) elements each."""
+
+    def __init__(self, rig: RigParameters, mesh=(16, 3)):
+        self.rig = rig
+        self.mesh = (int(mesh[0]), int(mesh[1]))
+        self.m = rig.rotor_mass_kg
+        self.c = rig.shaft_stiffness_N_per_m
+        self.positions = tuple(float(z) for z in rig.bearing_axial_positions_m)
+        self._bearings: OrderedDict = OrderedDict()
+        self._guess: dict = {}
+        self.n_force_evaluations = 0
+
+    # -- bearings ------------------------------------------------------------------------------
+    def bearings(self, theta):
+        tilt = (float(theta.get("tilt_x", 0.0)), float(theta.get("tilt_y", 0.0)))
+        factor = float(theta.get("factor", 1.0))
+        p = max(0.0, float(theta.get("pressure", 0.0)))
+        key = (tilt, factor, p)
+        if key in self._bearings:
+            self._bearings.move_to_end(key)
+            return self._bearings[key]
+        kw = self.rig.bearing_kwargs()
+        kw["viscosity"] *= factor
+        pair = []
+        for z in self.positions:
+            ends = {"p_end_2": p} if z < 0 else {"p_end_1": p}
+            pair.append(JournalBearing(**kw, n_circumferential=self.mesh[0], n_axial=self.mesh[1], tilt_x=tilt[0],
+                                       tilt_y=tilt[1], z_offset=z, **ends))
+        mirror = tilt == (0.0, 0.0) and abs(self.positions[0] + self.positions[1]) < 1e-15
+        self._bearings[key] = (pair, mirror)
+        while len(self._bearings) > 12:
+            self._bearings.popitem(last=False)
+        return pair, mirror
+
+    def fluid(self, theta, r, omega, linearize=True):
+        pair, mirror = self.bearings(theta)
+        a = np.array([theta["a_x"], theta["a_y"]])
+        use = pair[:1] if mirror else pair
+        res = [b.evaluate(r, np.zeros(2), omega, a, linearize=linearize) for b in use]
+        self.n_force_evaluations += len(res)
+        n = 2.0 if mirror else 1.0
+        F = n * sum(x.force for x in res)
+        if not linearize:
+            return F, None, None
+        return F, n * sum(x.stiffness for x in res), n * sum(x.damping for x in res)
+
+    # -- equilibria ----------------------------------------------------------------------------
+    def _newton(self, theta, omega, r0, tol=1e-12, max_iter=40):
+        c = self.c
+        r = np.array(r0, dtype=float)
+        F, K, D = self.fluid(theta, r, omega)
+        R = c * r - F
+        for _ in range(max_iter):
+            step = -np.linalg.solve(c * np.eye(2) + K, R)
+            lam = 1.0
+            while True:
+                trial = r + lam * step
+                try:
+                    Ft, Kt, Dt = self.fluid(theta, trial, omega)
+                    Rt = c * trial - Ft
+                    if np.linalg.norm(Rt) <= np.linalg.norm(R) or lam < 1e-3:
+                        break
+                except BearingInputError:
+                    if lam < 1e-3:
+                        raise EquilibriumFailure(f"film closes near r = {trial.tolist()} m") from None
+                lam *= 0.5
+            r, R, K, D = trial, Rt, Kt, Dt
+            if np.linalg.norm(lam * step) < tol:
+                return r, K, D
+        raise EquilibriumFailure(f"no equilibrium at {omega / 2 / math.pi:.4g} rev/s (|R| = {np.linalg.norm(R):.3g} N)")
+
+    def solve(self, theta, speeds) -> ModelState:
+        """Equilibria at ``speeds`` (rev/s), continuation from the highest speed, warm-started."""
+        r_out, K_out, D_out = {}, {}, {}
+        prev = None
+        a = np.array([theta["a_x"], theta["a_y"]])
+        for s in sorted(set(float(x) for x in speeds), reverse=True):
+            omega = 2 * math.pi * s
+            guesses = [g for g in (self._guess.get(s), prev, a) if g is not None]
+            last = None
+            for g in guesses:
+                try:
+                    r, K, D = self._newton(theta, omega, g)
+                    break
+                except (EquilibriumFailure, np.linalg.LinAlgError, BearingInputError) as exc:
+                    last = exc
+            else:
+                raise EquilibriumFailure(f"no equilibrium at {s} rev/s for {theta}: {last}")
+            self._guess[s] = r
+            prev = r
+            r_out[s], K_out[s], D_out[s] = r, K, D
+        return ModelState(theta, r_out, K_out, D_out)
+
+    # -- linear orbit response -----------------------------------------------------------------
+    def dynamic_stiffness(self, state: ModelState, speed, order=1):
+        omega = 2 * math.pi * speed
+        w = order * omega
+        return (self.c - w**2 * self.m) * np.eye(2) + state.K[speed] + 1j * w * state.D[speed]
+
+    def orbit_bases(self, state: ModelState, speed):
+        """Real matrices B1 (4 x 2), B3 (4 x 4): harmonics (Re f, Im f, Re b, Im b) of the orbit per unit
+        of (Re u, Im u) [kg m] and of (Re ff, Im ff, Re fb, Im fb) [N]."""
+        omega = 2 * math.pi * speed
+        Z1 = self.dynamic_stiffness(state, speed, 1)
+        Z3 = self.dynamic_stiffness(state, speed, 3)
+        B1 = np.column_stack([harmonic_basis(Z1, omega**2 * u * np.array([1, -1j])) for u in (1.0, 1j)])
+        cols = [harmonic_basis(Z3, f * np.array([1, -1j])) for f in (1.0, 1j)]
+        cols += [harmonic_basis(Z3, np.conj(f) * np.array([1, 1j])) for f in (1.0, 1j)]
+        return B1, np.column_stack(cols)
+
+
+def harmonic_basis(Z, F_hat):
+    """Forward/backward (Re f, Im f, Re b, Im b) of z = x + i y for r(t) = Re(r_hat e^{i w t}), Z r_hat = F_hat."""
+    rh = np.linalg.solve(Z, F_hat)
+    f = (rh[0] + 1j * rh[1]) / 2
+    b = (np.conj(rh[0]) + 1j * np.conj(rh[1])) / 2
+    return np.array([f.real, f.imag, b.real, b.imag])
+
+
+def contract_parameters(effect: str, theta: dict, lin: dict, cov_theta: dict | None = None) -> dict:
+    """The data contract's parameters of ``effect`` from the model parameters."""
+    if effect == "angular_misalignment":
+        return {"tilt_x_rad": float(theta["tilt_x"]), "tilt_y_rad": float(theta["tilt_y"])}
+    if effect == "viscosity_change":
+        return {"factor": float(theta["factor"])}
+    if effect == "groove_pressure":
+        return {"pressure_Pa": float(theta["pressure"])}
+    if effect == "third_harmonic_excitation":
+        ff = complex(lin["ff_re"], lin["ff_im"])
+        fb = complex(lin["fb_re"], lin["fb_im"])
+        return {"forward_amplitude_N": abs(ff), "forward_phase_rad": float(np.angle(ff)),
+                "backward_amplitude_N": abs(fb), "backward_phase_rad": float(-np.angle(fb))}
+    raise KeyError(effect)

@@ -1,0 +1,339 @@
+"""Fitting: predictions of every observation, frozen corrections, Levenberg-Marquardt with finite-difference
+Jacobians over the few nonlinear parameters, weighted linear least squares for the linear ones.
+
+Discretisation. The fits run on a coarse Reynolds mesh (default 16 x 3, ~1 ms per bearing solve) plus a
+frozen correction ``prediction(fine mesh) - prediction(coarse mesh)`` computed at the current parameters on
+a fine mesh (default 64 x 12, whose coefficients lie within ~1.3 % of a 128 x 16 mesh at 3..50 rev/s, see
+``docs`` / the mesh study in the diagnosis report; the 16 x 3 mesh alone is off by up to ~8 %). The
+correction is refreshed at the calibrated baseline and after every accepted effect, and the model is
+refitted, so the final predictions carry the fine mesh's accuracy; the remaining mesh error is inside
+the model-form floor (:data:`.gap.MODEL_FLOOR`, 1.5 % of the direct coefficient).
+
+Orbit. Linearised response at the orbit speed (exact in the linear force terms) plus a frozen nonlinear
+correction: one time-domain run of the nonlinear Laval model (A1, coarse mesh, Radau) at the current
+parameters, harmonics minus the linearised harmonics of the same mesh.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..models import RotorBearingSystem, simulate_orbit
+from ..experiments.orbit import orbit_harmonics
+from ..rotors import LavalRotor
+from .effects import NONLINEAR, DiagnosisModel, EquilibriumFailure
+
+__all__ = ["Problem", "FitResult", "DEFAULT_MESH", "FINE_MESH"]
+
+DEFAULT_MESH = (16, 3)
+FINE_MESH = (64, 12)
+_COEF_INDEX = {"K": 0, "k": 1, "D": 2, "d": 3}
+
+
+def mean_coefficients_pair(K, D):
+    K, D = 0.5 * np.asarray(K), 0.5 * np.asarray(D)
+    return np.array([(K[0, 0] + K[1, 1]) / 2, (K[0, 1] + K[1, 0]) / 2, (D[0, 0] + D[1, 1]) / 2,
+                     (D[0, 1] + D[1, 0]) / 2])
+
+
+@dataclass
+class Evaluation:
+    pred: np.ndarray
+    z: np.ndarray
+    lin: dict
+    chi2: float
+    state: object = None
+
+
+@dataclass
+class FitResult:
+    effects: tuple
+    names: list
+    theta: dict
+    lin: dict
+    chi2: float
+    z: np.ndarray
+    pred: np.ndarray
+    cov: np.ndarray | None
+    lin_cov: np.ndarray | None
+    lin_names: list
+    n_params: int
+    n_obs: int
+    nfev: int
+    iterations: int
+    mask: np.ndarray | None = None
+    success: bool = True
+    message: str = ""
+
+    def stderr(self):
+        if self.cov is None:
+            return {n: float("nan") for n in self.names}
+        return {n: float(math.sqrt(max(self.cov[i, i], 0))) for i, n in enumerate(self.names)}
+
+    def bic(self):
+        return self.chi2 + self.n_params * math.log(max(self.n_obs, 2))
+
+    def aic(self):
+        return self.chi2 + 2 * self.n_params
+
+
+def nl_spec(effects):
+    spec = list(NONLINEAR["baseline"])
+    for e in effects:
+        spec += list(NONLINEAR.get(e, ()))
+    return spec
+
+
+def lin_names(effects, has_orbit):
+    if not has_orbit:
+        return []
+    names = ["u_re", "u_im"]
+    if "third_harmonic_excitation" in effects:
+        names += ["ff_re", "ff_im", "fb_re", "fb_im"]
+    return names
+
+
+class Problem:
+    """Observations + diagnosis model + frozen corrections."""
+
+    def __init__(self, obs, rig, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, nonlinear_orbit=True):
+        self.obs = obs
+        self.rig = rig
+        self.model = DiagnosisModel(rig, mesh)
+        self.fine = DiagnosisModel(rig, fine_mesh) if fine_mesh and tuple(fine_mesh) != tuple(mesh) else None
+        self.nonlinear_orbit = nonlinear_orbit
+        self.corr = np.zeros(obs.n)  # additive (eq, coef, orbit nonlinear part)
+        self.dB1 = np.zeros((4, 2))
+        self.dB3 = np.zeros((4, 4))
+        self.nfev = 0
+        self.correction_log = []
+
+    # ------------------------------------------------------------------ predictions
+    def _predict_state(self, model, state, mask):
+        """Non-orbit predictions (eq, coef) of the masked observations; orbit bases."""
+        obs = self.obs
+        pred = np.full(obs.n, np.nan)
+        ref = obs.reference_speed
+        for i in np.flatnonzero(mask):
+            k = obs.kind[i]
+            if k == "eq":
+                s, name = obs.component[i]
+                pred[i] = (state.r[s] - state.r[ref])[0 if name == "x" else 1]
+            elif k == "coef":
+                s, name = obs.component[i]
+                pred[i] = mean_coefficients_pair(state.K[s], state.D[s])[_COEF_INDEX[name]]
+        B1 = B3 = None
+        if obs.has_orbit() and any(obs.kind[i] == "orbit" for i in np.flatnonzero(mask)):
+            B1, B3 = model.orbit_bases(state, obs.orbit_speed)
+        return pred, B1, B3
+
+    def _orbit_rows(self):
+        """Index of every orbit observation into the 4-vector (Re f, Im f, Re b, Im b) and its order."""
+        rows = {}
+        for i, c in enumerate(self.obs.component):
+            if self.obs.kind[i] == "orbit":
+                _, n, fb, part = c
+                rows[i] = (n, (0 if fb == "f" else 2) + (0 if part == "re" else 1))
+        return rows
+
+    def evaluate(self, theta, effects, mask=None, lin_fixed=None, solve_lin=True) -> Evaluation:
+        obs = self.obs
+        mask = np.ones(obs.n, bool) if mask is None else mask
+        state = self.model.solve(theta, obs.speeds_needed(mask))
+        self.nfev += 1
+        pred, B1, B3 = self._predict_state(self.model, state, mask)
+        pred = pred + self.corr
+        lnames = lin_names(effects, obs.has_orbit())
+        lin = dict(lin_fixed or {})
+        if B1 is not None:
+            B1 = B1 + self.dB1
+            B3 = B3 + self.dB3
+            rows = self._orbit_rows()
+            idx = [i for i in rows if mask[i]]
+            A = np.zeros((len(idx), len(lnames)))
+            for r_, i in enumerate(idx):
+                n, j = rows[i]
+                if n == 1:
+                    A[r_, :2] = B1[j]
+                elif n == 3 and len(lnames) > 2:
+                    A[r_, 2:6] = B3[j]
+            w = 1.0 / obs.sigma[idx]
+            y = (obs.values[idx] - self.corr[idx]) * w
+            Aw = A * w[:, None]
+            if solve_lin or not lin_fixed:
+                p, *_ = np.linalg.lstsq(Aw, y, rcond=None)
+                lin = dict(zip(lnames, p))
+                lin["_cov"] = np.linalg.pinv(Aw.T @ Aw)
+            else:
+                p = np.array([float(lin_fixed.get(n, 0.0)) for n in lnames])
+            pa = np.zeros(len(lnames))
+            pa[:] = p
+            pred[idx] = self.corr[idx] + A @ pa
+        z = np.zeros(obs.n)
+        z[mask] = (obs.values[mask] - pred[mask]) / obs.sigma[mask]
+        return Evaluation(pred=pred, z=z, lin=lin, chi2=float(np.sum(z[mask] ** 2)), state=state)
+
+    # ------------------------------------------------------------------ corrections
+    def refresh_corrections(self, theta, lin, effects):
+        """Fine-mesh and nonlinear-orbit corrections at (theta, lin)."""
+        obs = self.obs
+        full = np.ones(obs.n, bool)
+        corr = np.zeros(obs.n)
+        dB1 = np.zeros((4, 2))
+        dB3 = np.zeros((4, 4))
+        state_c = self.model.solve(theta, obs.speeds_needed(full))
+        pc, B1c, B3c = self._predict_state(self.model, state_c, full)
+        if self.fine is not None:
+            state_f = self.fine.solve(theta, obs.speeds_needed(full))
+            pf, B1f, B3f = self._predict_state(self.fine, state_f, full)
+            nonorb = np.array([k != "orbit" for k in obs.kind])
+            corr[nonorb] = pf[nonorb] - pc[nonorb]
+            if B1c is not None:
+                dB1, dB3 = B1f - B1c, B3f - B3c
+        if B1c is not None and self.nonlinear_orbit:
+            u = complex(lin.get("u_re", 0.0), lin.get("u_im", 0.0))
+            ff = complex(lin.get("ff_re", 0.0), lin.get("ff_im", 0.0))
+            fb = complex(lin.get("fb_re", 0.0), lin.get("fb_im", 0.0))
+            try:
+                h_nl = self._nonlinear_harmonics(theta, u, ff, fb)
+            except Exception as exc:  # noqa: BLE001 - a failed run leaves the linear orbit, said in the report
+                self.correction_log.append(f"nonlinear orbit correction skipped: {exc}")
+                h_nl = None
+            if h_nl is not None:
+                lin_h = {1: B1c @ np.array([u.real, u.imag]), 2: np.zeros(4),
+                         3: B3c @ np.array([ff.real, ff.imag, fb.real, fb.imag])}
+                for i, (n, j) in self._orbit_rows().items():
+                    corr[i] = h_nl[n][j] - lin_h[n][j]
+        self.corr, self.dB1, self.dB3 = corr, dB1, dB3
+        self.correction_log.append(f"corrections refreshed at {_fmt_theta(theta)} ({'+'.join(effects) or 'baseline'})")
+
+    def get_corrections(self):
+        return (self.corr.copy(), self.dB1.copy(), self.dB3.copy())
+
+    def set_corrections(self, c):
+        self.corr, self.dB1, self.dB3 = c[0].copy(), c[1].copy(), c[2].copy()
+
+    def _nonlinear_harmonics(self, theta, u, ff, fb):
+        rig = self.rig
+        speed = self.obs.orbit_speed
+        omega = 2 * math.pi * speed
+        pair, _ = self.model.bearings(theta)
+        bearings = [b.copy() for b in pair]
+        system = RotorBearingSystem(LavalRotor(rig), bearings, (theta["a_x"], theta["a_y"]), omega)
+
+        def extra(t):
+            f = u * omega**2 * np.exp(1j * omega * t) + ff * np.exp(3j * omega * t) + fb * np.exp(-3j * omega * t)
+            return np.array([f.real, f.imag])
+
+        res = simulate_orbit("A1", rig.replace(unbalance_kg_m=0.0), speed_rps=speed, n_revolutions_record=1,
+                             samples_per_revolution=64, extra_force=extra, system=system)
+        h = orbit_harmonics(res.times, res.disk, omega, (1, 2, 3))
+        return {n: np.array([h[n][0].real, h[n][0].imag, h[n][1].real, h[n][1].imag]) for n in (1, 2, 3)}
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3) -> FitResult:
+        effects = tuple(effects)
+        spec = nl_spec(effects)
+        names = [s[0] for s in spec]
+        steps = np.array([s[2] for s in spec])
+        lo = np.array([-np.inf if s[3] is None else s[3] for s in spec])
+        hi = np.array([np.inf if s[4] is None else s[4] for s in spec])
+        if names[:2] == ["a_x", "a_y"]:
+            c = self.rig.radial_clearance_m
+            lo[:2], hi[:2] = -0.995 * c, 0.995 * c
+        theta = dict(theta0)
+        for s in spec:
+            if s[0] not in theta:
+                theta[s[0]] = s[1]
+        x = np.clip(np.array([theta[n] for n in names], float), lo, hi)
+        mask_ = np.ones(self.obs.n, bool) if mask is None else mask
+
+        def th(xv):
+            d = dict(theta)
+            d.update(zip(names, map(float, xv)))
+            return d
+
+        def ev(xv):
+            try:
+                return self.evaluate(th(xv), effects, mask_, lin0)
+            except (EquilibriumFailure, np.linalg.LinAlgError) as exc:
+                return exc
+
+        cur = ev(x)
+        if isinstance(cur, Exception):
+            raise EquilibriumFailure(f"the start of the fit has no equilibrium: {cur}")
+        nfev0 = self.nfev
+        lam = 1e-3
+        J = None
+        it = 0
+        msg = "max iterations"
+        for it in range(1, max_iter + 1):
+            J = self._jacobian(ev, x, cur, steps, lo, hi, mask_)
+            g = J.T @ cur.z[mask_]
+            H = J.T @ J
+            d = np.sqrt(np.maximum(np.diag(H), 1e-30))
+            improved = False
+            while lam < 1e8:
+                Hs = H / np.outer(d, d) + lam * np.eye(len(x))
+                dx = -np.linalg.solve(Hs, g / d) / d
+                xn = np.clip(x + dx, lo, hi)
+                new = ev(xn)
+                if not isinstance(new, Exception) and new.chi2 < cur.chi2:
+                    improved = True
+                    break
+                lam *= 6
+            if not improved:
+                msg = "converged (no further decrease)"
+                break
+            drop = cur.chi2 - new.chi2
+            x, cur = xn, new
+            lam = max(lam / 5, 1e-7)
+            if drop < tol * max(1.0, cur.chi2) * 1e-2 + 1e-3 or np.all(np.abs(dx) < 0.05 * steps):
+                msg = "converged"
+                break
+        # covariance at the solution (known sigmas)
+        J = self._jacobian(ev, x, cur, steps, lo, hi, mask_) if J is None or it > 0 else J
+        try:
+            cov = np.linalg.inv(J.T @ J)
+        except np.linalg.LinAlgError:
+            cov = np.linalg.pinv(J.T @ J)
+        lnames = [n for n in lin_names(effects, self.obs.has_orbit())]
+        lin = {k: v for k, v in cur.lin.items() if k != "_cov"}
+        n_params = len(names) + len(lnames)
+        return FitResult(effects=effects, names=names, theta=th(x), lin=lin, chi2=cur.chi2, z=cur.z, pred=cur.pred,
+                         cov=cov, lin_cov=cur.lin.get("_cov"), lin_names=lnames, n_params=n_params,
+                         n_obs=int(mask_.sum()), nfev=self.nfev - nfev0, iterations=it, mask=mask, message=msg)
+
+    def _jacobian(self, ev, x, cur, steps, lo, hi, mask):
+        J = np.zeros((int(mask.sum()), len(x)))
+        for j in range(len(x)):
+            h = steps[j]
+            xp = x.copy()
+            xp[j] = x[j] + h
+            if xp[j] > hi[j]:
+                xp[j] = x[j] - h
+            e = ev(xp)
+            if isinstance(e, Exception):
+                xp[j] = x[j] - h
+                e = ev(xp)
+                if isinstance(e, Exception):
+                    continue
+            J[:, j] = (e.z[mask] - cur.z[mask]) / (xp[j] - x[j])
+        # z = (y - pred)/sigma, so dz/dx = -dpred/dx / sigma: J is d z / d x -- what LM on sum z^2 needs
+        return J
+
+
+def _fmt_theta(theta):
+    parts = []
+    for k, v in theta.items():
+        if k.startswith("a_"):
+            parts.append(f"{k}={v * 1e6:.2f}um")
+        elif k.startswith("tilt"):
+            parts.append(f"{k}={v * 1e3:.3f}mrad")
+        elif k == "pressure":
+            parts.append(f"p={v / 1e5:.3f}bar")
+        else:
+            parts.append(f"{k}={v:.4g}")
+    return ", ".join(parts)

@@ -1,0 +1,195 @@
+"""diagnosis.json, diagnosis.md and the plots (matplotlib, Agg backend)."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["write_report"]
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    return x
+
+
+def _plots(out: Path, result, internals):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    obs = internals["obs"]
+    # --- gap map heat maps (baseline and final)
+    for key, gm, title in (("gap_map.png", internals["gap0"], "baseline"),
+                           ("gap_map_final.png", internals["gap_final"], "after " + ("+".join(result["verdict"]["effects"]) or "baseline"))):
+        rows = []
+        for c in gm.cells:
+            if c["observable"] not in rows:
+                rows.append(c["observable"])
+        cols = []
+        for c in gm.cells:
+            if c["range"] not in cols:
+                cols.append(c["range"])
+        M = np.full((len(rows), len(cols)), np.nan)
+        sig = np.zeros_like(M, dtype=bool)
+        for c in gm.cells:
+            i, j = rows.index(c["observable"]), cols.index(c["range"])
+            M[i, j] = c["sigma"]
+            sig[i, j] = c["significant"]
+        fig, ax = plt.subplots(figsize=(1.8 + 1.6 * len(cols), 0.45 * len(rows) + 1.5))
+        im = ax.imshow(M, cmap="magma_r", vmin=0, vmax=max(6.0, np.nanmax(M) if np.isfinite(M).any() else 6), aspect="auto")
+        for i in range(len(rows)):
+            for j in range(len(cols)):
+                if np.isfinite(M[i, j]):
+                    ax.text(j, i, f"{M[i, j]:.1f}" + ("*" if sig[i, j] else ""), ha="center", va="center",
+                            color="white" if M[i, j] > 3 else "black", fontsize=8)
+        ax.set_xticks(range(len(cols)), cols, rotation=20, fontsize=8)
+        ax.set_yticks(range(len(rows)), rows, fontsize=8)
+        fig.colorbar(im, ax=ax, label="gap (sigma equivalent of the cell's chi^2)")
+        ax.set_title(f"gap map, {title} (* significant, Holm alpha {gm.alpha:g})", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(out / key, dpi=110)
+        plt.close(fig)
+        files.append(key)
+    # --- curves: measured vs baseline vs corrected
+    base, final = internals["base"], internals["final"]
+    panels = [("eq", "x"), ("eq", "y"), ("coef", "K"), ("coef", "k"), ("coef", "D"), ("coef", "d")]
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7))
+    for ax, (kind, name) in zip(axes.ravel(), panels):
+        idx = [i for i in range(obs.n) if obs.kind[i] == kind and obs.observable[i] == name]
+        if not idx:
+            ax.set_visible(False)
+            continue
+        s = obs.speed[idx]
+        scale = 1e6 if kind == "eq" else 1.0
+        ax.errorbar(s, obs.values[idx] * scale, yerr=obs.sigma[idx] * scale, fmt="o", ms=3, color="k", label="measured")
+        ax.plot(s, base.pred[idx] * scale, "-", color="tab:blue", label="baseline")
+        if result["verdict"]["effects"]:
+            ax.plot(s, final.pred[idx] * scale, "--", color="tab:red", label="+" + "+".join(result["verdict"]["effects"]))
+        ax.set_xscale("log")
+        ax.set_xlabel("speed, rev/s")
+        ax.set_ylabel({"x": "x rel, um", "y": "y rel, um", "K": "K, N/m", "k": "k, N/m", "D": "D, N s/m",
+                       "d": "d, N s/m"}[name])
+        ax.grid(alpha=0.3)
+    axes.ravel()[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "curves.png", dpi=110)
+    plt.close(fig)
+    files.append("curves.png")
+    # --- orbit: measured vs harmonics of baseline and corrected model (about the orbit centre)
+    if obs.has_orbit():
+        w = 2 * math.pi * obs.orbit_speed
+        t = np.linspace(0, 2 * math.pi / w, 256)
+        fig, ax = plt.subplots(figsize=(5.5, 5.5))
+        allt = np.concatenate([b[0] for b in obs.orbit_blocks])
+        allxy = np.concatenate([b[1] for b in obs.orbit_blocks])
+        ax.plot((allxy[:, 0] - allxy[:, 0].mean()) * 1e6, (allxy[:, 1] - allxy[:, 1].mean()) * 1e6, ".", ms=2,
+                color="k", label="measured")
+        for fit, style, lab in ((base, "-", "baseline"), (final, "--", "+" + "+".join(result["verdict"]["effects"]))):
+            if fit is final and not result["verdict"]["effects"]:
+                continue
+            z = np.zeros_like(t, dtype=complex)
+            for i in range(obs.n):
+                if obs.kind[i] == "orbit" and obs.component[i][0] == 0:
+                    _, n, fb, part = obs.component[i]
+                    v = fit.pred[i] * (1 if part == "re" else 1j)
+                    z += v * np.exp((1j if fb == "f" else -1j) * n * w * t)
+            ax.plot(z.real * 1e6, z.imag * 1e6, style, label=lab)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x - mean, um")
+        ax.set_ylabel("y - mean, um")
+        ax.legend(fontsize=8)
+        ax.set_title(f"orbit at {obs.orbit_speed:g} rev/s", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(out / "orbit.png", dpi=110)
+        plt.close(fig)
+        files.append("orbit.png")
+    return files
+
+
+def _markdown(result, plots):
+    v = result["verdict"]
+    b = result["baseline"]
+    L = [f"# Diagnosis of `{result['folder']}`", "", f"**Status: {v['status']}** -- effects: "
+         f"{', '.join(v['effects']) or 'none'}", "", v["summary"], "", "## Baseline calibration", "",
+         f"- parallel misalignment a = ({b['misalignment_m'][0] * 1e6:.2f} +- {b['misalignment_ci95_m'][0] * 1e6:.2f}, "
+         f"{b['misalignment_m'][1] * 1e6:.2f} +- {b['misalignment_ci95_m'][1] * 1e6:.2f}) um (95 %)"]
+    if "unbalance_kg_m" in b:
+        L.append(f"- unbalance (nuisance, fitted to the orbit's 1X) {b['unbalance_kg_m']:.4g} +- "
+                 f"{b['unbalance_ci95_kg_m']:.2g} kg m at phase {b['unbalance_phase_rad']:.3f} +- "
+                 f"{b['unbalance_phase_ci95_rad']:.2g} rad (rig.json: {b['unbalance_rig_json_kg_m']:.4g} kg m)")
+    L.append(f"- chi^2 = {b['chi2']:.1f} over {b['n_obs']} observations, {b['n_params']} parameters")
+    L += ["", "## Gap map (baseline)", "", result["gap_baseline"]["summary"], "",
+          "| observable | speeds | n | chi^2 | sigma | rms z | significant |", "|---|---|---|---|---|---|---|"]
+    for c in result["gap_baseline"]["cells"]:
+        L.append(f"| {c['observable']} | {c['range']} | {c['n']} | {c['chi2']:.1f} | {c['sigma']:.1f} | {c['rms_z']:.2f} | "
+                 f"{'yes' if c['significant'] else ''} |")
+    L += ["", "## Candidates (each on top of the baseline)", "",
+          "| effect | parameters (95 %) | dBIC | dAIC | held-out reduction | qualifies |", "|---|---|---|---|---|---|"]
+    for c in result["candidates"]:
+        if "error" in c:
+            L.append(f"| {c['name']} | failed: {c['error']} | | | | |")
+            continue
+        ps = ", ".join(f"{k} = {val:.4g} +- {c['parameters_ci95'].get(k, float('nan')):.2g}" for k, val in c["parameters"].items())
+        ic = c["information_criterion"]
+        L.append(f"| {c['name']} | {ps} | {ic['delta_bic']:+.1f} | {ic['delta_aic']:+.1f} | {c['held_out_reduction']:+.3f} | "
+                 f"{'yes' if c['qualifies'] else 'no'} |")
+    if len(result["rounds"]) > 1:
+        L += ["", "Later selection rounds:", ""]
+        for r in result["rounds"][1:]:
+            for c in r["tried"]:
+                if "error" in c:
+                    continue
+                L.append(f"- on top of {'+'.join(r['on_top_of'])}: {c['name']}: dBIC {c['information_criterion']['delta_bic']:+.1f}, "
+                         f"held-out reduction {c['held_out_reduction']:+.3f}, {'qualifies' if c['qualifies'] else 'no'}")
+    if v["confounded"]:
+        L += ["", "## Confounded candidates", ""]
+        for c in v["confounded"]:
+            L.append(f"- {c['effects'][0]} vs {c['effects'][1]}: dBIC differ by {c['delta_bic_difference']:.1f}, "
+                     f"cosine of their prediction changes {c['prediction_change_cosine']:.2f}; separating measurement: "
+                     f"{c['separating_measurement']}")
+    L += ["", "## After the selected effects", "", result["gap_final"]["summary"], ""]
+    m = result["model"]
+    L += ["## Model and decision rule", "",
+          f"- {m['rotor']}; Reynolds mesh {m['mesh'][0]}x{m['mesh'][1]} per bearing for the fits, with a frozen "
+          f"correction to {m['correction_mesh'][0]}x{m['correction_mesh'][1]} refreshed at the calibrated parameters" if m["correction_mesh"]
+          else f"- {m['rotor']}; mesh {m['mesh']}",
+          f"- orbit: {m['orbit']}",
+          f"- model-form uncertainty floor (added in quadrature to the noise): {m['model_form_floor']}",
+          f"- decision: {m['decision']}: an effect is accepted when dBIC < -{m['decision']['bic_threshold']:g} and the "
+          "held-out chi^2 improvement (alternate speeds / orbit halves, both ways) is significant",
+          "- angular misalignment is identified up to its sign: the two bearings sit symmetric about the disk, so the "
+          "Laval rotor's force sum is the same for tilt and -tilt",
+          "", "## Notes", ""]
+    L += [f"- {n}" for n in result["notes"]] or ["- none"]
+    L += ["", f"Run time {result['runtime_s']:.1f} s, {result['model_evaluations']} model evaluations.", ""]
+    L += [f"![{p}]({p})" for p in plots]
+    return "\n".join(L) + "\n"
+
+
+def write_report(out_dir, result, internals, plots=True):
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    if plots:
+        files = _plots(out, result, internals)
+        result["plots"] = files
+    (out / "diagnosis.json").write_text(json.dumps(_jsonable(result), indent=2) + "\n")
+    (out / "diagnosis.md").write_text(_markdown(result, files))
+    return out
