@@ -22,6 +22,27 @@ it, ``RTLD_LOCAL``) and forwards every ``fmi2*`` call, fixing:
    answers fmi2Error to every later call and does not forward fmi2FreeInstance.
    Also, ``fmi2GetFMUstate`` with a non-NULL state (meaning: overwrite it)
    leaked the old state; the shim frees it.
+4. **Heap corruption at process exit**: pythonfmu keeps its interpreter guard in
+   a static ``std::shared_ptr<PyState>`` and resets it from an
+   ``__attribute__((destructor))`` function (``finalizePythonInterpreter``).  The
+   library has ``STB_GNU_UNIQUE`` symbols, so glibc never unloads it
+   (``dlclose`` is a no-op): it is always still loaded at ``exit()``.  There
+   glibc runs the C++ static destructors of a ``dlopen``-ed library (registered
+   with ``__cxa_atexit`` when it was loaded, i.e. after ``_dl_fini`` was) *before*
+   its destructor functions (run by ``_dl_fini``), so
+   the shared_ptr's 128-byte control block is freed first and the reset then
+   releases it again: it decrements an int inside the freed block -- malloc's
+   ``bk`` pointer when the block sits in a bin -- and the process aborts later
+   with "corrupted double-linked list" (intermittently: it depends on the heap
+   state; valgrind shows the invalid read in finalizePythonInterpreter every
+   time).  The shim registers an exit handler right after the ``dlopen`` (exit
+   handlers run last-registered first) that calls pythonfmu's
+   ``finalizePythonInterpreter`` while the shared_ptr is still alive; its static
+   destructor and destructor function then find it empty.  The shim makes
+   itself non-unloadable (``RTLD_NODELETE``, like pythonfmu's library) so that
+   the handler runs at exit and not when the host unloads the FMU binary (in a
+   host that is not Python, that would finalize the interpreter pythonfmu
+   started, and numpy cannot be imported again after a re-initialisation).
 """
 
 SHIM_C = r"""
@@ -81,7 +102,15 @@ R(fmi2SetRealInputDerivatives) R(fmi2GetRealOutputDerivatives) R(fmi2DoStep) R(f
 R(fmi2GetStatus) R(fmi2GetRealStatus) R(fmi2GetIntegerStatus) R(fmi2GetBooleanStatus) R(fmi2GetStringStatus)
 #undef R
 
+static void (*r_finalizePythonInterpreter)(void) = NULL;
+
+/* Exit handler, see point 4 of the module docstring. */
+static void finalizeAtExit(void) {
+    if (r_finalizePythonInterpreter) r_finalizePythonInterpreter();
+}
+
 static int loadLibrary(void) {
+    static int exitHandler = 0;
     if (lib) return 1;
     Dl_info info;
     if (!dladdr((void*)&loadLibrary, &info) || !info.dli_fname) {
@@ -97,7 +126,13 @@ static int loadLibrary(void) {
         snprintf(libError, sizeof libError, "cannot load %s: %s", path, dlerror());
         return 0;
     }
-#define L(name) r_##name = dlsym(lib, #name); if (!r_##name) { snprintf(libError, sizeof libError, "missing " #name); return 0; }
+    /* pythonfmu's library is never unloaded (STB_GNU_UNIQUE symbols); pin this binary too so
+       that the exit handler's code stays mapped and it runs at exit only. */
+    dlopen(info.dli_fname, RTLD_LAZY | RTLD_NOLOAD | RTLD_NODELETE);
+    /* registered after the dlopen: runs before pythonfmu's static destructors */
+    r_finalizePythonInterpreter = (void (*)(void)) dlsym(lib, "finalizePythonInterpreter");
+    if (r_finalizePythonInterpreter && !exitHandler && atexit(finalizeAtExit) == 0) exitHandler = 1;
+#define L(name) r_##name = dlsym(lib, #name); if (!r_##name) { snprintf(libError, sizeof libError, "missing " #name); lib = NULL; return 0; }
     L(fmi2Instantiate) L(fmi2FreeInstance) L(fmi2SetupExperiment) L(fmi2EnterInitializationMode)
     L(fmi2ExitInitializationMode) L(fmi2Terminate) L(fmi2Reset) L(fmi2GetReal) L(fmi2GetInteger)
     L(fmi2GetBoolean) L(fmi2GetString) L(fmi2SetReal) L(fmi2SetInteger) L(fmi2SetBoolean) L(fmi2SetString)
