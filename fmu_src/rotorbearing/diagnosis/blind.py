@@ -63,11 +63,10 @@ def draw_case(seed: int, index: int):
 
 
 def _param_error(name, true, est):
-    """Relative error of the effect's size (tilt up to sign; viscosity: of factor - 1; 3X: backward amplitude)."""
-    if name == "angular_misalignment":
-        t = np.array([true.get("tilt_x_rad", 0), true.get("tilt_y_rad", 0)])
-        e = np.array([est["tilt_x_rad"], est["tilt_y_rad"]])
-        return float(min(np.linalg.norm(e - t), np.linalg.norm(e + t)) / max(np.linalg.norm(t), 1e-12))
+    """Relative error of the effect's size (tilt magnitude; viscosity: of factor - 1; groove pressure; 3X: backward amplitude)."""
+    if name == "angular_misalignment":  # of the tilt magnitude (the direction: _tilt_vector_error)
+        t = np.hypot(true.get("tilt_x_rad", 0), true.get("tilt_y_rad", 0))
+        return float(abs(np.hypot(est["tilt_x_rad"], est["tilt_y_rad"]) - t) / max(t, 1e-12))
     if name == "viscosity_change":
         return float(abs(est["factor"] - true["factor"]) / max(abs(true["factor"] - 1), 1e-12))
     if name == "groove_pressure":
@@ -75,6 +74,13 @@ def _param_error(name, true, est):
     if name == "third_harmonic_excitation":
         return float(abs(est["backward_amplitude_N"] - true["backward_amplitude_N"]) / max(true["backward_amplitude_N"], 1e-12))
     return float("nan")
+
+
+def _tilt_vector_error(true, est):
+    """|tilt_est -+ tilt_true| / |tilt_true| (the sign is not identifiable)."""
+    t = np.array([true.get("tilt_x_rad", 0), true.get("tilt_y_rad", 0)])
+    e = np.array([est["tilt_x_rad"], est["tilt_y_rad"]])
+    return float(min(np.linalg.norm(e - t), np.linalg.norm(e + t)) / max(np.linalg.norm(t), 1e-12))
 
 
 def run_case(out_root, seed: int, index: int, generate_kwargs=None):
@@ -134,6 +140,8 @@ def score(cases):
                 ho.append(cand["held_out_reduction"])
         if c["misalignment_m"] is not None:
             a_err.append(float(np.hypot(*(np.array(c["misalignment_m"]) - np.array(c["truth_misalignment_m"])))))
+    tilt_vec = [_tilt_vector_error(c["truth"]["angular_misalignment"], c["parameters"]["angular_misalignment"])
+                for c in cases if "angular_misalignment" in c["truth"] and "angular_misalignment" in c["effects"]]
     med = lambda v: float(np.median(v)) if v else float("nan")  # noqa: E731
     frac = lambda v: float(np.mean(v)) if v else float("nan")  # noqa: E731
     return dict(
@@ -141,7 +149,7 @@ def score(cases):
         top1_accuracy_single=frac(top1), exact_set_accuracy_single=frac(exact_single),
         set_accuracy_pairs=frac(set_acc), false_alarm_rate_none=frac(false_alarm),
         median_parameter_error_rel=med(perr), median_held_out_reduction=med(ho),
-        median_misalignment_error_m=med(a_err),
+        median_misalignment_error_m=med(a_err), median_tilt_vector_error_rel=med(tilt_vec),
         median_diagnose_s=med([c["diagnose_s"] for c in cases]), max_diagnose_s=max([c["diagnose_s"] for c in cases], default=float("nan")),
         median_generate_s=med([c["generate_s"] for c in cases]),
         errors=sum(1 for c in cases if c["error"]),
@@ -160,6 +168,7 @@ def table(summary, cases):
          f"| false-alarm rate, none | {s['false_alarm_rate_none']:.2f} |",
          f"| median parameter error (relative to the effect size) | {s['median_parameter_error_rel']:.3f} |",
          f"| median held-out gap reduction (accepted effects) | {s['median_held_out_reduction']:.3f} |",
+         f"| median tilt vector error (up to sign; the magnitude is in the parameter error) | {s['median_tilt_vector_error_rel']:.3f} |",
          f"| median misalignment error | {s['median_misalignment_error_m'] * 1e6:.2f} um |",
          f"| diagnosis run time per case (median / max) | {s['median_diagnose_s']:.1f} s / {s['max_diagnose_s']:.1f} s |",
          f"| generation run time per case (median) | {s['median_generate_s']:.1f} s |",
@@ -175,10 +184,10 @@ def table(summary, cases):
     return "\n".join(L)
 
 
-def run_benchmark(n_cases: int, seed: int, out_dir, jobs: int = 1, log=print, generate_kwargs=None):
+def run_benchmark(n_cases: int, seed: int, out_dir, jobs: int = 1, log=print, generate_kwargs=None, start: int = 0):
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    args = [(str(out / "cases"), seed + i, i, generate_kwargs) for i in range(n_cases)]
+    args = [(str(out / "cases"), seed + i, i, generate_kwargs) for i in range(start, start + n_cases)]
     cases = []
     t0 = time.perf_counter()
     if jobs > 1:
@@ -229,8 +238,9 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
     p.add_argument("--jobs", type=int, default=1, help="parallel cases (processes)")
+    p.add_argument("--start", type=int, default=0, help="first case index (to split a benchmark over runs)")
     ns = p.parse_args(argv)
-    summary, cases = run_benchmark(ns.cases, ns.seed, ns.out, jobs=ns.jobs)
+    summary, cases = run_benchmark(ns.cases, ns.seed, ns.out, jobs=ns.jobs, start=ns.start)
     print(table(summary, cases))
     print(f"wrote {Path(ns.out) / 'benchmark.json'} and benchmark.md")
     return 0

@@ -7,9 +7,10 @@ Decision rule (documented in the report):
   AND its held-out improvement is significant: fitted on one fold (alternate speeds and one half of the
   orbit's revolutions) and predicting the other, both ways, chi^2_before - chi^2_after on the held-out
   folds exceeds the chi^2(p_added) quantile at 1 - :data:`HELD_OUT_ALPHA`;
-* the qualifying candidate with the best BIC is accepted; its corrections are refreshed and the model is
-  refitted; selection stops when the remaining gap map shows no significant cell (Holm, family-wise 0.01)
-  or no candidate qualifies;
+* every candidate is refitted after a refresh of its own fine-mesh/nonlinear corrections at its own fit,
+  so candidates are compared at fine-mesh accuracy; the qualifying candidate with the best BIC is accepted;
+  selection stops when no candidate qualifies (not merely when the gap map is quiet: a fitted effect has
+  more power than the omnibus cell test, e.g. the paper's tilt under a large 3X);
 * status: ``none`` (no effect accepted, baseline gap not significant), ``explained`` (effects accepted,
   remaining gap not significant), ``unexplained`` (a significant gap remains; the effects accepted so far,
   if any, are still listed).
@@ -74,7 +75,7 @@ def _held_out(problem, effects, fit, log):
     """Sum over both folds of the held-out chi^2 of ``effects`` fitted on the other fold."""
     total = 0.0
     for train, test in _folds(problem.obs):
-        ff = problem.fit(effects, fit.theta, mask=train, max_iter=3)
+        ff = problem.fit(effects, fit.theta, mask=train, max_iter=2)
         ev = problem.evaluate(ff.theta, effects, mask=test, lin_fixed=ff.lin, solve_lin=False)
         total += ev.chi2
     return total
@@ -136,7 +137,7 @@ def _baseline_summary(fit, rig):
 #: gradient vanishes at zero tilt: a fit must not start there). Viscosity and groove pressure move the
 #: whole equilibrium curve, so at each of their grid points the misalignment is refitted first.
 PRESCAN = {
-    "angular_misalignment": [dict(tilt_x=m * math.cos(a), tilt_y=m * math.sin(a)) for m in (3e-4, 7e-4)
+    "angular_misalignment": [dict(tilt_x=5e-4 * math.cos(a), tilt_y=5e-4 * math.sin(a))
                              for a in (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4)],
     "viscosity_change": [dict(factor=f) for f in (0.75, 0.9, 1.1, 1.3)],
     "groove_pressure": [dict(pressure=p) for p in (1e4, 3e4, 6e4, 1.2e5)],
@@ -150,16 +151,15 @@ def _prescan(problem, effects, c, cur):
     theta = dict(cur.theta)
     if not grid:
         return theta
-    best, best_chi2 = None, cur.chi2 * 1.0000001 if c not in _PRESCAN_REFIT_A else math.inf
+    best, best_chi2 = None, math.inf
     others = tuple(e for e in effects if e != c)
     for g in grid:
         th = {**theta, **g}
         try:
-            if c in _PRESCAN_REFIT_A:
-                r = problem.fit(others, th, max_iter=2)
-                th, chi2 = r.theta, r.chi2
-            else:
-                chi2 = problem.evaluate(th, effects).chi2
+            # a short fit from every grid point (the tilt's objective is rough on the coarse mesh: a single
+            # start can stall), the misalignment only for viscosity/groove pressure
+            r = problem.fit(others if c in _PRESCAN_REFIT_A else effects, th, max_iter=2)
+            th, chi2 = r.theta, r.chi2
         except Exception:  # noqa: BLE001 - e.g. the film closes at a large tilt: skip that start
             continue
         if chi2 < best_chi2:
@@ -237,10 +237,10 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             problem.set_corrections(saved)
             try:
                 start = _prescan(problem, eff, c, cur)
-                f = problem.fit(eff, start, max_iter=8)
+                f = problem.fit(eff, start, max_iter=6)
                 # each candidate is compared at fine-mesh accuracy: its own corrections at its own fit
                 problem.refresh_corrections(f.theta, f.lin, eff)
-                f = problem.fit(eff, f.theta, max_iter=5)
+                f = problem.fit(eff, f.theta, max_iter=3)
                 corrs[eff] = problem.get_corrections()
                 ho = _held_out(problem, eff, f, say)
             except Exception as exc:  # noqa: BLE001 - a candidate that cannot be evaluated is reported, not fatal
@@ -296,8 +296,9 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         cur_ho = ho_of[current]
         gap_now = gap_map(obs, cur.z, alpha)
         say(f"accepted {best['name']}: remaining {gap_now.words}")
-        if not gap_now.significant:
-            break
+        # no stop on a non-significant gap map alone: a fitted effect has more power than the omnibus cell
+        # test (the paper's small tilt under a large 3X shows only through its fit); selection ends when
+        # no candidate qualifies, whose two tests guard against false alarms
     # refit baseline with final corrections for a consistent before/after comparison of curves
     final = cur
     gap_final = gap_map(obs, final.z, alpha)

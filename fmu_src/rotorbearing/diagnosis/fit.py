@@ -9,6 +9,20 @@ correction is refreshed at the calibrated baseline and after every accepted effe
 refitted, so the final predictions carry the fine mesh's accuracy; the remaining mesh error is inside
 the model-form floor (:data:`.gap.MODEL_FLOOR`, 1.5 % of the direct coefficient).
 
+Mesh study (virtual_rig.mesh_study: coefficients at the equilibrium on 64x12, error relative to the direct
+coefficient against 128x16, max over K, k, D, d; a = paper's):
+
+    mesh     3 rev/s   10 rev/s   21 rev/s   50 rev/s   bearing solve
+    16x3     8.4 %     2.1 %      1.7 %      8.1 %      ~1 ms
+    32x6     1.0 %     3.7 %      1.6 %      0.5 %      ~4 ms
+    48x8     3.3 %     1.3 %      1.4 %      0.8 %      ~25 ms
+    64x12    0.9 %     1.3 %      0.6 %      0.1 %      ~22-33 ms
+
+Convergence is not monotonic (the cavitation boundary jumps between node lines), so no mesh below 64x12
+is below the 3 % noise everywhere; hence coarse fits + a 64x12 correction, and a 1.5 % floor for the
+remaining ~1.3 %. With a tilt the coarse mesh's error changes (16x3: D by ~2 % between tilt 0 and 0.7 mrad),
+so every candidate gets its own correction at its own fit before it is compared.
+
 Orbit. Linearised response at the orbit speed (exact in the linear force terms) plus a frozen nonlinear
 correction: one time-domain run of the nonlinear Laval model (A1, coarse mesh, Radau) at the current
 parameters, harmonics minus the linearised harmonics of the same mesh.

@@ -1,0 +1,229 @@
+"""Tests of the diagnosis (issue 5): blind identification of each candidate effect from virtual-rig folders.
+
+The folders come from the virtual rig at settings that differ from the diagnosis model (Reynolds mesh
+48 x 8 for equilibria/coefficients, a time-domain orbit on 24 x 4; the diagnosis fits on 16 x 3 with a
+64 x 12 correction and a linearised orbit), few speeds, and are generated and diagnosed ONCE per test
+session in two worker processes (the slow part, ~2-3 min on 2 cores). truth.json is read here only to
+score, after the diagnosis.
+"""
+from __future__ import annotations
+
+import builtins
+import io
+import json
+import math
+import pathlib
+import shutil
+from concurrent.futures import ProcessPoolExecutor
+import multiprocessing as mp
+
+import numpy as np
+import pytest
+
+from rotorbearing.datafolder import DataFolderError, read_truth, truth_effects
+
+SPEEDS = (3, 4, 6, 8, 12, 20, 30, 50, 100)
+GEN = dict(mesh=(48, 8), orbit_mesh=(24, 4), speeds=SPEEDS, orbit_revolutions=4, samples_per_revolution=64)
+A = (-0.15e-3, 0.07e-3)
+CASES = {
+    "none": {},
+    "angular_misalignment": {"angular_misalignment": {"tilt_x_rad": 0.7e-3, "tilt_y_rad": 0.25e-3}},
+    "third_harmonic_excitation": {"third_harmonic_excitation": {"backward_amplitude_N": 8.0, "backward_phase_rad": 0.6,
+                                                                "forward_amplitude_N": 1.5, "forward_phase_rad": -1.0}},
+    "viscosity_change": {"viscosity_change": {"factor": 1.2}},
+    "groove_pressure": {"groove_pressure": {"pressure_Pa": 4e4}},
+    "paper": {"angular_misalignment": {"tilt_x_rad": 0.7e-3, "tilt_y_rad": 0.0},
+              "third_harmonic_excitation": {"backward_amplitude_N": 8.0, "backward_phase_rad": 0.3}},
+}
+
+
+def _make_and_diagnose(root, name, seed):
+    from rotorbearing.diagnosis import diagnose, limit_blas_threads
+    from rotorbearing.virtual_rig import generate
+
+    limit_blas_threads(1)
+    folder = pathlib.Path(root) / name
+    generate(folder / "data", effect=CASES[name] or "none", misalignment_m=A, seed=seed, **GEN)
+    res = diagnose(folder / "data", folder / "out", plots=(name == "paper"))
+    return name, res
+
+
+@pytest.fixture(scope="session")
+def diagnosed(tmp_path_factory):
+    root = tmp_path_factory.mktemp("diagnosis")
+    with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
+        futs = [pool.submit(_make_and_diagnose, str(root), name, 11 + i) for i, name in enumerate(CASES)]
+        results = dict(f.result() for f in futs)
+    return root, results
+
+
+def _truth(root, name):
+    return truth_effects(read_truth(pathlib.Path(root) / name / "data"))
+
+
+def _rel_error(name, true, est):
+    from rotorbearing.diagnosis.blind import _param_error
+
+    return _param_error(name, true, est)
+
+
+@pytest.mark.parametrize("name", ["angular_misalignment", "third_harmonic_excitation", "viscosity_change",
+                                  "groove_pressure"])
+def test_single_effect_identified(diagnosed, name):
+    root, results = diagnosed
+    v = results[name]["verdict"]
+    assert v["effects"] == [name], v["summary"]
+    assert v["status"] == "explained", v["summary"]
+    true = _truth(root, name)[name]
+    est = v["effect_parameters"][name]
+    assert _rel_error(name, true, est) < 0.25, (true, est)
+    if name == "third_harmonic_excitation":
+        d = math.remainder(est["backward_phase_rad"] - true["backward_phase_rad"], 2 * math.pi)
+        assert abs(d) < 0.3, (true, est)
+    # the parallel misalignment stays right (within 3 um) when the effect is modelled
+    a = np.array(results[name]["final_misalignment_m"])
+    assert np.hypot(*(a - np.array(A))) < 3e-6, a
+
+
+def test_none_gives_none(diagnosed):
+    _, results = diagnosed
+    res = results["none"]
+    assert res["verdict"]["status"] == "none", res["verdict"]["summary"]
+    assert res["verdict"]["effects"] == []
+    assert np.hypot(*(np.array(res["baseline"]["misalignment_m"]) - np.array(A))) < 3e-6
+    # candidates were all tried and none qualified
+    assert {c["name"] for c in res["candidates"]} == set(CASES) - {"none", "paper"}
+    assert not any(c["qualifies"] for c in res["candidates"])
+
+
+def test_paper_effects_both_found(diagnosed):
+    root, results = diagnosed
+    v = results["paper"]["verdict"]
+    assert set(v["effects"]) == {"angular_misalignment", "third_harmonic_excitation"}, v["summary"]
+    true = _truth(root, "paper")
+    for name in v["effects"]:
+        assert _rel_error(name, true[name], v["effect_parameters"][name]) < 0.25
+
+
+def test_report_files(diagnosed):
+    root, results = diagnosed
+    out = pathlib.Path(root) / "paper" / "out"
+    data = json.loads((out / "diagnosis.json").read_text())
+    assert data["verdict"]["status"] in ("explained", "none", "unexplained")
+    assert isinstance(data["verdict"]["effects"], list)
+    assert len(data["baseline"]["misalignment_m"]) == 2
+    for c in data["candidates"]:
+        for key in ("name", "parameters", "gap_before", "gap_after", "held_out_reduction", "information_criterion"):
+            assert key in c
+    md = (out / "diagnosis.md").read_text()
+    assert "Gap map" in md and "Candidates" in md
+    for png in ("gap_map.png", "gap_map_final.png", "curves.png", "orbit.png"):
+        assert (out / png).stat().st_size > 1000
+    # gap words name where the baseline gap lies (the paper case: the 3X backward orbit harmonic)
+    assert "3X bwd" in data["gap_baseline"]["summary"]
+
+
+# --------------------------------------------------------------------------- fast: inputs and truth
+@pytest.fixture(scope="module")
+def small_folder(tmp_path_factory):
+    """A small noise-level folder without orbit (baseline only: cheap)."""
+    from rotorbearing.virtual_rig import generate
+
+    out = tmp_path_factory.mktemp("small") / "f"
+    generate(out, seed=5, mesh=(32, 6), speeds=(3, 8, 30, 100), orbit=False)
+    return out
+
+
+def test_truth_json_never_opened(small_folder, tmp_path, monkeypatch):
+    from rotorbearing.diagnosis import diagnose
+
+    folder = tmp_path / "f"
+    shutil.copytree(small_folder, folder)
+    (folder / "truth.json").write_text("SENTINEL: a diagnosis must not open this file")
+    seen = []
+    real_open, real_io_open, real_path_open = builtins.open, io.open, pathlib.Path.open
+
+    def guard(path):
+        if "truth.json" in str(path):
+            seen.append(str(path))
+            raise AssertionError(f"diagnosis opened {path}")
+
+    def fake_open(file, *a, **k):
+        guard(file)
+        return real_open(file, *a, **k)
+
+    def fake_io_open(file, *a, **k):
+        guard(file)
+        return real_io_open(file, *a, **k)
+
+    def fake_path_open(self, *a, **k):
+        guard(self)
+        return real_path_open(self, *a, **k)
+
+    monkeypatch.setattr(builtins, "open", fake_open)
+    monkeypatch.setattr(io, "open", fake_io_open)
+    monkeypatch.setattr(pathlib.Path, "open", fake_path_open)
+    res = diagnose(folder, tmp_path / "out", plots=False, candidates=())
+    assert seen == []
+    assert res["verdict"]["status"] in ("none", "unexplained")
+    assert "orbit.csv" in " ".join(res["notes"])  # missing orbit is said, not fatal
+    assert (tmp_path / "out" / "diagnosis.json").exists()
+
+
+def test_missing_rig_json(tmp_path, capsys):
+    from rotorbearing.diagnosis import diagnose, main_diagnose
+
+    (tmp_path / "d").mkdir()
+    with pytest.raises(DataFolderError, match="rig.json"):
+        diagnose(tmp_path / "d")
+    assert main_diagnose([str(tmp_path / "d"), "--out", str(tmp_path / "o")]) == 2
+    assert "rig.json" in capsys.readouterr().err
+
+
+def test_not_a_folder(tmp_path):
+    from rotorbearing.diagnosis import diagnose
+
+    with pytest.raises(DataFolderError, match="not a folder"):
+        diagnose(tmp_path / "nope")
+
+
+def test_corrupt_csv(small_folder, tmp_path):
+    from rotorbearing.diagnosis import diagnose
+
+    folder = tmp_path / "f"
+    shutil.copytree(small_folder, folder)
+    lines = (folder / "coefficients.csv").read_text().splitlines()
+    lines[2] = lines[2].replace(lines[2].split(",")[3], "abc")
+    (folder / "coefficients.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataFolderError, match=r"coefficients.csv.*row 2.*D_Ns_per_m"):
+        diagnose(folder)
+
+
+def test_inconsistent_orbit(small_folder, tmp_path):
+    from rotorbearing.diagnosis import diagnose
+
+    folder = tmp_path / "f"
+    shutil.copytree(small_folder, folder)
+    t = np.arange(50) / 21.0 / 64  # 50 samples of 1/64 revolution: not whole revolutions
+    (folder / "orbit.csv").write_text("t_s,x_m,y_m\n" + "".join(f"{x!r},0.0,0.0\n" for x in t))
+    with pytest.raises(DataFolderError, match="whole revolutions"):
+        diagnose(folder)
+
+
+def test_no_measurements(small_folder, tmp_path):
+    from rotorbearing.diagnosis import diagnose
+
+    folder = tmp_path / "f"
+    folder.mkdir()
+    shutil.copy(small_folder / "rig.json", folder / "rig.json")
+    with pytest.raises(DataFolderError, match="no measurements"):
+        diagnose(folder)
+
+
+def test_blind_case_draw_depends_on_seed_only():
+    from rotorbearing.diagnosis.blind import CASE_TYPES, draw_case
+
+    assert draw_case(7, 3) == draw_case(7, 3)
+    assert draw_case(7, 3) != draw_case(8, 3)
+    eff, a = draw_case(3, 1)
+    assert list(eff) == list(CASE_TYPES[1])
