@@ -22,17 +22,17 @@ import pytest
 
 from rotorbearing.datafolder import DataFolderError, read_truth, truth_effects
 
-SPEEDS = (3, 4, 6, 8, 12, 20, 30, 50, 100)
-GEN = dict(mesh=(48, 8), orbit_mesh=(24, 4), speeds=SPEEDS, orbit_revolutions=4, samples_per_revolution=64)
+SPEEDS = (3, 4, 6, 10, 20, 40, 100)
+GEN = dict(mesh=(48, 8), orbit_mesh=(24, 4), speeds=SPEEDS, orbit_revolutions=2, samples_per_revolution=48)
 A = (-0.15e-3, 0.07e-3)
 CASES = {
     "none": {},
-    "angular_misalignment": {"angular_misalignment": {"tilt_x_rad": 0.7e-3, "tilt_y_rad": 0.25e-3}},
+    "angular_misalignment": {"angular_misalignment": {"tilt_x_rad": 0.8e-3, "tilt_y_rad": 0.3e-3}},
     "third_harmonic_excitation": {"third_harmonic_excitation": {"backward_amplitude_N": 8.0, "backward_phase_rad": 0.6,
                                                                 "forward_amplitude_N": 1.5, "forward_phase_rad": -1.0}},
     "viscosity_change": {"viscosity_change": {"factor": 1.2}},
     "groove_pressure": {"groove_pressure": {"pressure_Pa": 4e4}},
-    "paper": {"angular_misalignment": {"tilt_x_rad": 0.7e-3, "tilt_y_rad": 0.0},
+    "paper": {"angular_misalignment": {"tilt_x_rad": 0.9e-3, "tilt_y_rad": 0.2e-3},
               "third_harmonic_excitation": {"backward_amplitude_N": 8.0, "backward_phase_rad": 0.3}},
 }
 

@@ -26,7 +26,7 @@ import time
 import numpy as np
 import scipy.stats
 
-from .effects import CANDIDATES, EFFECT_PARAMETERS, contract_parameters
+from .effects import CANDIDATES, EFFECT_PARAMETERS, NONLINEAR, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, gap_map
 
@@ -158,7 +158,7 @@ def _prescan(problem, effects, c, cur):
         try:
             # a short fit from every grid point (the tilt's objective is rough on the coarse mesh: a single
             # start can stall), the misalignment only for viscosity/groove pressure
-            r = problem.fit(others if c in _PRESCAN_REFIT_A else effects, th, max_iter=2)
+            r = problem.fit(others if c in _PRESCAN_REFIT_A else effects, th, max_iter=1)
             th, chi2 = r.theta, r.chi2
         except Exception:  # noqa: BLE001 - e.g. the film closes at a large tilt: skip that start
             continue
@@ -166,6 +166,34 @@ def _prescan(problem, effects, c, cur):
             best, best_chi2 = th, chi2
     if best is None:  # no grid point beats the current fit: start just off the neutral value
         best = {**theta, **grid[0]}
+    return best
+
+
+def _polish_tilt(problem, effects, fit, rounds=1):
+    """Pattern search on the tilt (magnitude x 0.6..1.6, direction +-22.5/45 deg), then LM again: on the
+    coarse mesh the cavitation set of a tilted film changes in steps, and LM can stall on the kinks."""
+    best = fit
+    for _ in range(rounds):
+        tx, ty = best.theta["tilt_x"], best.theta["tilt_y"]
+        m, phi = math.hypot(tx, ty), math.atan2(ty, tx)
+        if m < 1e-5:
+            m = 3e-4
+        trial = [(m * f, phi) for f in (0.6, 0.8, 1.25, 1.6)] + [(m, phi + d) for d in (-0.79, -0.39, 0.39, 0.79)]
+        cand, cand_chi2 = None, best.chi2
+        for mm, pp in trial:
+            th = {**best.theta, "tilt_x": mm * math.cos(pp), "tilt_y": mm * math.sin(pp)}
+            try:
+                chi2 = problem.evaluate(th, effects).chi2
+            except Exception:  # noqa: BLE001 - film closes: skip
+                continue
+            if chi2 < cand_chi2:
+                cand, cand_chi2 = th, chi2
+        if cand is None:
+            break
+        new = problem.fit(effects, cand, max_iter=4)
+        if new.chi2 >= best.chi2:
+            break
+        best = new
     return best
 
 
@@ -236,8 +264,16 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             eff = current + (c,)
             problem.set_corrections(saved)
             try:
-                start = _prescan(problem, eff, c, cur)
+                earlier = [f_ for e_, f_ in fits.items() if e_ and e_[-1] == c]
+                if earlier:  # tried in an earlier round: warm start from that fit, no new grid scan
+                    start = dict(cur.theta)
+                    for k in (s_[0] for s_ in NONLINEAR.get(c, ())):
+                        start[k] = earlier[-1].theta[k]
+                else:
+                    start = _prescan(problem, eff, c, cur)
                 f = problem.fit(eff, start, max_iter=6)
+                if c == "angular_misalignment" or "angular_misalignment" in eff:
+                    f = _polish_tilt(problem, eff, f)
                 # each candidate is compared at fine-mesh accuracy: its own corrections at its own fit
                 problem.refresh_corrections(f.theta, f.lin, eff)
                 f = problem.fit(eff, f.theta, max_iter=3)

@@ -304,7 +304,7 @@ class Problem:
             drop = cur.chi2 - new.chi2
             x, cur = xn, new
             lam = max(lam / 5, 1e-7)
-            if drop < tol * max(1.0, cur.chi2) * 1e-2 + 1e-3 or np.all(np.abs(dx) < 0.05 * steps):
+            if drop < tol * max(1.0, cur.chi2) * 1e-2 + 1e-3 or np.all(np.abs(dx) < 0.005 * steps):
                 msg = "converged"
                 break
         # covariance at the solution (known sigmas)
