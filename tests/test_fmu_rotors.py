@@ -2,6 +2,9 @@
 all pythonfmu FMUs of a process share one Python interpreter)."""
 import json
 import math
+import os
+import re
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -14,9 +17,9 @@ from rotorbearing.rig import TABLE_1
 from rotorbearing.rotors import ElasticRotor
 
 
-def run_py(code, *args, timeout=120):
+def run_py(code, *args, timeout=120, env=None):
     proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code), *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout)
+                          capture_output=True, text=True, timeout=timeout, env=env)
     assert proc.returncode == 0, f"subprocess failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
@@ -223,3 +226,108 @@ def test_own_expm_matches_scipy():
         ref = scipy.linalg.expm(A)
         np.testing.assert_allclose(expm(A), ref, rtol=0, atol=1e-12 * np.abs(ref).max())
     np.testing.assert_allclose(expm(np.zeros((3, 3))), np.eye(3), rtol=0, atol=1e-15)
+
+
+# ---------------------------------------------------------------------------------- teardown
+LIFECYCLE = """
+    import ctypes, json, shutil, sys
+    from fmpy import extract
+    from rotorbearing.fmus._harness import FmuHarness
+
+    cycles, fresh = int(sys.argv[1]), int(sys.argv[2])
+    res, keep = {}, []
+    for path in sys.argv[3:]:
+        d = extract(path); keep.append(d)  # kept: the bundled package is imported from the first copy
+        module = open(f"{d}/resources/slavemodule.txt").read().strip()
+        refs = []
+        for i in range(cycles + fresh):
+            # the last `fresh` cycles extract, and so load, another copy of the FMU's binaries
+            h = FmuHarness(path, f"i{i}", unzip_dir=d if i < cycles else None)
+            st = [h.initialize(), h.step(0.0, 1e-3)]
+            s = h.get_state(); st.append(h.step(1e-3, 1e-3)); out = h.outputs()
+            st.append(h.fmu.fmi2GetFMUstate(h.fmu.component, ctypes.byref(s)))  # overwrite: shim frees the old
+            s2 = h.deserialize(h.serialize(s))
+            for state in (s, s2, s):
+                st += [h.set_state(state), h.step(1e-3, 1e-3)]
+                assert h.outputs() == out, (path, i)
+            st += [h.free_state(s), h.free_state(s), h.free_state(s2)]  # the second one: NULL, a no-op
+            h.close()
+            assert set(st) == {0}, (path, i, st, h.messages)
+            refs.append(sys.getrefcount(sys.modules[module].__dict__))
+        res[module] = refs
+    for d in keep:
+        shutil.rmtree(d, ignore_errors=True)
+    print(json.dumps(res))
+    """
+
+
+def _malloc_check_env():
+    env = dict(os.environ, MALLOC_CHECK_="3", MALLOC_PERTURB_="165")
+    # glibc >= 2.34 honours MALLOC_CHECK_ only with its malloc debugging library preloaded
+    # (next to the libc this interpreter runs with)
+    libc = next((line.split()[-1] for line in open("/proc/self/maps") if "/libc.so" in line), None)
+    debug = os.path.join(os.path.dirname(libc), "libc_malloc_debug.so.0") if libc else ""
+    if os.path.exists(debug):
+        env["LD_PRELOAD"] = " ".join(filter(None, [debug, env.get("LD_PRELOAD")]))
+    return env
+
+
+def test_many_lifecycles_in_one_process_exit_cleanly(models):
+    """Instantiate / step / get (new and overwriting) / set / serialize / free states / free instance,
+    again and again for each FMU in one process (several copies of the binaries loaded), under
+    malloc checking: the process must exit with status 0 (it used to abort intermittently at exit
+    with "corrupted double-linked list", see _shim.py point 4).  The pythonfmu findClass refcount
+    compensation must be balanced: the slave module's globals keep the same refcount."""
+    res = run_py(LIFECYCLE, 6, 2, *(models / f"{n}.fmu" for n in ("JournalBearing", "LavalRotor", "ElasticRotor")),
+                 env=_malloc_check_env())
+    assert len(res) == 3
+    for module, refs in res.items():
+        assert len(refs) == 8 and len(set(refs)) == 1, (module, refs)
+
+
+GDB = """set pagination off
+set confirm off
+set breakpoint pending on
+break finalizePythonInterpreter
+commands
+silent
+printf "HIT caller="
+info symbol *(void**)$sp
+x/2gx &'(anonymous namespace)::pyState'
+continue
+end
+run
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or shutil.which("gdb") is None, reason="needs Linux and gdb")
+def test_pythonfmu_state_released_before_its_static_destructor(models, tmp_path):
+    """Deterministic check of the root cause of the exit-time heap corruption: pythonfmu's
+    ``finalizePythonInterpreter`` (its destructor function, run by ``_dl_fini``) must find its static
+    ``shared_ptr<PyState>`` already empty -- without the shim's exit handler it releases the
+    control block that the C++ static destructor freed just before (use after free)."""
+    unzip = tmp_path / "fmu"
+    from fmpy import extract
+
+    extract(str(models / "LavalRotor.fmu"), unzipdir=str(unzip))  # kept: gdb reads the library's symbols
+    script = tmp_path / "run.py"
+    script.write_text(textwrap.dedent("""
+        import sys
+        from rotorbearing.fmus._harness import FmuHarness
+        h = FmuHarness(sys.argv[1], "gdb", unzip_dir=sys.argv[2])
+        assert h.initialize() == 0 and h.step(0.0, 1e-3) == 0, h.messages
+        s = h.get_state(); assert h.set_state(s) == 0; h.free_state(s)
+        h.close()
+        """))
+    cmds = tmp_path / "gdb.cmds"
+    cmds.write_text(GDB)
+    proc = subprocess.run(["gdb", "-q", "-batch", "-x", str(cmds), "--args", sys.executable, str(script),
+                           str(models / "LavalRotor.fmu"), str(unzip)], capture_output=True, text=True, timeout=180)
+    if "[Inferior 1 (process" not in proc.stdout:
+        pytest.skip(f"gdb cannot run the process here: {(proc.stdout + proc.stderr)[-400:]}")
+    assert "exited normally" in proc.stdout, proc.stdout[-2000:] + proc.stderr[-2000:]
+    hits = re.findall(r"HIT caller=(\S+).*\n.*<_ZN12_GLOBAL__N_17pyStateE>:\s+(0x[0-9a-f]+)\s+(0x[0-9a-f]+)",
+                      proc.stdout)
+    from_fini = [h for h in hits if h[0] == "_dl_call_fini"]
+    assert from_fini, proc.stdout[-2000:]
+    assert all(int(ptr, 16) == 0 and int(ctrl, 16) == 0 for _, ptr, ctrl in from_fini), hits
