@@ -27,7 +27,7 @@ def reproduced(folder, tmp_path_factory):
     from rotorbearing.experiments.reproduce import reproduce
 
     out = tmp_path_factory.mktemp("results")
-    summary = reproduce(data_dir=folder, out_dir=out)
+    summary = reproduce(data_dir=folder, out_dir=out, diagnose=False)  # the diagnosis has its own tests
     return out, summary
 
 

@@ -35,7 +35,7 @@ def cmd_mesh_study(args):
 def cmd_reproduce(args):
     from .experiments.reproduce import reproduce
 
-    reproduce(data_dir=args.data, out_dir=args.out)
+    reproduce(data_dir=args.data, out_dir=args.out, diagnose=not args.no_diagnosis)
 
 
 def cmd_virtual_rig(args, rest):
@@ -70,6 +70,7 @@ def main(argv=None):
     p = sub.add_parser("reproduce", help="build FMUs, run experiments 1 and 2, write the report")
     p.add_argument("--data", default=None, help="measurement folder (default: the shipped synthetic folder)")
     p.add_argument("--out", default="results")
+    p.add_argument("--no-diagnosis", action="store_true", help="skip the diagnosis of the sim-to-real gap")
     p.set_defaults(func=cmd_reproduce)
     p = sub.add_parser("bench", help="benchmarks (print, never assert)")
     p.add_argument("what", choices=["bearing", "experiments"])

@@ -337,11 +337,47 @@ def _report(out, summary):
         mo = e2["measured_orbit"]
         lines += ["", f"Measured orbit: semi-major {mo['semi_major_m'] * UM:.2f} um, semi-minor "
                       f"{mo['semi_minor_m'] * UM:.2f} um."]
+    diag = summary.get("diagnosis")
+    if diag:
+        lines += ["", "## Diagnosis of the sim-to-real gap", "",
+                  f"`rotorbearing diagnose` on the same folder (details: [diagnosis/diagnosis.md](diagnosis/diagnosis.md)). "
+                  f"Verdict: **{diag['status']}**, effects: **{', '.join(diag['effects']) or 'none'}**.", "",
+                  f"Where the baseline gap lies: {diag['baseline_gap']}", "",
+                  "How far each accepted effect shrinks it (chi-square of all observables, held-out part):", "",
+                  "| step | effect | parameters | held-out chi2 before -> after | held-out reduction |", "|---|---|---|---|---|"]
+        for i, c in enumerate(diag["accepted"], 1):
+            params = ", ".join(f"{k} = {v:.4g}" for k, v in c["parameters"].items())
+            lines.append(f"| {i} | {c['name']} | {params} | {c['held_out_chi2_before']:.1f} -> {c['held_out_chi2_after']:.1f} "
+                         f"| {100 * c['held_out_reduction']:.1f} % |")
+        lines += ["", f"Remaining gap: {diag['remaining_gap'] or 'none (within noise)'}", "",
+                  "![gap map](diagnosis/gap_map.png)", ""]
     lines += ["", f"Total run time {summary['run_time_s']:.1f} s.", ""]
     (out / "report.md").write_text("\n".join(lines))
 
 
-def reproduce(data_dir=None, out_dir="results", identification_mesh=IDENTIFICATION_MESH):
+def run_diagnosis(data_dir, out_dir):
+    """The diagnosis (issue 5) of the same folder, summarised for the report."""
+    from ..diagnosis import diagnose as diagnose_folder
+
+    _progress("diagnosis of the sim-to-real gap (rotorbearing diagnose)")
+    result = diagnose_folder(data_dir, out_dir, plots=True)
+    verdict = result["verdict"]
+    # the accepted effects in the order they were added: round i tried every candidate on top of the first i
+    accepted = []
+    for i, name in enumerate(verdict["effects"]):
+        tried = result["rounds"][i]["tried"] if i < len(result["rounds"]) else []
+        for c in tried:
+            if c["name"] == name:
+                accepted.append(dict(name=name, parameters=c["parameters"], held_out_reduction=c["held_out_reduction"],
+                                     held_out_chi2_before=c["held_out_chi2_before"],
+                                     held_out_chi2_after=c["held_out_chi2_after"]))
+    return dict(status=verdict["status"], effects=verdict["effects"], accepted=accepted,
+                baseline_gap=result["gap_baseline"]["summary"],
+                remaining_gap=verdict.get("remaining_gap", ""), summary=verdict.get("summary", ""),
+                files=["diagnosis/diagnosis.json", "diagnosis/diagnosis.md", "diagnosis/gap_map.png"])
+
+
+def reproduce(data_dir=None, out_dir="results", identification_mesh=IDENTIFICATION_MESH, diagnose=True):
     start = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -358,7 +394,10 @@ def reproduce(data_dir=None, out_dir="results", identification_mesh=IDENTIFICATI
     e1, fit = experiment_1(folder, out, identification_mesh)
     e2, _ = experiment_2(folder, np.asarray(e1["misalignment_m"]), out)
     summary = dict(data_folder=str(folder.path), data_description=folder.rig.description,
-                   experiment1=e1, experiment2=e2, run_time_s=time.perf_counter() - start)
+                   experiment1=e1, experiment2=e2)
+    if diagnose:
+        summary["diagnosis"] = run_diagnosis(folder.path, out / "diagnosis")
+    summary["run_time_s"] = time.perf_counter() - start
     _report(out, summary)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     _progress(f"wrote {out / 'report.md'} and summary.json in {summary['run_time_s']:.1f} s")
