@@ -158,7 +158,7 @@ def _prescan(problem, effects, c, cur):
         try:
             # a short fit from every grid point (the tilt's objective is rough on the coarse mesh: a single
             # start can stall), the misalignment only for viscosity/groove pressure
-            r = problem.fit(others if c in _PRESCAN_REFIT_A else effects, th, max_iter=1)
+            r = problem.fit(others if c in _PRESCAN_REFIT_A else effects, th, max_iter=2 if c in _PRESCAN_REFIT_A else 1)
             th, chi2 = r.theta, r.chi2
         except Exception:  # noqa: BLE001 - e.g. the film closes at a large tilt: skip that start
             continue
@@ -167,6 +167,23 @@ def _prescan(problem, effects, c, cur):
     if best is None:  # no grid point beats the current fit: start just off the neutral value
         best = {**theta, **grid[0]}
     return best
+
+
+def _collinear(fit, current, c, limit=0.9):
+    """(accepted effect, correlation) if a parameter of ``c`` is correlated beyond ``limit`` with one of an
+    accepted effect's in the joint fit's covariance; else None."""
+    if not current or fit.cov is None:
+        return None
+    own = {s_[0] for s_ in NONLINEAR.get(c, ())}
+    sd = np.sqrt(np.maximum(np.diag(fit.cov), 1e-300))
+    R = fit.cov / np.outer(sd, sd)
+    for e in current:
+        theirs = {s_[0] for s_ in NONLINEAR.get(e, ())}
+        for i, ni in enumerate(fit.names):
+            for j, nj in enumerate(fit.names):
+                if ni in own and nj in theirs and abs(R[i, j]) > limit:
+                    return e, float(R[i, j])
+    return None
 
 
 def _polish_tilt(problem, effects, fit, rounds=1):
@@ -288,7 +305,18 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             d_bic = f.bic() - cur.bic()
             ho_gain = cur_ho - ho
             red = 1.0 - ho / cur_ho if cur_ho > 0 else 0.0
-            ok = d_bic < -BIC_THRESHOLD and ho_gain > chi2_thr.get(p_add, chi2_thr[7])
+            # once the gap map is quiet, a further effect needs twice the evidence
+            thr = BIC_THRESHOLD * (1.0 if gap_now.significant or not current else 2.0)
+            ok = d_bic < -thr and ho_gain > chi2_thr.get(p_add, chi2_thr[7])
+            collinear = _collinear(f, current, c)
+            if collinear:
+                ok = False
+                confounded.append(dict(effects=[collinear[0], c], delta_bic_difference=None,
+                                       prediction_change_cosine=None, parameter_correlation=collinear[1],
+                                       separating_measurement=_SEPARATE_HINTS.get(frozenset((collinear[0], c)), "")
+                                       or "a measurement at other speeds or of the film pressure",
+                                       note=f"{c} on top of {collinear[0]}: parameters correlated {collinear[1]:+.2f}, "
+                                            "not separately identified by these data; not added"))
             gm = gap_map(obs, f.z, alpha)
             params, ci = _parameters_with_ci(c, f)
             entry = dict(name=c, parameters=params, parameters_ci95=ci, gap_before=_cells_sigma(gap_now),

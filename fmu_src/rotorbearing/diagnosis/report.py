@@ -161,6 +161,10 @@ def _markdown(result, plots):
     if v["confounded"]:
         L += ["", "## Confounded candidates", ""]
         for c in v["confounded"]:
+            if c.get("note"):
+                L.append(f"- {c['effects'][0]} vs {c['effects'][1]}: {c['note']}; separating measurement: "
+                         f"{c['separating_measurement']}")
+                continue
             L.append(f"- {c['effects'][0]} vs {c['effects'][1]}: dBIC differ by {c['delta_bic_difference']:.1f}, "
                      f"cosine of their prediction changes {c['prediction_change_cosine']:.2f}; separating measurement: "
                      f"{c['separating_measurement']}")
