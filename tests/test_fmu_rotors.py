@@ -331,3 +331,16 @@ def test_pythonfmu_state_released_before_its_static_destructor(models, tmp_path)
     from_fini = [h for h in hits if h[0] == "_dl_call_fini"]
     assert from_fini, proc.stdout[-2000:]
     assert all(int(ptr, 16) == 0 and int(ctrl, 16) == 0 for _, ptr, ctrl in from_fini), hits
+
+
+def test_different_fmus_one_after_another_in_one_process(models):
+    """simulate_fmu of the three FMUs in turn in one interpreter (each bundles its own package copy)."""
+    code = f"""
+from fmpy import simulate_fmu
+for name in ("LavalRotor", "ElasticRotor", "JournalBearing", "LavalRotor"):
+    res = simulate_fmu(r"{{}}/{{}}.fmu".format(r"{models}", name))
+    assert len(res) > 1, name
+print("ok")
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and "ok" in proc.stdout, proc.stderr[-2000:]

@@ -3,7 +3,7 @@
 Steps for one FMU (:func:`build_fmu`):
 
 1. **Bundle** the whole ``rotorbearing`` package under a unique top-level name
-   ``rotorbearing_<8 hex>`` (hash of the package's content).  All FMUs built
+   ``rotorbearing_<8 hex>_<model>`` (hash of the package's content, and the FMU's name).  All FMUs built
    with pythonfmu in one host share ONE Python interpreter and therefore one
    ``sys.modules``: same-named modules from two FMUs would silently run the
    first one's code.  Every import inside the package is relative (checked
@@ -260,7 +260,9 @@ def build_fmu(model_name: str, out_dir: str | os.PathLike = "models", force: boo
     if not force and target.exists() and _read_stamp(target) == stamp:
         return target, False
 
-    bundle = f"{PACKAGE_NAME}_{build_id}"
+    # one bundle per FMU: a host that loads two FMUs of one build must not resolve one FMU's
+    # submodules through the other's (possibly already deleted) extraction folder
+    bundle = f"{PACKAGE_NAME}_{build_id}_{model_name.lower()}"
     script_stem = f"{model_name}_{build_id}"
     with tempfile.TemporaryDirectory(prefix=f"rb_build_{model_name}_") as tmp:
         tmp = Path(tmp)
