@@ -205,7 +205,7 @@ def test_inconsistent_orbit(small_folder, tmp_path):
     folder = tmp_path / "f"
     shutil.copytree(small_folder, folder)
     t = np.arange(50) / 21.0 / 64  # 50 samples of 1/64 revolution: not whole revolutions
-    (folder / "orbit.csv").write_text("t_s,x_m,y_m\n" + "".join(f"{x!r},0.0,0.0\n" for x in t))
+    (folder / "orbit.csv").write_text("t_s,x_m,y_m\n" + "".join(f"{float(x)!r},0.0,0.0\n" for x in t))
     with pytest.raises(DataFolderError, match="whole revolutions"):
         diagnose(folder)
 

@@ -158,7 +158,7 @@ def _prescan(problem, effects, c, cur):
         try:
             # a short fit from every grid point (the tilt's objective is rough on the coarse mesh: a single
             # start can stall), the misalignment only for viscosity/groove pressure
-            r = problem.fit(others if c in _PRESCAN_REFIT_A else effects, th, max_iter=2 if c in _PRESCAN_REFIT_A else 1)
+            r = problem.fit(others if c in _PRESCAN_REFIT_A else effects, th, max_iter=1)
             th, chi2 = r.theta, r.chi2
         except Exception:  # noqa: BLE001 - e.g. the film closes at a large tilt: skip that start
             continue

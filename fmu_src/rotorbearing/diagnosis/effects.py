@@ -46,10 +46,10 @@ CANDIDATES = tuple(EFFECT_PARAMETERS)
 
 #: nonlinear model parameters per effect: (name, neutral value, finite-difference step, lower, upper)
 NONLINEAR = {
-    "baseline": (("a_x", None, 1e-6, None, None), ("a_y", None, 1e-6, None, None)),
+    "baseline": (("a_x", None, 0.4e-6, None, None), ("a_y", None, 0.4e-6, None, None)),
     "angular_misalignment": (("tilt_x", 0.0, 5e-5, -5e-3, 5e-3), ("tilt_y", 0.0, 5e-5, -5e-3, 5e-3)),
-    "viscosity_change": (("factor", 1.0, 5e-3, 0.3, 3.0),),
-    "groove_pressure": (("pressure", 0.0, 3e3, 0.0, 1e6),),
+    "viscosity_change": (("factor", 1.0, 1e-3, 0.3, 3.0),),
+    "groove_pressure": (("pressure", 0.0, 1e3, 0.0, 1e6),),
     "third_harmonic_excitation": (),  # linear only
 }
 
