@@ -169,6 +169,27 @@ def _prescan(problem, effects, c, cur):
     return best
 
 
+def _significant_parameters(fit, c, k=2.0):
+    """True if at least one of candidate ``c``'s parameters differs from its neutral value by > k standard errors."""
+    if c == "third_harmonic_excitation":
+        C = fit.lin_cov
+        names = fit.lin_names
+        for key in ("ff", "fb"):
+            i, j = names.index(f"{key}_re"), names.index(f"{key}_im")
+            v = np.array([fit.lin[f"{key}_re"], fit.lin[f"{key}_im"]])
+            try:
+                if float(v @ np.linalg.solve(C[np.ix_([i, j], [i, j])], v)) > (k + 1.0) ** 2:
+                    return True
+            except np.linalg.LinAlgError:
+                return True
+        return False
+    se = fit.stderr()
+    for name, neutral, *_ in NONLINEAR.get(c, ()):
+        if abs(fit.theta[name] - neutral) > k * max(se.get(name, 0.0), 1e-300):
+            return True
+    return False
+
+
 def _collinear(fit, current, c, limit=0.9):
     """(accepted effect, correlation) if a parameter of ``c`` is correlated beyond ``limit`` with one of an
     accepted effect's in the joint fit's covariance; else None."""
@@ -308,6 +329,8 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             # once the gap map is quiet, a further effect needs twice the evidence
             thr = BIC_THRESHOLD * (1.0 if gap_now.significant or not current else 2.0)
             ok = d_bic < -thr and ho_gain > chi2_thr.get(p_add, chi2_thr[7])
+            if not _significant_parameters(f, c):  # the gain came from elsewhere (e.g. the refreshed correction)
+                ok = False
             collinear = _collinear(f, current, c)
             if collinear:
                 ok = False
@@ -357,7 +380,12 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         current = current + (best["name"],)
         problem.set_corrections(corrs[current])
         cur = fits[current]
-        cur_ho = ho_of[current]
+        # one more correction cycle at the accepted model, so that the next candidates do not gain from it
+        problem.refresh_corrections(cur.theta, cur.lin, current)
+        cur = problem.fit(current, cur.theta, max_iter=3)
+        fits[current] = cur
+        corrs[current] = problem.get_corrections()
+        cur_ho = _held_out(problem, current, cur, say)
         gap_now = gap_map(obs, cur.z, alpha)
         say(f"accepted {best['name']}: remaining {gap_now.words}")
         # no stop on a non-significant gap map alone: a fitted effect has more power than the omnibus cell
