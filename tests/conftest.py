@@ -21,3 +21,16 @@ def paper_bearing():
     from rotorbearing import JournalBearing
 
     return JournalBearing()
+
+
+def run_py(code, *args, timeout=120, env=None):
+    """Run ``code`` in a fresh interpreter (FMU builds and hosts must not share ours); return its last
+    stdout line parsed as JSON. A non-zero exit (a crashed importer included) fails the test."""
+    import json
+    import subprocess
+    import textwrap
+
+    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code), *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout, env=env)
+    assert proc.returncode == 0, f"subprocess failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
+    return json.loads(proc.stdout.strip().splitlines()[-1])

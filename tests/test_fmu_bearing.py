@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_py
 
 from rotorbearing.bearing import JournalBearing
 from rotorbearing.rig import TABLE_1
@@ -22,11 +23,6 @@ POINTS = [dict(r_x=0.1 * C, r_y=-0.5 * C, v_x=1e-4, v_y=-2e-4, omega=2 * math.pi
 PARAMS = dict(tilt_x=2e-4, tilt_y=-1e-4, z_offset=0.01)
 
 
-def run_py(code, *args, timeout=120):
-    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code), *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout)
-    assert proc.returncode == 0, f"subprocess failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
-    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 @pytest.fixture(scope="module")

@@ -7,6 +7,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from conftest import run_py
 
 from rotorbearing.fmus._build import BuildError, check_relative_imports
 
@@ -87,12 +88,6 @@ print(json.dumps(res))
 '''
 
 
-def run_py(code, *args, timeout=120):
-    """Run code in a fresh interpreter; return its last stdout line parsed as JSON."""
-    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code), *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout)
-    assert proc.returncode == 0, f"subprocess failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
-    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 @pytest.fixture(scope="module")

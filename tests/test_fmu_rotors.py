@@ -11,17 +11,13 @@ import textwrap
 
 import numpy as np
 import pytest
+from conftest import run_py
 
 from rotorbearing.fmus._rotor import expm
 from rotorbearing.rig import TABLE_1
 from rotorbearing.rotors import ElasticRotor
 
 
-def run_py(code, *args, timeout=120, env=None):
-    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code), *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout, env=env)
-    assert proc.returncode == 0, f"subprocess failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
-    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 @pytest.fixture(scope="module")
