@@ -1,9 +1,6 @@
 """JournalBearing.fmu run by fmpy against the in-process core model (FMU runs in subprocesses)."""
 import json
 import math
-import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np

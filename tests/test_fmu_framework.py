@@ -1,9 +1,5 @@
 """FMU framework: built test slaves run by fmpy (builds and FMU runs in subprocesses,
 because all pythonfmu FMUs of a process share one Python interpreter)."""
-import json
-import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
 import pytest

@@ -1,6 +1,5 @@
 """LavalRotor.fmu and ElasticRotor.fmu run by fmpy (builds and FMU runs in subprocesses, because
 all pythonfmu FMUs of a process share one Python interpreter)."""
-import json
 import math
 import os
 import re
