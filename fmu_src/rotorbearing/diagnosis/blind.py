@@ -184,33 +184,36 @@ def table(summary, cases):
     return "\n".join(L)
 
 
-def run_benchmark(n_cases: int, seed: int, out_dir, jobs: int = 1, log=print, generate_kwargs=None, start: int = 0):
+def _case_task(task, rng):
+    """One blind case in a sweep worker (generation and diagnosis both happen inside the worker)."""
+    return run_case(task["out_root"], task["seed"], task["index"], task.get("generate_kwargs"))
+
+
+def run_benchmark(n_cases: int, seed: int, out_dir, log=print, generate_kwargs=None, start: int = 0,
+                  workers=None, scheduler=None):
+    """Run cases ``start .. start + n_cases - 1`` through the sweep layer (:func:`rotorbearing.sweep.run_sweep`).
+
+    Finished cases are stored in ``out_dir/cases.jsonl`` as they complete, so an interrupted benchmark
+    resumes; ``workers``/``scheduler`` as in the sweep layer (1: plain loop; default: local Dask cluster).
+    """
+    from ..sweep import run_sweep
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    args = [(str(out / "cases"), seed + i, i, generate_kwargs) for i in range(start, start + n_cases)]
-    cases = []
+    tasks = [dict(id=i, out_root=str(out / "cases"), seed=seed + i, index=i, generate_kwargs=generate_kwargs)
+             for i in range(start, start + n_cases)]
     t0 = time.perf_counter()
-    if jobs > 1:
-        import multiprocessing as mp
-
-        with mp.get_context("spawn").Pool(jobs) as pool:
-            for c in pool.imap_unordered(_run_case_star, args):
-                cases.append(c)
-                _progress(log, c, t0)
-                _write(out, cases)
-    else:
-        for a in args:
-            c = run_case(*a)
-            cases.append(c)
-            _progress(log, c, t0)
-            _write(out, cases)
-    cases.sort(key=lambda c: c["index"])
+    sweep = run_sweep(_case_task, tasks, workers=workers, scheduler=scheduler, out=out / "cases.jsonl", seed=seed,
+                      desc="blind benchmark")
+    cases = sweep.values()
+    for c in cases:
+        _progress(log, c, t0)
+    for f in sweep.failures:
+        log(f"case {f.task.get('index')}: FAILED in the worker: {f.error}")
     summary = _write(out, cases)
+    summary["sweep"] = dict(backend=sweep.backend, n_workers=sweep.n_workers, wall_s=sweep.wall_s,
+                            startup_s=sweep.startup_s, failed_tasks=len(sweep.failures))
     return summary, cases
-
-
-def _run_case_star(a):
-    return run_case(*a)
 
 
 def _progress(log, c, t0):
@@ -237,10 +240,12 @@ def main(argv=None) -> int:
     p.add_argument("--cases", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
-    p.add_argument("--jobs", type=int, default=1, help="parallel cases (processes)")
     p.add_argument("--start", type=int, default=0, help="first case index (to split a benchmark over runs)")
+    from ..sweep import add_sweep_arguments, sweep_options
+
+    add_sweep_arguments(p)
     ns = p.parse_args(argv)
-    summary, cases = run_benchmark(ns.cases, ns.seed, ns.out, jobs=ns.jobs, start=ns.start)
+    summary, cases = run_benchmark(ns.cases, ns.seed, ns.out, start=ns.start, **sweep_options(ns))
     print(table(summary, cases))
     print(f"wrote {Path(ns.out) / 'benchmark.json'} and benchmark.md")
     return 0
