@@ -15,7 +15,6 @@ nuisance), map the gap (:mod:`.gap`), try each candidate effect implemented in t
 from __future__ import annotations
 
 import argparse
-import ctypes
 import sys
 import time
 from pathlib import Path
@@ -24,28 +23,13 @@ __all__ = ["diagnose", "main_diagnose", "main_blind_benchmark", "limit_blas_thre
 
 
 def limit_blas_threads(n: int = 1) -> bool:
-    """Use ``n`` BLAS threads (the matrices here are ~100..1000 unknowns: on a loaded 2-core machine a
-    multithreaded OpenBLAS made a 32x6 bearing solve ~100x slower). Returns True if a library was found."""
-    found = False
+    """Use ``n`` BLAS threads in this process (see :mod:`rotorbearing._blas` for why); True if applied."""
     try:
-        with open("/proc/self/maps") as fh:
-            libs = {line.split()[-1] for line in fh if "openblas" in line.lower() and line.strip().endswith(".so")
-                    or ("openblas" in line.lower() and ".so" in line)}
-    except OSError:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
         return False
-    for lib in libs:
-        try:
-            h = ctypes.CDLL(lib)
-        except OSError:
-            continue
-        for sym in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads64_",
-                    "openblas_set_num_threads"):
-            fn = getattr(h, sym, None)
-            if fn is not None:
-                fn(int(n))
-                found = True
-                break
-    return found
+    threadpool_limits(limits=int(n), user_api="blas")
+    return True
 
 
 def diagnose(data_dir, out_dir=None, *, plots=True, log=None, **options) -> dict:
