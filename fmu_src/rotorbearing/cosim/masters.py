@@ -33,7 +33,6 @@ outputs; no doStep) and ``C``, ``T_k`` from the core rotor model matching the ro
 """
 from __future__ import annotations
 
-import ctypes
 import math
 import shutil
 import sys
@@ -54,7 +53,6 @@ _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pend
 # one process share one interpreter, and a bundled package imported from a directory that was
 # removed cannot import its remaining modules any more.
 _EXTRACTED: dict = {}
-_CALLBACKS: list = []
 
 
 def _extract(path) -> str:
@@ -88,24 +86,16 @@ class _Instance:
 
     def __init__(self, path, name, logging_on=True):
         from fmpy import read_model_description
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+        from fmpy.fmi2 import FMU2Slave
+
+        from ..fmus._harness import collecting_callbacks
 
         self.name = name
         self.md = read_model_description(str(path))
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.messages: list = []
 
-        def log(env, inst, status, category, message):
-            self.messages.append((int(status), message.decode(errors="replace") if message else ""))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(log)
-        libc = ctypes.CDLL(None)
-        libc.calloc.restype = ctypes.c_void_p
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(lambda n, s: libc.calloc(n, s))
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(lambda p: None)
-        _CALLBACKS.append(cb)
+        cb = collecting_callbacks(lambda status, category, message: self.messages.append((status, message)))
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=_extract(path),
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate(callbacks=cb, loggingOn=logging_on)

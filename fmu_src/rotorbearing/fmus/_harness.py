@@ -19,11 +19,30 @@ __all__ = ["FmuHarness"]
 _LOGGERS = []  # keep ctypes callbacks alive for the process lifetime
 
 
+def collecting_callbacks(on_message):
+    """fmi2CallbackFunctions whose logger calls ``on_message(status, category, message)`` (decoded);
+    the structure is kept alive for the life of the process (the FMU holds pointers into it)."""
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                           fmi2CallbackLoggerTYPE)
+
+    def log(env, name, status, category, message):
+        on_message(int(status), category.decode() if category else None,
+                   message.decode(errors="replace") if message else "")
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(log)
+    libc = ctypes.CDLL(None)
+    libc.calloc.restype = ctypes.c_void_p
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(lambda n, s: libc.calloc(n, s))
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(lambda p: None)
+    _LOGGERS.append(cb)
+    return cb
+
+
 class FmuHarness:
     def __init__(self, fmu_path, instance_name="instance", logging_on=True, unzip_dir=None):
         from fmpy import extract, read_model_description
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+        from fmpy.fmi2 import FMU2Slave
 
         self.path = str(fmu_path)
         self.md = read_model_description(self.path)
@@ -33,18 +52,8 @@ class FmuHarness:
         self.messages: list[tuple[int, str | None, str]] = []
         self.last_status = 0
 
-        def log(env, name, status, category, message):
-            self.messages.append((int(status), category.decode() if category else None,
-                                  message.decode(errors="replace") if message else ""))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(log)
-        libc = ctypes.CDLL(None)
-        libc.calloc.restype = ctypes.c_void_p
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(lambda n, s: libc.calloc(n, s))
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(lambda p: None)
-        _LOGGERS.append(cb)
-        self._callbacks = cb
+        self._callbacks = cb = collecting_callbacks(
+            lambda status, category, message: self.messages.append((status, category, message)))
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
         self.fmu.instantiate(callbacks=cb, loggingOn=logging_on)
