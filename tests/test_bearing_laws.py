@@ -1,6 +1,5 @@
 """Exact laws of the bearing model, as property tests (hypothesis)."""
 import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -106,8 +105,7 @@ def test_linearisation_with_tilt_and_end_pressure():
     jb = JournalBearing(tilt_x=2e-3, tilt_y=-1e-3, z_offset=0.015, p_end_2=5e4)
     r, v = np.array([-40e-6, -60e-6]), np.array([1e-3, 2e-3])
     res = jb.evaluate(r, v, OMEGA)
-    K, D = frozen_set_central_differences(jb, r, v, OMEGA, step=1e-4 * C)
-    # frozen_force above ignores end pressure: compare only the difference structure via a direct FD
+    # plain central differences of the full model: a step of 1e-7 c changes no node's cavitation state here
     F = lambda rr, vv: jb.evaluate(rr, vv, OMEGA, linearize=False).force  # noqa: E731
     h = 1e-7 * C
     for j in range(2):

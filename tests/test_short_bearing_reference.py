@@ -13,32 +13,18 @@ from hypothesis import strategies as st
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
-try:
-    from short_bearing_reference import (
-        film_thickness,
-        numerical_coefficients,
-        published_frame_basis,
-        published_frame_to_xy,
-        short_bearing_coefficients_closed_form,
-        short_bearing_force,
-        short_bearing_force_grid,
-        short_bearing_load_closed_form,
-        short_bearing_pressure,
-        short_bearing_reference,
-    )
-except ImportError:  # tests/ turned into a package
-    from .short_bearing_reference import (  # type: ignore[no-redef]
-        film_thickness,
-        numerical_coefficients,
-        published_frame_basis,
-        published_frame_to_xy,
-        short_bearing_coefficients_closed_form,
-        short_bearing_force,
-        short_bearing_force_grid,
-        short_bearing_load_closed_form,
-        short_bearing_pressure,
-        short_bearing_reference,
-    )
+from short_bearing_reference import (
+    film_thickness,
+    numerical_coefficients,
+    published_frame_basis,
+    published_frame_to_xy,
+    short_bearing_coefficients_closed_form,
+    short_bearing_force,
+    short_bearing_force_grid,
+    short_bearing_load_closed_form,
+    short_bearing_pressure,
+    short_bearing_reference,
+)
 
 # A short bearing, L/D = 0.05.
 R, C, L, MU, OMEGA = 0.05, 100e-6, 0.005, 0.02, 300.0

@@ -54,7 +54,6 @@ sweeps with 1 and 2 workers.
 from __future__ import annotations
 
 import argparse
-import base64
 import hashlib
 import json
 import math
