@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .rig import RigDataError, RigParameters, load_rig, save_rig
+from .rig import RigDataError, RigParameters, load_rig, read_json_file, save_rig
 
 __all__ = [
     "DataFolderError",
@@ -269,15 +269,7 @@ def write_folder(path, rig: RigParameters, equilibrium=None, coefficients=None, 
 
 def read_truth(path) -> dict:
     """The generator's ``truth.json`` -- for the scoring of a blind benchmark ONLY, never for a diagnosis."""
-    file = Path(path)
-    if file.is_dir():
-        file = file / "truth.json"
-    if not file.exists():
-        raise DataFolderError(f"{file}: file not found (only generated folders have truth.json)")
-    try:
-        truth = json.loads(file.read_text())
-    except json.JSONDecodeError as exc:
-        raise DataFolderError(f"{file}: not valid JSON ({exc})") from None
+    file, truth = read_json_file(path, "truth.json", "only generated folders have truth.json", DataFolderError)
     for key in ("effect", "parameters", "misalignment_m"):
         if key not in truth:
             raise DataFolderError(f"{file}: missing key '{key}'")

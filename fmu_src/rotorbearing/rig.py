@@ -140,17 +140,22 @@ def rig_from_dict(data: dict, source: str = "rig.json") -> RigParameters:
     return RigParameters(**kwargs)
 
 
-def load_rig(path) -> RigParameters:
-    """Read ``rig.json`` (a file, or a data folder holding one)."""
+def read_json_file(path, name: str, missing_hint: str, error=RigDataError):
+    """(file, parsed JSON) of ``path`` (a file, or a folder holding ``name``); ``error`` names the file."""
     path = Path(path)
     if path.is_dir():
-        path = path / "rig.json"
+        path = path / name
     if not path.exists():
-        raise RigDataError(f"{path}: file not found (a data folder needs rig.json)")
+        raise error(f"{path}: file not found ({missing_hint})")
     try:
-        data = json.loads(path.read_text())
+        return path, json.loads(path.read_text())
     except json.JSONDecodeError as exc:
-        raise RigDataError(f"{path}: not valid JSON ({exc})") from exc
+        raise error(f"{path}: not valid JSON ({exc})") from None
+
+
+def load_rig(path) -> RigParameters:
+    """Read ``rig.json`` (a file, or a data folder holding one)."""
+    path, data = read_json_file(path, "rig.json", "a data folder needs rig.json")
     return rig_from_dict(data, source=str(path))
 
 
