@@ -274,6 +274,8 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             notes.append(f"noise_coefficient_rel estimated as {est:.3g} from the baseline residuals (the coefficient "
                          "part of the gap map is then not a test of the baseline, only of structure)")
             base = problem.fit((), base.theta, max_iter=4)
+    if problem.update_mesh_uncertainty(base.theta):
+        base = problem.fit((), base.theta, max_iter=4)
     say(f"baseline: a = ({base.theta['a_x'] * 1e6:.2f}, {base.theta['a_y'] * 1e6:.2f}) um, chi2 = {base.chi2:.1f} "
         f"over {obs.n} observations ({time.perf_counter() - t0:.1f} s)")
     gap0 = gap_map(obs, base.z, alpha)
@@ -382,6 +384,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         cur = fits[current]
         # one more correction cycle at the accepted model, so that the next candidates do not gain from it
         problem.refresh_corrections(cur.theta, cur.lin, current)
+        problem.update_mesh_uncertainty(cur.theta)
         cur = problem.fit(current, cur.theta, max_iter=3)
         fits[current] = cur
         corrs[current] = problem.get_corrections()

@@ -65,10 +65,31 @@ class ModelState:
         self.theta, self.r, self.K, self.D = dict(theta), r, K, D
 
 
-class DiagnosisModel:
-    """Laval rotor, two JournalBearings with ``mesh`` = (n_circumferential, n_axial) elements each."""
+#: half-width of the secant linearisation: position step / radial clearance (the velocity step is this
+#: times the clearance times Omega, so that both perturb the film by about as much)
+SECANT_STEP = 0.01
 
-    def __init__(self, rig: RigParameters, mesh=(16, 3)):
+
+class DiagnosisModel:
+    """Laval rotor, two JournalBearings with ``mesh`` = (n_circumferential, n_axial) elements each.
+
+    ``linearization``: how K, D at an equilibrium are computed.
+
+    * ``"tangent"`` -- JournalBearing's exact derivatives with the cavitation set frozen (eq. 17), what
+      the virtual rig reports. On a coarse mesh they jump whenever a node enters or leaves the
+      cavitated set (16x3: d by up to 14 % at 40 rev/s for a 0.02 mrad change of tilt), which makes a
+      fit's objective discontinuous in the parameters;
+    * ``"secant"`` -- central differences of the (continuous) force over +-:data:`SECANT_STEP` of the
+      clearance: continuous in every parameter, the same as the tangent to O(step^2) wherever the set
+      does not change. The fits use it on the coarse mesh; the frozen fine-mesh correction
+      (tangent on the fine mesh minus secant on the coarse one, see :mod:`.fit`) restores the data's
+      definition at the correction point.
+    """
+
+    def __init__(self, rig: RigParameters, mesh=(16, 3), linearization="tangent"):
+        if linearization not in ("tangent", "secant"):
+            raise ValueError(f"linearization must be 'tangent' or 'secant', got {linearization!r}")
+        self.linearization = linearization
         self.rig = rig
         self.mesh = (int(mesh[0]), int(mesh[1]))
         self.m = rig.rotor_mass_kg
@@ -112,6 +133,27 @@ class DiagnosisModel:
             return F, None, None
         return F, n * sum(x.stiffness for x in res), n * sum(x.damping for x in res)
 
+    def secant_coefficients(self, theta, r, omega):
+        """Pair K, D by central differences of the force (see the class docstring): 8 force solves per bearing."""
+        pair, mirror = self.bearings(theta)
+        a = np.array([theta["a_x"], theta["a_y"]])
+        use = pair[:1] if mirror else pair
+        h_r = SECANT_STEP * self.rig.radial_clearance_m
+        h_v = h_r * max(abs(omega), 1.0)
+        K = np.zeros((2, 2))
+        D = np.zeros((2, 2))
+        zero = np.zeros(2)
+        for j in range(2):
+            e = np.zeros(2)
+            e[j] = 1.0
+            for M, dr, dv, h in ((K, e * h_r, zero, h_r), (D, zero, e * h_v, h_v)):
+                Fp = sum(b.evaluate(r + dr, dv, omega, a, linearize=False).force for b in use)
+                Fm = sum(b.evaluate(r - dr, -dv, omega, a, linearize=False).force for b in use)
+                M[:, j] = -(Fp - Fm) / (2 * h)
+        self.n_force_evaluations += 8 * len(use)
+        n = 2.0 if mirror else 1.0
+        return n * K, n * D
+
     # -- equilibria ----------------------------------------------------------------------------
     def _newton(self, theta, omega, r0, tol=1e-12, max_iter=40):
         c = self.c
@@ -137,8 +179,13 @@ class DiagnosisModel:
                 return r, K, D
         raise EquilibriumFailure(f"no equilibrium at {omega / 2 / math.pi:.4g} rev/s (|R| = {np.linalg.norm(R):.3g} N)")
 
-    def solve(self, theta, speeds) -> ModelState:
-        """Equilibria at ``speeds`` (rev/s), continuation from the highest speed, warm-started."""
+    def solve(self, theta, speeds, coefficient_speeds=None) -> ModelState:
+        """Equilibria at ``speeds`` (rev/s), continuation from the highest speed, warm-started.
+
+        K, D of the state come from the model's linearisation at ``coefficient_speeds`` (default: all);
+        elsewhere they are Newton's tangent ones (the secant costs 8 force solves per bearing).
+        """
+        coefficient_speeds = set(float(x) for x in (speeds if coefficient_speeds is None else coefficient_speeds))
         r_out, K_out, D_out = {}, {}, {}
         prev = None
         a = np.array([theta["a_x"], theta["a_y"]])
@@ -156,6 +203,8 @@ class DiagnosisModel:
                 raise EquilibriumFailure(f"no equilibrium at {s} rev/s for {theta}: {last}")
             self._guess[s] = r
             prev = r
+            if self.linearization == "secant" and s in coefficient_speeds:
+                K, D = self.secant_coefficients(theta, r, omega)
             r_out[s], K_out[s], D_out[s] = r, K, D
         return ModelState(theta, r_out, K_out, D_out)
 

@@ -43,6 +43,9 @@ __all__ = ["Problem", "FitResult", "DEFAULT_MESH", "FINE_MESH"]
 
 DEFAULT_MESH = (16, 3)
 FINE_MESH = (64, 12)
+#: second fine mesh: |prediction(FINE_MESH) - prediction(CHECK_MESH)| is carried as the model's
+#: discretisation uncertainty per observation (see :meth:`Problem.update_mesh_uncertainty`)
+CHECK_MESH = (48, 8)
 _COEF_INDEX = {"K": 0, "k": 1, "D": 2, "d": 3}
 
 
@@ -112,11 +115,16 @@ def lin_names(effects, has_orbit):
 class Problem:
     """Observations + diagnosis model + frozen corrections."""
 
-    def __init__(self, obs, rig, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, nonlinear_orbit=True):
+    def __init__(self, obs, rig, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, nonlinear_orbit=True, linearization="secant",
+                 check_mesh=CHECK_MESH):
         self.obs = obs
         self.rig = rig
-        self.model = DiagnosisModel(rig, mesh)
+        self.model = DiagnosisModel(rig, mesh, linearization=linearization)
+        # the fine mesh gives the data's definition of K, D (tangent): the correction restores it
         self.fine = DiagnosisModel(rig, fine_mesh) if fine_mesh and tuple(fine_mesh) != tuple(mesh) else None
+        self.check = (DiagnosisModel(rig, check_mesh) if self.fine is not None and check_mesh
+                      and tuple(check_mesh) not in (tuple(mesh), tuple(fine_mesh)) else None)
+        self.mesh_uncertainty = np.zeros(obs.n)
         self.nonlinear_orbit = nonlinear_orbit
         self.corr = np.zeros(obs.n)  # additive (eq, coef, orbit nonlinear part)
         self.dB1 = np.zeros((4, 2))
@@ -155,7 +163,7 @@ class Problem:
     def evaluate(self, theta, effects, mask=None, lin_fixed=None, solve_lin=True) -> Evaluation:
         obs = self.obs
         mask = np.ones(obs.n, bool) if mask is None else mask
-        state = self.model.solve(theta, obs.speeds_needed(mask))
+        state = self.model.solve(theta, obs.speeds_needed(mask), obs.coefficient_speeds_needed(mask))
         self.nfev += 1
         pred, B1, B3 = self._predict_state(self.model, state, mask)
         pred = pred + self.corr
@@ -197,7 +205,7 @@ class Problem:
         corr = np.zeros(obs.n)
         dB1 = np.zeros((4, 2))
         dB3 = np.zeros((4, 4))
-        state_c = self.model.solve(theta, obs.speeds_needed(full))
+        state_c = self.model.solve(theta, obs.speeds_needed(full), obs.coefficient_speeds_needed(full))
         pc, B1c, B3c = self._predict_state(self.model, state_c, full)
         if self.fine is not None:
             state_f = self.fine.solve(theta, obs.speeds_needed(full))
@@ -222,6 +230,31 @@ class Problem:
                     corr[i] = h_nl[n][j] - lin_h[n][j]
         self.corr, self.dB1, self.dB3 = corr, dB1, dB3
         self.correction_log.append(f"corrections refreshed at {_fmt_theta(theta)} ({'+'.join(effects) or 'baseline'})")
+
+    def update_mesh_uncertainty(self, theta) -> bool:
+        """Carry the fine mesh's discretisation error as a stated model uncertainty.
+
+        Near the centre (high speeds, a groove pressure that fills the film) K, k, D, d depend on where the
+        small cavitated zone falls between node lines, and meshes that are all "converged" elsewhere
+        disagree by ~10 % of K there (64x12 vs 48x8 vs 96x16 vs 128x16 at 100 rev/s with 0.4 bar). So at
+        the accepted model's parameters, |prediction(fine) - prediction(check mesh)| per equilibrium and
+        coefficient observation becomes its model-form sigma where it exceeds the floor
+        (sigma_model = max(floor, current, |difference|): never lowered, so candidates of one round are
+        compared with the same sigmas). Returns True if any sigma grew.
+        """
+        if self.check is None:
+            return False
+        obs = self.obs
+        full = np.ones(obs.n, bool)
+        pf, *_ = self._predict_state(self.fine, self.fine.solve(theta, obs.speeds_needed(full)), full)
+        pk, *_ = self._predict_state(self.check, self.check.solve(theta, obs.speeds_needed(full)), full)
+        diff = np.where(np.isfinite(pf) & np.isfinite(pk), np.abs(pf - pk), 0.0)
+        self.mesh_uncertainty = np.maximum(self.mesh_uncertainty, diff)
+        grown = diff > obs.sigma_model
+        obs.sigma_model = np.maximum(obs.sigma_model, diff)
+        self.correction_log.append(f"mesh uncertainty |{self.fine.mesh} - {self.check.mesh}| at {_fmt_theta(theta)}: "
+                                   f"{int(grown.sum())} observations above their floor")
+        return bool(grown.any())
 
     def get_corrections(self):
         return (self.corr.copy(), self.dB1.copy(), self.dB3.copy())

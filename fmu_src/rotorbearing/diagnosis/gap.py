@@ -93,6 +93,17 @@ class Observations:
             s.add(float(self.reference_speed))
         return sorted(s)
 
+    def coefficient_speeds_needed(self, mask=None):
+        """Speeds at which the masked observations need K, D (coefficients, and the orbit's speed)."""
+        sel = np.ones(self.n, bool) if mask is None else mask
+        s = set()
+        for i in np.flatnonzero(sel):
+            if self.kind[i] == "orbit":
+                s.add(float(self.orbit_speed))
+            elif self.kind[i] == "coef":
+                s.add(float(self.speed[i]))
+        return sorted(s)
+
     def has_orbit(self):
         return self.orbit_speed is not None
 
