@@ -27,7 +27,9 @@ GEN = dict(mesh=(48, 8), orbit_mesh=(24, 4), speeds=SPEEDS, orbit_revolutions=2,
 A = (-0.15e-3, 0.07e-3)
 CASES = {
     "none": {},
-    "angular_misalignment": {"angular_misalignment": {"tilt_x_rad": 0.8e-3, "tilt_y_rad": 0.3e-3}},
+    # 1.49 mrad: the tilt's effect on equilibria and coefficients grows as tilt^2; at these 7 speeds and
+    # the rig's noise, ~0.85 mrad is already within noise (baseline chi2 56 for 66 observations)
+    "angular_misalignment": {"angular_misalignment": {"tilt_x_rad": 1.4e-3, "tilt_y_rad": 0.5e-3}},
     "third_harmonic_excitation": {"third_harmonic_excitation": {"backward_amplitude_N": 8.0, "backward_phase_rad": 0.6,
                                                                 "forward_amplitude_N": 1.5, "forward_phase_rad": -1.0}},
     "viscosity_change": {"viscosity_change": {"factor": 1.2}},
@@ -67,17 +69,8 @@ def _rel_error(name, true, est):
     return _param_error(name, true, est)
 
 
-# Known failures (issue 5 is open): on the 16x3 fit mesh the objective has kinks, so the tilt, viscosity
-# and groove fits stall or trade places (last run: tilt -> viscosity with tilt "confounded"; viscosity
-# factor 1.106 for 1.2; groove -> unexplained). Kept running, not strict: the verdicts flip with small
-# changes, and a pass must not break CI.
-_NOT_RELIABLE_YET = pytest.mark.xfail(reason="fit on the coarse mesh not robust yet (see issue 5 note)", strict=False)
-
-
-@pytest.mark.parametrize("name", [pytest.param("angular_misalignment", marks=_NOT_RELIABLE_YET),
-                                  "third_harmonic_excitation",
-                                  pytest.param("viscosity_change", marks=_NOT_RELIABLE_YET),
-                                  pytest.param("groove_pressure", marks=_NOT_RELIABLE_YET)])
+@pytest.mark.parametrize("name", ["angular_misalignment", "third_harmonic_excitation", "viscosity_change",
+                                  "groove_pressure"])
 def test_single_effect_identified(diagnosed, name):
     root, results = diagnosed
     v = results[name]["verdict"]

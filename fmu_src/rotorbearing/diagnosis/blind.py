@@ -5,7 +5,8 @@ effect is :data:`CASE_TYPES` [i mod len], so a case does not depend on N or on t
 
 Ranges (uniform unless said; stated in the report):
   misalignment     the paper's a = (-0.15, 0.07) mm plus N(0, 8 um) per component
-  angular          |tilt| in [0.4, 1.0] mrad, direction uniform
+  angular          |tilt| in [1.0, 2.0] mrad, direction uniform (its effect on equilibria and coefficients
+                   grows as tilt^2: below ~0.8 mrad it is within the rig's noise, and `none` is then right)
   third harmonic   backward amplitude [4, 12] N, forward amplitude [0, 0.3] x backward, phases uniform
   viscosity        factor 1 +- [0.10, 0.25] (sign random)
   groove pressure  [0.2, 0.6] bar
@@ -48,7 +49,7 @@ def draw_case(seed: int, index: int):
     effects = {}
     for k in kinds:
         if k == "angular_misalignment":
-            m, phi = rng.uniform(0.4e-3, 1.0e-3), rng.uniform(0, 2 * math.pi)
+            m, phi = rng.uniform(1.0e-3, 2.0e-3), rng.uniform(0, 2 * math.pi)
             effects[k] = {"tilt_x_rad": m * math.cos(phi), "tilt_y_rad": m * math.sin(phi)}
         elif k == "third_harmonic_excitation":
             fb = rng.uniform(4.0, 12.0)

@@ -328,9 +328,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             d_bic = f.bic() - cur.bic()
             ho_gain = cur_ho - ho
             red = 1.0 - ho / cur_ho if cur_ho > 0 else 0.0
-            # once the gap map is quiet, a further effect needs twice the evidence
-            thr = BIC_THRESHOLD * (1.0 if gap_now.significant or not current else 2.0)
-            ok = d_bic < -thr and ho_gain > chi2_thr.get(p_add, chi2_thr[7])
+            ok = d_bic < -BIC_THRESHOLD and ho_gain > chi2_thr.get(p_add, chi2_thr[7])
             if not _significant_parameters(f, c):  # the gain came from elsewhere (e.g. the refreshed correction)
                 ok = False
             collinear = _collinear(f, current, c)

@@ -155,7 +155,8 @@ class DiagnosisModel:
         return n * K, n * D
 
     # -- equilibria ----------------------------------------------------------------------------
-    def _newton(self, theta, omega, r0, tol=1e-12, max_iter=40):
+    def _newton(self, theta, omega, r0, tol=1e-10, max_iter=40):
+        # tol 1e-10 m = 6e-7 c: far below the 1 um position noise and the 0.4 um fit steps
         c = self.c
         r = np.array(r0, dtype=float)
         F, K, D = self.fluid(theta, r, omega)
