@@ -135,3 +135,14 @@ def test_uniform_pressure_exerts_no_net_force(eps, angle):
     scale = 2e5 * jb.length * 2 * np.pi * jb.radius
     assert np.abs(res.force).max() < 1e-12 * scale
     assert np.abs(res.stiffness).max() < 1e-12 * scale / jb.clearance
+
+
+def test_linearisation_with_the_iterative_lcp_solver_matches_pivoting():
+    """PGS (an independent LCP method that returns no factor) gives the same force, K and D as pivoting."""
+    kw = dict(n_circumferential=8, n_axial=2)
+    r, omega = np.array([40e-6, -90e-6]), 2 * np.pi * 10
+    ref = JournalBearing(**kw).evaluate(r, [1e-4, 0], omega)
+    pgs = JournalBearing(**kw, lcp_method="pgs").evaluate(r, [1e-4, 0], omega)
+    np.testing.assert_allclose(pgs.force, ref.force, rtol=1e-8)
+    np.testing.assert_allclose(pgs.stiffness, ref.stiffness, rtol=1e-6, atol=1e-6 * np.abs(ref.stiffness).max())
+    np.testing.assert_allclose(pgs.damping, ref.damping, rtol=1e-6, atol=1e-6 * np.abs(ref.damping).max())

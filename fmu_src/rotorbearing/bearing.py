@@ -22,7 +22,7 @@ import numpy as np
 from ._blas import limit_blas_threads
 from .kinematics import film_kinematics
 from .reynolds.assembly import ReynoldsOperators
-from .reynolds.lcp import LCPResult, solve_lcp
+from .reynolds.lcp import LCPResult, SubsetFactor, solve_lcp
 from .reynolds.mesh import structured_film_mesh
 from .rig import TABLE_1, RigParameters
 
@@ -208,7 +208,7 @@ class JournalBearing:
         force = ops.force(p_q, kin.normal_x, kin.normal_y)
         stiffness = damping = None
         if linearize:
-            stiffness, damping = self._linearize(e_x, e_y, v, omega, P, p_q, kin, lcp)
+            stiffness, damping = self._linearize(e_x, e_y, v, omega, P, p_q, kin, lcp, A_ff)
         return BearingResult(force=force, stiffness=stiffness, damping=damping,
                              eccentricity_ratio=float(np.hypot(*e0) / self.clearance), h_min=h_min,
                              p_max=float(P.max()), pressure=P, lcp=lcp)
@@ -217,7 +217,7 @@ class JournalBearing:
         """Only the fluid force F_f (eq. 13), N."""
         return self.evaluate(r, v, omega, a, linearize=False).force
 
-    def _linearize(self, e_x, e_y, v, omega, P, p_q, kin, lcp):
+    def _linearize(self, e_x, e_y, v, omega, P, p_q, kin, lcp, A_ff):
         """K_f, D_f (eq. 17): exact derivatives with the cavitation set frozen.
 
         With the set F fixed, P_F = A_FF^-1 b_F, so dP_F = A_FF^-1 (db_F - dA_F. P) and
@@ -242,7 +242,9 @@ class JournalBearing:
         dP = np.zeros((4, self.mesh.n_nodes))
         if F_idx.size:
             rhs = np.stack([ops.scatter_vector(rhs_e[d])[ops.free][F_idx] for d in range(4)], axis=1)
-            dP[:, ops.free[F_idx]] = lcp.factor.solve(rhs).T
+            # PGS returns no factor: factor the final set's matrix here
+            factor = lcp.factor if lcp.factor is not None else SubsetFactor(A_ff, F_idx)
+            dP[:, ops.free[F_idx]] = factor.solve(rhs).T
         dp_q = dP[:, self.mesh.elements] @ ops.N.T  # (4, ne, nq)
         w = ops.weights
         dF = np.empty((4, 2))
