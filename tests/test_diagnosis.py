@@ -39,13 +39,65 @@ CASES = {
 }
 
 
+def _foreign_folder(out, seed):
+    """A no-effect folder as another simulator would write it: a 96 x 8 mesh, coefficients identified from finite-amplitude (+-2 % of the clearance)
+    force differences (not the frozen-set tangent), the orbit integrated by LSODA on 40 x 6, and
+    heavy-tailed noise (Student t, 5 degrees of freedom) scaled to the noise stated in rig.json."""
+    from rotorbearing.datafolder import read_folder, write_folder
+    from rotorbearing.diagnosis.effects import DiagnosisModel
+    from rotorbearing.virtual_rig import generate
+
+    generate(out, misalignment_m=A, seed=seed, **dict(GEN, mesh=(16, 3), orbit_mesh=(40, 6)), orbit_method="LSODA")
+    folder = read_folder(out)
+    rig = folder.rig
+    model = DiagnosisModel(rig, (96, 8), linearization="secant")
+    theta = {"a_x": A[0], "a_y": A[1]}
+    ref = float(rig.reference_speed_rps)
+    with _secant_step(0.02):
+        state = model.solve(theta, sorted(set(SPEEDS) | {ref}), SPEEDS)
+    rng = np.random.default_rng(seed + 1000)
+
+    def noise(shape, scale):
+        return scale * rng.standard_t(5, size=shape) * math.sqrt(3 / 5)
+
+    eq = np.array([[s, *(state.r[s] - state.r[ref])] for s in SPEEDS])
+    eq[:, 1:] += noise(eq[:, 1:].shape, rig.noise_position_m)
+    co = np.array([[s, *(0.5 * np.array(_mean(state.K[s], state.D[s])))] for s in SPEEDS])
+    for col, direct in ((1, 1), (2, 1), (3, 3), (4, 3)):
+        co[:, col] += noise(co.shape[0], rig.noise_coefficient_rel) * np.abs(co[:, direct])
+    orbit = np.column_stack([folder.orbit["t_s"], folder.orbit["x_m"], folder.orbit["y_m"]])
+    write_folder(out, rig, equilibrium=eq, coefficients=co, orbit=orbit)
+
+
+def _mean(K, D):
+    return ((K[0, 0] + K[1, 1]) / 2, (K[0, 1] + K[1, 0]) / 2, (D[0, 0] + D[1, 1]) / 2, (D[0, 1] + D[1, 0]) / 2)
+
+
+class _secant_step:
+    def __init__(self, value):
+        self.value = value
+
+    def __enter__(self):
+        from rotorbearing.diagnosis import effects
+
+        self.old, effects.SECANT_STEP = effects.SECANT_STEP, self.value
+
+    def __exit__(self, *exc):
+        from rotorbearing.diagnosis import effects
+
+        effects.SECANT_STEP = self.old
+
+
 def _make_and_diagnose(root, name, seed):
     from rotorbearing.diagnosis import diagnose, limit_blas_threads
     from rotorbearing.virtual_rig import generate
 
     limit_blas_threads(1)
     folder = pathlib.Path(root) / name
-    generate(folder / "data", effect=CASES[name] or "none", misalignment_m=A, seed=seed, **GEN)
+    if name == "foreign_none":
+        _foreign_folder(folder / "data", seed)
+    else:
+        generate(folder / "data", effect=CASES[name] or "none", misalignment_m=A, seed=seed, **GEN)
     res = diagnose(folder / "data", folder / "out", plots=(name == "paper"))
     return name, res
 
@@ -55,6 +107,7 @@ def diagnosed(tmp_path_factory):
     root = tmp_path_factory.mktemp("diagnosis")
     with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
         futs = [pool.submit(_make_and_diagnose, str(root), name, 11 + i) for i, name in enumerate(CASES)]
+        futs.append(pool.submit(_make_and_diagnose, str(root), "foreign_none", 31))
         results = dict(f.result() for f in futs)
     return root, results
 
@@ -96,6 +149,15 @@ def test_none_gives_none(diagnosed):
     # candidates were all tried and none qualified
     assert {c["name"] for c in res["candidates"]} == set(CASES) - {"none", "paper"}
     assert not any(c["qualifies"] for c in res["candidates"])
+
+
+def test_foreign_simulator_no_effect_gives_none(diagnosed):
+    """Model-form differences (another mesh, LCP solver, coefficient identification, integrator, noise
+    distribution) are not an effect: the significance test must not fire on them."""
+    _, results = diagnosed
+    res = results["foreign_none"]
+    assert res["verdict"]["status"] == "none", res["verdict"]["summary"]
+    assert np.hypot(*(np.array(res["baseline"]["misalignment_m"]) - np.array(A))) < 3e-6
 
 
 def test_paper_effects_both_found(diagnosed):

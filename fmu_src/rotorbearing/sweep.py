@@ -634,6 +634,33 @@ def _bench(args) -> None:
           f"after a {r2.startup_s:.2f} s cluster start-up (overhead ~{(per2 - per1) * 1e3:.2f} ms/task)", flush=True)
     same = all(_same(r1.results[i], r2.results[i]) for i in r1.results)
     print(f"tiny-task results identical with 1 and 2 workers: {same}; load average now {os.getloadavg()[0]:.2f}")
+    if args.blind_cases:
+        _bench_blind(args.blind_cases)
+
+
+#: cheap generation settings of the blind-benchmark timing (the sweep layer is timed, not the diagnosis)
+_BLIND_BENCH_GENERATION = dict(mesh=(32, 6), orbit_mesh=(16, 3), speeds=(3, 5, 8, 12, 20, 40, 100))
+
+
+def _bench_blind(n_cases: int, seed: int = 7) -> None:
+    """The blind benchmark's wall time with 2 and with 1 worker(s), side by side in one run."""
+    import tempfile
+
+    from .diagnosis.blind import run_benchmark
+
+    walls, verdicts = {}, {}
+    with tempfile.TemporaryDirectory(prefix="blind_bench_") as tmp:
+        for w in (2, 1):
+            t0 = time.perf_counter()
+            _, cases = run_benchmark(n_cases, seed, Path(tmp) / f"workers{w}", log=lambda *_: None,
+                                     generate_kwargs=_BLIND_BENCH_GENERATION, workers=w)
+            walls[w] = time.perf_counter() - t0
+            verdicts[w] = [c["effects"] for c in cases]
+            print(f"blind benchmark {n_cases} cases (cheap generation {_BLIND_BENCH_GENERATION['mesh']}, "
+                  f"{len(_BLIND_BENCH_GENERATION['speeds'])} speeds), workers={w}: wall {walls[w]:.1f} s; "
+                  f"per-case diagnosis {[round(c['diagnose_s'], 1) for c in cases]} s", flush=True)
+    print(f"blind benchmark speed-up with 2 workers: {walls[1] / walls[2]:.2f} x; verdicts identical: "
+          f"{verdicts[1] == verdicts[2]}; load average now {os.getloadavg()[0]:.2f}")
 
 
 def _equilibria_command(args) -> None:
@@ -661,6 +688,8 @@ def main(argv=None) -> int:
     bench.add_argument("--orbits", type=int, default=8, help="orbit tasks (default 8)")
     bench.add_argument("--orbit-model", default="A1", help="orbit model of the heavy tasks, 10..30 rev/s (default A1)")
     bench.add_argument("--tiny", type=int, default=400, help="tiny tasks for the per-task overhead (default 400)")
+    bench.add_argument("--blind-cases", type=int, default=0, metavar="N",
+                       help="also time the blind benchmark on N cases with 2 and 1 workers (4: ~5 min; default 0: skip)")
     eqp = sub.add_parser("equilibria", help="experiment 1's equilibria, one speed per task, as CSV on stdout")
     eqp.add_argument("--speeds", default="3:100:16", metavar="START:STOP:N", help="linspace of speeds, rev/s")
     eqp.add_argument("--misalignment-mm", type=float, nargs=2, default=(0.0, 0.0), metavar=("AX", "AY"),
