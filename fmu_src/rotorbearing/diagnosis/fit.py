@@ -20,7 +20,11 @@ coefficient against 128x16, max over K, k, D, d; a = paper's):
 
 Convergence is not monotonic (the cavitation boundary jumps between node lines), so no mesh below 64x12
 is below the 3 % noise everywhere; hence coarse fits + a 64x12 correction, and a 1.5 % floor for the
-remaining ~1.3 %. With a tilt the coarse mesh's error changes (16x3: D by ~2 % between tilt 0 and 0.7 mrad),
+remaining ~1.3 %. Where even 64x12 is not converged (near the centre: with a 0.4 bar groove pressure at
+100 rev/s, 48x8 / 64x12 / 96x16 / 128x16 give K = 14.1 / 12.3 / 11.8 / 12.2 kN/m and k = -4.9 / -4.8 /
+-3.7 / -4.1 kN/m) |64x12 - 48x8| becomes the observation's model sigma (:meth:`Problem.update_mesh_uncertainty`).
+The coarse model's K, D are secant (central force differences, :class:`.effects.DiagnosisModel`): its
+frozen-set tangent jumps when a node changes set, and a fit on a discontinuous objective stalls. With a tilt the coarse mesh's error changes (16x3: D by ~2 % between tilt 0 and 0.7 mrad),
 so every candidate gets its own correction at its own fit before it is compared.
 
 Orbit. Linearised response at the orbit speed (exact in the linear force terms) plus a frozen nonlinear
