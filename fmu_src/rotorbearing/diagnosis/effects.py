@@ -163,6 +163,8 @@ class DiagnosisModel:
         R = c * r - F
         for _ in range(max_iter):
             step = -np.linalg.solve(c * np.eye(2) + K, R)
+            if np.linalg.norm(step) < tol:  # converged: no force solve to confirm a sub-1e-10 m step
+                return r + step, K, D
             lam = 1.0
             while True:
                 trial = r + lam * step
