@@ -75,7 +75,7 @@ def _held_out(problem, effects, fit, log):
     """Sum over both folds of the held-out chi^2 of ``effects`` fitted on the other fold."""
     total = 0.0
     for train, test in _folds(problem.obs):
-        ff = problem.fit(effects, fit.theta, mask=train, max_iter=2)
+        ff = problem.fit(effects, fit.theta, mask=train, max_iter=2, covariance=False)
         ev = problem.evaluate(ff.theta, effects, mask=test, lin_fixed=ff.lin, solve_lin=False)
         total += ev.chi2
     return total
@@ -158,7 +158,7 @@ def _prescan(problem, effects, c, cur):
         try:
             # a short fit from every grid point (the tilt's objective is rough on the coarse mesh: a single
             # start can stall), the misalignment only for viscosity/groove pressure
-            r = problem.fit(others if c in _PRESCAN_REFIT_A else effects, th, max_iter=1)
+            r = problem.fit(others if c in _PRESCAN_REFIT_A else effects, th, max_iter=1, covariance=False)
             th, chi2 = r.theta, r.chi2
         except Exception:  # noqa: BLE001 - e.g. the film closes at a large tilt: skip that start
             continue
@@ -228,7 +228,7 @@ def _polish_tilt(problem, effects, fit, rounds=1):
                 cand, cand_chi2 = th, chi2
         if cand is None:
             break
-        new = problem.fit(effects, cand, max_iter=4)
+        new = problem.fit(effects, cand, max_iter=4, covariance=False)
         if new.chi2 >= best.chi2:
             break
         best = new
@@ -260,7 +260,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         notes.append("third_harmonic_excitation not tried: no orbit")
 
     # 1. baseline calibration (coarse, then with fine-mesh and nonlinear-orbit corrections, twice)
-    base = problem.fit((), _initial_theta(obs, rig), max_iter=15)
+    base = problem.fit((), _initial_theta(obs, rig), max_iter=15, covariance=False)
     problem.refresh_corrections(base.theta, base.lin, ())
     base = problem.fit((), base.theta, max_iter=6)
     if "noise_coefficient_rel" in obs.estimated:
@@ -311,7 +311,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                         start[k] = earlier[-1].theta[k]
                 else:
                     start = _prescan(problem, eff, c, cur)
-                f = problem.fit(eff, start, max_iter=6)
+                f = problem.fit(eff, start, max_iter=6, covariance=False)
                 if c == "angular_misalignment" or "angular_misalignment" in eff:
                     f = _polish_tilt(problem, eff, f)
                 # each candidate is compared at fine-mesh accuracy: its own corrections at its own fit

@@ -284,7 +284,9 @@ class Problem:
         return {n: np.array([h[n][0].real, h[n][0].imag, h[n][1].real, h[n][1].imag]) for n in (1, 2, 3)}
 
     # ------------------------------------------------------------------ fitting
-    def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3) -> FitResult:
+    def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3, covariance=True) -> FitResult:
+        """Levenberg-Marquardt over the nonlinear parameters; ``covariance=False`` skips the final Jacobian
+        (for intermediate fits whose uncertainties nobody reads: they cost one Jacobian each)."""
         effects = tuple(effects)
         spec = nl_spec(effects)
         names = [s[0] for s in spec]
@@ -341,15 +343,19 @@ class Problem:
             drop = cur.chi2 - new.chi2
             x, cur = xn, new
             lam = max(lam / 5, 1e-7)
-            if drop < tol * max(1.0, cur.chi2) * 1e-2 + 1e-3 or np.all(np.abs(dx) < 0.005 * steps):
+            # chi^2 units: the decisions work on differences of ~10 (BIC) and ~9 (held-out), so a step that
+            # gains less than ~0.05 changes no verdict
+            if drop < tol * max(1.0, cur.chi2) * 0.1 + 0.02 or np.all(np.abs(dx) < 0.005 * steps):
                 msg = "converged"
                 break
         # covariance at the solution (known sigmas)
-        J = self._jacobian(ev, x, cur, steps, lo, hi, mask_) if J is None or it > 0 else J
-        try:
-            cov = np.linalg.inv(J.T @ J)
-        except np.linalg.LinAlgError:
-            cov = np.linalg.pinv(J.T @ J)
+        cov = None
+        if covariance:
+            J = self._jacobian(ev, x, cur, steps, lo, hi, mask_)
+            try:
+                cov = np.linalg.inv(J.T @ J)
+            except np.linalg.LinAlgError:
+                cov = np.linalg.pinv(J.T @ J)
         lnames = [n for n in lin_names(effects, self.obs.has_orbit())]
         lin = {k: v for k, v in cur.lin.items() if k != "_cov"}
         n_params = len(names) + len(lnames)
