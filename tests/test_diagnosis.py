@@ -40,9 +40,10 @@ CASES = {
 
 
 def _foreign_folder(out, seed):
-    """A no-effect folder as another simulator would write it: a 96 x 8 mesh, coefficients identified from finite-amplitude (+-2 % of the clearance)
-    force differences (not the frozen-set tangent), the orbit integrated by LSODA on 40 x 6, and
-    heavy-tailed noise (Student t, 5 degrees of freedom) scaled to the noise stated in rig.json."""
+    """A no-effect folder as another simulator would write it: a 96 x 8 mesh, coefficients identified
+    from finite-amplitude (+-2 % of the clearance) force differences (not the frozen-set tangent), the
+    orbit integrated by LSODA on 40 x 6, and heavy-tailed noise (Student t, 5 degrees of freedom)
+    scaled to the noise stated in rig.json."""
     from rotorbearing.datafolder import read_folder, write_folder
     from rotorbearing.diagnosis.effects import DiagnosisModel
     from rotorbearing.virtual_rig import generate
@@ -50,11 +51,10 @@ def _foreign_folder(out, seed):
     generate(out, misalignment_m=A, seed=seed, **dict(GEN, mesh=(16, 3), orbit_mesh=(40, 6)), orbit_method="LSODA")
     folder = read_folder(out)
     rig = folder.rig
-    model = DiagnosisModel(rig, (96, 8), linearization="secant")
+    model = DiagnosisModel(rig, (96, 8), linearization="secant", secant_step=0.02)
     theta = {"a_x": A[0], "a_y": A[1]}
     ref = float(rig.reference_speed_rps)
-    with _secant_step(0.02):
-        state = model.solve(theta, sorted(set(SPEEDS) | {ref}), SPEEDS)
+    state = model.solve(theta, sorted(set(SPEEDS) | {ref}), SPEEDS)
     rng = np.random.default_rng(seed + 1000)
 
     def noise(shape, scale):
@@ -71,21 +71,6 @@ def _foreign_folder(out, seed):
 
 def _mean(K, D):
     return ((K[0, 0] + K[1, 1]) / 2, (K[0, 1] + K[1, 0]) / 2, (D[0, 0] + D[1, 1]) / 2, (D[0, 1] + D[1, 0]) / 2)
-
-
-class _secant_step:
-    def __init__(self, value):
-        self.value = value
-
-    def __enter__(self):
-        from rotorbearing.diagnosis import effects
-
-        self.old, effects.SECANT_STEP = effects.SECANT_STEP, self.value
-
-    def __exit__(self, *exc):
-        from rotorbearing.diagnosis import effects
-
-        effects.SECANT_STEP = self.old
 
 
 def _make_and_diagnose(root, name, seed):

@@ -86,10 +86,13 @@ class DiagnosisModel:
       definition at the correction point.
     """
 
-    def __init__(self, rig: RigParameters, mesh=(16, 3), linearization="tangent"):
+    def __init__(self, rig: RigParameters, mesh=(16, 3), linearization="tangent", secant_step=SECANT_STEP):
         if linearization not in ("tangent", "secant"):
             raise ValueError(f"linearization must be 'tangent' or 'secant', got {linearization!r}")
+        if not 0 < secant_step < 0.5:
+            raise ValueError(f"secant_step is a fraction of the clearance in (0, 0.5), got {secant_step!r}")
         self.linearization = linearization
+        self.secant_step = float(secant_step)
         self.rig = rig
         self.mesh = (int(mesh[0]), int(mesh[1]))
         self.m = rig.rotor_mass_kg
@@ -138,7 +141,7 @@ class DiagnosisModel:
         pair, mirror = self.bearings(theta)
         a = np.array([theta["a_x"], theta["a_y"]])
         use = pair[:1] if mirror else pair
-        h_r = SECANT_STEP * self.rig.radial_clearance_m
+        h_r = self.secant_step * self.rig.radial_clearance_m
         h_v = h_r * max(abs(omega), 1.0)
         K = np.zeros((2, 2))
         D = np.zeros((2, 2))
@@ -207,7 +210,10 @@ class DiagnosisModel:
             self._guess[s] = r
             prev = r
             if self.linearization == "secant" and s in coefficient_speeds:
-                K, D = self.secant_coefficients(theta, r, omega)
+                try:
+                    K, D = self.secant_coefficients(theta, r, omega)
+                except BearingInputError:  # within the step of the wall: keep the tangent ones
+                    pass
             r_out[s], K_out[s], D_out[s] = r, K, D
         return ModelState(theta, r_out, K_out, D_out)
 
