@@ -276,3 +276,32 @@ def test_blind_case_draw_depends_on_seed_only():
     assert draw_case(7, 3) != draw_case(8, 3)
     eff, a = draw_case(3, 1)
     assert list(eff) == list(CASE_TYPES[1])
+
+
+def test_benchmark_scores_each_accepted_effect_in_its_own_round():
+    """The held-out reduction of a pair's second effect is the one on top of the first (not alone)."""
+    from rotorbearing.diagnosis.blind import accepted_held_out, score
+
+    def tried(name, on_top, before, after, n=100):
+        return dict(name=name, on_top_of=on_top, held_out_chi2_before=before, held_out_chi2_after=after,
+                    held_out_reduction=1 - after / before, information_criterion=dict(n_obs=n))
+
+    result = {"verdict": {"effects": ["third_harmonic_excitation", "angular_misalignment"]}, "rounds": [
+        {"on_top_of": [], "tried": [tried("third_harmonic_excitation", [], 1000, 300),
+                                    tried("angular_misalignment", [], 1000, 900)]},
+        {"on_top_of": ["third_harmonic_excitation"], "tried": [tried("angular_misalignment", ["third_harmonic_excitation"], 300, 105)]},
+    ]}
+    acc = accepted_held_out(result)
+    assert [a["name"] for a in acc] == result["verdict"]["effects"]
+    assert acc[0]["held_out_reduction"] == pytest.approx(0.7)
+    assert acc[1]["held_out_reduction"] == pytest.approx(0.65)
+    assert acc[1]["held_out_gap_reduction"] == pytest.approx((300 - 105) / (300 - 100))
+    case = dict(truth={"third_harmonic_excitation": {}, "angular_misalignment": {}}, effects=result["verdict"]["effects"],
+                status="explained", parameters={}, candidates=[], accepted_held_out=acc, misalignment_m=None,
+                diagnose_s=1.0, generate_s=1.0, error=None)
+    case["parameters"] = {"third_harmonic_excitation": {"backward_amplitude_N": 1.0},
+                          "angular_misalignment": {"tilt_x_rad": 1e-3, "tilt_y_rad": 0.0}}
+    case["truth"] = {"third_harmonic_excitation": {"backward_amplitude_N": 1.0}, "angular_misalignment": {"tilt_x_rad": 1e-3}}
+    s = score([case])
+    assert s["set_accuracy_pairs"] == 1.0
+    assert s["median_held_out_reduction"] == pytest.approx(0.675)

@@ -84,6 +84,26 @@ def _tilt_vector_error(true, est):
     return float(min(np.linalg.norm(e - t), np.linalg.norm(e + t)) / max(np.linalg.norm(t), 1e-12))
 
 
+def accepted_held_out(result) -> list:
+    """Held-out check of every accepted effect in the round it was accepted (on top of the effects before it):
+    ``held_out_reduction`` = 1 - chi2_after / chi2_before and ``held_out_gap_reduction`` = the same for the
+    excess over the noise's expectation (chi2 - n: the part of the gap that is not noise)."""
+    out = []
+    effects = result["verdict"]["effects"]
+    for k, name in enumerate(effects):
+        for rnd in result.get("rounds", []):
+            if rnd["on_top_of"] != effects[:k]:
+                continue
+            for t in rnd["tried"]:
+                if t.get("name") == name and "held_out_chi2_before" in t:
+                    before, after = t["held_out_chi2_before"], t["held_out_chi2_after"]
+                    n = t["information_criterion"]["n_obs"]
+                    gap = (before - after) / (before - n) if before > n else float("nan")
+                    out.append(dict(name=name, held_out_reduction=t["held_out_reduction"],
+                                    held_out_gap_reduction=float(min(1.0, max(0.0, gap))) if gap == gap else gap))
+    return out
+
+
 def run_case(out_root, seed: int, index: int, generate_kwargs=None):
     from ..datafolder import read_truth, truth_effects
     from ..virtual_rig import generate
@@ -114,6 +134,7 @@ def run_case(out_root, seed: int, index: int, generate_kwargs=None):
                     {k: c.get(k) for k in ("name", "held_out_reduction", "qualifies")} | {
                         "delta_bic": c.get("information_criterion", {}).get("delta_bic")} for c in res["candidates"]],
                 confounded=[] if res is None else res["verdict"]["confounded"],
+                accepted_held_out=[] if res is None else accepted_held_out(res),
                 generate_s=t_gen, diagnose_s=t_diag)
 
 
@@ -125,7 +146,7 @@ def score(cases):
     exact_single = [set(c["effects"]) == set(c["truth"]) for c in singles]
     set_acc = [set(c["effects"]) == set(c["truth"]) for c in pairs]
     false_alarm = [c["status"] != "none" for c in nones]
-    perr, ho, a_err = [], [], []
+    perr, ho, ho_gap, a_err = [], [], [], []
     per_effect = {}
     for c in cases:
         for name, true in c["truth"].items():
@@ -136,9 +157,10 @@ def score(cases):
                 e = _param_error(name, true, c["parameters"][name])
                 perr.append(e)
                 d["errors"].append(e)
-        for cand in c["candidates"]:
-            if cand["name"] in c["effects"] and cand.get("held_out_reduction") is not None:
-                ho.append(cand["held_out_reduction"])
+        for acc in c.get("accepted_held_out", []):
+            ho.append(acc["held_out_reduction"])
+            if acc["held_out_gap_reduction"] == acc["held_out_gap_reduction"]:
+                ho_gap.append(acc["held_out_gap_reduction"])
         if c["misalignment_m"] is not None:
             a_err.append(float(np.hypot(*(np.array(c["misalignment_m"]) - np.array(c["truth_misalignment_m"])))))
     tilt_vec = [_tilt_vector_error(c["truth"]["angular_misalignment"], c["parameters"]["angular_misalignment"])
@@ -150,6 +172,7 @@ def score(cases):
         top1_accuracy_single=frac(top1), exact_set_accuracy_single=frac(exact_single),
         set_accuracy_pairs=frac(set_acc), false_alarm_rate_none=frac(false_alarm),
         median_parameter_error_rel=med(perr), median_held_out_reduction=med(ho),
+        median_held_out_gap_reduction=med(ho_gap),
         median_misalignment_error_m=med(a_err), median_tilt_vector_error_rel=med(tilt_vec),
         median_diagnose_s=med([c["diagnose_s"] for c in cases]), max_diagnose_s=max([c["diagnose_s"] for c in cases], default=float("nan")),
         median_generate_s=med([c["generate_s"] for c in cases]),
@@ -168,7 +191,8 @@ def table(summary, cases):
          f"| set accuracy, pairs | {s['set_accuracy_pairs']:.2f} |",
          f"| false-alarm rate, none | {s['false_alarm_rate_none']:.2f} |",
          f"| median parameter error (relative to the effect size) | {s['median_parameter_error_rel']:.3f} |",
-         f"| median held-out gap reduction (accepted effects) | {s['median_held_out_reduction']:.3f} |",
+         f"| median held-out chi2 reduction (accepted effects, in the round they were accepted) | {s['median_held_out_reduction']:.3f} |",
+         f"| median held-out gap reduction (of chi2 - n, the excess over noise) | {s['median_held_out_gap_reduction']:.3f} |",
          f"| median tilt vector error (up to sign; the magnitude is in the parameter error) | {s['median_tilt_vector_error_rel']:.3f} |",
          f"| median misalignment error | {s['median_misalignment_error_m'] * 1e6:.2f} um |",
          f"| diagnosis run time per case (median / max) | {s['median_diagnose_s']:.1f} s / {s['max_diagnose_s']:.1f} s |",
@@ -235,6 +259,24 @@ def _write(out, cases):
     return summary
 
 
+def rescore(out_dir):
+    """Score a finished benchmark folder again (e.g. after a change of the metrics) from its cases.jsonl and the
+    cases' diagnosis.json, without running anything; rewrites benchmark.json/.md."""
+    out = Path(out_dir)
+    cases = []
+    for line in (out / "cases.jsonl").read_text().splitlines():
+        rec = json.loads(line)
+        c = rec.get("result")
+        if not c:
+            continue
+        diag = out / "cases" / f"case_{c['index']:03d}" / "diagnosis" / "diagnosis.json"
+        if diag.exists():
+            c["accepted_held_out"] = accepted_held_out(json.loads(diag.read_text()))
+        cases.append(c)
+    summary = _write(out, cases)
+    return summary, sorted(cases, key=lambda c: c["index"])
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="rotorbearing blind-benchmark",
                                 description="Random hidden effects through the virtual rig, diagnosed blind, scored.")
@@ -242,10 +284,15 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
     p.add_argument("--start", type=int, default=0, help="first case index (to split a benchmark over runs)")
+    p.add_argument("--rescore", action="store_true", help="only score the finished cases in --out again")
     from ..sweep import add_sweep_arguments, sweep_options
 
     add_sweep_arguments(p)
     ns = p.parse_args(argv)
+    if ns.rescore:
+        summary, cases = rescore(ns.out)
+        print(table(summary, cases))
+        return 0
     summary, cases = run_benchmark(ns.cases, ns.seed, ns.out, start=ns.start, **sweep_options(ns))
     print(table(summary, cases))
     print(f"wrote {Path(ns.out) / 'benchmark.json'} and benchmark.md")
