@@ -46,7 +46,7 @@ def _foreign_folder(out, seed):
     scaled to the noise stated in rig.json."""
     from rotorbearing.datafolder import read_folder, write_folder
     from rotorbearing.diagnosis.effects import DiagnosisModel
-    from rotorbearing.virtual_rig import generate
+    from rotorbearing.virtual_rig import generate, mean_coefficients_one_bearing
 
     generate(out, misalignment_m=A, seed=seed, **dict(GEN, mesh=(16, 3), orbit_mesh=(40, 6)), orbit_method="LSODA")
     folder = read_folder(out)
@@ -62,15 +62,11 @@ def _foreign_folder(out, seed):
 
     eq = np.array([[s, *(state.r[s] - state.r[ref])] for s in SPEEDS])
     eq[:, 1:] += noise(eq[:, 1:].shape, rig.noise_position_m)
-    co = np.array([[s, *(0.5 * np.array(_mean(state.K[s], state.D[s])))] for s in SPEEDS])
+    co = np.array([[s, *mean_coefficients_one_bearing(state.K[s], state.D[s])] for s in SPEEDS])
     for col, direct in ((1, 1), (2, 1), (3, 3), (4, 3)):
         co[:, col] += noise(co.shape[0], rig.noise_coefficient_rel) * np.abs(co[:, direct])
     orbit = np.column_stack([folder.orbit["t_s"], folder.orbit["x_m"], folder.orbit["y_m"]])
     write_folder(out, rig, equilibrium=eq, coefficients=co, orbit=orbit)
-
-
-def _mean(K, D):
-    return ((K[0, 0] + K[1, 1]) / 2, (K[0, 1] + K[1, 0]) / 2, (D[0, 0] + D[1, 1]) / 2, (D[0, 1] + D[1, 0]) / 2)
 
 
 def _make_and_diagnose(root, name, seed):

@@ -41,6 +41,7 @@ import numpy as np
 from ..models import RotorBearingSystem, simulate_orbit
 from ..experiments.orbit import orbit_harmonics
 from ..rotors import LavalRotor
+from ..virtual_rig import mean_coefficients_one_bearing  # the data contract's K, k, D, d
 from .effects import NONLINEAR, DiagnosisModel, EquilibriumFailure
 
 __all__ = ["Problem", "FitResult", "DEFAULT_MESH", "FINE_MESH"]
@@ -51,12 +52,6 @@ FINE_MESH = (64, 12)
 #: discretisation uncertainty per observation (see :meth:`Problem.update_mesh_uncertainty`)
 CHECK_MESH = (48, 8)
 _COEF_INDEX = {"K": 0, "k": 1, "D": 2, "d": 3}
-
-
-def mean_coefficients_pair(K, D):
-    K, D = 0.5 * np.asarray(K), 0.5 * np.asarray(D)
-    return np.array([(K[0, 0] + K[1, 1]) / 2, (K[0, 1] + K[1, 0]) / 2, (D[0, 0] + D[1, 1]) / 2,
-                     (D[0, 1] + D[1, 0]) / 2])
 
 
 @dataclass
@@ -129,6 +124,7 @@ class Problem:
         self.check = (DiagnosisModel(rig, check_mesh) if self.fine is not None and check_mesh
                       and tuple(check_mesh) not in (tuple(mesh), tuple(fine_mesh)) else None)
         self.mesh_uncertainty = np.zeros(obs.n)
+        self._fine_prediction = (None, None)  # (parameters, fine-mesh predictions) of the last refresh
         self.nonlinear_orbit = nonlinear_orbit
         self.corr = np.zeros(obs.n)  # additive (eq, coef, orbit nonlinear part)
         self.dB1 = np.zeros((4, 2))
@@ -149,7 +145,7 @@ class Problem:
                 pred[i] = (state.r[s] - state.r[ref])[0 if name == "x" else 1]
             elif k == "coef":
                 s, name = obs.component[i]
-                pred[i] = mean_coefficients_pair(state.K[s], state.D[s])[_COEF_INDEX[name]]
+                pred[i] = mean_coefficients_one_bearing(state.K[s], state.D[s])[_COEF_INDEX[name]]
         B1 = B3 = None
         if obs.has_orbit() and any(obs.kind[i] == "orbit" for i in np.flatnonzero(mask)):
             B1, B3 = model.orbit_bases(state, obs.orbit_speed)
@@ -214,6 +210,7 @@ class Problem:
         if self.fine is not None:
             state_f = self.fine.solve(theta, obs.speeds_needed(full))
             pf, B1f, B3f = self._predict_state(self.fine, state_f, full)
+            self._fine_prediction = (_theta_key(theta), pf)
             nonorb = np.array([k != "orbit" for k in obs.kind])
             corr[nonorb] = pf[nonorb] - pc[nonorb]
             if B1c is not None:
@@ -250,7 +247,9 @@ class Problem:
             return False
         obs = self.obs
         full = np.ones(obs.n, bool)
-        pf, *_ = self._predict_state(self.fine, self.fine.solve(theta, obs.speeds_needed(full)), full)
+        key, pf = self._fine_prediction
+        if key != _theta_key(theta):  # not where the corrections were last refreshed
+            pf, *_ = self._predict_state(self.fine, self.fine.solve(theta, obs.speeds_needed(full)), full)
         pk, *_ = self._predict_state(self.check, self.check.solve(theta, obs.speeds_needed(full)), full)
         diff = np.where(np.isfinite(pf) & np.isfinite(pk), np.abs(pf - pk), 0.0)
         self.mesh_uncertainty = np.maximum(self.mesh_uncertainty, diff)
@@ -380,6 +379,10 @@ class Problem:
             J[:, j] = (e.z[mask] - cur.z[mask]) / (xp[j] - x[j])
         # z = (y - pred)/sigma, so dz/dx = -dpred/dx / sigma: J is d z / d x -- what LM on sum z^2 needs
         return J
+
+
+def _theta_key(theta):
+    return tuple(sorted((k, float(v)) for k, v in theta.items()))
 
 
 def _fmt_theta(theta):

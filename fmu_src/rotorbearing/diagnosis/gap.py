@@ -81,28 +81,21 @@ class Observations:
     def sigma(self):
         return np.sqrt(self.sigma_noise**2 + self.sigma_model**2)
 
-    def speeds_needed(self, mask=None):
+    def _speeds_of(self, mask, kinds) -> set:
+        """Speeds of the masked observations of ``kinds`` (an orbit harmonic's speed is the orbit's)."""
         sel = np.ones(self.n, bool) if mask is None else mask
-        s = set()
-        for i in np.flatnonzero(sel):
-            if self.kind[i] == "orbit":
-                s.add(float(self.orbit_speed))
-            else:
-                s.add(float(self.speed[i]))
-        if any(self.kind[i] == "eq" for i in np.flatnonzero(sel)):
+        return {float(self.speed[i]) for i in np.flatnonzero(sel) if self.kind[i] in kinds}
+
+    def speeds_needed(self, mask=None):
+        """Speeds at which the masked observations need an equilibrium (relative positions: also the reference)."""
+        s = self._speeds_of(mask, ("eq", "coef", "orbit"))
+        if self._speeds_of(mask, ("eq",)):
             s.add(float(self.reference_speed))
         return sorted(s)
 
     def coefficient_speeds_needed(self, mask=None):
         """Speeds at which the masked observations need K, D (coefficients, and the orbit's speed)."""
-        sel = np.ones(self.n, bool) if mask is None else mask
-        s = set()
-        for i in np.flatnonzero(sel):
-            if self.kind[i] == "orbit":
-                s.add(float(self.orbit_speed))
-            elif self.kind[i] == "coef":
-                s.add(float(self.speed[i]))
-        return sorted(s)
+        return sorted(self._speeds_of(mask, ("coef", "orbit")))
 
     def has_orbit(self):
         return self.orbit_speed is not None
