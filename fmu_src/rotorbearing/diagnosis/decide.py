@@ -26,7 +26,7 @@ import time
 import numpy as np
 import scipy.stats
 
-from .effects import CANDIDATES, EFFECT_PARAMETERS, NONLINEAR, contract_parameters
+from .effects import CANDIDATES, EFFECT_PARAMETERS, NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, gap_map
 
@@ -169,6 +169,58 @@ def _prescan(problem, effects, c, cur):
     return best
 
 
+#: rescue (see :func:`_rescue_fit`): tried when the best candidate of a round leaves chi2/n above this
+#: (the 50-case benchmark: every case whose effects the library holds reaches < 11 in round one, the
+#: three groove cases > 0.5 bar stayed at 55-490)
+RESCUE_CHI2_PER_OBS = 20.0
+RESCUE_MESH = (24, 6)
+#: the groove pressure only: a viscosity change scales the film forces without moving the curve's shape,
+#: and its rescue start was measured to gain nothing on benchmark cases 4 and 14 (~50 s each)
+RESCUE_EFFECTS = ("groove_pressure",)
+
+
+def _rescue_fit(problem, effects, c, cur, say, cycles=3):
+    """Fit candidate ``c`` (:data:`RESCUE_EFFECTS`) again from a start that does not lean on the baseline.
+
+    When the data hold an effect that moves the whole equilibrium curve (a groove pressure above ~0.5
+    bar), the baseline can only follow them by moving its misalignment far from the truth (to ~0), and
+    the fine-mesh correction frozen there distorts the objective around the truth (benchmark case 4:
+    chi2 at the truth 18115 with it, 3463 with none, 138 with the correction at the truth). So: grid
+    start of ``c`` on a :data:`RESCUE_MESH` model with NO frozen correction (16 x 3 alone is 21 % off
+    in K at 3 rev/s with 0.58 bar; 24 x 6 3.5 %), the misalignment started from the lowest-speed
+    equilibrium (as the baseline) and refitted at every grid point; then ``cycles`` refreshes of the
+    correction at the fit and refits on the diagnosis model.
+    """
+    obs, rig = problem.obs, problem.rig
+    rp = Problem(obs, rig, mesh=RESCUE_MESH, fine_mesh=None, nonlinear_orbit=False)
+    others = tuple(e for e in effects if e != c)
+    best = None
+    for g in PRESCAN[c]:
+        th = {**cur.theta, **_initial_theta(obs, rig), **g}
+        try:
+            r = rp.fit(others, th, max_iter=3, covariance=False)
+            r = rp.fit(effects, r.theta, max_iter=4, covariance=False)
+        except Exception:  # noqa: BLE001 - no equilibrium from this start: skip it
+            continue
+        if best is None or r.chi2 < best.chi2:
+            best = r
+    problem.nfev += rp.nfev
+    if best is None:
+        raise EquilibriumFailure("no rescue start has an equilibrium")
+    say(f"  {c}: rescue start {_fmt_params(c, best.theta)} (chi2 {best.chi2:.1f} on {RESCUE_MESH[0]}x{RESCUE_MESH[1]}, "
+        "no correction)")
+    f = best
+    for k in range(cycles):
+        problem.refresh_corrections(f.theta, f.lin, effects)
+        f = problem.fit(effects, f.theta, max_iter=4, covariance=k == cycles - 1)
+    return f
+
+
+def _fmt_params(c, theta):
+    return ", ".join(f"{n} = {theta[n]:.4g}" for n, *_ in NONLINEAR.get(c, ())) + \
+        f", a = ({theta['a_x'] * 1e6:.1f}, {theta['a_y'] * 1e6:.1f}) um"
+
+
 def _significant_parameters(fit, c, k=2.0):
     """True if at least one of candidate ``c``'s parameters differs from its neutral value by > k standard errors."""
     if c == "third_harmonic_excitation":
@@ -300,29 +352,38 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         tried = []
         saved = problem.get_corrections()
         ho_of = {}
-        for c in remaining:
+        def attempt(c, rescue=False):
+            """Fit candidate ``c`` on top of ``current``; its entry in ``tried`` (replaced when rescued)."""
             eff = current + (c,)
             problem.set_corrections(saved)
             try:
-                earlier = [f_ for e_, f_ in fits.items() if e_ and e_[-1] == c]
-                if earlier:  # tried in an earlier round: warm start from that fit, no new grid scan
-                    start = dict(cur.theta)
-                    for k in (s_[0] for s_ in NONLINEAR.get(c, ())):
-                        start[k] = earlier[-1].theta[k]
+                if rescue:
+                    f = _rescue_fit(problem, eff, c, cur, say)
                 else:
-                    start = _prescan(problem, eff, c, cur)
-                f = problem.fit(eff, start, max_iter=6, covariance=False)
-                if c == "angular_misalignment" or "angular_misalignment" in eff:
-                    f = _polish_tilt(problem, eff, f)
-                # each candidate is compared at fine-mesh accuracy: its own corrections at its own fit
-                problem.refresh_corrections(f.theta, f.lin, eff)
-                f = problem.fit(eff, f.theta, max_iter=3)
-                corrs[eff] = problem.get_corrections()
+                    earlier = [f_ for e_, f_ in fits.items() if e_ and e_[-1] == c]
+                    if earlier:  # tried in an earlier round: warm start from that fit, no new grid scan
+                        start = dict(cur.theta)
+                        for k in (s_[0] for s_ in NONLINEAR.get(c, ())):
+                            start[k] = earlier[-1].theta[k]
+                    else:
+                        start = _prescan(problem, eff, c, cur)
+                    f = problem.fit(eff, start, max_iter=6, covariance=False)
+                    if c == "angular_misalignment" or "angular_misalignment" in eff:
+                        f = _polish_tilt(problem, eff, f)
+                    # each candidate is compared at fine-mesh accuracy: its own corrections at its own fit
+                    problem.refresh_corrections(f.theta, f.lin, eff)
+                    f = problem.fit(eff, f.theta, max_iter=3)
+                if rescue and eff in fits and fits[eff].chi2 <= f.chi2:
+                    say(f"  {c}: rescue start no better (chi2 {f.chi2:.1f} vs {fits[eff].chi2:.1f}), kept the first fit")
+                    return
+                corr_eff = problem.get_corrections()
                 ho = _held_out(problem, eff, f, say)
             except Exception as exc:  # noqa: BLE001 - a candidate that cannot be evaluated is reported, not fatal
-                tried.append(dict(name=c, error=f"{type(exc).__name__}: {exc}"))
-                say(f"  {c}: failed ({exc})")
-                continue
+                if not rescue:
+                    tried.append(dict(name=c, error=f"{type(exc).__name__}: {exc}"))
+                say(f"  {c}: failed{' (rescue)' if rescue else ''} ({exc})")
+                return
+            corrs[eff] = corr_eff
             ho_of[eff] = ho
             p_add = f.n_params - cur.n_params
             d_bic = f.bic() - cur.bic()
@@ -350,10 +411,25 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                                                     delta_bic=d_bic, n_params=f.n_params, n_obs=f.n_obs),
                          qualifies=bool(ok), on_top_of=list(current),
                          misalignment_m=[f.theta["a_x"], f.theta["a_y"]])
-            tried.append(entry)
+            entry["rescued"] = rescue
+            tried[:] = [t for t in tried if t.get("name") != c] + [entry]
             fits[eff] = f
             say(f"  {'+'.join(eff)}: dBIC {d_bic:+.1f}, held-out chi2 {cur_ho:.1f} -> {ho:.1f} (reduction {red:+.3f}) "
                 f"({'qualifies' if ok else 'no'}) params {params}")
+
+        for c in remaining:
+            attempt(c)
+        # rescue: when no candidate comes near the data (chi2/n > RESCUE_CHI2_PER_OBS), the baseline's
+        # misalignment may have collapsed to fit an effect it lacks, and the frozen correction there spoils
+        # the landscape for the effects that move the whole curve; start those again without it
+        best_chi2_per_obs = min((fits[current + (t["name"],)].chi2 / obs.n for t in tried
+                                 if current + (t.get("name"),) in fits), default=math.inf)
+        if best_chi2_per_obs > RESCUE_CHI2_PER_OBS:
+            say(f"  no candidate fits (best chi2/n {best_chi2_per_obs:.0f} > {RESCUE_CHI2_PER_OBS:.0f}): "
+                f"rescue starts on the {RESCUE_MESH[0]}x{RESCUE_MESH[1]} mesh for {', '.join(RESCUE_EFFECTS)}")
+            for c in remaining:
+                if c in RESCUE_EFFECTS:
+                    attempt(c, rescue=True)
         problem.set_corrections(saved)
         rounds.append(dict(on_top_of=list(current), tried=tried))
         if not current:
