@@ -34,6 +34,9 @@ CASES = {
                                                                 "forward_amplitude_N": 1.5, "forward_phase_rad": -1.0}},
     "viscosity_change": {"viscosity_change": {"factor": 1.2}},
     "groove_pressure": {"groove_pressure": {"pressure_Pa": 4e4}},
+    # above ~0.5 bar the baseline's misalignment collapses towards zero and the groove fit needs the
+    # rescue start (decide._rescue_fit); the 50-case benchmark's three such cases all failed without it
+    "groove_pressure_large": {"groove_pressure": {"pressure_Pa": 6e4}},
     "paper": {"angular_misalignment": {"tilt_x_rad": 0.9e-3, "tilt_y_rad": 0.2e-3},
               "third_harmonic_excitation": {"backward_amplitude_N": 8.0, "backward_phase_rad": 0.3}},
 }
@@ -103,21 +106,22 @@ def _rel_error(name, true, est):
     return _param_error(name, true, est)
 
 
-@pytest.mark.parametrize("name", ["angular_misalignment", "third_harmonic_excitation", "viscosity_change",
-                                  "groove_pressure"])
-def test_single_effect_identified(diagnosed, name):
+@pytest.mark.parametrize("case", ["angular_misalignment", "third_harmonic_excitation", "viscosity_change",
+                                  "groove_pressure", "groove_pressure_large"])
+def test_single_effect_identified(diagnosed, case):
     root, results = diagnosed
-    v = results[name]["verdict"]
+    (name,) = CASES[case]
+    v = results[case]["verdict"]
     assert v["effects"] == [name], v["summary"]
     assert v["status"] == "explained", v["summary"]
-    true = _truth(root, name)[name]
+    true = _truth(root, case)[name]
     est = v["effect_parameters"][name]
     assert _rel_error(name, true, est) < 0.25, (true, est)
     if name == "third_harmonic_excitation":
         d = math.remainder(est["backward_phase_rad"] - true["backward_phase_rad"], 2 * math.pi)
         assert abs(d) < 0.3, (true, est)
     # the parallel misalignment stays right (within 3 um) when the effect is modelled
-    a = np.array(results[name]["final_misalignment_m"])
+    a = np.array(results[case]["final_misalignment_m"])
     assert np.hypot(*(a - np.array(A))) < 3e-6, a
 
 
@@ -128,7 +132,7 @@ def test_none_gives_none(diagnosed):
     assert res["verdict"]["effects"] == []
     assert np.hypot(*(np.array(res["baseline"]["misalignment_m"]) - np.array(A))) < 3e-6
     # candidates were all tried and none qualified
-    assert {c["name"] for c in res["candidates"]} == set(CASES) - {"none", "paper"}
+    assert {c["name"] for c in res["candidates"]} == set(CASES) - {"none", "paper", "groove_pressure_large"}
     assert not any(c["qualifies"] for c in res["candidates"])
 
 
