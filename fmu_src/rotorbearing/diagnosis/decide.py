@@ -11,6 +11,9 @@ Decision rule (documented in the report):
   so candidates are compared at fine-mesh accuracy; the qualifying candidate with the best BIC is accepted;
   selection stops when no candidate qualifies (not merely when the gap map is quiet: a fitted effect has
   more power than the omnibus cell test, e.g. the paper's tilt under a large 3X);
+* rescue: when no candidate of a round comes near the data (best chi2/n > :data:`RESCUE_CHI2_PER_OBS`),
+  the groove pressure is fitted again from a start that does not lean on the (collapsed) baseline
+  (:func:`_rescue_fit`); the rescued fit replaces the first one only if its chi^2 is lower;
 * status: ``none`` (no effect accepted, baseline gap not significant), ``explained`` (effects accepted,
   remaining gap not significant), ``unexplained`` (a significant gap remains; the effects accepted so far,
   if any, are still listed).
@@ -502,7 +505,10 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                    orbit="linearised harmonic response + frozen nonlinear correction from one A1 time-domain run"
                    if nonlinear_orbit else "linearised harmonic response",
                    model_form_floor=MODEL_FLOOR, decision=dict(alpha_familywise=alpha, bic_threshold=BIC_THRESHOLD,
-                                                              held_out_alpha=HELD_OUT_ALPHA, confound_bic=CONFOUND_BIC),
+                                                              held_out_alpha=HELD_OUT_ALPHA, confound_bic=CONFOUND_BIC,
+                                                              rescue_chi2_per_obs=RESCUE_CHI2_PER_OBS,
+                                                              rescue_mesh=list(RESCUE_MESH),
+                                                              rescue_effects=list(RESCUE_EFFECTS)),
                    corrections=problem.correction_log),
         noise=dict(noise_position_m=folder.rig.noise_position_m, noise_coefficient_rel=folder.rig.noise_coefficient_rel,
                    estimated=obs.estimated),

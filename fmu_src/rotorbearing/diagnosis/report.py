@@ -148,8 +148,13 @@ def _markdown(result, plots):
             continue
         ps = ", ".join(f"{k} = {val:.4g} +- {c['parameters_ci95'].get(k, float('nan')):.2g}" for k, val in c["parameters"].items())
         ic = c["information_criterion"]
-        L.append(f"| {c['name']} | {ps} | {ic['delta_bic']:+.1f} | {ic['delta_aic']:+.1f} | {c['held_out_reduction']:+.3f} | "
+        name = c["name"] + (" (rescue start)" if c.get("rescued") else "")
+        L.append(f"| {name} | {ps} | {ic['delta_bic']:+.1f} | {ic['delta_aic']:+.1f} | {c['held_out_reduction']:+.3f} | "
                  f"{'yes' if c['qualifies'] else 'no'} |")
+    if any(c.get("rescued") for r in result["rounds"] for c in r["tried"]):
+        L += ["", "(rescue start): no candidate of that round came near the data (chi2/n > "
+              f"{result['model']['decision'].get('rescue_chi2_per_obs', 20):g}), so this candidate was started again "
+              "on a finer model without the baseline's frozen correction (see the decision rule below)."]
     if len(result["rounds"]) > 1:
         L += ["", "Later selection rounds:", ""]
         for r in result["rounds"][1:]:
@@ -178,6 +183,10 @@ def _markdown(result, plots):
           f"- model-form uncertainty floor (added in quadrature to the noise): {m['model_form_floor']}",
           f"- decision: {m['decision']}: an effect is accepted when dBIC < -{m['decision']['bic_threshold']:g} and the "
           "held-out chi^2 improvement (alternate speeds / orbit halves, both ways) is significant",
+          f"- rescue: when no candidate of a round reaches chi2/n <= {m['decision'].get('rescue_chi2_per_obs', 20):g}, "
+          f"{', '.join(m['decision'].get('rescue_effects', []))} is started again from a grid on a "
+          f"{'x'.join(map(str, m['decision'].get('rescue_mesh', [])))} model without the frozen correction "
+          "(the baseline's misalignment may have collapsed to mimic the effect)",
           "- angular misalignment is identified up to its sign: the two bearings sit symmetric about the disk, so the "
           "Laval rotor's force sum is the same for tilt and -tilt",
           "", "## Notes", ""]
