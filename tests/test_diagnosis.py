@@ -76,7 +76,7 @@ def _make_and_diagnose(root, name, seed):
     from rotorbearing.diagnosis import diagnose, limit_blas_threads
     from rotorbearing.virtual_rig import generate
 
-    limit_blas_threads(1)
+    limit_blas_threads()
     folder = pathlib.Path(root) / name
     if name == "foreign_none":
         _foreign_folder(folder / "data", seed)

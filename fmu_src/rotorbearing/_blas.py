@@ -24,14 +24,17 @@ def set_environment() -> None:
         os.environ.setdefault(var, str(threads()))
 
 
-def limit_blas_threads() -> None:
-    """Process-wide limit of the BLAS thread pools already loaded (once)."""
+def limit_blas_threads(n: int | None = None) -> bool:
+    """Process-wide limit of the BLAS thread pools already loaded: ``n`` threads, or :func:`threads`
+    (ROTORBEARING_BLAS_THREADS, default 1) applied once when ``n`` is None. True if threadpoolctl applied it."""
     global _applied
-    if _applied:
-        return
-    _applied = True
+    if n is None:
+        if _applied:
+            return True
+        _applied = True
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:  # the environment variables are then the only lever
-        return
-    threadpool_limits(limits=threads(), user_api="blas")
+        return False
+    threadpool_limits(limits=threads() if n is None else max(1, int(n)), user_api="blas")
+    return True

@@ -19,17 +19,9 @@ import sys
 import time
 from pathlib import Path
 
+from .._blas import limit_blas_threads  # one BLAS thread (ROTORBEARING_BLAS_THREADS overrides)
+
 __all__ = ["diagnose", "main_diagnose", "main_blind_benchmark", "limit_blas_threads"]
-
-
-def limit_blas_threads(n: int = 1) -> bool:
-    """Use ``n`` BLAS threads in this process (see :mod:`rotorbearing._blas` for why); True if applied."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return False
-    threadpool_limits(limits=int(n), user_api="blas")
-    return True
 
 
 def diagnose(data_dir, out_dir=None, *, plots=True, log=None, **options) -> dict:
@@ -38,7 +30,7 @@ def diagnose(data_dir, out_dir=None, *, plots=True, log=None, **options) -> dict
     from .decide import run_diagnosis
     from .report import write_report
 
-    limit_blas_threads(1)
+    limit_blas_threads()
     folder = read_folder(data_dir)
     result, internals = run_diagnosis(folder, log=log, **options)
     if out_dir is not None:
@@ -86,5 +78,5 @@ def main_diagnose(argv=None) -> int:
 def main_blind_benchmark(argv=None) -> int:
     from .blind import main as _main
 
-    limit_blas_threads(1)
+    limit_blas_threads()
     return _main(argv)

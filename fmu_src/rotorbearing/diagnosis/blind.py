@@ -109,7 +109,7 @@ def run_case(out_root, seed: int, index: int, generate_kwargs=None):
     from ..virtual_rig import generate
     from . import diagnose, limit_blas_threads
 
-    limit_blas_threads(1)
+    limit_blas_threads()
     effects, a = draw_case(seed, index)
     folder = Path(out_root) / f"case_{index:03d}"
     t0 = time.perf_counter()
