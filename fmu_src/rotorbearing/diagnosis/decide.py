@@ -263,15 +263,17 @@ def _collinear(fit, current, c, limit=0.9):
 
 
 def _polish_tilt(problem, effects, fit, rounds=1):
-    """Pattern search on the tilt (magnitude x 0.6..1.6, direction +-22.5/45 deg), then LM again: on the
-    coarse mesh the cavitation set of a tilted film changes in steps, and LM can stall on the kinks."""
+    """Pattern search on the tilt (magnitude x 0.6..1.6, direction every 22.5 deg over the half circle:
+    tilt and -tilt act alike), then LM again: on the coarse mesh the cavitation set of a tilted film
+    changes in steps, and LM can stall on the kinks; and the direction has local minima (50-case
+    benchmark: cases 6 and 26 ended 32 and 63 deg off, with a K gap of 3.5 and 9 sigma left)."""
     best = fit
     for _ in range(rounds):
         tx, ty = best.theta["tilt_x"], best.theta["tilt_y"]
         m, phi = math.hypot(tx, ty), math.atan2(ty, tx)
         if m < 1e-5:
             m = 3e-4
-        trial = [(m * f, phi) for f in (0.6, 0.8, 1.25, 1.6)] + [(m, phi + d) for d in (-0.79, -0.39, 0.39, 0.79)]
+        trial = [(m * f, phi) for f in (0.6, 0.8, 1.25, 1.6)] + [(m, phi + k * math.pi / 8) for k in range(1, 8)]
         cand, cand_chi2 = None, best.chi2
         for mm, pp in trial:
             th = {**best.theta, "tilt_x": mm * math.cos(pp), "tilt_y": mm * math.sin(pp)}
