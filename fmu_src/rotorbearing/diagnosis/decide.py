@@ -262,18 +262,25 @@ def _collinear(fit, current, c, limit=0.9):
     return None
 
 
-def _polish_tilt(problem, effects, fit, rounds=1):
-    """Pattern search on the tilt (magnitude x 0.6..1.6, direction every 22.5 deg over the half circle:
-    tilt and -tilt act alike), then LM again: on the coarse mesh the cavitation set of a tilted film
-    changes in steps, and LM can stall on the kinks; and the direction has local minima (50-case
-    benchmark: cases 6 and 26 ended 32 and 63 deg off, with a K gap of 3.5 and 9 sigma left)."""
+#: direction offsets of the tilt polish (tilt and -tilt act alike, so a half circle covers all): the near
+#: ones are compared on the coarse model; the far ones only count after a comparison at fine-mesh
+#: accuracy, since the correction frozen at the current model misjudges points that far away (benchmark
+#: case 9: a far direction that looked better on the coarse model was worse after its own correction,
+#: chi2 132 against 70; case 26: without the far ones the fit ended 63 deg off, a 9 sigma K gap left)
+NEAR_TILT_DIRECTIONS = (-math.pi / 4, -math.pi / 8, math.pi / 8, math.pi / 4)
+FAR_TILT_DIRECTIONS = (3 * math.pi / 8, math.pi / 2, 5 * math.pi / 8)
+
+
+def _polish_tilt(problem, effects, fit, rounds=1, directions=NEAR_TILT_DIRECTIONS, magnitudes=(0.6, 0.8, 1.25, 1.6)):
+    """Pattern search on the tilt (magnitude x ``magnitudes``, direction + ``directions``), then LM again: on
+    the coarse mesh the cavitation set of a tilted film changes in steps, and LM can stall on the kinks."""
     best = fit
     for _ in range(rounds):
         tx, ty = best.theta["tilt_x"], best.theta["tilt_y"]
         m, phi = math.hypot(tx, ty), math.atan2(ty, tx)
         if m < 1e-5:
             m = 3e-4
-        trial = [(m * f, phi) for f in (0.6, 0.8, 1.25, 1.6)] + [(m, phi + k * math.pi / 8) for k in range(1, 8)]
+        trial = [(m * f, phi) for f in magnitudes] + [(m, phi + d) for d in directions]
         cand, cand_chi2 = None, best.chi2
         for mm, pp in trial:
             th = {**best.theta, "tilt_x": mm * math.cos(pp), "tilt_y": mm * math.sin(pp)}
@@ -290,6 +297,28 @@ def _polish_tilt(problem, effects, fit, rounds=1):
             break
         best = new
     return best
+
+
+def _refit_corrected(problem, effects, fit):
+    """Refresh the corrections at ``fit`` and refit: the candidate at fine-mesh accuracy."""
+    problem.refresh_corrections(fit.theta, fit.lin, effects)
+    return problem.fit(effects, fit.theta, max_iter=3)
+
+
+def _far_tilt_check(problem, effects, fit, polished, saved):
+    """Search the far tilt directions from ``polished`` (the polished coarse fit) on the same objective as
+    the near ones (corrections ``saved``); a far point replaces ``fit`` (``polished`` after its own
+    correction) only if it is better after ITS own correction. The problem's corrections are left at the
+    returned fit."""
+    kept = problem.get_corrections()
+    problem.set_corrections(saved)
+    far = _polish_tilt(problem, effects, polished, directions=FAR_TILT_DIRECTIONS, magnitudes=())
+    if far is not polished:
+        other = _refit_corrected(problem, effects, far)
+        if other.chi2 < fit.chi2:
+            return other
+    problem.set_corrections(kept)
+    return fit
 
 
 def _separating_cell(problem, pa, pb):
@@ -373,11 +402,14 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                     else:
                         start = _prescan(problem, eff, c, cur)
                     f = problem.fit(eff, start, max_iter=6, covariance=False)
-                    if c == "angular_misalignment" or "angular_misalignment" in eff:
+                    tilted = "angular_misalignment" in eff
+                    if tilted:
                         f = _polish_tilt(problem, eff, f)
+                    polished = f
                     # each candidate is compared at fine-mesh accuracy: its own corrections at its own fit
-                    problem.refresh_corrections(f.theta, f.lin, eff)
-                    f = problem.fit(eff, f.theta, max_iter=3)
+                    f = _refit_corrected(problem, eff, f)
+                    if tilted:
+                        f = _far_tilt_check(problem, eff, f, polished, saved)
                 if rescue and eff in fits and fits[eff].chi2 <= f.chi2:
                     say(f"  {c}: rescue start no better (chi2 {f.chi2:.1f} vs {fits[eff].chi2:.1f}), kept the first fit")
                     return
