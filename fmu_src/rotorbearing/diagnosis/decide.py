@@ -29,7 +29,7 @@ import time
 import numpy as np
 import scipy.stats
 
-from .effects import CANDIDATES, EFFECT_PARAMETERS, NONLINEAR, EquilibriumFailure, contract_parameters
+from .effects import CANDIDATES, NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, gap_map
 

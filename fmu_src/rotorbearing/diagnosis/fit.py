@@ -34,7 +34,7 @@ parameters, harmonics minus the linearised harmonics of the same mesh.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -97,7 +97,6 @@ def _plots(out: Path, result, internals):
         w = 2 * math.pi * obs.orbit_speed
         t = np.linspace(0, 2 * math.pi / w, 256)
         fig, ax = plt.subplots(figsize=(5.5, 5.5))
-        allt = np.concatenate([b[0] for b in obs.orbit_blocks])
         allxy = np.concatenate([b[1] for b in obs.orbit_blocks])
         ax.plot((allxy[:, 0] - allxy[:, 0].mean()) * 1e6, (allxy[:, 1] - allxy[:, 1].mean()) * 1e6, ".", ms=2,
                 color="k", label="measured")
