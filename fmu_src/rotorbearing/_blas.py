@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 
 _VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-_applied = False
+_applied = None  # result of the first default call (True if threadpoolctl applied the limit)
 
 
 def threads() -> int:
@@ -28,13 +28,15 @@ def limit_blas_threads(n: int | None = None) -> bool:
     """Process-wide limit of the BLAS thread pools already loaded: ``n`` threads, or :func:`threads`
     (ROTORBEARING_BLAS_THREADS, default 1) applied once when ``n`` is None. True if threadpoolctl applied it."""
     global _applied
-    if n is None:
-        if _applied:
-            return True
-        _applied = True
+    if n is None and _applied is not None:
+        return _applied
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:  # the environment variables are then the only lever
-        return False
-    threadpool_limits(limits=threads() if n is None else max(1, int(n)), user_api="blas")
-    return True
+        ok = False
+    else:
+        threadpool_limits(limits=threads() if n is None else max(1, int(n)), user_api="blas")
+        ok = True
+    if n is None:
+        _applied = ok
+    return ok

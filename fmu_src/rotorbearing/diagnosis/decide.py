@@ -30,7 +30,7 @@ import numpy as np
 import scipy.stats
 
 from .effects import CANDIDATES, NONLINEAR, EquilibriumFailure, contract_parameters
-from .fit import DEFAULT_MESH, FINE_MESH, Problem
+from .fit import DEFAULT_MESH, FINE_MESH, Problem, _fmt_theta
 from .gap import MODEL_FLOOR, build_observations, gap_map
 
 __all__ = ["run_diagnosis", "BIC_THRESHOLD", "HELD_OUT_ALPHA", "CONFOUND_BIC", "ALPHA"]
@@ -210,18 +210,13 @@ def _rescue_fit(problem, effects, c, cur, say, cycles=3):
     problem.nfev += rp.nfev
     if best is None:
         raise EquilibriumFailure("no rescue start has an equilibrium")
-    say(f"  {c}: rescue start {_fmt_params(c, best.theta)} (chi2 {best.chi2:.1f} on {RESCUE_MESH[0]}x{RESCUE_MESH[1]}, "
+    shown = {k: best.theta[k] for k in ("a_x", "a_y", *(s_[0] for s_ in NONLINEAR.get(c, ())))}
+    say(f"  {c}: rescue start {_fmt_theta(shown)} (chi2 {best.chi2:.1f} on {RESCUE_MESH[0]}x{RESCUE_MESH[1]}, "
         "no correction)")
     f = best
     for k in range(cycles):
-        problem.refresh_corrections(f.theta, f.lin, effects)
-        f = problem.fit(effects, f.theta, max_iter=4, covariance=k == cycles - 1)
+        f = _refit_corrected(problem, effects, f, max_iter=4, covariance=k == cycles - 1)
     return f
-
-
-def _fmt_params(c, theta):
-    return ", ".join(f"{n} = {theta[n]:.4g}" for n, *_ in NONLINEAR.get(c, ())) + \
-        f", a = ({theta['a_x'] * 1e6:.1f}, {theta['a_y'] * 1e6:.1f}) um"
 
 
 def _significant_parameters(fit, c, k=2.0):
@@ -299,10 +294,10 @@ def _polish_tilt(problem, effects, fit, rounds=1, directions=NEAR_TILT_DIRECTION
     return best
 
 
-def _refit_corrected(problem, effects, fit):
+def _refit_corrected(problem, effects, fit, max_iter=3, covariance=True):
     """Refresh the corrections at ``fit`` and refit: the candidate at fine-mesh accuracy."""
     problem.refresh_corrections(fit.theta, fit.lin, effects)
-    return problem.fit(effects, fit.theta, max_iter=3)
+    return problem.fit(effects, fit.theta, max_iter=max_iter, covariance=covariance)
 
 
 def _far_tilt_check(problem, effects, fit, polished, saved):
@@ -385,7 +380,6 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             break
         tried = []
         saved = problem.get_corrections()
-        ho_of = {}
         def attempt(c, rescue=False):
             """Fit candidate ``c`` on top of ``current``; its entry in ``tried`` (replaced when rescued)."""
             eff = current + (c,)
@@ -421,7 +415,6 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                 say(f"  {c}: failed{' (rescue)' if rescue else ''} ({exc})")
                 return
             corrs[eff] = corr_eff
-            ho_of[eff] = ho
             p_add = f.n_params - cur.n_params
             d_bic = f.bic() - cur.bic()
             ho_gain = cur_ho - ho
@@ -447,8 +440,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                          information_criterion=dict(chi2=f.chi2, aic=f.aic(), bic=f.bic(), delta_aic=f.aic() - cur.aic(),
                                                     delta_bic=d_bic, n_params=f.n_params, n_obs=f.n_obs),
                          qualifies=bool(ok), on_top_of=list(current),
-                         misalignment_m=[f.theta["a_x"], f.theta["a_y"]])
-            entry["rescued"] = rescue
+                         misalignment_m=[f.theta["a_x"], f.theta["a_y"]], rescued=rescue)
             tried[:] = [t for t in tried if t.get("name") != c] + [entry]
             fits[eff] = f
             say(f"  {'+'.join(eff)}: dBIC {d_bic:+.1f}, held-out chi2 {cur_ho:.1f} -> {ho:.1f} (reduction {red:+.3f}) "
@@ -459,8 +451,8 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         # rescue: when no candidate comes near the data (chi2/n > RESCUE_CHI2_PER_OBS), the baseline's
         # misalignment may have collapsed to fit an effect it lacks, and the frozen correction there spoils
         # the landscape for the effects that move the whole curve; start those again without it
-        best_chi2_per_obs = min((fits[current + (t["name"],)].chi2 / obs.n for t in tried
-                                 if current + (t.get("name"),) in fits), default=math.inf)
+        best_chi2_per_obs = min((t["information_criterion"]["chi2"] / t["information_criterion"]["n_obs"]
+                                 for t in tried if "information_criterion" in t), default=math.inf)
         if best_chi2_per_obs > RESCUE_CHI2_PER_OBS:
             say(f"  no candidate fits (best chi2/n {best_chi2_per_obs:.0f} > {RESCUE_CHI2_PER_OBS:.0f}): "
                 f"rescue starts on the {RESCUE_MESH[0]}x{RESCUE_MESH[1]} mesh for {', '.join(RESCUE_EFFECTS)}")
