@@ -74,7 +74,7 @@ def last_rev(run, n=1):
 
 
 def semi_major(t, xy):
-    from rotorbearing.experiments.orbit import orbit_metrics
+    from rotorbearing.harmonics import orbit_metrics
 
     return orbit_metrics(t, xy, W).semi_major
 

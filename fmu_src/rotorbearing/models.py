@@ -56,6 +56,7 @@ import scipy.integrate
 import scipy.linalg
 
 from .bearing import BearingInputError, BearingResult, JournalBearing
+from .harmonics import orbit_metrics
 from .rig import TABLE_1, RigParameters
 from .rotors import ElasticRotor, LavalRotor, StructuralModel
 
@@ -565,7 +566,6 @@ def simulate_orbit(model_name: str, rig: RigParameters = TABLE_1, misalignment_m
     if n_rec >= 2:
         spr = samples_per_revolution
         last, prev = disk[-spr:], disk[-2 * spr:-spr]
-        from .experiments.orbit import orbit_metrics  # lazy: experiments imports models
 
         semi = orbit_metrics(sol.t[-spr:] - sol.t[-spr], last, W).semi_major
         periodicity = float(np.max(np.hypot(*(last - prev).T)) / semi) if semi > 0 else float("nan")

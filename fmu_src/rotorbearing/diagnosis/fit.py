@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..models import RotorBearingSystem, simulate_orbit
-from ..experiments.orbit import orbit_harmonics
+from ..harmonics import orbit_harmonics
 from ..rotors import LavalRotor
 from ..virtual_rig import mean_coefficients_one_bearing  # the data contract's K, k, D, d
 from .effects import NONLINEAR, DiagnosisModel, EquilibriumFailure

@@ -26,7 +26,7 @@ import numpy as np
 import scipy.stats
 
 from ..datafolder import DataFolderError
-from ..experiments.orbit import orbit_harmonics
+from ..harmonics import orbit_harmonics
 
 __all__ = ["MODEL_FLOOR", "SPEED_RANGES", "ORBIT_OBSERVABLES", "Observations", "build_observations", "gap_map",
            "GapMap"]
