@@ -270,7 +270,9 @@ def test_equilibrium_sweep_matches_the_continuation_curve():
     from rotorbearing.experiments import equilibrium_curve
 
     a, speeds = (-0.15e-3, 0.07e-3), [3.0, 21.0, 60.0, 100.0]
-    eq = sweep.equilibrium_sweep(TABLE_1, a, speeds, workers=1, progress=False)
+    from rotorbearing.experiments.sweeps import equilibrium_sweep
+
+    eq = equilibrium_sweep(TABLE_1, a, speeds, workers=1, progress=False)
     assert eq.sweep.ok and eq.positions.shape == (4, 2) and eq.journal_positions.shape == (4, 2, 2)
     curve = equilibrium_curve(TABLE_1, a, speeds, "A")
     np.testing.assert_allclose(eq.positions, curve.positions, rtol=0, atol=1e-9 * TABLE_1.radial_clearance_m)
@@ -299,11 +301,13 @@ def test_progress_line_without_tqdm(monkeypatch, capsys):
 
 
 def test_equilibria_command_resumes_from_its_out_file(tmp_path, capsys):
+    from rotorbearing.experiments import sweeps
+
     argv = ["equilibria", "--speeds", "10:40:3", "--misalignment-mm", "-0.15", "0.07", "--workers", "1",
             "--out", str(tmp_path / "eq.jsonl"), "--quiet"]
-    assert sweep.main(argv) == 0
+    assert sweeps.main(argv) == 0
     first = capsys.readouterr()
     assert first.out.splitlines()[0].startswith("speed_rps,x_m,y_m,K_N_per_m") and len(first.out.splitlines()) == 4
-    assert sweep.main(argv) == 0
+    assert sweeps.main(argv) == 0
     again = capsys.readouterr()
     assert again.out == first.out and "3 reused" in again.err

@@ -21,6 +21,14 @@ def cmd_bench(args):
         from .experiments.bench import bench_experiments
 
         bench_experiments(args.data)
+    elif args.what == "sweep":
+        from .experiments.sweeps import bench_sweep
+
+        bench_sweep()
+        if args.blind_cases:
+            from .diagnosis.blind import bench_blind
+
+            bench_blind(args.blind_cases)
 
 
 def cmd_mesh_study(args):
@@ -73,8 +81,10 @@ def main(argv=None):
     p.add_argument("--no-diagnosis", action="store_true", help="skip the diagnosis of the sim-to-real gap")
     p.set_defaults(func=cmd_reproduce)
     p = sub.add_parser("bench", help="benchmarks (print, never assert)")
-    p.add_argument("what", choices=["bearing", "experiments"])
+    p.add_argument("what", choices=["bearing", "experiments", "sweep"])
     p.add_argument("--data", default=None, help="measurement folder for `bench experiments`")
+    p.add_argument("--blind-cases", type=int, default=0, metavar="N",
+                   help="`bench sweep`: also time the blind benchmark on N cases with 2 and 1 workers (default 0: skip)")
     p.set_defaults(func=cmd_bench)
     p = sub.add_parser("mesh-study", help="mesh convergence table of the bearing model")
     p.add_argument("--out", default="docs/mesh_convergence.md")

@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 from pathlib import Path
 
@@ -297,3 +298,26 @@ def main(argv=None) -> int:
     print(table(summary, cases))
     print(f"wrote {Path(ns.out) / 'benchmark.json'} and benchmark.md")
     return 0
+
+
+#: cheap generation settings of the blind-benchmark timing (the sweep layer is timed, not the diagnosis)
+_BLIND_BENCH_GENERATION = dict(mesh=(32, 6), orbit_mesh=(16, 3), speeds=(3, 5, 8, 12, 20, 40, 100))
+
+
+def bench_blind(n_cases: int, seed: int = 7) -> None:
+    """The blind benchmark's wall time with 2 and with 1 worker(s), side by side in one run."""
+    import tempfile
+
+    walls, verdicts = {}, {}
+    with tempfile.TemporaryDirectory(prefix="blind_bench_") as tmp:
+        for w in (2, 1):
+            t0 = time.perf_counter()
+            _, cases = run_benchmark(n_cases, seed, Path(tmp) / f"workers{w}", log=lambda *_: None,
+                                     generate_kwargs=_BLIND_BENCH_GENERATION, workers=w)
+            walls[w] = time.perf_counter() - t0
+            verdicts[w] = [c["effects"] for c in cases]
+            print(f"blind benchmark {n_cases} cases (cheap generation {_BLIND_BENCH_GENERATION['mesh']}, "
+                  f"{len(_BLIND_BENCH_GENERATION['speeds'])} speeds), workers={w}: wall {walls[w]:.1f} s; "
+                  f"per-case diagnosis {[round(c['diagnose_s'], 1) for c in cases]} s", flush=True)
+    print(f"blind benchmark speed-up with 2 workers: {walls[1] / walls[2]:.2f} x; verdicts identical: "
+          f"{verdicts[1] == verdicts[2]}; load average now {os.getloadavg()[0]:.2f}")
