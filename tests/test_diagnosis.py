@@ -47,9 +47,9 @@ def _foreign_folder(out, seed):
     from finite-amplitude (+-2 % of the clearance) force differences (not the frozen-set tangent), the
     orbit integrated by LSODA on 40 x 6, and heavy-tailed noise (Student t, 5 degrees of freedom)
     scaled to the noise stated in rig.json."""
-    from rotorbearing.datafolder import read_folder, write_folder
+    from rotorbearing.datafolder import mean_coefficients, read_folder, write_folder
     from rotorbearing.diagnosis.effects import DiagnosisModel
-    from rotorbearing.virtual_rig import generate, mean_coefficients_one_bearing
+    from rotorbearing.virtual_rig import generate
 
     generate(out, misalignment_m=A, seed=seed, **dict(GEN, mesh=(16, 3), orbit_mesh=(40, 6)), orbit_method="LSODA")
     folder = read_folder(out)
@@ -65,7 +65,7 @@ def _foreign_folder(out, seed):
 
     eq = np.array([[s, *(state.r[s] - state.r[ref])] for s in SPEEDS])
     eq[:, 1:] += noise(eq[:, 1:].shape, rig.noise_position_m)
-    co = np.array([[s, *mean_coefficients_one_bearing(state.K[s], state.D[s])] for s in SPEEDS])
+    co = np.array([[s, *mean_coefficients(0.5 * state.K[s], 0.5 * state.D[s])] for s in SPEEDS])
     for col, direct in ((1, 1), (2, 1), (3, 3), (4, 3)):
         co[:, col] += noise(co.shape[0], rig.noise_coefficient_rel) * np.abs(co[:, direct])
     orbit = np.column_stack([folder.orbit["t_s"], folder.orbit["x_m"], folder.orbit["y_m"]])

@@ -42,6 +42,7 @@ __all__ = [
     "COLUMNS",
     "ORBIT_SAMPLING_RTOL",
     "ORBIT_REVOLUTION_TOL",
+    "mean_coefficients",
 ]
 
 #: required columns of each CSV file, in the contract's order
@@ -287,3 +288,15 @@ def truth_effects(truth: dict) -> dict:
     if isinstance(effect, str):
         return {} if effect == "none" else {effect: dict(params)}
     return {name: dict(params.get(name, {})) for name in effect if name != "none"}
+
+
+def mean_coefficients(stiffness, damping) -> tuple[float, float, float, float]:
+    """The contract's mean coefficients (paper, section 5, after eq. 17) of ONE bearing's 2x2 K_f, D_f:
+
+    ``K = (K_xx + K_yy)/2, k = (k_xy + k_yx)/2, D = (D_xx + D_yy)/2, d = (d_xy + d_yx)/2``,
+    the columns ``K_N_per_m, k_N_per_m, D_Ns_per_m, d_Ns_per_m`` of ``coefficients.csv``. A model
+    that holds the two bearings' total passes half of it.
+    """
+    K, D = np.asarray(stiffness, float), np.asarray(damping, float)
+    return (float((K[0, 0] + K[1, 1]) / 2), float((K[0, 1] + K[1, 0]) / 2), float((D[0, 0] + D[1, 1]) / 2),
+            float((D[0, 1] + D[1, 0]) / 2))

@@ -47,7 +47,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .bearing import BearingInputError, JournalBearing
-from .datafolder import write_folder
+from .datafolder import mean_coefficients, write_folder
 from .rig import TABLE_1, RigParameters
 
 __all__ = [
@@ -283,12 +283,6 @@ class TruthModel:
         return sol.y[:2].T, sol
 
 
-def mean_coefficients_one_bearing(K_pair, D_pair) -> tuple[float, float, float, float]:
-    """The contract's K, k, D, d of ONE bearing (half of the pair's total)."""
-    K, D = 0.5 * np.asarray(K_pair), 0.5 * np.asarray(D_pair)
-    return ((K[0, 0] + K[1, 1]) / 2, (K[0, 1] + K[1, 0]) / 2, (D[0, 0] + D[1, 1]) / 2, (D[0, 1] + D[1, 0]) / 2)
-
-
 # ---------------------------------------------------------------------------------------------
 # generator
 # ---------------------------------------------------------------------------------------------
@@ -364,7 +358,7 @@ def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNM
         sol[s] = (r, K, D)
     ref = sol[float(rig.reference_speed_rps)][0]
     eq_abs = np.array([sol[s][0] for s in speeds])
-    coef = np.array([mean_coefficients_one_bearing(sol[s][1], sol[s][2]) for s in speeds])
+    coef = np.array([mean_coefficients(0.5 * sol[s][1], 0.5 * sol[s][2]) for s in speeds])
     timings["equilibria_s"] = time.perf_counter() - t1
 
     eq_rel = eq_abs - ref
@@ -447,8 +441,7 @@ def mesh_study(speed_rps=3.0, meshes=((16, 3), (32, 6), (64, 12), TRUTH_MESH), r
         res = b.evaluate(r, [0, 0], omega, misalignment_m)
         dt = time.perf_counter() - t0
         K, D = res.stiffness, res.damping
-        vals = np.array([(K[0, 0] + K[1, 1]) / 2, (K[0, 1] + K[1, 0]) / 2, (D[0, 0] + D[1, 1]) / 2,
-                         (D[0, 1] + D[1, 0]) / 2])
+        vals = np.array(mean_coefficients(K, D))
         rows.append(dict(mesh=tuple(mesh), K=vals[0], k=vals[1], D=vals[2], d=vals[3], force=res.force.copy(),
                          seconds=dt))
         if tuple(mesh) == tuple(reference_mesh):

@@ -38,10 +38,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..models import RotorBearingSystem, simulate_orbit
+from ..datafolder import mean_coefficients
 from ..harmonics import orbit_harmonics
+from ..models import RotorBearingSystem, simulate_orbit
 from ..rotors import LavalRotor
-from ..virtual_rig import mean_coefficients_one_bearing  # the data contract's K, k, D, d
 from .effects import NONLINEAR, DiagnosisModel, EquilibriumFailure
 
 __all__ = ["Problem", "FitResult", "DEFAULT_MESH", "FINE_MESH"]
@@ -145,7 +145,7 @@ class Problem:
                 pred[i] = (state.r[s] - state.r[ref])[0 if name == "x" else 1]
             elif k == "coef":
                 s, name = obs.component[i]
-                pred[i] = mean_coefficients_one_bearing(state.K[s], state.D[s])[_COEF_INDEX[name]]
+                pred[i] = mean_coefficients(0.5 * state.K[s], 0.5 * state.D[s])[_COEF_INDEX[name]]
         B1 = B3 = None
         if obs.has_orbit() and any(obs.kind[i] == "orbit" for i in np.flatnonzero(mask)):
             B1, B3 = model.orbit_bases(state, obs.orbit_speed)

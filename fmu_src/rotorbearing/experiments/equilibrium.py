@@ -25,16 +25,11 @@ import numpy as np
 import scipy.optimize
 import scipy.stats
 
+from ..datafolder import mean_coefficients
 from ..models import EquilibriumError, EquilibriumResult, RotorBearingSystem, equilibrium, make_system
 from ..rig import TABLE_1, RigParameters
 
 __all__ = ["EquilibriumCurve", "MisalignmentFit", "equilibrium_curve", "identify_misalignment", "mean_coefficients"]
-
-
-def mean_coefficients(stiffness, damping) -> tuple[float, float, float, float]:
-    """(K, k, D, d) of the data contract from one bearing's 2x2 K_f and D_f."""
-    K, D = np.asarray(stiffness, float), np.asarray(damping, float)
-    return ((K[0, 0] + K[1, 1]) / 2, (K[0, 1] + K[1, 0]) / 2, (D[0, 0] + D[1, 1]) / 2, (D[0, 1] + D[1, 0]) / 2)
 
 
 @dataclass
