@@ -16,6 +16,13 @@ Steps for one FMU (:func:`build_fmu`):
    capability flags, ModelStructure with Outputs and InitialUnknowns and their
    dependencies), and on Linux the status shim of :mod:`._shim` in front of
    pythonfmu's binary.
+5. **Self-loading runtime**: ``resources/python_runtime.txt`` records the build
+   interpreter (:func:`python_runtime`: libpython, home, version, the
+   site-packages holding numpy and scipy).  The shim loads that libpython in a
+   host that is not Python, and the slave script's preamble
+   (:data:`RUNTIME_PREAMBLE`) makes the recorded site-packages importable before
+   anything imports numpy.  ``documentation/index.html`` says what a target
+   machine needs.
 
 The result passes ``fmpy.validation.validate_fmu`` with no message.  Builds are
 idempotent: an FMU whose build stamp matches is left alone.
@@ -24,10 +31,14 @@ from __future__ import annotations
 
 import ast
 import hashlib
+import html
 import os
+import platform
 import shutil
+import site
 import subprocess
 import sys
+import sysconfig
 import tempfile
 import uuid
 import zipfile
@@ -111,10 +122,194 @@ def check_relative_imports(root: Path = PACKAGE_DIR, name: str = PACKAGE_NAME) -
                          + "\n  ".join(bad))
 
 
+# --------------------------------------------------------------------------- Python runtime
+RUNTIME_FILE = "python_runtime.txt"
+#: third-party packages the bundled model imports (pythonfmu itself is bundled in resources/)
+REQUIRED_PACKAGES = ("numpy", "scipy")
+
+
+def _libpython() -> str:
+    """Path of the build interpreter's shared libpython ('' for a Python built without --enable-shared)."""
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    for key in ("INSTSONAME", "LDLIBRARY"):
+        name = sysconfig.get_config_var(key) or ""
+        path = os.path.join(libdir, name)
+        if name.endswith((".so",)) or ".so." in name:
+            if os.path.isfile(path):
+                return path
+    return ""
+
+
+def _package_site_dir(name: str) -> str | None:
+    try:
+        module = __import__(name)
+    except ImportError:
+        return None
+    init = getattr(module, "__file__", None)
+    return os.path.dirname(os.path.dirname(os.path.abspath(init))) if init else None
+
+
+def _pythonfmu_version() -> str:
+    from pythonfmu import __version__
+
+    return __version__
+
+
+def python_runtime() -> dict:
+    """The build interpreter as an FMU records it in ``resources/python_runtime.txt``.
+
+    ``site_packages``: the environment's site-packages folders (a venv's own, not its base's)
+    and the folders the required packages are imported from, in that order.
+    """
+    dirs = []
+    for d in list(site.getsitepackages()) + [_package_site_dir(n) for n in REQUIRED_PACKAGES]:
+        if d and os.path.isdir(d) and d not in dirs:
+            dirs.append(d)
+    versions = {}
+    for name in REQUIRED_PACKAGES:
+        try:
+            versions[name] = __import__(name).__version__
+        except ImportError:
+            versions[name] = "missing"
+    executable = getattr(sys, "_base_executable", "") or ""
+    if not os.path.isfile(executable):
+        executable = os.path.join(sys.base_prefix, "bin", f"python{sysconfig.get_python_version()}")
+    return dict(version=sysconfig.get_python_version(), full_version=platform.python_version(),
+                libpython=_libpython(), home=sys.base_prefix, executable=executable,
+                site_packages=os.pathsep.join(dirs), pythonfmu=_pythonfmu_version(), **versions)
+
+
+def documentation_html(cls, model_name: str, runtime: dict) -> str:
+    """``documentation/index.html`` of an FMU: what it is, what a target machine needs, its variables."""
+    e = html.escape
+    v = runtime["version"]
+    rows = []
+    for var in cls.variables:
+        vtype = getattr(var, "type", float)
+        type_name = {float: "Real", int: "Integer", bool: "Boolean", str: "String"}.get(vtype, str(vtype))
+        start = "" if var.start is None else repr(var.start)
+        rows.append(f"<tr><td><code>{e(var.name)}</code></td><td>{e(var.causality)}</td><td>{type_name}</td>"
+                    f"<td>{e(var.unit or '')}</td><td>{e(start)}</td><td>{e(var.description)}</td></tr>")
+    lib = runtime["libpython"] or "(none: the build Python has no shared library; Python hosts only)"
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{e(model_name)}</title></head>
+<body>
+<h1>{e(model_name)}</h1>
+<p>{e(cls.model_description or model_name)}</p>
+<p>FMI 2.0 co-simulation FMU of the rotorbearing toolkit (pythonfmu {e(runtime.get("pythonfmu", ""))}).
+Units are SI; the modelDescription lists every variable with its unit.</p>
+
+<h2>What a target machine needs</h2>
+<ul>
+<li>Linux x86_64 (<code>binaries/linux64</code>; the <code>win64</code> binary is pythonfmu's, untested).</li>
+<li>CPython {e(v)} as a shared library (<code>libpython{e(v)}.so.1.0</code>; this FMU was built with
+CPython {e(runtime["full_version"])}). A Python built without <code>--enable-shared</code> has none:
+the FMU then runs only inside that Python (fmpy, libcosimpy).</li>
+<li>numpy and scipy importable by that Python (built with numpy {e(runtime.get("numpy", "?"))},
+scipy {e(runtime.get("scipy", "?"))}). The model code and pythonfmu are inside
+<code>resources/</code>.</li>
+</ul>
+<p>The FMU loads Python itself: no <code>LD_PRELOAD</code>, no <code>PYTHONPATH</code>. In a Python process
+(fmpy, libcosimpy) it uses that process's Python. Elsewhere its binary loads the library recorded in
+<code>resources/{RUNTIME_FILE}</code> at build time:</p>
+<table border="1" cellpadding="3">
+<tr><th>what</th><th>recorded at build time</th><th>override (environment variable)</th></tr>
+<tr><td>libpython</td><td><code>{e(lib)}</code></td><td><code>ROTORBEARING_LIBPYTHON</code> (path of the .so)</td></tr>
+<tr><td>Python home (standard library)</td><td><code>{e(runtime["home"])}</code></td>
+<td><code>ROTORBEARING_PYTHONHOME</code> (default with ROTORBEARING_LIBPYTHON: the prefix above it that holds
+<code>lib/python{e(v)}/os.py</code>)</td></tr>
+<tr><td>site-packages with numpy, scipy</td><td><code>{e(runtime["site_packages"])}</code></td>
+<td><code>ROTORBEARING_PYTHONPATH</code> (folders separated by <code>{e(os.pathsep)}</code>; added after the
+standard library, before the interpreter's own site-packages)</td></tr>
+</table>
+<p>On another machine: install CPython {e(v)} with its shared library (Debian/Ubuntu:
+<code>apt-get install libpython{e(v)}</code>) and numpy, scipy for it, then set
+<code>ROTORBEARING_LIBPYTHON</code> and <code>ROTORBEARING_PYTHONPATH</code>. If something is missing,
+<code>fmi2Instantiate</code> returns NULL and the logger says what it looked for and what to set.
+FMUs of one process share one Python interpreter; FMUs of different builds can run side by side
+(each bundles its code under its own content-hashed package name).</p>
+
+<h2>Variables</h2>
+<table border="1" cellpadding="3">
+<tr><th>name</th><th>causality</th><th>type</th><th>unit</th><th>start</th><th>description</th></tr>
+{chr(10).join(rows)}
+</table>
+</body></html>
+"""
+
+
+def runtime_file_text(runtime: dict) -> str:
+    lines = ["# The Python runtime this FMU was built with (written by rotorbearing's FMU build).",
+             "# binaries/linux64/<model>.so loads 'libpython' (ROTORBEARING_LIBPYTHON overrides it) in a host",
+             "# that is not Python; the slave script adds 'site_packages' (ROTORBEARING_PYTHONPATH overrides",
+             "# it) to sys.path. See documentation/index.html."]
+    for key, value in runtime.items():
+        if "\n" in str(value):
+            raise BuildError(f"runtime entry {key} has a line break: {value!r}")
+        lines.append(f"{key}={value}")
+    return "\n".join(lines) + "\n"
+
+
+#: first lines of every slave script: stdlib only, runs before the bundled package (and numpy) is imported.
+#: pythonfmu's C++ layer puts resources/ first on sys.path and imports this script before it imports
+#: pythonfmu (which is bundled in resources/).
+RUNTIME_PREAMBLE = '''
+def _use_build_environment():
+    """Put the build environment's site-packages (or ROTORBEARING_PYTHONPATH) on sys.path, after the
+    standard library and before the interpreter's own site-packages; check numpy and scipy."""
+    import os
+    import site
+    import sys
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    runtime_file = os.path.join(here, "python_runtime.txt")
+    recorded = {}
+    try:
+        with open(runtime_file, encoding="utf-8") as fh:
+            for line in fh:
+                key, sep, value = line.rstrip("\\n").partition("=")
+                if sep and not key.startswith("#"):
+                    recorded[key] = value
+    except OSError:
+        pass
+    override = os.environ.get("ROTORBEARING_PYTHONPATH")
+    source = ("ROTORBEARING_PYTHONPATH" if override
+              else f"the build environment's site-packages, recorded in {runtime_file}")
+    dirs = [d for d in (override or recorded.get("site_packages", "")).split(os.pathsep) if d]
+    before = list(sys.path)
+    for d in dirs:
+        if os.path.isdir(d):
+            site.addsitedir(d)
+    added = [p for p in sys.path if p not in before]
+    if added:
+        rest = [p for p in sys.path if p not in added]
+        own = set(site.getsitepackages())
+        at = next((i for i, p in enumerate(rest) if p in own), len(rest))
+        sys.path[:] = rest[:at] + added + rest[at:]
+    missing = []
+    for name in ("numpy", "scipy"):
+        try:
+            __import__(name)
+        except ImportError as e:
+            missing.append(f"{name} ({e}; the build used {recorded.get(name, 'a recent version')})")
+    if missing:
+        raise ImportError(
+            f"cannot import {', '.join(missing)} in Python {sys.version.split()[0]} at {sys.prefix}. Searched "
+            f"the interpreter's sys.path and {dirs or 'no folder'} ({source}). Install numpy and scipy for this "
+            f"Python, or set ROTORBEARING_PYTHONPATH to the site-packages folder(s) holding them "
+            f"({os.pathsep!r}-separated).")
+
+
+_use_build_environment()
+del _use_build_environment
+'''
+
+
 def _slave_script(bundle: str, module: str, cls: str, model_name: str, build_id: str) -> str:
     return (f'"""pythonfmu slave of the {model_name} FMU (generated by rotorbearing build_fmu; '
             f'bundled package {bundle})."""\n'
-            f"from {bundle}.fmus import {module} as _impl\n\n"
+            + RUNTIME_PREAMBLE + "\n\n"
+            f"from {bundle}.fmus import {module} as _impl  # noqa: E402\n\n"
             "# pythonfmu 0.7 findClass() releases this module's globals dict once per\n"
             "# instantiation (Py_DECREF of a borrowed reference); one pin here plus one per\n"
             "# instance (FmuSlave.__init__) keep it alive.\n"
@@ -256,7 +451,10 @@ def build_fmu(model_name: str, out_dir: str | os.PathLike = "models", force: boo
 
     check_relative_imports(package_dir, PACKAGE_NAME)
     build_id = package_hash(package_dir)
-    stamp = build_stamp(build_id) + f" {module}.{cls_name}"
+    runtime = python_runtime()
+    runtime_text = runtime_file_text(runtime)
+    runtime_id = hashlib.sha256(runtime_text.encode()).hexdigest()[:8]
+    stamp = build_stamp(build_id) + f" {module}.{cls_name} runtime {runtime_id}"
     if not force and target.exists() and _read_stamp(target) == stamp:
         return target, False
 
@@ -297,6 +495,8 @@ def build_fmu(model_name: str, out_dir: str | os.PathLike = "models", force: boo
                     zout.writestr("binaries/linux64/pythonfmu-export.so", data)
                     data = shim.read_bytes()
                 zout.writestr(item.filename, data)
+            zout.writestr(f"resources/{RUNTIME_FILE}", runtime_text)
+            zout.writestr("documentation/index.html", documentation_html(cls, model_name, runtime))
             zout.writestr("resources/build_stamp.txt", stamp)
         os.replace(partial, target)
     return target, True

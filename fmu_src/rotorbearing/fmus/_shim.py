@@ -43,6 +43,26 @@ it, ``RTLD_LOCAL``) and forwards every ``fmi2*`` call, fixing:
    the handler runs at exit and not when the host unloads the FMU binary (in a
    host that is not Python, that would finalize the interpreter pythonfmu
    started, and numpy cannot be imported again after a re-initialisation).
+5. **The Python runtime in a host that is not Python**: ``pythonfmu-export.so`` is
+   not linked against libpython; it expects the host process to provide the
+   Python C API (a Python host does).  Before loading it, ``fmi2Instantiate``
+   looks for ``Py_IsInitialized`` in the process (``dlsym(RTLD_DEFAULT)``).  If
+   it is there (fmpy, libcosimpy, any Python process, or an earlier FMU that
+   loaded it), nothing is loaded: only the version is checked against the
+   build's.  Otherwise the shim loads libpython ``RTLD_GLOBAL``: the path in
+   ``ROTORBEARING_LIBPYTHON``, else the build interpreter's, recorded in
+   ``resources/python_runtime.txt`` (written by :mod:`._build`).  An
+   interpreter embedded without configuration derives its prefix from
+   ``python3`` on the host's PATH (another installation's standard library),
+   so before pythonfmu's ``Py_Initialize`` the shim sets the Python home
+   (``ROTORBEARING_PYTHONHOME``, else the recorded one for the recorded
+   library, else the installation prefix above an overriding library that holds
+   ``lib/python<version>/os.py``) and the program name (that installation's
+   ``bin/python<version>``).  The host's environment is not changed.  Any
+   failure (no library, wrong Python version) makes ``fmi2Instantiate`` log
+   what to install or set and return NULL.  The build environment's
+   site-packages (numpy, scipy) are added by the slave script, see
+   :data:`._build.RUNTIME_PREAMBLE`.
 """
 
 SHIM_C = r"""
@@ -53,6 +73,9 @@ SHIM_C = r"""
 #include <stdlib.h>
 #include <string.h>
 #include <libgen.h>
+#include <ctype.h>
+#include <wchar.h>
+#include <sys/stat.h>
 
 typedef void* fmi2Component;
 typedef void* fmi2ComponentEnvironment;
@@ -90,7 +113,7 @@ typedef struct {
 } Shim;
 
 static void* lib = NULL;
-static char libError[1024] = "";
+static char libError[8192] = "";
 
 #define R(name) static void* r_##name = NULL;
 R(fmi2Instantiate) R(fmi2FreeInstance) R(fmi2SetupExperiment) R(fmi2EnterInitializationMode)
@@ -144,6 +167,188 @@ static int loadLibrary(void) {
     return 1;
 }
 
+/* ---- Python runtime, point 5 of the module docstring ---------------------------------- */
+typedef struct {
+    char version[64];      /* major.minor of the build interpreter, e.g. 3.11 */
+    char fullVersion[64];  /* e.g. 3.11.7 */
+    char libpython[4096];
+    char home[4096];
+    char executable[4096];
+} Runtime;
+
+static int pythonReady = 0;
+static char runtimeFile[4400] = "";
+
+static int isFile(const char* path) { struct stat st; return stat(path, &st) == 0 && S_ISREG(st.st_mode); }
+
+/* resources folder from fmi2Instantiate's file URI (percent-decoded); next to binaries/ otherwise */
+static void resourcesDir(fmi2String uri, char* out, size_t n) {
+    const char* p = NULL;
+    if (uri && strncmp(uri, "file://", 7) == 0) {
+        p = uri + 7;
+        if (strncmp(p, "localhost/", 10) == 0) p += 9;
+    } else if (uri && strncmp(uri, "file:/", 6) == 0) {
+        p = uri + 5;
+    }
+    if (p && *p == '/') {
+        size_t k = 0;
+        for (; *p && k + 1 < n; p++) {
+            if (p[0] == '%' && isxdigit((unsigned char)p[1]) && isxdigit((unsigned char)p[2])) {
+                char hex[3] = {p[1], p[2], 0};
+                out[k++] = (char)strtol(hex, NULL, 16);
+                p += 2;
+            } else {
+                out[k++] = *p;
+            }
+        }
+        out[k] = 0;
+        while (k > 1 && out[k - 1] == '/') out[--k] = 0;
+        return;
+    }
+    Dl_info info;
+    char self[4096] = "";
+    if (dladdr((void*)&resourcesDir, &info) && info.dli_fname) snprintf(self, sizeof self, "%s", info.dli_fname);
+    /* <fmu>/binaries/linux64/<id>.so -> <fmu>/resources */
+    char* d = dirname(dirname(dirname(self)));
+    snprintf(out, n, "%s/resources", d);
+}
+
+static void copyValue(char* dst, size_t n, const char* value) {
+    snprintf(dst, n, "%s", value);
+    size_t k = strlen(dst);
+    while (k > 0 && (dst[k - 1] == '\n' || dst[k - 1] == '\r')) dst[--k] = 0;
+}
+
+/* resources/python_runtime.txt: "key=value" lines, '#' comments */
+static int readRuntime(const char* resources, Runtime* rt) {
+    memset(rt, 0, sizeof *rt);
+    snprintf(runtimeFile, sizeof runtimeFile, "%s/python_runtime.txt", resources);
+    FILE* f = fopen(runtimeFile, "r");
+    if (!f) return 0;
+    char line[8192];
+    while (fgets(line, sizeof line, f)) {
+        char* eq = strchr(line, '=');
+        if (line[0] == '#' || !eq) continue;
+        *eq = 0;
+        const char* v = eq + 1;
+        if (strcmp(line, "version") == 0) copyValue(rt->version, sizeof rt->version, v);
+        else if (strcmp(line, "full_version") == 0) copyValue(rt->fullVersion, sizeof rt->fullVersion, v);
+        else if (strcmp(line, "libpython") == 0) copyValue(rt->libpython, sizeof rt->libpython, v);
+        else if (strcmp(line, "home") == 0) copyValue(rt->home, sizeof rt->home, v);
+        else if (strcmp(line, "executable") == 0) copyValue(rt->executable, sizeof rt->executable, v);
+    }
+    fclose(f);
+    return 1;
+}
+
+/* 1 if Py_GetVersion() ("3.11.7 (main, ...)") is of the same major.minor as `want` ("3.11") */
+static int sameVersion(const char* actual, const char* want) {
+    size_t n = strlen(want);
+    return n > 0 && strncmp(actual, want, n) == 0 && (actual[n] == '.' || actual[n] == ' ' || actual[n] == 0);
+}
+
+static const char* versionOf(void* handle) {
+    const char* (*getVersion)(void) = (const char* (*)(void)) dlsym(handle, "Py_GetVersion");
+    return getVersion ? getVersion() : "unknown";
+}
+
+#define NEEDS "This FMU runs its model in CPython %s (Linux x86_64) with numpy and scipy. " \
+    "Install that Python as a shared library (built with --enable-shared; Debian/Ubuntu: apt-get install " \
+    "libpython%s) with numpy and scipy, then set ROTORBEARING_LIBPYTHON to its libpython%s.so.1.0 and " \
+    "ROTORBEARING_PYTHONPATH to the site-packages folder(s) holding numpy and scipy (':'-separated)."
+
+/* Set the Python home and program name before pythonfmu's Py_Initialize (as wide strings). */
+static void configureInterpreter(void* py, const char* home, const char* executable) {
+    wchar_t* (*decode)(const char*, size_t*) = (wchar_t* (*)(const char*, size_t*)) dlsym(py, "Py_DecodeLocale");
+    void (*setHome)(const wchar_t*) = (void (*)(const wchar_t*)) dlsym(py, "Py_SetPythonHome");
+    void (*setName)(const wchar_t*) = (void (*)(const wchar_t*)) dlsym(py, "Py_SetProgramName");
+    if (!decode) return;
+    /* kept for the life of the process: Python may keep the pointers */
+    if (home && *home && setHome) { wchar_t* w = decode(home, NULL); if (w) setHome(w); }
+    if (executable && *executable && setName && isFile(executable)) { wchar_t* w = decode(executable, NULL); if (w) setName(w); }
+}
+
+/* The installation prefix above an overriding libpython: the first ancestor holding lib/python<v>/os.py. */
+static int prefixOf(const char* libpython, const char* version, char* out, size_t n) {
+    char dir[4096];
+    snprintf(dir, sizeof dir, "%s", libpython);
+    for (int up = 0; up < 4; up++) {
+        char* d = dirname(dir);
+        memmove(dir, d, strlen(d) + 1);
+        char probe[4400];
+        snprintf(probe, sizeof probe, "%s/lib/python%s/os.py", dir, version);
+        if (isFile(probe)) { snprintf(out, n, "%s", dir); return 1; }
+        if (strcmp(dir, "/") == 0) break;
+    }
+    return 0;
+}
+
+static int ensurePython(fmi2String resourceUri) {
+    if (pythonReady) return 1;
+    char resources[4096];
+    resourcesDir(resourceUri, resources, sizeof resources);
+    Runtime rt;
+    int haveRuntime = readRuntime(resources, &rt);
+    const char* version = haveRuntime && rt.version[0] ? rt.version : "";
+    const char* shown = version[0] ? version : "3.x";
+    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {  /* a Python host, or loaded by an earlier FMU */
+        const char* actual = versionOf(RTLD_DEFAULT);
+        if (version[0] && !sameVersion(actual, version)) {
+            snprintf(libError, sizeof libError, "this process already runs Python %.20s, but this FMU was built with "
+                     "CPython %s (its compiled modules need the same minor version); run it in a CPython %s process "
+                     "or rebuild it there", actual, version, version);
+            return 0;
+        }
+        pythonReady = 1;
+        return 1;
+    }
+    const char* override = getenv("ROTORBEARING_LIBPYTHON");
+    if (override && !*override) override = NULL;
+    if (!override && !(haveRuntime && rt.libpython[0])) {
+        snprintf(libError, sizeof libError, "no Python runtime in this process and %s cannot be read (rebuild the FMU "
+                 "with rotorbearing, or set ROTORBEARING_LIBPYTHON). " NEEDS, runtimeFile, shown, shown, shown);
+        return 0;
+    }
+    const char* path = override ? override : rt.libpython;
+    void* py = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
+    if (!py) {
+        snprintf(libError, sizeof libError, "cannot load the Python runtime %s (%s; %s): %s. " NEEDS, path,
+                 override ? "given by ROTORBEARING_LIBPYTHON" : "the build interpreter's, recorded in",
+                 override ? "unset it to use the recorded one" : runtimeFile, dlerror(), shown, shown, shown);
+        return 0;
+    }
+    const char* actual = versionOf(py);
+    if (version[0] && !sameVersion(actual, version)) {
+        snprintf(libError, sizeof libError, "%s is Python %.20s, but this FMU was built with CPython %s (its compiled "
+                 "modules need the same minor version). " NEEDS, path, actual, version, version, version, version);
+        return 0;
+    }
+    int (*isInitialized)(void) = (int (*)(void)) dlsym(py, "Py_IsInitialized");
+    if (!isInitialized) {
+        snprintf(libError, sizeof libError, "%s has no Py_IsInitialized: not a Python runtime. " NEEDS,
+                 path, shown, shown, shown);
+        return 0;
+    }
+    if (!isInitialized()) {
+        const char* home = getenv("ROTORBEARING_PYTHONHOME");
+        char derived[4096] = "", exe[4400] = "";
+        if (home && *home) {
+            snprintf(exe, sizeof exe, "%s/bin/python%s", home, version);
+        } else if (!override) {
+            home = rt.home;
+            snprintf(exe, sizeof exe, "%s", rt.executable);
+        } else if (version[0] && prefixOf(path, version, derived, sizeof derived)) {
+            home = derived;
+            snprintf(exe, sizeof exe, "%s/bin/python%s", derived, version);
+        } else {
+            home = NULL;  /* Python finds its own prefix; ROTORBEARING_PYTHONHOME sets it */
+        }
+        configureInterpreter(py, home, exe);
+    }
+    pythonReady = 1;
+    return 1;
+}
+
 static int categoryEnabled(Shim* s, fmi2String category) {
     if (!s->userLogging) return 0;
     if (s->nCategories == 0) return 1;
@@ -190,7 +395,7 @@ EXPORT const char* fmi2GetVersion(void) { return "2.0"; }
 
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String guid,
         fmi2String resources, const fmi2CallbackFunctions* functions, fmi2Boolean visible, fmi2Boolean loggingOn) {
-    if (!loadLibrary()) {
+    if (!ensurePython(resources) || !loadLibrary()) {
         if (functions && functions->logger)
             functions->logger(functions->componentEnvironment, instanceName, fmi2Fatal, "logStatusFatal", "%s", libError);
         return NULL;
