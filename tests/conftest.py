@@ -34,3 +34,16 @@ def run_py(code, *args, timeout=120, env=None):
                           capture_output=True, text=True, timeout=timeout, env=env)
     assert proc.returncode == 0, f"subprocess failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
     return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="session")
+def built_fmus(tmp_path_factory):
+    """Folder with JournalBearing.fmu, LavalRotor.fmu and ElasticRotor.fmu, built once per session
+    (in a fresh interpreter, as the other FMU tests do)."""
+    out = tmp_path_factory.mktemp("built_fmus")
+    run_py("""
+        import sys, json
+        from rotorbearing.fmus import build_all
+        print(json.dumps([str(p) for p in build_all(sys.argv[1], verbose=False)]))
+        """, out)
+    return out
