@@ -245,17 +245,31 @@ def test_bearing_and_rotor_side_by_side_in_one_host_process(host, fmus, elsewher
 
 
 # --------------------------------------------------------------------------- what is missing is said
+def _fatal_message(proc, instance="JournalBearing_0"):
+    assert proc.returncode == 3 and "fmi2Instantiate returned NULL" in proc.stdout, (proc.stdout, proc.stderr)
+    fatal = [line for line in proc.stdout.splitlines() if line.startswith(f"log {instance} 4 ")]
+    assert len(fatal) == 1, proc.stdout
+    return fatal[0]
+
+
 def test_missing_libpython_gives_null_and_says_what_to_set(host, fmus, elsewhere):
     fmu = fmus["JournalBearing"]
-    proc = run_host(host, fmu.load() + ["init"], elsewhere,
-                    extra_env=["ROTORBEARING_LIBPYTHON=/nonexistent/libpython3.so.1.0"])
-    assert proc.returncode == 3 and "fmi2Instantiate returned NULL" in proc.stdout, (proc.stdout, proc.stderr)
-    fatal = [line for line in proc.stdout.splitlines() if line.startswith("log JournalBearing_0 4 ")]
-    assert len(fatal) == 1, proc.stdout
-    message = fatal[0]
     version = f"{sys.version_info.major}.{sys.version_info.minor}"
-    for needed in ("/nonexistent/libpython3.so.1.0", "ROTORBEARING_LIBPYTHON", "ROTORBEARING_PYTHONPATH",
-                   f"CPython {version}", "numpy", "scipy", "cannot open shared object file"):
+    common = ("ROTORBEARING_LIBPYTHON", "ROTORBEARING_PYTHONPATH", f"CPython {version}", "numpy", "scipy",
+              "cannot open shared object file", str(fmu.dir / "resources" / "python_runtime.txt"))
+    message = _fatal_message(run_host(host, fmu.load() + ["init"], elsewhere,
+                                      extra_env=["ROTORBEARING_LIBPYTHON=/nonexistent/libpython3.so.1.0"]))
+    for needed in ("/nonexistent/libpython3.so.1.0",) + common:
+        assert needed in message, (needed, message)
+
+    # the recorded library is gone (a target machine without the build's Python)
+    copy = elsewhere / "JournalBearing"
+    shutil.copytree(fmu.dir, copy)
+    runtime = copy / "resources" / "python_runtime.txt"
+    runtime.write_text(re.sub(r"(?m)^libpython=.*$", "libpython=/gone/lib/libpython.so.1.0", runtime.read_text()))
+    message = _fatal_message(run_host(host, ["load", str(copy), fmu.model_identifier, fmu.guid, "init"], elsewhere))
+    common = common[:-1] + (str(runtime),)
+    for needed in ("/gone/lib/libpython.so.1.0", "recorded in") + common:
         assert needed in message, (needed, message)
 
 

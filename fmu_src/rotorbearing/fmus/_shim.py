@@ -312,9 +312,11 @@ static int ensurePython(fmi2String resourceUri) {
     const char* path = override ? override : rt.libpython;
     void* py = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
     if (!py) {
-        snprintf(libError, sizeof libError, "cannot load the Python runtime %s (%s; %s): %s. " NEEDS, path,
-                 override ? "given by ROTORBEARING_LIBPYTHON" : "the build interpreter's, recorded in",
-                 override ? "unset it to use the recorded one" : runtimeFile, dlerror(), shown, shown, shown);
+        char origin[4600];
+        if (override) snprintf(origin, sizeof origin, "given by ROTORBEARING_LIBPYTHON; unset it to use the one recorded in %s", runtimeFile);
+        else snprintf(origin, sizeof origin, "the build interpreter's, recorded in %s; ROTORBEARING_LIBPYTHON overrides it", runtimeFile);
+        snprintf(libError, sizeof libError, "cannot load the Python runtime %s (%s): %s. " NEEDS, path, origin,
+                 dlerror(), shown, shown, shown);
         return 0;
     }
     const char* actual = versionOf(py);
