@@ -13,6 +13,7 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
+from conftest import run_py
 
 from rotorbearing.bearing import JournalBearing
 from rotorbearing.fmus._rotor import RotorDynamics
@@ -312,3 +313,50 @@ def test_fmu_records_runtime_and_documents_what_a_target_needs(fmus):
     for needed in ("Linux x86_64", f"CPython {recorded['version']}", "numpy", "scipy", "ROTORBEARING_LIBPYTHON",
                    "ROTORBEARING_PYTHONPATH", "ROTORBEARING_PYTHONHOME", recorded["libpython"], "F_x"):
         assert needed in doc, needed
+
+
+GAIN_SLAVE = '''
+from ._framework import FmuSlave, parameter, input_, output
+
+
+class Gain(FmuSlave):
+    """y = k u"""
+    model_name = "Gain"
+    model_description = "y = k*u"
+    variables = (parameter("k", GAIN, "1", "gain"), input_("u", 1.0, "m", "input"), output("y", "m", "k times u"))
+
+    def build_model(self, p):
+        return p["k"]
+
+    def compute_outputs(self, k, u, t):
+        return {"y": k * u["u"]}
+'''
+
+BUILD_TWO = '''
+import shutil, sys, json
+from pathlib import Path
+from rotorbearing.fmus._build import build_fmu
+src, out, slave = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3]
+paths = []
+for tag, gain in (("A", 2.0), ("B", 3.0)):
+    pkg = out / f"pkg{tag}" / "rotorbearing"
+    shutil.copytree(src, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    (pkg / "fmus" / "_gain.py").write_text(slave.replace("GAIN", repr(gain)))
+    paths.append(str(build_fmu("Gain", out / tag, module="_gain", cls_name="Gain", package_dir=pkg)[0]))
+print(json.dumps(paths))
+'''
+
+
+def test_two_builds_side_by_side_in_one_host_process(host, tmp_path, elsewhere):
+    """Two builds of one model name (same binary name, different code: k = 2 and k = 3) in one C host
+    process: one libpython, each FMU runs its own bundle."""
+    package = Path(__file__).resolve().parents[1] / "fmu_src" / "rotorbearing"
+    paths = run_py(BUILD_TWO, package, tmp_path / "builds", GAIN_SLAVE)
+    a, b = (Fmu(Path(p), tmp_path / f"x{i}") for i, p in enumerate(paths))
+    assert a.guid != b.guid and a.model_identifier == b.model_identifier == "Gain"
+    cmds = (a.load() + a.set(u=1.5) + ["init"] + b.load() + b.set(u=1.5) + ["init"]
+            + ["use", "0"] + a.get(["y"]) + ["use", "1"] + b.get(["y"]))
+    proc = run_host(host, cmds, elsewhere)
+    assert_clean_run(proc)
+    values = [float(line.split()[-1].split("=")[1]) for line in proc.stdout.splitlines() if line.startswith("get ")]
+    assert values == [3.0, 4.5]
