@@ -7,6 +7,7 @@ import re
 import shutil
 import subprocess
 import sys
+import sysconfig
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -22,8 +23,9 @@ from rotorbearing.fmus.laval_rotor import laval_rig
 from rotorbearing.rig import TABLE_1
 from rotorbearing.rotors import LavalRotor
 
-pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux") or shutil.which("gcc") is None,
-                                reason="the C host test needs Linux and gcc")
+pytestmark = pytest.mark.skipif(
+    not sys.platform.startswith("linux") or shutil.which("gcc") is None or not sysconfig.get_config_var("Py_ENABLE_SHARED"),
+    reason="the C host test needs Linux, gcc and a Python built with --enable-shared (a libpython to load)")
 
 HOST_SOURCE = Path(__file__).parent / "c_host" / "fmi2_host.c"
 CLEAN_ENV = ["env", "-i", "PATH=/usr/bin:/bin"]
@@ -274,6 +276,21 @@ def test_missing_libpython_gives_null_and_says_what_to_set(host, fmus, elsewhere
         assert needed in message, (needed, message)
 
 
+def test_libpython_of_another_minor_version_is_refused(host, fmus, elsewhere):
+    ours = f"{sys.version_info.major}.{sys.version_info.minor}"
+    others = sorted(p for p in Path(sys.base_prefix).parent.glob("*/lib/libpython3.*.so.1.0")
+                    if not p.name.startswith(f"libpython{ours}."))
+    if not others:
+        pytest.skip("needs a libpython of another minor version beside ours (e.g. pyenv)")
+    other = others[-1]
+    fmu = fmus["JournalBearing"]
+    message = _fatal_message(run_host(host, fmu.load() + ["init"], elsewhere,
+                                      extra_env=[f"ROTORBEARING_LIBPYTHON={other}"]))
+    other_version = other.name[len("libpython"):-len(".so.1.0")]
+    assert re.search(rf"{re.escape(str(other))} is Python {re.escape(other_version)}\.\d+, but this FMU was built with "
+                     rf"CPython {re.escape(ours)} ", message), message
+
+
 def _python_without_numpy():
     """Debian's libpython (same minor version as ours) if its Python cannot import numpy; else None."""
     version = f"{sys.version_info.major}.{sys.version_info.minor}"
@@ -299,8 +316,6 @@ def test_missing_numpy_gives_null_and_says_what_to_install(host, fmus, elsewhere
 
 
 def test_fmu_records_runtime_and_documents_what_a_target_needs(fmus):
-    import sysconfig
-
     fmu = fmus["JournalBearing"]
     recorded = dict(line.split("=", 1) for line in (fmu.dir / "resources" / "python_runtime.txt").read_text().splitlines()
                     if "=" in line and not line.startswith("#"))

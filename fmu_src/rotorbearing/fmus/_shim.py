@@ -247,9 +247,14 @@ static int sameVersion(const char* actual, const char* want) {
     return n > 0 && strncmp(actual, want, n) == 0 && (actual[n] == '.' || actual[n] == ' ' || actual[n] == 0);
 }
 
+/* "3.11.7" of Py_GetVersion()'s "3.11.7 (main, ...)" */
 static const char* versionOf(void* handle) {
+    static char number[32];
     const char* (*getVersion)(void) = (const char* (*)(void)) dlsym(handle, "Py_GetVersion");
-    return getVersion ? getVersion() : "unknown";
+    const char* full = getVersion ? getVersion() : "unknown";
+    size_t n = strcspn(full, " ");
+    snprintf(number, sizeof number, "%.*s", (int)(n < sizeof number ? n : sizeof number - 1), full);
+    return number;
 }
 
 #define NEEDS "This FMU runs its model in CPython %s (Linux x86_64) with numpy and scipy. " \
@@ -294,7 +299,7 @@ static int ensurePython(fmi2String resourceUri) {
     if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {  /* a Python host, or loaded by an earlier FMU */
         const char* actual = versionOf(RTLD_DEFAULT);
         if (version[0] && !sameVersion(actual, version)) {
-            snprintf(libError, sizeof libError, "this process already runs Python %.20s, but this FMU was built with "
+            snprintf(libError, sizeof libError, "this process already runs Python %s, but this FMU was built with "
                      "CPython %s (its compiled modules need the same minor version); run it in a CPython %s process "
                      "or rebuild it there", actual, version, version);
             return 0;
@@ -321,14 +326,16 @@ static int ensurePython(fmi2String resourceUri) {
     }
     const char* actual = versionOf(py);
     if (version[0] && !sameVersion(actual, version)) {
-        snprintf(libError, sizeof libError, "%s is Python %.20s, but this FMU was built with CPython %s (its compiled "
+        snprintf(libError, sizeof libError, "%s is Python %s, but this FMU was built with CPython %s (its compiled "
                  "modules need the same minor version). " NEEDS, path, actual, version, version, version, version);
+        dlclose(py);  /* not left in the process for other FMUs */
         return 0;
     }
     int (*isInitialized)(void) = (int (*)(void)) dlsym(py, "Py_IsInitialized");
     if (!isInitialized) {
         snprintf(libError, sizeof libError, "%s has no Py_IsInitialized: not a Python runtime. " NEEDS,
                  path, shown, shown, shown);
+        dlclose(py);
         return 0;
     }
     if (!isInitialized()) {
