@@ -375,3 +375,24 @@ def test_two_builds_side_by_side_in_one_host_process(host, tmp_path, elsewhere):
     assert_clean_run(proc)
     values = [float(line.split()[-1].split("=")[1]) for line in proc.stdout.splitlines() if line.startswith("get ")]
     assert values == [3.0, 4.5]
+
+
+def test_python_host_keeps_its_own_packages_first(built_fmus, tmp_path):
+    """In a Python process the FMU appends the build's (here: ROTORBEARING_PYTHONPATH's) folders after
+    the host's own paths instead of putting them before the host's site-packages."""
+    import os
+
+    extra = tmp_path / "extra_site"
+    extra.mkdir()
+    res = run_py("""
+        import sys, json
+        before = list(sys.path)
+        from rotorbearing.fmus._harness import FmuHarness
+        h = FmuHarness(sys.argv[1], "jb")
+        assert h.initialize() == 0, h.messages
+        h.close()
+        print(json.dumps([before, sys.path]))
+        """, built_fmus / "JournalBearing.fmu", env=dict(os.environ, ROTORBEARING_PYTHONPATH=str(extra)))
+    before, after = res
+    assert str(extra) in after and str(extra) not in before
+    assert after.index(str(extra)) > max(after.index(p) for p in before if p in after), after

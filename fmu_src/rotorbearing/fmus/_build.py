@@ -219,8 +219,9 @@ scipy {e(runtime.get("scipy", "?"))}). The model code and pythonfmu are inside
 <td><code>ROTORBEARING_PYTHONHOME</code> (default with ROTORBEARING_LIBPYTHON: the prefix above it that holds
 <code>lib/python{e(v)}/os.py</code>)</td></tr>
 <tr><td>site-packages with numpy, scipy</td><td><code>{e(runtime["site_packages"])}</code></td>
-<td><code>ROTORBEARING_PYTHONPATH</code> (folders separated by <code>{e(os.pathsep)}</code>; added after the
-standard library, before the interpreter's own site-packages)</td></tr>
+<td><code>ROTORBEARING_PYTHONPATH</code> (folders separated by <code>{e(os.pathsep)}</code>; in a host that is
+not Python added after the standard library, before the interpreter's own site-packages; in a Python
+process appended, so the host's own packages win)</td></tr>
 </table>
 <p>On another machine: install CPython {e(v)} with its shared library (Debian/Ubuntu:
 <code>apt-get install libpython{e(v)}</code>) and numpy, scipy for it, then set
@@ -252,11 +253,14 @@ def runtime_file_text(runtime: dict) -> str:
 
 #: first lines of every slave script: stdlib only, runs before the bundled package (and numpy) is imported.
 #: pythonfmu's C++ layer puts resources/ first on sys.path and imports this script before it imports
-#: pythonfmu (which is bundled in resources/).
+#: pythonfmu (which is bundled in resources/); probed in a C host, where sys.orig_argv is [].
 RUNTIME_PREAMBLE = '''
 def _use_build_environment():
-    """Put the build environment's site-packages (or ROTORBEARING_PYTHONPATH) on sys.path, after the
-    standard library and before the interpreter's own site-packages; check numpy and scipy."""
+    """Put the build environment's site-packages (or ROTORBEARING_PYTHONPATH) on sys.path and check
+    numpy and scipy. In an interpreter this FMU's binary started (a host that is not Python: no
+    command line, sys.orig_argv empty) they go after the standard library and before the
+    interpreter's own site-packages, as in the build venv; in a Python process they are appended, so
+    the host's own packages (numpy already imported, scipy) win."""
     import os
     import site
     import sys
@@ -281,7 +285,7 @@ def _use_build_environment():
         if os.path.isdir(d):
             site.addsitedir(d)
     added = [p for p in sys.path if p not in before]
-    if added:
+    if added and not getattr(sys, "orig_argv", None):
         rest = [p for p in sys.path if p not in added]
         own = set(site.getsitepackages())
         at = next((i for i, p in enumerate(rest) if p in own), len(rest))
