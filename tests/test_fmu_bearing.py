@@ -87,7 +87,7 @@ def test_simulate_default_experiment(fmu):
         """, fmu)
     assert res[0][-1] == pytest.approx(0.1)
     jb = JournalBearing(**TABLE_1.bearing_kwargs())
-    ref = jb.evaluate((0.0, -0.5 * C), (0.0, 0.0), 2 * math.pi * 20, (0.0, 0.0))
+    ref = jb.evaluate((0.0, -0.5 * C), (0.0, 0.0), 2 * math.pi * TABLE_1.orbit_speed_rps, (0.0, 0.0))
     assert res[1][0] == pytest.approx(ref.force[1], rel=1e-12) and res[2][0] == pytest.approx(0.5)
 
 

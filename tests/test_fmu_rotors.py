@@ -32,7 +32,7 @@ def models(tmp_path_factory):
 
 PORTS_IN = ([f"F{k}_{c}" for k in (1, 2) for c in "xy"]
             + [f"{m}{k}_{ij}" for k in (1, 2) for m in "KD" for ij in ("xx", "xy", "yx", "yy")]
-            + ["omega", "F_ext_x", "F_ext_y"])
+            + ["omega", "F_ext_x", "F_ext_y", "settle"])
 PORTS_OUT = [f"{p}{k}_{c}" for k in (1, 2) for p in "rv" for c in "xy"] + ["disk_x", "disk_y", "disk_v_x", "disk_v_y"]
 
 
@@ -47,7 +47,12 @@ def test_validate_and_same_ports(models, name):
     v = {x.name: x for x in md.modelVariables}
     assert sorted(n for n, x in v.items() if x.causality == "input") == sorted(PORTS_IN)
     assert sorted(n for n, x in v.items() if x.causality == "output") == sorted(PORTS_OUT)
-    assert v["fluid_model"].type == "String" and v["fluid_model"].start == "nonlinear"
+    assert v["fluid_model"].type == "Integer" and v["fluid_model"].start == "1"
+    assert "1 = nonlinear" in v["fluid_model"].description and "2 = linearized" in v["fluid_model"].description
+    assert not [n for n, x in v.items() if x.type == "String"]
+    # defaults are the rig of Table 1: an FMU wired by hand without parameters behaves like the rig
+    assert float(v["omega"].start) == pytest.approx(2 * math.pi * TABLE_1.orbit_speed_rps, rel=1e-15)
+    assert float(v["unbalance_kg_m"].start) == TABLE_1.unbalance_kg_m > 0
     assert all(x.description for x in v.values())
     assert all(x.unit for x in v.values() if x.type == "Real")
     assert v["F1_x"].unit == "N" and v["K2_xy"].unit == "N/m" and v["D1_yy"].unit == "N.s/m"
@@ -61,7 +66,7 @@ def test_default_experiment_runs(models, name):
     res = run_py("""
         import sys, json
         from fmpy import simulate_fmu
-        r = simulate_fmu(sys.argv[1], start_values={"r_init_x": 1e-5}, output=["disk_x", "r1_x"])
+        r = simulate_fmu(sys.argv[1], start_values={"r_init_x": 1e-5, "unbalance_kg_m": 0.0}, output=["disk_x", "r1_x"])
         print(json.dumps([r["time"].tolist(), r["disk_x"].tolist()]))
         """, models / f"{name}.fmu")
     t, x = np.array(res[0]), np.array(res[1])
@@ -76,7 +81,8 @@ def test_laval_free_vibration_matches_closed_form(models):
         import sys, json
         from rotorbearing.fmus._harness import FmuHarness
         h = FmuHarness(sys.argv[1], "free")
-        assert h.initialize(rotor_mass_kg=4.0, shaft_stiffness_N_per_m=3.0e5, r_init_x=1e-5, v_init_y=2e-3) == 0, h.messages
+        assert h.initialize(rotor_mass_kg=4.0, shaft_stiffness_N_per_m=3.0e5, r_init_x=1e-5, v_init_y=2e-3,
+                            unbalance_kg_m=0.0) == 0, h.messages
         out, t = [], 0.0
         for i in range(300):
             assert h.step(t, 7e-4) == 0, h.messages
@@ -105,7 +111,7 @@ def test_unbalance_and_linearized_capture_laval(models):
         for model in ("nonlinear", "linearized"):
             h = FmuHarness(sys.argv[1], model)
             h._call(h.fmu.setupExperiment, None, 0.0); h._call(h.fmu.enterInitializationMode)
-            h.fmu.setString([h.vars["fluid_model"].valueReference], [model])
+            h.fmu.setInteger([h.vars["fluid_model"].valueReference], [{"nonlinear": 1, "linearized": 2}[model]])
             h.set(unbalance_kg_m=5e-4, omega=W)
             h._call(h.fmu.exitInitializationMode)
             t, rows = 0.0, []
@@ -142,7 +148,7 @@ def test_elastic_free_vibration_matches_modes(models):
         import sys, json
         from rotorbearing.fmus._harness import FmuHarness
         h = FmuHarness(sys.argv[1], "free")
-        assert h.initialize(q0_1=1e-5, q0_3=2e-7, q0_8=-1e-6) == 0, h.messages
+        assert h.initialize(q0_1=1e-5, q0_3=2e-7, q0_8=-1e-6, unbalance_kg_m=0.0) == 0, h.messages
         out, t = [], 0.0
         for i in range(100):
             assert h.step(t, 1e-3) == 0, h.messages
@@ -169,7 +175,7 @@ def test_rollback_is_bit_identical(models, name):
         from rotorbearing.fmus._harness import FmuHarness
         h = FmuHarness(sys.argv[1], "roll")
         h._call(h.fmu.setupExperiment, None, 0.0); h._call(h.fmu.enterInitializationMode)
-        h.fmu.setString([h.vars["fluid_model"].valueReference], [sys.argv[2]])
+        h.fmu.setInteger([h.vars["fluid_model"].valueReference], [int(sys.argv[2])])
         h.set(unbalance_kg_m=5e-4, r_init_x=1e-5)
         h._call(h.fmu.exitInitializationMode)
         outs = ["r1_x", "r1_y", "v2_x", "v2_y", "disk_x", "disk_y"]
@@ -189,7 +195,7 @@ def test_rollback_is_bit_identical(models, name):
         s2 = h.deserialize(h.serialize(s)); h.set_state(s2); third = run(0.04)
         h.close()
         print(json.dumps([first, second, third]))
-        """, models / f"{name}.fmu", "linearized" if name == "ElasticRotor" else "nonlinear")
+        """, models / f"{name}.fmu", 2 if name == "ElasticRotor" else 1)
     assert res[0] == res[1] == res[2]
 
 
@@ -200,7 +206,7 @@ def test_invalid_parameters_report_error(models):
         r = {}
         h = FmuHarness(sys.argv[1], "bad")
         h._call(h.fmu.setupExperiment, None, 0.0); h._call(h.fmu.enterInitializationMode)
-        h.fmu.setString([h.vars["fluid_model"].valueReference], ["quadratic"])
+        h.fmu.setInteger([h.vars["fluid_model"].valueReference], [7])
         r["model"] = [h._call(h.fmu.exitInitializationMode)[0], h.messages[-1][2], h.step(0.0, 1e-3)]
         h.close()
         h = FmuHarness(sys.argv[1], "mass")
@@ -208,8 +214,48 @@ def test_invalid_parameters_report_error(models):
         h.close()
         print(json.dumps(r))
         """, models / "LavalRotor.fmu")
-    assert res["model"][0] == 3 and res["model"][2] == 3 and "quadratic" in res["model"][1]
+    assert res["model"][0] == 3 and res["model"][2] == 3 and "fluid_model" in res["model"][1] and "7" in res["model"][1]
     assert res["mass"][0] == 3 and "rotor_mass_kg" in res["mass"][1]
+
+
+@pytest.mark.parametrize("name", ["LavalRotor", "ElasticRotor"])
+def test_settle_step_is_a_newton_step_of_the_static_balance(models, name):
+    """settle = true: doStep solves C q = sum T^T (F - K (T q - r0)) (no inertia, no unbalance), q' = 0;
+    checked against the core model's C and T_k with linear 'bearings' F = F0 - K r."""
+    res = run_py("""
+        import sys, json
+        from rotorbearing.fmus._harness import FmuHarness
+        h = FmuHarness(sys.argv[1], "settle")
+        assert h.initialize(r_init_x=2e-6, v_init_y=1e-3) == 0, h.messages
+        rows = []
+        for i in range(2):
+            r = h.get("r1_x", "r1_y", "r2_x", "r2_y")
+            vals = dict(settle=True, F_ext_x=3.0, F_ext_y=-7.0)
+            for k, (x, y) in ((1, r[:2]), (2, r[2:])):
+                # a linear 'bearing' F = (10 - 4e5 x - 1e5 y, -50 + 2e4 x - 6e5 y), K = -dF/dr
+                vals.update({f"F{k}_x": 10 - 4e5 * x - 1e5 * y, f"F{k}_y": -50 + 2e4 * x - 6e5 * y,
+                             f"K{k}_xx": 4e5, f"K{k}_xy": 1e5, f"K{k}_yx": -2e4, f"K{k}_yy": 6e5})
+            h.set(**vals)
+            assert h.step(0.0, 1e-3) == 0, h.messages
+            rows.append(h.get("r1_x", "r1_y", "r2_x", "r2_y", "v1_x", "v1_y", "disk_x", "disk_y"))
+        h.close()
+        print(json.dumps(rows))
+        """, models / f"{name}.fmu")
+    from rotorbearing.rotors import LavalRotor
+
+    rotor = LavalRotor(TABLE_1) if name == "LavalRotor" else ElasticRotor(TABLE_1)
+    C, T, Td = rotor.stiffness_matrix, rotor.bearing_ports, rotor.disk_port
+    K = np.array([[4e5, 1e5], [-2e4, 6e5]])
+    # linear bearings: one Newton step is exact, so the first settle step already gives the equilibrium
+    q = np.linalg.solve(C + sum(Tk.T @ K @ Tk for Tk in T),
+                        sum(Tk.T @ np.array([10.0, -50.0]) for Tk in T) + Td.T @ np.array([3.0, -7.0]))
+    for row in res:
+        r1, r2, v1, disk = np.array(row[:2]), np.array(row[2:4]), np.array(row[4:6]), np.array(row[6:8])
+        np.testing.assert_allclose(r1, T[0] @ q, rtol=1e-9, atol=1e-18)
+        np.testing.assert_allclose(r2, T[1] @ q, rtol=1e-9, atol=1e-18)
+        np.testing.assert_allclose(disk, Td @ q, rtol=1e-9, atol=1e-18)
+        assert np.all(v1 == 0)
+    np.testing.assert_allclose(res[1], res[0], rtol=1e-12, atol=1e-20)  # a fixed point
 
 
 def test_own_expm_matches_scipy():

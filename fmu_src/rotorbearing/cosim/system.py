@@ -103,7 +103,7 @@ class CosimSystem:
             p = elastic_parameters(self.rig, self.n_modes, self.n_elements)
             p["end_rotational_stiffness_N_m_per_rad"] = self.core_rotor().end_rotational_stiffness_N_m_per_rad
         p.update(unbalance_kg_m=self.rig.unbalance_kg_m if self.unbalance else 0.0, unbalance_phase_rad=0.0,
-                 fluid_model=self.fluid_model)
+                 fluid_model={"nonlinear": 1, "linearized": 2}[self.fluid_model])
         return p
 
     def bearing_parameters(self, k: int) -> dict:

@@ -11,11 +11,18 @@ SAME ports, so a master swaps one for the other without changing a connection:
 * outputs ``disk_x, disk_y, disk_v_x, disk_v_y`` (disk centre);
 * parameters ``unbalance_kg_m``, ``unbalance_phase_rad`` (the unbalance force
   ``m_u e_u omega^2 (cos phi, sin phi)``, ``phi' = omega``, ``phi(t_start) = unbalance_phase_rad``,
-  is added internally on the disk) and the String parameter ``fluid_model``.
+  is added internally on the disk) and the Integer parameter ``fluid_model``
+  (1 = nonlinear, 2 = linearized);
+* input ``settle`` (Boolean, default false): while true, ``fmi2DoStep`` replaces the dynamics by
+  the static balance of the linearised bearing force (one Newton step of the equilibrium, see
+  below) -- the hook a master uses to find the static equilibrium through FMI calls alone.
+
+Defaults are the rig of Table 1 (:data:`..rig.TABLE_1`): ``omega`` = 2 pi 21 rev/s and the rig's
+unbalance, so an FMU wired by hand without parameters behaves like the rig.
 
 Fluid models
 ------------
-``"nonlinear"`` (models A1/B1): in each communication step [t, t+h] the rotor integrates
+``fluid_model = 1``, nonlinear (models A1/B1): in each communication step [t, t+h] the rotor integrates
 
     M q'' + C q = sum_k T_k^T F_k(t) + T_d^T (F_ext + F_unb(t)),
     F_k(t) = F0_k - K_k (T_k q - r0_k) - D_k (T_k q' - v0_k),
@@ -25,11 +32,19 @@ outputs the bearing was evaluated at): the bearing's linearisation is the interf
 so the coupling is linearly implicit and large communication steps stay stable. A master that
 passes K = D = 0 gets plain explicit (zero-order-hold) coupling.
 
-``"linearized"`` (models A2/B2, eqs. 16, 18, 20): F0, K, D and the journal state (r0, v0) are
+``fluid_model = 2``, linearized (models A2/B2, eqs. 16, 18, 20): F0, K, D and the journal state (r0, v0) are
 captured once, from the inputs present at the first ``fmi2DoStep`` after initialisation (i.e.
 the values set in initialisation mode unless the master changed them before the first step;
 the master starts the rotor at the equilibrium ``r0 = r_bar``, ``v0 = 0``), and later force
-inputs are ignored.  The capture is part of the FMU state.
+inputs are ignored.  The capture is part of the FMU state.  Steps with ``settle`` true capture
+nothing (the capture happens at the first dynamic step).
+
+Settle (static) step
+--------------------
+With ``settle`` true a step solves ``C q = sum_k T_k^T (F_k - K_k (T_k q - r0_k)) + T_d^T F_ext``
+for q (no inertia, no damping, no unbalance) and sets ``q' = 0``; the unbalance angle does not
+advance.  Fed with a bearing's F and K at the current journal position and zero velocity, this
+is exactly one Newton step of the static equilibrium (eq. 15).
 
 Integrator: exact (matrix exponential)
 --------------------------------------
@@ -46,15 +61,17 @@ by the highest natural frequency inside ``A`` to keep its entries balanced.  For
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
+from ..rig import TABLE_1
 from ._framework import FmuSlave, Variable, input_, output, parameter
 
-__all__ = ["expm", "FLUID_MODELS", "RotorDynamics", "RotorSlaveBase", "string_parameter", "port_variables"]
+__all__ = ["expm", "FLUID_MODELS", "FLUID_MODEL_CODES", "RotorDynamics", "RotorSlaveBase", "port_variables"]
 
 FLUID_MODELS = ("nonlinear", "linearized")
+#: the Integer parameter ``fluid_model``: code -> fluid model
+FLUID_MODEL_CODES = {1: "nonlinear", 2: "linearized"}
 N_BEARINGS = 2
 _IJ = ("xx", "xy", "yx", "yy")
 
@@ -84,21 +101,6 @@ def expm(A: np.ndarray) -> np.ndarray:
     return E
 
 
-@dataclass(frozen=True)
-class StringVariable(Variable):
-    """A String parameter (the framework itself declares only Real/Integer/Boolean)."""
-
-    def __post_init__(self):
-        if self.type is not str or self.causality != "parameter":
-            raise ValueError(f"{self.name}: StringVariable is for String parameters")
-        if not isinstance(self.start, str) or not self.description:
-            raise ValueError(f"{self.name}: needs a str start value and a description")
-
-
-def string_parameter(name, start, description) -> StringVariable:
-    return StringVariable(name, "parameter", description, None, start, str, "fixed")
-
-
 def port_variables() -> tuple[Variable, ...]:
     """The ports shared by both rotor FMUs (inputs, outputs, fluid model, unbalance)."""
     v: list[Variable] = []
@@ -114,18 +116,20 @@ def port_variables() -> tuple[Variable, ...]:
               for ij in _IJ]
         v += [input_(f"D{k}_{ij}", 0.0, "N.s/m", f"bearing {k} damping -dF_{ij[0]}/dv_{ij[1]} (interface Jacobian)")
               for ij in _IJ]
-    v += [input_("omega", 2 * math.pi * 21.0, "rad/s", "rotor angular speed (drives the unbalance)"),
+    v += [input_("omega", 2 * math.pi * TABLE_1.orbit_speed_rps, "rad/s", "rotor angular speed (drives the unbalance)"),
           input_("F_ext_x", 0.0, "N", "external force on the disk centre, x"),
           input_("F_ext_y", 0.0, "N", "external force on the disk centre, y"),
           output("disk_x", "m", "disk centre position x (inertial frame)", depends_on=()),
           output("disk_y", "m", "disk centre position y (inertial frame)", depends_on=()),
           output("disk_v_x", "m/s", "disk centre velocity x", depends_on=()),
           output("disk_v_y", "m/s", "disk centre velocity y", depends_on=()),
-          parameter("unbalance_kg_m", 0.0, "kg.m", "unbalance m_u e_u at the disk: force m_u e_u omega^2 (cos phi, sin phi)"),
+          input_("settle", False, None, "true: doStep solves the static balance with the linearised bearing force "
+                 "(one Newton step of the equilibrium; no inertia, no unbalance) instead of integrating", type=bool),
+          parameter("unbalance_kg_m", TABLE_1.unbalance_kg_m, "kg.m",
+                    "unbalance m_u e_u at the disk: force m_u e_u omega^2 (cos phi, sin phi)"),
           parameter("unbalance_phase_rad", 0.0, "rad", "unbalance angle phi at the start time (phi' = omega)"),
-          string_parameter("fluid_model", "nonlinear",
-                           "'nonlinear' (A1/B1: bearing F, K, D inputs used every step) or 'linearized' "
-                           "(A2/B2: F, K, D and the journal state frozen at the first step)")]
+          parameter("fluid_model", 1, None, "1 = nonlinear (A1/B1: bearing F, K, D inputs used every step), "
+                    "2 = linearized (A2/B2: F, K, D and the journal state frozen at the first step)", type=int)]
     return tuple(v)
 
 
@@ -203,10 +207,24 @@ class RotorDynamics:
         A[2 * n + 1, 2 * n] = omega
         return expm(A * h), s
 
+    def settle(self, u) -> None:
+        """Static balance with the linearised bearing force (see the module docstring)."""
+        F, K, _ = self.bearing_inputs(u)
+        F_ext = np.array([u["F_ext_x"], u["F_ext_y"]], dtype=float)
+        J = self.C + sum(T.T @ Kk @ T for T, Kk in zip(self.T, K))
+        f = sum(T.T @ (Fk + Kk @ (T @ self.q)) for T, Fk, Kk in zip(self.T, F, K)) + self.Td.T @ F_ext
+        q = np.linalg.solve(J, f)
+        if not np.all(np.isfinite(q)):
+            raise ValueError("settle: the static balance C + sum T^T K T is singular for the given K inputs")
+        self.q, self.qd = q, np.zeros(self.n)
+
     def step(self, u, h: float) -> None:
         """Advance (q, q', phi) over one communication step of length ``h`` (state unchanged on error)."""
         if not (h > 0 and math.isfinite(h)):
             raise ValueError(f"communication step must be > 0, got {h!r}")
+        if u.get("settle"):
+            self.settle(u)
+            return
         omega = float(u["omega"])
         F_ext = np.array([u["F_ext_x"], u["F_ext_y"]], dtype=float)
         frozen = self.frozen
@@ -240,20 +258,7 @@ class RotorDynamics:
 
 
 class RotorSlaveBase(FmuSlave):
-    """Shared FMI part of the rotor slaves: String parameter support, outputs, advance."""
-
-    def _register(self, v):
-        if v.type is str:
-            from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability
-            from pythonfmu.variables import String
-
-            name = v.name
-            self.register_variable(String(
-                name, getter=lambda: self._values[name], setter=lambda value: self._set_value(name, value),
-                causality=Fmi2Causality.parameter, description=v.description,
-                variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact))
-            return
-        super()._register(v)
+    """Shared FMI part of the rotor slaves: outputs, advance."""
 
     def structure(self, p):  # pragma: no cover - abstract
         """The core StructuralModel for the parameter dict."""
@@ -266,7 +271,10 @@ class RotorSlaveBase(FmuSlave):
     def build_model(self, p):
         s = self.structure(p)
         q0, qd0 = self.initial_state(s, p)
-        return RotorDynamics(s, p["fluid_model"], q0, qd0, p["unbalance_kg_m"], p["unbalance_phase_rad"])
+        code = p["fluid_model"]
+        if code not in FLUID_MODEL_CODES:
+            raise ValueError(f"fluid_model must be 1 (nonlinear) or 2 (linearized), got {code!r}")
+        return RotorDynamics(s, FLUID_MODEL_CODES[code], q0, qd0, p["unbalance_kg_m"], p["unbalance_phase_rad"])
 
     def compute_outputs(self, model, u, t):
         return model.outputs()

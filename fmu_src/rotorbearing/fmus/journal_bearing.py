@@ -28,7 +28,7 @@ class JournalBearingSlave(FmuSlave):
         input_("r_y", -0.5 * _C, "m", "journal centre position y in the bearing frame"),
         input_("v_x", 0.0, "m/s", "journal centre velocity x"),
         input_("v_y", 0.0, "m/s", "journal centre velocity y"),
-        input_("omega", 2 * math.pi * 20, "rad/s", "journal angular speed"),
+        input_("omega", 2 * math.pi * TABLE_1.orbit_speed_rps, "rad/s", "journal angular speed"),
         input_("a_x", 0.0, "m", "parallel misalignment: bearing centre position x"),
         input_("a_y", 0.0, "m", "parallel misalignment: bearing centre position y"),
         parameter("radius", TABLE_1.bearing_radius_m, "m", "bearing (shell) radius R2"),
