@@ -13,7 +13,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent / "fmu_src"))
 
 from rotorbearing.fmus import build_all  # noqa: E402
-from rotorbearing.cosim.ssp import write_system_ssp  # noqa: E402
+from rotorbearing.experiments.rig_system import write_system_ssp  # noqa: E402
 
 
 def main(argv=None):

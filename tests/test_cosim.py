@@ -1,4 +1,5 @@
-"""Co-simulation masters on LavalRotor/ElasticRotor + two JournalBearing FMUs (all FMU work in one
+"""The generic master (rotorbearing.cosim.master) on the rig's systems built by
+experiments.rig_system: LavalRotor/ElasticRotor + two JournalBearing FMUs (all FMU work in one
 subprocess: the pythonfmu FMUs of a process share one interpreter)."""
 import json
 import math
@@ -9,7 +10,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from rotorbearing.cosim import CosimSystem
+from rotorbearing.experiments.rig_system import RigSystem
 from rotorbearing.rig import TABLE_1
 
 A = (-0.15e-3, 0.07e-3)  # the paper's misalignment
@@ -19,7 +20,8 @@ PERIOD = 2 * math.pi / W
 SCENARIOS = r'''
 import json, math, sys, time
 import numpy as np
-from rotorbearing.cosim import CosimSystem, CoSimulation, equilibrium_through_fmus, simulate
+from rotorbearing.cosim import Master, run_system
+from rotorbearing.experiments.rig_system import RigSystem
 from rotorbearing.fmus import build_all
 from rotorbearing.rig import TABLE_1
 models = sys.argv[1]
@@ -31,28 +33,36 @@ N_REV = 6
 out = {}
 
 def pack(r):
-    return dict(t=r.times.tolist(), disk=r.disk.tolist(), j1=r.journals[0].tolist(), j2=r.journals[1].tolist(),
-                F1=r.forces[0].tolist(), ok=r.ok, run=r.run_time_s, n_steps=r.n_steps, n_rej=r.n_rejected,
-                n_eval=r.n_bearing_evaluations,
-                failure=None if r.failure is None else [r.failure.time, r.failure.fmu, r.failure.status,
+    return dict(t=r.time.tolist(), disk=r.xy("rotor", "disk_x", "disk_y").tolist(),
+                j1=r.xy("rotor", "r1_x", "r1_y").tolist(), j2=r.xy("rotor", "r2_x", "r2_y").tolist(),
+                F1=r.xy("bearing_1", "F_x", "F_y").tolist(), ok=r.success, run=r.run_time_s, n_steps=r.n_steps,
+                n_rej=r.n_rejected, n_eval=r.n_bearing_evaluations, message=r.message,
+                failure=None if r.failure is None else [r.failure.time, r.failure.component, r.failure.status,
                                                         r.failure.message])
 
 def system(**kw):
-    return CosimSystem(models_dir=models, misalignment_m=A, **kw)
+    return RigSystem(models_dir=models, misalignment_m=A, **kw)
 
-eq = equilibrium_through_fmus(system())
-out["eq"] = dict(q=eq.q.tolist(), F=[f.tolist() for f in eq.forces], rel=eq.relative_residual, it=eq.iterations)
-eq2 = equilibrium_through_fmus(system(), omega=2 * math.pi * 50)
-out["eq50"] = dict(q=eq2.q.tolist(), F=[f.tolist() for f in eq2.forces])
+def fmi_equilibrium(omega=None):
+    """Through FMI calls alone, from the centred start (no core model involved)."""
+    with Master(system().spec(start="centred")) as m:
+        if omega is not None:
+            m.set_inputs({b: {"omega": omega} for b in ("bearing_1", "bearing_2")})
+        eq = m.find_equilibrium()
+    return dict(q=[eq["rotor.r1_x"], eq["rotor.r1_y"]], F=[[eq[f"bearing_{k}.F_x"], eq[f"bearing_{k}.F_y"]]
+                for k in (1, 2)], it=eq["iterations"])
+
+out["eq"] = fmi_equilibrium()
+out["eq50"] = fmi_equilibrium(2 * math.pi * 50)
 # steps: whole fractions of the period (P/40 = 1.19 ms, the reference P/200 = 0.24 ms)
 for name, kw, method, n in [("gs_ref", {}, "gs", 200), ("gs", {}, "gs", 40), ("zoh", {}, "jacobi", 40),
                             ("iter", {}, "iterated", 40), ("B1", dict(rotor="elastic"), "gs", 50),
                             ("A2", dict(fluid_model="linearized"), "gs", 50)]:
-    out[name] = pack(simulate(system(**kw), N_REV * P, P / n, method, progress=False))
+    out[name] = pack(run_system(system(**kw).spec(step_size=P / n, stop_time=N_REV * P), method=method,
+                                progress=False))
 # failure: a huge unbalance drives the journal into the shell -> halvings, then a report
 big = TABLE_1.replace(unbalance_kg_m=0.5)
-with CoSimulation(CosimSystem(rig=big, models_dir=models, misalignment_m=A)) as sim:
-    sim.initialize()
+with Master(RigSystem(rig=big, models_dir=models, misalignment_m=A).spec()) as sim:
     out["fail"] = pack(sim.run(0.1, 1e-3, max_halvings=3, progress=False))
 print(json.dumps(out))
 '''
@@ -80,18 +90,24 @@ def semi_major(t, xy):
 
 
 def test_system_description_swaps_rotor_by_one_word():
-    a, b = CosimSystem(rotor="laval"), CosimSystem(rotor="elastic")
+    from rotorbearing.cosim.master import bearing_links
+
+    a, b = RigSystem(rotor="laval"), RigSystem(rotor="elastic")
     assert a.connections() == b.connections()
-    assert a.components()["rotor"] == "LavalRotor" and b.components()["rotor"] == "ElasticRotor"
-    assert a.model_name == "A1" and CosimSystem(rotor="elastic", fluid_model="linearized").model_name == "B2"
+    assert a.components()["rotor"].name == "LavalRotor.fmu" and b.components()["rotor"].name == "ElasticRotor.fmu"
+    assert a.model_name == "A1" and RigSystem(rotor="elastic", fluid_model="linearized").model_name == "B2"
     assert len(a.connections()) == 2 * (4 + 10)
     assert a.bearing_parameters(1)["z_offset"] == TABLE_1.bearing_axial_positions_m[1]
+    # the master finds the roles from the connections alone
+    links = bearing_links(a.connections())
+    assert [(lk.bearing, lk.rotor, lk.k) for lk in links] == [("bearing_1", "rotor", 1), ("bearing_2", "rotor", 2)]
     with pytest.raises(ValueError, match="rotor"):
-        CosimSystem(rotor="rigid")
+        RigSystem(rotor="rigid")
 
 
 def test_equilibrium_through_fmus_satisfies_eq15(runs):
-    """c r = 2 F_f (eq. 15) to 1e-9 relative, and the same point as the core models' Newton."""
+    """Found through FMI calls alone (settle steps of the rotor FMU): c r = 2 F_f (eq. 15) to 1e-9
+    relative, and the same point as the core models' Newton."""
     from rotorbearing.models import equilibrium, make_system
 
     eq = runs["eq"]

@@ -1,7 +1,8 @@
-"""SSP export (models/RotorBearingSystem.ssp) and the coupled system in libcosim (OSP) vs the fmpy master.
+"""SSP export (models/RotorBearingSystem.ssp) and the coupled system in libcosim (OSP) and in FMPy's
+own ``simulate_ssp`` vs the generic master (Gauss-Seidel).
 
 FMUs run in subprocesses (pythonfmu FMUs share one interpreter per process).  The two long runs
-(libcosim and R's fmpy Gauss-Seidel master, 0.3 s each) run concurrently.
+(libcosim and the generic master, 0.3 s each) run concurrently.
 
 Tolerance of libcosim vs fmpy-GS: libcosim's fixed-step master is Jacobi-type, so the rotor
 gets the bearing's F, K, D evaluated at the journal state one step older than with the fmpy
@@ -22,7 +23,8 @@ import pytest
 
 pytest.importorskip("libcosimpy.CosimExecution", reason="libcosimpy (OSP libcosim) is not installed")
 
-from rotorbearing.cosim.ssp import NS, PAPER_MISALIGNMENT_M, read_ssd_summary  # noqa: E402
+from rotorbearing.cosim.ssp import NS, read_ssp  # noqa: E402
+from rotorbearing.experiments.rig_system import PAPER_MISALIGNMENT_M, RigSystem  # noqa: E402
 from rotorbearing.rig import TABLE_1  # noqa: E402
 
 H = 2e-4          # communication step of the comparison, s
@@ -46,7 +48,7 @@ def models(tmp_path_factory):
     run_py("""
         import sys, json
         from rotorbearing.fmus import build_all
-        from rotorbearing.cosim.ssp import write_system_ssp
+        from rotorbearing.experiments.rig_system import write_system_ssp
         build_all(sys.argv[1], verbose=False)
         print(json.dumps(str(write_system_ssp(sys.argv[1], verbose=False))))
         """, out)
@@ -60,8 +62,17 @@ def test_ssp_written_by_build(models):
     with zipfile.ZipFile(ssp) as z:
         names = set(z.namelist())
         root = ET.fromstring(z.read("SystemStructure.ssd"))  # well-formed XML
-    assert {"SystemStructure.ssd", "resources/LavalRotor.fmu", "resources/JournalBearing.fmu"} <= names
+    assert {"SystemStructure.ssd", "resources/LavalRotor.fmu", "resources/JournalBearing.fmu",
+            "resources/RotorBearingSystem.ssv"} <= names
     assert root.tag == f"{{{NS['ssd']}}}SystemStructureDescription" and root.get("version") == "1.0"
+    system = root.find("ssd:System", NS)
+    # the values bound at system level from the .ssv, names component.variable
+    binding = system.find("ssd:ParameterBindings/ssd:ParameterBinding", NS)
+    assert binding.get("source") == "resources/RotorBearingSystem.ssv"
+    # OMSimulator 3.0's master annotation on the system, at the SSP's step
+    master = system.find("ssd:Annotations/ssc:Annotation[@type='org.openmodelica']/oms:Annotations/"
+                         "oms:SimulationInformation/oms:FixedStepMaster", NS)
+    assert master is not None and master.get("description") == "oms-ma" and float(master.get("stepSize")) == 1e-4
 
 
 def test_ssp_validates_against_ssp_schema(models):
@@ -72,11 +83,13 @@ def test_ssp_validates_against_ssp_schema(models):
 
 
 def test_ssp_components_connections_parameters(models):
-    s = read_ssd_summary(models / "RotorBearingSystem.ssp")
-    assert s["components"] == {"rotor": "resources/LavalRotor.fmu", "bearing_1": "resources/JournalBearing.fmu",
-                               "bearing_2": "resources/JournalBearing.fmu"}
-    conns = set(s["connections"])
-    assert len(conns) == len(s["connections"]) == 2 * (4 + 10)
+    from fmpy.ssp.ssd import read_ssv
+
+    s = read_ssp(models / "RotorBearingSystem.ssp")
+    assert {c: p.split("/")[-1] for c, p in s.components.items()} == {
+        "rotor": "LavalRotor.fmu", "bearing_1": "JournalBearing.fmu", "bearing_2": "JournalBearing.fmu"}
+    conns = set(s.connections)
+    assert len(conns) == len(s.connections) == 2 * (4 + 10)
     for k in (1, 2):
         b = f"bearing_{k}"
         for r, bi in (("r{k}_x", "r_x"), ("r{k}_y", "r_y"), ("v{k}_x", "v_x"), ("v{k}_y", "v_y")):
@@ -84,7 +97,12 @@ def test_ssp_components_connections_parameters(models):
         for q in ("F_x", "F_y", "K_xx", "K_xy", "K_yx", "K_yy", "D_xx", "D_xy", "D_yx", "D_yy"):
             name, sub = q.split("_")
             assert (b, q, "rotor", f"{name}{k}_{sub}") in conns
-    p = s["parameters"]
+    p = s.parameters
+    # FMPy's own reader gives the same values from the .ssv, with component.variable names
+    ssv = read_ssv(str(models / "RotorBearingSystem.ssp"), resource="resources/RotorBearingSystem.ssv")
+    flat = {f"{c}.{n}": v for c, vals in p.items() for n, v in vals.items()}
+    assert {q.name: float(q.value) for q in ssv.parameters} == pytest.approx(flat, rel=1e-15)
+    assert not [q for q in ssv.parameters if q.type == "String"]
     omega = 2 * np.pi * TABLE_1.orbit_speed_rps
     for k, z in enumerate(TABLE_1.bearing_axial_positions_m, start=1):
         b = p[f"bearing_{k}"]
@@ -100,30 +118,30 @@ def test_ssp_components_connections_parameters(models):
     assert float(r["unbalance_kg_m"]) == TABLE_1.unbalance_kg_m
     assert float(r["rotor_mass_kg"]) == TABLE_1.rotor_mass_kg
     assert float(r["shaft_stiffness_N_per_m"]) == TABLE_1.shaft_stiffness_N_per_m
-    assert r["fluid_model"] == "nonlinear"
+    assert r["fluid_model"] == 1  # Integer: 1 = nonlinear
     assert float(r["omega"]) == pytest.approx(omega, rel=1e-15)
     # the rotor starts at the static equilibrium, and the bearings' start inputs are that state
-    from rotorbearing.cosim.ssp import core_equilibrium, make_system
-
-    eq = core_equilibrium(make_system("LavalRotor"))
+    eq = RigSystem(misalignment_m=PAPER_MISALIGNMENT_M).core_equilibrium()
     assert (float(r["r_init_x"]), float(r["r_init_y"])) == pytest.approx(tuple(eq.q), rel=1e-9)
     assert (float(p["bearing_1"]["r_x"]), float(p["bearing_1"]["r_y"])) == pytest.approx(tuple(eq.q), rel=1e-9)
-    assert s["base_step_size"] == 1e-4 and s["stop_time"] == 0.3
+    assert s.step_size == 1e-4 and s.stop_time == 0.3
 
 
 # ----------------------------------------------------------------------------- running it
 LIBCOSIM = """
     import sys, json
     import numpy as np
-    from rotorbearing.cosim.ssp import system_spec
+    from rotorbearing.experiments.rig_system import PAPER_MISALIGNMENT_M, RigSystem
     from rotorbearing.cosim.libcosim_run import run_libcosim, run_libcosim_ssp
     models, h, t_end, t_short = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
-    spec = system_spec(step_size=h, stop_time=t_end, models_dir=models)
-    long = run_libcosim(spec, models)
+    rs = RigSystem(misalignment_m=PAPER_MISALIGNMENT_M, models_dir=models)
+    spec = rs.spec(step_size=h, stop_time=t_end)
+    long = run_libcosim(spec)
     # programmatic vs SSP, at the SSP's own step (its OSP annotation: 1e-4 s)
-    prog = run_libcosim(system_spec(step_size=1e-4, stop_time=t_short, models_dir=models), models)
+    prog = run_libcosim(rs.spec(step_size=1e-4, stop_time=t_short))
     ssp = run_libcosim_ssp(models + "/RotorBearingSystem.ssp", stop_time=t_short)
-    print(json.dumps(dict(q0=spec.info["q0"], t=long.time.tolist(), j1=long.journal(1).tolist(),
+    q0 = [spec.parameters["rotor"]["r_init_x"], spec.parameters["rotor"]["r_init_y"]]
+    print(json.dumps(dict(q0=q0, t=long.time.tolist(), j1=long.journal(1).tolist(),
                           j2=long.journal(2).tolist(), disk=long.disk().tolist(),
                           prog=prog.journal(1).tolist(), ssp=ssp.journal(1).tolist(),
                           ssp_disk=ssp.disk().tolist(), prog_disk=prog.disk().tolist())))
@@ -132,17 +150,14 @@ LIBCOSIM = """
 FMPY_GS = """
     import sys, json
     import numpy as np
-    from rotorbearing.cosim.ssp import system_spec, make_system
-    from rotorbearing.cosim.masters import CoSimulation
+    from rotorbearing.experiments.rig_system import PAPER_MISALIGNMENT_M, RigSystem
+    from rotorbearing.cosim import run_system
     models, h, t_end = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
-    spec = system_spec(step_size=h, stop_time=t_end, models_dir=models)   # same equilibrium start
-    sim = CoSimulation(make_system("LavalRotor", models_dir=models), logging_on=False)
-    sim.initialize(start="q0", q0=np.array(spec.info["q0"]))
-    res = sim.run(t_end, h, "gs", progress=False)
-    sim.close()
-    assert res.ok, res.failure
-    print(json.dumps(dict(t=res.times.tolist(), j1=res.journals[0].tolist(), j2=res.journals[1].tolist(),
-                          disk=res.disk.tolist())))
+    spec = RigSystem(misalignment_m=PAPER_MISALIGNMENT_M, models_dir=models).spec(step_size=h, stop_time=t_end)
+    res = run_system(spec, method="gs", progress=False)   # the same equilibrium start as libcosim's
+    assert res.success, res.message
+    print(json.dumps(dict(t=res.time.tolist(), j1=res.xy("rotor", "r1_x", "r1_y").tolist(),
+                          j2=res.xy("rotor", "r2_x", "r2_y").tolist(), disk=res.xy("rotor", "disk_x", "disk_y").tolist())))
 """
 
 
@@ -197,20 +212,40 @@ def test_ssp_in_libcosim_equals_programmatic_setup(runs):
     assert np.abs(ssp[-1] - ssp[0]).max() > 1e-7  # it moved (unbalance switched on)
 
 
-def test_ssp_runs_in_fmpy_ssp(models):
-    """fmpy.ssp (a second SSP importer) runs the same archive.  Not compared closely: it starts
-    every connector at 0 (the rotor's first step sees F = K = D = 0, a kick of a few um) and
-    applies only the parameter set it is given (the SSD's, via fmpy_ssp_parameter_set)."""
-    out = run_py("""
-        import sys, json
-        from fmpy.ssp.simulation import simulate_ssp
-        from rotorbearing.cosim.ssp import fmpy_ssp_parameter_set
-        ssp = sys.argv[1]
-        res = simulate_ssp(ssp, stop_time=0.01, step_size=1e-4, parameter_set=fmpy_ssp_parameter_set(ssp))
-        print(json.dumps(dict(n=len(res), x=res["rotor.r1_x"].tolist(), y=res["rotor.r1_y"].tolist(),
-                              fx=res["bearing_1.F_x"].tolist())))
-        """, models / "RotorBearingSystem.ssp")
-    xy = np.column_stack([out["x"], out["y"]])
-    a = np.array(PAPER_MISALIGNMENT_M)
-    assert out["n"] in (100, 101) and np.all(np.isfinite(xy)) and np.all(np.isfinite(out["fx"]))
-    assert np.hypot(*(xy - a).T).max() < TABLE_1.radial_clearance_m
+FMPY_SSP = """
+    import sys, json
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import read_ssv
+    ssp, t_end = sys.argv[1], float(sys.argv[2])
+    # FMPy's own two calls, no helper of ours
+    res = simulate_ssp(ssp, stop_time=t_end, step_size=1e-5,
+                       parameter_set=read_ssv(ssp, resource="resources/RotorBearingSystem.ssv"))
+    from rotorbearing.cosim import run_system
+    ours = run_system(ssp, stop_time=t_end, step=1e-5, progress=False)
+    assert ours.success, ours.message
+    print(json.dumps(dict(t=res["time"].tolist(), x=res["rotor.disk_x"].tolist(), y=res["rotor.disk_y"].tolist(),
+                          t_ours=ours.time.tolist(), ours=ours.xy("rotor", "disk_x", "disk_y").tolist())))
+"""
+FMPY_T_END = 0.05  # s: FMPy starts every connector at 0 (a kick, decayed below 0.5 % after 0.035 s)
+
+
+def test_fmpy_simulate_ssp_with_its_own_read_ssv_matches_the_master(models):
+    """``simulate_ssp(ssp, parameter_set=read_ssv(ssp, resource=...))`` at step 1e-5 s gives the orbit
+    of the generic master within 2 % of the orbit's size once FMPy's start kick (every connector 0 at
+    the first step: the bearings see r = 0, i.e. a journal at 0.97 of the clearance for the paper's
+    misalignment) has decayed: compared over the last quarter of a 0.05 s run."""
+    out = run_py(FMPY_SSP, models / "RotorBearingSystem.ssp", FMPY_T_END, timeout=300)
+    ours, t_ours = np.array(out["ours"]), np.array(out["t_ours"])
+    n = len(t_ours) - 1
+    # FMPy's row i holds the outputs after its step from time[i], i.e. at time[i] + h
+    fmpy_xy = np.column_stack([out["x"], out["y"]])[:n]
+    np.testing.assert_allclose(np.array(out["t"])[:n] + 1e-5, t_ours[1:], rtol=0, atol=1e-9)
+    ours = ours[1:]
+    start = np.array(out["ours"][0])
+    size = np.hypot(*(ours - start).T).max()  # the unbalance orbit growing from the equilibrium
+    assert 5e-6 < size < 0.5 * TABLE_1.radial_clearance_m
+    tail = slice(3 * n // 4, None)
+    err = np.hypot(*(fmpy_xy[tail] - ours[tail]).T).max()
+    assert err < 0.02 * size, f"FMPy vs master {err:.3e} m = {err / size:.2%} of {size:.3e} m"
+    # and the parameters really were applied (a defaults-only run would start at r = 0)
+    assert np.hypot(*(fmpy_xy[0] - start)) < 0.05 * np.hypot(*start)

@@ -1,4 +1,4 @@
-"""Command line: `rotorbearing build | reproduce | bench | mesh-study | virtual-rig | diagnose | blind-benchmark`."""
+"""Command line: `rotorbearing build | reproduce | bench | cosim | mesh-study | virtual-rig | diagnose | blind-benchmark`."""
 from __future__ import annotations
 
 import argparse
@@ -36,6 +36,22 @@ def cmd_reproduce(args):
     from .experiments.reproduce import reproduce
 
     reproduce(data_dir=args.data, out_dir=args.out, diagnose=not args.no_diagnosis)
+
+
+def cmd_cosim(args):
+    """Run any FMUs connected in an SSP with the generic master; CSV of every output."""
+    from .cosim.master import CosimError, run_system
+    from .cosim.ssp import SspError
+
+    try:
+        res = run_system(args.system, stop_time=args.stop_time, step=args.step, method=args.method,
+                         start=args.start, out=args.out, progress=None)
+    except (SspError, CosimError, ValueError) as e:
+        print(f"rotorbearing cosim: error: {e}", file=sys.stderr)
+        return 2
+    print(f"{args.system}: {res.message}; {len(res.time)} rows, {len(res.values)} outputs -> {args.out} "
+          f"({res.run_time_s:.2f} s)")
+    return 0 if res.success else 1
 
 
 def cmd_virtual_rig(args, rest):
@@ -76,6 +92,14 @@ def main(argv=None):
     p.add_argument("what", choices=["bearing", "experiments"])
     p.add_argument("--data", default=None, help="measurement folder for `bench experiments`")
     p.set_defaults(func=cmd_bench)
+    p = sub.add_parser("cosim", help="run any FMUs connected in an SSP (generic master; CSV of every output)")
+    p.add_argument("system", help="SYSTEM.ssp (or a directory with SystemStructure.ssd)")
+    p.add_argument("--stop-time", type=float, default=None, help="s (default: the SSP's DefaultExperiment)")
+    p.add_argument("--step", type=float, default=None, help="communication step, s (default: the SSP's)")
+    p.add_argument("--method", choices=["gs", "jacobi", "iterated"], default="gs")
+    p.add_argument("--start", choices=["ssp", "equilibrium"], default="ssp")
+    p.add_argument("--out", default="result.csv")
+    p.set_defaults(func=cmd_cosim)
     p = sub.add_parser("mesh-study", help="mesh convergence table of the bearing model")
     p.add_argument("--out", default="docs/mesh_convergence.md")
     p.set_defaults(func=cmd_mesh_study)

@@ -3,8 +3,8 @@
 Two ways, same result (tested):
 
 * :func:`run_libcosim` -- programmatic: ``add_local_slave`` per component, start values with
-  ``real/integer/string_initial_value``, ``connect_real_variables`` for every coupling of the
-  :class:`~.ssp.SystemSpec`;
+  ``real/integer/boolean/string_initial_value``, ``connect_real_variables`` for every coupling of
+  the :class:`~.ssp.SystemSpec`;
 * :func:`run_libcosim_ssp` -- from the SSP archive written by :mod:`.ssp`
   (``CosimExecution.from_ssp_file``; step from the OSP annotation unless given).
 
@@ -20,7 +20,6 @@ Positions are recorded after every step with a last-value observer: times ``h, 2
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -106,7 +105,7 @@ def _run(ex, indices: dict, observed, step_size: float, stop_time: float, import
                        importer=importer, info=dict(info or {}))
 
 
-def run_libcosim(spec: SystemSpec, models_dir, *, step_size: float | None = None, stop_time: float | None = None,
+def run_libcosim(spec: SystemSpec, *, step_size: float | None = None, stop_time: float | None = None,
                  observed=DEFAULT_OBSERVED, quiet: bool = True) -> CosimResult:
     """Set up the system programmatically in libcosim and run it (fixed step ``step_size``)."""
     from libcosimpy.CosimEnums import CosimVariableType
@@ -119,7 +118,7 @@ def run_libcosim(spec: SystemSpec, models_dir, *, step_size: float | None = None
     stop = spec.stop_time if stop_time is None else float(stop_time)
     ex = CosimExecution.from_step_size(step_size=_ns(h))
     indices = {}
-    for comp, path in spec.fmu_paths(models_dir).items():
+    for comp, path in spec.components.items():
         if not Path(path).exists():
             raise FileNotFoundError(path)
         indices[comp] = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path=str(path), instance_name=comp))
@@ -142,7 +141,7 @@ def run_libcosim(spec: SystemSpec, models_dir, *, step_size: float | None = None
                                        indices[ec], _variables(ex, indices[ec])[ev][0])
         if rc != 0:  # libcosimc return code (0 = success), not a bool
             raise RuntimeError(f"libcosim refused the connection {sc}.{sv} -> {ec}.{ev}")
-    return _run(ex, indices, observed, h, stop, "libcosim", dict(spec.info, setup="programmatic"))
+    return _run(ex, indices, observed, h, stop, "libcosim", dict(setup="programmatic"))
 
 
 def run_libcosim_ssp(ssp_path, *, step_size: float | None = None, stop_time: float | None = None,
@@ -150,14 +149,14 @@ def run_libcosim_ssp(ssp_path, *, step_size: float | None = None, stop_time: flo
     """Load the SSP (``.ssp`` archive, a directory with SystemStructure.ssd, or the .ssd) and run it."""
     from libcosimpy.CosimExecution import CosimExecution
 
-    from .ssp import read_ssd_summary
+    from .ssp import read_ssp
 
     if quiet:
         _quiet()
     ssp_path = Path(ssp_path)
-    summary = read_ssd_summary(ssp_path) if ssp_path.suffix == ".ssp" else {}
-    h = step_size if step_size is not None else summary.get("base_step_size")
-    stop = stop_time if stop_time is not None else summary.get("stop_time")
+    spec = read_ssp(ssp_path)
+    h = step_size if step_size is not None else spec.step_size
+    stop = stop_time if stop_time is not None else spec.stop_time
     if h is None or stop is None:
         raise ValueError("give step_size and stop_time (no DefaultExperiment read)")
     ex = (CosimExecution.from_ssp_file(ssp_path=str(ssp_path)) if step_size is None

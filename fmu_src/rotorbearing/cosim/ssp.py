@@ -1,195 +1,161 @@
-"""SSP 1.0 export of the coupled rotor-bearing system: ``models/RotorBearingSystem.ssp``.
+"""SSP 1.0 archives of FMU systems: write and read, knowing FMUs only through their model descriptions.
 
-The archive holds ``SystemStructure.ssd`` at its root and the FMUs under ``resources/``:
+An archive written by :func:`write_ssp` holds
 
-* components ``rotor`` (LavalRotor.fmu or ElasticRotor.fmu), ``bearing_1`` and ``bearing_2``
-  (two instances of JournalBearing.fmu);
-* connections ``rotor.r{k}_x/r{k}_y/v{k}_x/v{k}_y -> bearing_k.r_x/r_y/v_x/v_y`` and
-  ``bearing_k.F_*/K_*/D_* -> rotor.F{k}_*/K{k}_*/D{k}_*``;
-* one inline ``ssv:ParameterSet`` per component (``ssd:ParameterBindings/ssd:ParameterBinding/
-  ssd:ParameterValues``): the rig's bearing geometry and oil, each bearing's ``z_offset`` =
-  ``rig.bearing_axial_positions_m[k]``, the speed ``omega`` and the misalignment ``a_x, a_y``
-  (constant inputs set as start values), the rotor parameters, the unbalance, the fluid model
-  and the rotor's initial state = the static equilibrium (:func:`core_equilibrium`), also
-  given to the bearings as start values of their journal-state inputs;
-* ``ssd:DefaultExperiment`` with the OSP annotation ``osp:FixedStepAlgorithm baseStepSize``
-  (libcosim's SSP parser takes the master step from there).
+* ``SystemStructure.ssd``: one ``ssd:System`` with a ``ssd:Component`` per FMU
+  (``source="resources/<file>.fmu"``), connectors for the connected inputs/outputs, the observed
+  outputs and the bound parameters, the connections, and the parameter values twice over: inline
+  per component (``ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues``; read by
+  libcosim and OMSimulator) and at system level from ``resources/<name>.ssv`` (names
+  ``component.variable``; FMPy's ``simulate_ssp`` applies only a parameter set it is given, so
+  ``simulate_ssp(ssp, parameter_set=read_ssv(ssp, resource="resources/<name>.ssv"))`` runs it
+  with FMPy's own two calls);
+* annotations for the tools that need their own: ``org.openmodelica`` (OMSimulator 3.0:
+  ``oms:FixedStepMaster`` on the system) and ``com.opensimulationplatform`` (libcosim:
+  ``osp:FixedStepAlgorithm baseStepSize`` in the DefaultExperiment);
+* ``ssd:DefaultExperiment`` (start, stop);
+* ``resources/*.fmu`` and ``resources/<name>.ssv``.
 
-The system itself (FMUs, parameters, constant inputs, connections) is taken from the shared
-:class:`~.system.CosimSystem` that the fmpy masters (:mod:`.masters`) run, so the SSP and the
-masters describe the same system (bearings renamed ``bearing_k`` here).  Unlike
-``CosimSystem.write_ssp`` this file declares connectors only for connected/observed variables
-(fmpy.ssp would overwrite unconnected input connectors with 0), sets the constant inputs as
-parameter values, the equilibrium start, and the DefaultExperiment/OSP step that libcosim needs.
+Inputs that carry a constant value (a speed, a misalignment) are given as parameter values and
+get no input connector: FMPy's ``simulate_ssp`` sets every input connector from its connection
+(0 when unconnected) before each step.
 
-Loadable by libcosim (``CosimExecution.from_ssp_file(path)`` accepts the ``.ssp`` archive, a
-directory holding ``SystemStructure.ssd`` or the ``.ssd`` file itself) and by ``fmpy.ssp``
-(validates against the SSP 1.0 schema; see :func:`fmpy_ssp_parameter_set`).
+:func:`read_ssp` reads an archive (or an extracted directory) back into a :class:`SystemSpec`
+whose component sources are paths on disk; :func:`check_system` checks a spec against the FMUs'
+model descriptions and raises :class:`SspError` naming component and variable.
 """
 from __future__ import annotations
 
-import math
+import os
+import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-import numpy as np
-
-from ..rig import TABLE_1, RigParameters
-
-__all__ = ["PAPER_MISALIGNMENT_M", "ROTOR_MODELS", "SystemSpec", "system_spec", "spec_from_system", "make_system",
-           "core_equilibrium", "connections", "ssd_xml", "write_ssp", "write_system_ssp", "read_ssd_summary",
-           "fmpy_ssp_parameter_set", "NS"]
-
-#: the paper's misalignment a = [-0.15 mm, 0.07 mm] (section 5, Fig. 6)
-PAPER_MISALIGNMENT_M = (-0.15e-3, 0.07e-3)
-ROTOR_MODELS = ("LavalRotor", "ElasticRotor")
-BEARING_MODEL = "JournalBearing"
-SSP_NAME = "RotorBearingSystem"
+__all__ = ["NS", "SystemSpec", "SspError", "write_ssp", "read_ssp", "check_system", "model_variables",
+           "ssv_resource"]
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
 for _p, _u in NS.items():
     ET.register_namespace(_p, _u)
 
-_IJ = ("xx", "xy", "yx", "yy")
-#: journal state: rotor output pattern -> bearing input
-_STATE = (("r{k}_x", "r_x"), ("r{k}_y", "r_y"), ("v{k}_x", "v_x"), ("v{k}_y", "v_y"))
-#: bearing output -> rotor input pattern
-_FORCE = (("F_x", "F{k}_x"), ("F_y", "F{k}_y")) + tuple((f"K_{ij}", f"K{{k}}_{ij}") for ij in _IJ) \
-    + tuple((f"D_{ij}", f"D{{k}}_{ij}") for ij in _IJ)
-#: rotor outputs worth observing (not connected)
-ROTOR_OBSERVED = ("disk_x", "disk_y", "disk_v_x", "disk_v_y")
 
-
-def connections(n_bearings: int = 2) -> list[tuple[str, str, str, str]]:
-    """(start component, start variable, end component, end variable) of every coupling."""
-    out = []
-    for k in range(1, n_bearings + 1):
-        b = f"bearing_{k}"
-        out += [("rotor", r.format(k=k), b, bi) for r, bi in _STATE]
-        out += [(b, bo, "rotor", ri.format(k=k)) for bo, ri in _FORCE]
-    return out
+class SspError(ValueError):
+    """A system that cannot run: names the component and the variable."""
 
 
 @dataclass
 class SystemSpec:
-    """Everything a master needs: FMU per component, start values, connections, experiment."""
+    """An FMU system: components, parameter values, connections, experiment.
 
-    rotor_model: str
-    components: dict  # name -> model name (FMU file stem)
-    parameters: dict  # component -> {variable: value} (float, int or str)
-    connections: list  # (start comp, start var, end comp, end var)
+    components: name -> path of the .fmu file on disk; parameters: component -> {variable: value}
+    (start values of parameters and of inputs that stay constant); connections: (start component,
+    output, end component, input); observed: component -> outputs to declare as connectors even
+    when unconnected (so that importers that record connectors record them).
+    """
+
+    name: str
+    components: dict
+    parameters: dict
+    connections: list
     step_size: float
     stop_time: float
     start_time: float = 0.0
-    equilibrium: object = None  # models.EquilibriumResult of the start state
-    info: dict = field(default_factory=dict)
+    observed: dict = field(default_factory=dict)
+    description: str = ""
 
-    def fmu_paths(self, models_dir) -> dict:
-        return {c: Path(models_dir) / f"{m}.fmu" for c, m in self.components.items()}
-
-
-def bearing_instance(k: int) -> str:
-    """SSP / libcosim instance name of bearing k (1-based)."""
-    return f"bearing_{k}"
+    def fmu_sources(self) -> dict:
+        """component -> archive path ``resources/<file>.fmu``."""
+        return {c: f"resources/{Path(p).name}" for c, p in self.components.items()}
 
 
-def core_equilibrium(system):
-    """Static equilibrium of a :class:`~.system.CosimSystem` with the core models
-    (:func:`..models.equilibrium`: Newton on ``C q = sum T_k^T F_k``; same rotor and bearing
-    parameters as the FMUs get)."""
-    from ..bearing import JournalBearing
-    from ..models import RotorBearingSystem, equilibrium
-
-    bearings = [JournalBearing(**system.bearing_parameters(k)) for k in range(len(system.bearing_names()))]
-    return equilibrium(RotorBearingSystem(system.core_rotor(), bearings, system.misalignment_m, system.omega))
-
-
-def spec_from_system(system, q0=None, qd0=None, *, step_size: float = 1e-4, stop_time: float = 0.3,
-                     unbalance_kg_m: float | None = None) -> SystemSpec:
-    """The :class:`SystemSpec` of R's shared :class:`~.system.CosimSystem` (same parameters,
-    constant inputs and connections as the fmpy masters use), started at ``q0`` (default: the
-    static equilibrium, :func:`core_equilibrium`).  Bearings are renamed ``bearing_k``."""
-    eq = None
-    if q0 is None:
-        eq = core_equilibrium(system)
-        q0 = eq.q
-    q0 = np.asarray(q0, dtype=float)
-    rename = {b: bearing_instance(k) for k, b in enumerate(system.bearing_names(), start=1)}
-    rename["rotor"] = "rotor"
-    params, consts = system.parameters(), system.constant_inputs()
-    out = {}
-    for inst, model in system.components().items():
-        out[rename[inst]] = {**params[inst], **consts.get(inst, {})}
-    out["rotor"].update(system.initial_state_parameters(q0, qd0))
-    if unbalance_kg_m is not None:
-        out["rotor"]["unbalance_kg_m"] = float(unbalance_kg_m)
-    # start values of the connected journal-state inputs: libcosim evaluates the bearings in
-    # initialisation mode before the rotor's outputs arrive, and the FMU's default r would lie
-    # outside the clearance for a large misalignment (NaN outputs)
-    rotor = system.core_rotor()
-    qd = np.zeros_like(q0) if qd0 is None else np.asarray(qd0, dtype=float)
-    for k, T in enumerate(rotor.bearing_ports, start=1):
-        r, v = T @ q0, T @ qd
-        out[bearing_instance(k)].update(r_x=float(r[0]), r_y=float(r[1]), v_x=float(v[0]), v_y=float(v[1]))
-    for inst, p in out.items():  # plain Python scalars (ints stay ints: Integer parameters)
-        for name, v in p.items():
-            p[name] = v if isinstance(v, (str, int)) and not isinstance(v, bool) else float(v)
-    comps = {rename[i]: m for i, m in system.components().items()}
-    cons = [(rename[a], x, rename[b], y) for a, x, b, y in system.connections()]
-    return SystemSpec(rotor_model=system.components()["rotor"], components=comps, parameters=out,
-                      connections=cons, step_size=float(step_size), stop_time=float(stop_time), equilibrium=eq,
-                      info=dict(model=system.model_name, speed_rps=system.omega / (2 * math.pi),
-                                misalignment_m=list(system.misalignment_m), fluid_model=system.fluid_model,
-                                q0=q0.tolist()))
-
-
-def make_system(rotor_model: str = "LavalRotor", rig: RigParameters = TABLE_1, *,
-                misalignment_m=PAPER_MISALIGNMENT_M, speed_rps: float | None = None,
-                fluid_model: str = "nonlinear", models_dir="models", n_modes: int = 12, tilt_rad=(0.0, 0.0),
-                unbalance: bool = True, **bearing_options):
-    """R's :class:`~.system.CosimSystem` for the rig (``rotor_model`` "LavalRotor"/"ElasticRotor")."""
-    from .system import CosimSystem
-
-    names = {"LavalRotor": "laval", "ElasticRotor": "elastic", "laval": "laval", "elastic": "elastic"}
-    if rotor_model not in names:
-        raise ValueError(f"rotor_model must be one of {ROTOR_MODELS}, got {rotor_model!r}")
-    return CosimSystem(rig=rig, rotor=names[rotor_model], fluid_model=fluid_model,
-                       misalignment_m=tuple(misalignment_m), tilt_rad=tuple(tilt_rad), speed_rps=speed_rps,
-                       unbalance=unbalance, models_dir=models_dir, n_modes=n_modes,
-                       bearing_options=dict(bearing_options))
-
-
-def system_spec(rotor_model: str = "LavalRotor", rig: RigParameters = TABLE_1, *,
-                misalignment_m=PAPER_MISALIGNMENT_M, speed_rps: float | None = None,
-                fluid_model: str = "nonlinear", unbalance_kg_m: float | None = None,
-                step_size: float = 1e-4, stop_time: float = 0.3, n_modes: int = 12, tilt_rad=(0.0, 0.0),
-                q0=None, models_dir="models", **bearing_options) -> SystemSpec:
-    """The rotor + two bearings system of the rig, started at the static equilibrium."""
-    system = make_system(rotor_model, rig, misalignment_m=misalignment_m, speed_rps=speed_rps,
-                         fluid_model=fluid_model, models_dir=models_dir, n_modes=n_modes, tilt_rad=tilt_rad,
-                         **bearing_options)
-    return spec_from_system(system, q0, step_size=step_size, stop_time=stop_time, unbalance_kg_m=unbalance_kg_m)
+def ssv_resource(name: str) -> str:
+    """Archive path of the system-level parameter values of system ``name``."""
+    return f"resources/{name}.ssv"
 
 
 # ----------------------------------------------------------------------------- model descriptions
-def _fmu_variables(fmu_path) -> dict:
-    """name -> (causality, type) from the FMU's modelDescription.xml."""
-    with zipfile.ZipFile(fmu_path) as z:
-        root = ET.fromstring(z.read("modelDescription.xml"))
-    out = {}
-    for sv in root.iter("ScalarVariable"):
-        typ = next(ch.tag for ch in sv if ch.tag in ("Real", "Integer", "Boolean", "String", "Enumeration"))
-        out[sv.get("name")] = (sv.get("causality", "local"), typ)
-    return out
+_MD_CACHE: dict = {}
 
 
+def model_variables(fmu_path) -> dict:
+    """name -> fmpy ScalarVariable of an FMU (cached per file and modification time)."""
+    from fmpy import read_model_description
+
+    p = Path(fmu_path)
+    key = (str(p.resolve()), p.stat().st_mtime_ns)
+    if key not in _MD_CACHE:
+        md = read_model_description(str(p), validate=False)
+        _MD_CACHE[key] = (md, {v.name: v for v in md.modelVariables})
+    return _MD_CACHE[key][1]
+
+
+def check_system(spec: SystemSpec) -> dict:
+    """Check every component, binding and connection against the FMUs; return component -> variables.
+
+    Raises :class:`SspError` for an FMU missing on disk, a connection to a variable an FMU does not
+    have, a connection that is not output -> input or joins different types, and a parameter value
+    bound to a variable that is missing or neither a parameter nor an input.
+    """
+    variables = {}
+    for comp, path in spec.components.items():
+        if not Path(path).is_file():
+            raise SspError(f"component {comp}: FMU {Path(path).name} is missing ({path})")
+        variables[comp] = model_variables(path)
+    for sc, sv, ec, ev in spec.connections:
+        ends = []
+        for comp, var, kind in ((sc, sv, "output"), (ec, ev, "input")):
+            if comp not in variables:
+                raise SspError(f"connection {sc}.{sv} -> {ec}.{ev}: no component {comp!r}")
+            v = variables[comp].get(var)
+            if v is None:
+                raise SspError(f"connection {sc}.{sv} -> {ec}.{ev}: component {comp} "
+                               f"({Path(spec.components[comp]).name}) has no variable {var!r}")
+            if v.causality != kind:
+                raise SspError(f"connection {sc}.{sv} -> {ec}.{ev}: {comp}.{var} has causality {v.causality!r}, "
+                               f"a connection needs an {kind} there")
+            ends.append(v)
+        if ends[0].type != ends[1].type:
+            raise SspError(f"connection {sc}.{sv} -> {ec}.{ev}: type mismatch ({sc}.{sv} is {ends[0].type}, "
+                           f"{ec}.{ev} is {ends[1].type})")
+    for comp, values in spec.parameters.items():
+        if comp not in variables:
+            raise SspError(f"parameter values for {comp!r}: no such component")
+        for name, value in values.items():
+            v = variables[comp].get(name)
+            if v is None:
+                raise SspError(f"parameter binding {comp}.{name}: component {comp} "
+                               f"({Path(spec.components[comp]).name}) has no variable {name!r}")
+            if v.causality not in ("parameter", "input"):
+                raise SspError(f"parameter binding {comp}.{name}: causality {v.causality!r} cannot be set "
+                               f"(only parameters and inputs)")
+            _check_value_type(f"{comp}.{name}", v.type, value)
+    for comp, names in spec.observed.items():
+        for name in names:
+            v = variables.get(comp, {}).get(name)
+            if v is None or v.causality != "output":
+                raise SspError(f"observed {comp}.{name}: not an output of component {comp}")
+    return variables
+
+
+def _check_value_type(where, typ, value):
+    ok = {"Real": lambda x: isinstance(x, (int, float)) and not isinstance(x, bool),
+          "Integer": lambda x: isinstance(x, int) and not isinstance(x, bool),
+          "Enumeration": lambda x: isinstance(x, int) and not isinstance(x, bool),
+          "Boolean": lambda x: isinstance(x, bool),
+          "String": lambda x: isinstance(x, str)}.get(typ)
+    if ok is None or not ok(value):
+        raise SspError(f"parameter binding {where}: value {value!r} does not fit the variable's type {typ}")
+
+
+# ----------------------------------------------------------------------------- writing
 def _q(prefix, tag):
     return f"{{{NS[prefix]}}}{tag}"
 
@@ -197,7 +163,7 @@ def _q(prefix, tag):
 def _value_element(parent, value, typ):
     if typ == "String":
         ET.SubElement(parent, _q("ssv", "String"), value=str(value))
-    elif typ == "Integer":
+    elif typ in ("Integer", "Enumeration"):
         ET.SubElement(parent, _q("ssv", "Integer"), value=str(int(value)))
     elif typ == "Boolean":
         ET.SubElement(parent, _q("ssv", "Boolean"), value="true" if value else "false")
@@ -205,115 +171,195 @@ def _value_element(parent, value, typ):
         ET.SubElement(parent, _q("ssv", "Real"), value=repr(float(value)))
 
 
-def ssd_xml(spec: SystemSpec, models_dir) -> bytes:
-    """SystemStructure.ssd for ``spec``; variable names and types checked against the built FMUs."""
-    paths = spec.fmu_paths(models_dir)
-    variables = {c: _fmu_variables(p) for c, p in paths.items()}
-    connected = {c: {} for c in spec.components}
-    for sc, sv, ec, ev in spec.connections:
-        for comp, var, kind in ((sc, sv, "output"), (ec, ev, "input")):
-            causality, typ = variables[comp].get(var, (None, None))
-            if causality != kind:
-                raise ValueError(f"{comp}.{var}: expected an {kind} of {spec.components[comp]}.fmu, "
-                                 f"found causality {causality!r}")
-            connected[comp][var] = (kind, typ)
-    for var in ROTOR_OBSERVED:
-        if var in variables["rotor"]:
-            connected["rotor"].setdefault(var, ("output", variables["rotor"][var][1]))
+def _parameter_set(parent, name, items):
+    """ssv:ParameterSet with (name, value, type) items under ``parent``."""
+    pset = ET.SubElement(parent, _q("ssv", "ParameterSet"), version="1.0", name=name)
+    plist = ET.SubElement(pset, _q("ssv", "Parameters"))
+    for pname, value, typ in items:
+        _value_element(ET.SubElement(plist, _q("ssv", "Parameter"), name=pname), value, typ)
+    return pset
 
-    root = ET.Element(_q("ssd", "SystemStructureDescription"), name=SSP_NAME, version="1.0",
-                      generationTool="rotorbearing.cosim.ssp")
-    system = ET.SubElement(root, _q("ssd", "System"), name=SSP_NAME,
-                           description=f"{spec.rotor_model} in two JournalBearing FMUs (rotorbearing)")
-    elements = ET.SubElement(system, _q("ssd", "Elements"))
-    for comp, model in spec.components.items():
-        el = ET.SubElement(elements, _q("ssd", "Component"), name=comp, source=f"resources/{model}.fmu",
-                           type="application/x-fmu-sharedlibrary")
-        cons = ET.SubElement(el, _q("ssd", "Connectors"))
-        for var, (kind, typ) in connected[comp].items():
-            c = ET.SubElement(cons, _q("ssd", "Connector"), name=var, kind=kind)
-            ET.SubElement(c, _q("ssc", typ))
-        bindings = ET.SubElement(el, _q("ssd", "ParameterBindings"))
-        pv = ET.SubElement(ET.SubElement(bindings, _q("ssd", "ParameterBinding")), _q("ssd", "ParameterValues"))
-        pset = ET.SubElement(pv, _q("ssv", "ParameterSet"), version="1.0", name=f"{comp}_parameters")
-        plist = ET.SubElement(pset, _q("ssv", "Parameters"))
-        for name, value in spec.parameters[comp].items():
-            causality, typ = variables[comp].get(name, (None, None))
-            if causality not in ("parameter", "input"):
-                raise ValueError(f"{comp}.{name} is not a parameter/input of {model}.fmu (causality {causality!r})")
-            _value_element(ET.SubElement(plist, _q("ssv", "Parameter"), name=name), value, typ)
-    conns = ET.SubElement(system, _q("ssd", "Connections"))
-    for sc, sv, ec, ev in spec.connections:
-        ET.SubElement(conns, _q("ssd", "Connection"), startElement=sc, startConnector=sv, endElement=ec,
-                      endConnector=ev)
-    de = ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=repr(spec.start_time),
-                       stopTime=repr(spec.stop_time))
-    ann = ET.SubElement(ET.SubElement(de, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
-                        type="com.opensimulationplatform")
-    alg = ET.SubElement(ann, _q("osp", "Algorithm"))
-    ET.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=repr(spec.step_size))
+
+def ssv_xml(spec: SystemSpec, variables: dict) -> bytes:
+    """The system-level parameter values, names ``component.variable``."""
+    root = ET.Element(_q("ssv", "ParameterSet"), version="1.0", name=spec.name)
+    plist = ET.SubElement(root, _q("ssv", "Parameters"))
+    for comp, values in spec.parameters.items():
+        for name, value in values.items():
+            _value_element(ET.SubElement(plist, _q("ssv", "Parameter"), name=f"{comp}.{name}"), value,
+                           variables[comp][name].type)
     ET.indent(root, space="  ")
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
 
 
-def write_ssp(path, models_dir, spec: SystemSpec | None = None, **spec_kwargs) -> Path:
-    """Write the SSP archive ``path`` (FMUs copied from ``models_dir`` into ``resources/``)."""
-    spec = system_spec(**spec_kwargs) if spec is None else spec
+def ssd_xml(spec: SystemSpec, variables: dict) -> bytes:
+    """SystemStructure.ssd of ``spec`` (``variables`` from :func:`check_system`)."""
+    connectors = {c: {} for c in spec.components}
+    for sc, sv, ec, ev in spec.connections:
+        connectors[sc][sv] = "output"
+        connectors[ec][ev] = "input"
+    for comp, names in spec.observed.items():
+        for name in names:
+            connectors[comp].setdefault(name, "output")
+    for comp, values in spec.parameters.items():
+        for name in values:
+            if variables[comp][name].causality == "parameter":
+                connectors[comp].setdefault(name, "parameter")
+
+    root = ET.Element(_q("ssd", "SystemStructureDescription"), name=spec.name, version="1.0",
+                      generationTool="rotorbearing.cosim.ssp")
+    system = ET.SubElement(root, _q("ssd", "System"), name=spec.name, description=spec.description or spec.name)
+    binding = ET.SubElement(ET.SubElement(system, _q("ssd", "ParameterBindings")), _q("ssd", "ParameterBinding"),
+                            source=ssv_resource(spec.name))
+    binding.set("type", "application/x-ssp-parameter-set")
+    elements = ET.SubElement(system, _q("ssd", "Elements"))
+    for comp, source in spec.fmu_sources().items():
+        el = ET.SubElement(elements, _q("ssd", "Component"), name=comp, source=source,
+                           type="application/x-fmu-sharedlibrary")
+        cons = ET.SubElement(el, _q("ssd", "Connectors"))
+        for var, kind in connectors[comp].items():
+            c = ET.SubElement(cons, _q("ssd", "Connector"), name=var, kind=kind)
+            typ = variables[comp][var].type
+            ET.SubElement(c, _q("ssc", "Integer" if typ == "Enumeration" else typ))
+        values = spec.parameters.get(comp, {})
+        if values:
+            pv = ET.SubElement(ET.SubElement(ET.SubElement(el, _q("ssd", "ParameterBindings")),
+                                             _q("ssd", "ParameterBinding")), _q("ssd", "ParameterValues"))
+            _parameter_set(pv, f"{comp}_parameters",
+                           [(n, v, variables[comp][n].type) for n, v in values.items()])
+    conns = ET.SubElement(system, _q("ssd", "Connections"))
+    for sc, sv, ec, ev in spec.connections:
+        ET.SubElement(conns, _q("ssd", "Connection"), startElement=sc, startConnector=sv, endElement=ec,
+                      endConnector=ev)
+    # OMSimulator 3.0 needs its master on the system (else "[NewSystem] internal error")
+    oms = ET.SubElement(ET.SubElement(ET.SubElement(ET.SubElement(system, _q("ssd", "Annotations")),
+                                                    _q("ssc", "Annotation"), type="org.openmodelica"),
+                                      _q("oms", "Annotations")), _q("oms", "SimulationInformation"))
+    ET.SubElement(oms, _q("oms", "FixedStepMaster"), description="oms-ma", stepSize=repr(spec.step_size),
+                  absoluteTolerance="0.0001", relativeTolerance="0.0001")
+    de = ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=repr(spec.start_time),
+                       stopTime=repr(spec.stop_time))
+    ann = ET.SubElement(ET.SubElement(de, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
+                        type="com.opensimulationplatform")
+    ET.SubElement(ET.SubElement(ann, _q("osp", "Algorithm")), _q("osp", "FixedStepAlgorithm"),
+                  baseStepSize=repr(spec.step_size))
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
+
+
+def write_ssp(path, spec: SystemSpec) -> Path:
+    """Check ``spec`` against its FMUs and write the SSP archive ``path`` (FMUs copied in)."""
+    variables = check_system(spec)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    xml = ssd_xml(spec, models_dir)
     part = path.with_name(f".{path.name}.part")
     with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", xml)
-        for model in sorted(set(spec.components.values())):
-            z.write(Path(models_dir) / f"{model}.fmu", f"resources/{model}.fmu")
+        z.writestr("SystemStructure.ssd", ssd_xml(spec, variables))
+        z.writestr(ssv_resource(spec.name), ssv_xml(spec, variables))
+        for comp, source in spec.fmu_sources().items():
+            if source not in z.namelist():
+                z.write(spec.components[comp], source)
     part.replace(path)
     return path
 
 
-def write_system_ssp(out_dir="models", rotor_model: str = "LavalRotor", verbose: bool = True, **spec_kwargs) -> Path:
-    """Write ``<out_dir>/RotorBearingSystem.ssp`` from the FMUs already built in ``out_dir``."""
-    path = write_ssp(Path(out_dir) / f"{SSP_NAME}.ssp", out_dir, rotor_model=rotor_model, **spec_kwargs)
-    if verbose:
-        print(f"written: {path}")
-    return path
+# ----------------------------------------------------------------------------- reading
+def _typed(element):
+    """(value, type) of an ssv:Parameter's value element."""
+    for child in element:
+        tag = child.tag.split("}")[1]
+        text = child.get("value")
+        if tag == "Real":
+            return float(text), "Real"
+        if tag in ("Integer", "Enumeration"):
+            return int(text), "Integer"
+        if tag == "Boolean":
+            return text.strip().lower() in ("true", "1"), "Boolean"
+        if tag == "String":
+            return text, "String"
+    raise SspError(f"parameter {element.get('name')!r}: no value element")
 
 
-# ----------------------------------------------------------------------------- reading back
-def read_ssd_summary(ssp_path) -> dict:
-    """Components (name -> source), connections and parameter values (component -> {name: text})."""
-    with zipfile.ZipFile(ssp_path) as z:
-        root = ET.fromstring(z.read("SystemStructure.ssd"))
-        names = z.namelist()
-    comps, params = {}, {}
-    for c in root.iterfind("ssd:System/ssd:Elements/ssd:Component", NS):
-        comps[c.get("name")] = c.get("source")
-        params[c.get("name")] = {p.get("name"): next(iter(p)).get("value")
-                                 for p in c.iterfind(".//ssv:Parameter", NS)}
-    conns = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
-             for c in root.iterfind("ssd:System/ssd:Connections/ssd:Connection", NS)]
-    fixed = root.find("ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
-    de = root.find("ssd:DefaultExperiment", NS)
-    return dict(components=comps, connections=conns, parameters=params, files=names,
-                base_step_size=None if fixed is None else float(fixed.get("baseStepSize")),
-                stop_time=None if de is None else float(de.get("stopTime")))
+def _read_ssv_bytes(data: bytes) -> list:
+    root = ET.fromstring(data)
+    return [(p.get("name"), _typed(p)[0]) for p in root.iterfind("ssv:Parameters/ssv:Parameter", NS)]
 
 
-def fmpy_ssp_parameter_set(ssp_path):
-    """The SSD's inline parameter sets as ONE fmpy ``ParameterSet`` with ``<component>.<name>`` names.
-
-    ``fmpy.ssp.simulation.simulate_ssp`` applies only the ``parameter_set`` it is given (not the
-    SSD's bindings) and matches parameter names by the component path prefix.
-    """
-    from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd
-
-    ssd = read_ssd(str(ssp_path))  # validates against the SSP 1.0 schema
-    out = ParameterSet(name="RotorBearingSystem")
-    for comp in ssd.system.elements:
-        for binding in comp.parameterBindings:
-            for pset in binding.parameterValues:
-                for p in pset.parameters:
-                    if p.type == "String":  # fmpy.ssp cannot set String variables (fluid_model)
-                        continue
-                    out.parameters.append(Parameter(name=f"{comp.name}.{p.name}", type=p.type, value=p.value))
+def _extract(ssp_path) -> Path:
+    ssp_path = Path(ssp_path)
+    if ssp_path.is_dir():
+        return ssp_path
+    if ssp_path.suffix == ".ssd":
+        return ssp_path.parent
+    if not ssp_path.is_file():
+        raise SspError(f"no SSP archive at {ssp_path}")
+    try:
+        with zipfile.ZipFile(ssp_path) as z:
+            out = Path(tempfile.mkdtemp(prefix="rb_ssp_"))
+            z.extractall(out)
+    except zipfile.BadZipFile as e:
+        raise SspError(f"{ssp_path} is not an SSP archive (zip): {e}") from None
     return out
+
+
+def read_ssp(ssp_path) -> SystemSpec:
+    """A :class:`SystemSpec` from an ``.ssp`` archive, an extracted directory or an ``.ssd`` file.
+
+    Parameter values: component-level bindings (inline or ``source=`` .ssv) and system-level
+    bindings whose names are ``component.variable`` (later bindings override earlier ones, the
+    system level last).  Component sources become paths in the extracted directory.  The step is
+    the OMSimulator or OSP fixed step if given, else stop time / 1000.
+    """
+    root_dir = _extract(ssp_path)
+    ssd_file = Path(ssp_path) if Path(ssp_path).suffix == ".ssd" else root_dir / "SystemStructure.ssd"
+    if not ssd_file.is_file():
+        raise SspError(f"{ssp_path}: no SystemStructure.ssd")
+    root = ET.parse(ssd_file).getroot()
+    system = root.find("ssd:System", NS)
+    if system is None:
+        raise SspError(f"{ssp_path}: the SSD has no ssd:System")
+
+    def bindings(element, prefix=""):
+        out = []
+        for b in element.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+            pre = b.get("prefix") or prefix
+            if b.get("source"):
+                src = root_dir / b.get("source")
+                if not src.is_file():
+                    raise SspError(f"parameter binding of {element.get('name')}: {b.get('source')} is missing "
+                                   f"from the archive")
+                out += [(pre + n, v) for n, v in _read_ssv_bytes(src.read_bytes())]
+            for pset in b.iterfind("ssd:ParameterValues/ssv:ParameterSet", NS):
+                out += [(pre + p.get("name"), _typed(p)[0]) for p in pset.iterfind("ssv:Parameters/ssv:Parameter", NS)]
+        return out
+
+    components, parameters, observed = {}, {}, {}
+    for c in system.iterfind("ssd:Elements/ssd:Component", NS):
+        name = c.get("name")
+        components[name] = str(root_dir / c.get("source"))
+        parameters[name] = dict(bindings(c))
+        observed[name] = [k.get("name") for k in c.iterfind("ssd:Connectors/ssd:Connector", NS)
+                          if k.get("kind") == "output"]
+    for full, value in bindings(system):
+        comp, _, var = full.partition(".")
+        if comp not in components or not var:
+            raise SspError(f"system parameter binding {full!r}: names must be component.variable of a component "
+                           f"of the system ({', '.join(components)})")
+        parameters[comp][var] = value
+    connections = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
+                   for c in system.iterfind("ssd:Connections/ssd:Connection", NS)]
+    de = root.find("ssd:DefaultExperiment", NS)
+    start = float(de.get("startTime", 0.0)) if de is not None else 0.0
+    stop = float(de.get("stopTime", 1.0)) if de is not None else 1.0
+    step = None
+    for path in ("ssd:Annotations/ssc:Annotation/oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster",):
+        el = system.find(path, NS)
+        if el is not None and el.get("stepSize"):
+            step = float(el.get("stepSize"))
+    el = root.find("ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
+    if el is not None and el.get("baseStepSize"):
+        step = float(el.get("baseStepSize"))
+    return SystemSpec(name=system.get("name") or root.get("name") or os.path.basename(str(ssp_path)),
+                      components=components, parameters=parameters, connections=connections,
+                      step_size=step if step else (stop - start) / 1000, stop_time=stop, start_time=start,
+                      observed=observed, description=system.get("description") or "")

@@ -18,46 +18,47 @@ from ..datafolder import read_folder
 from ..models import make_system, equilibrium
 from .equilibrium import equilibrium_curve, identify_misalignment
 from .orbit import orbit_deviation, orbit_metrics, run_orbit_models, runtime_table
+from .rig_system import MODELS as FMU_MODELS
 
 SHIPPED_FOLDER = Path(__file__).resolve().parents[3] / "models" / "rig_paper_synthetic"
 MODELS_DIR = SHIPPED_FOLDER.parent
 UM = 1e6
-FMU_MODELS = {"A1": ("laval", "nonlinear"), "A2": ("laval", "linearized"),
-              "B1": ("elastic", "nonlinear"), "B2": ("elastic", "linearized")}
 DEFAULT_STEPS_PER_REVOLUTION = 40  # Gauss-Seidel communication step P/40
 
 
 def fmu_equilibria(rig, a, speeds, models_dir=MODELS_DIR):
-    """Experiment 1 through the FMUs: equilibrium at each speed (Newton on the bearing FMUs' F, K)."""
-    from ..cosim.masters import CoSimulation, equilibrium_through_fmus
-    from ..cosim.system import CosimSystem
+    """Experiment 1 through the FMUs: the generic master's equilibrium (FMI calls alone: Newton with
+    the bearings' F and K, each step done by the rotor FMU) at each speed, from the highest down."""
+    from ..cosim.master import Master
+    from .rig_system import RigSystem
 
-    system = CosimSystem(rig, rotor="laval", misalignment_m=tuple(a), models_dir=models_dir)
+    rs = RigSystem(rig, rotor="laval", misalignment_m=tuple(a), models_dir=models_dir)
+    spec = rs.spec(start="centred")
     positions = np.empty((len(speeds), 2))
-    q = None
-    with CoSimulation(system) as sim:
-        for i in np.argsort(speeds)[::-1]:  # from the highest speed down, continuation
-            eq = equilibrium_through_fmus(system, 2 * np.pi * speeds[i], cosim=sim, q0=q)
-            q = eq.q
-            positions[i] = eq.disk_position
+    with Master(spec) as sim:
+        for i in np.argsort(speeds)[::-1]:  # continuation: each start is the previous equilibrium
+            omega = 2 * np.pi * speeds[i]
+            sim.set_inputs({b: {"omega": omega} for b in rs.bearing_names()})
+            sim.find_equilibrium()
+            positions[i] = [sim.instances["rotor"].out["disk_x"], sim.instances["rotor"].out["disk_y"]]
     return positions
 
 
 def fmu_orbit(rig, a, model, step, method="gs", n_transient=6, n_record=2, models_dir=MODELS_DIR):
-    """Experiment 2 through the FMUs: steady unbalance orbit of ``model`` (A1..B2) with one master."""
-    from ..cosim.masters import simulate
-    from ..cosim.system import CosimSystem
+    """Experiment 2 through the FMUs: steady unbalance orbit of ``model`` (A1..B2) with the generic
+    master, started at the core models' equilibrium (the SSP's start)."""
+    from ..cosim.master import run_system
+    from .rig_system import RigSystem
 
-    rotor, fluid = FMU_MODELS[model]
-    system = CosimSystem(rig, rotor=rotor, fluid_model=fluid, misalignment_m=tuple(a), models_dir=models_dir)
+    rs = RigSystem.for_model(model, rig=rig, misalignment_m=tuple(a), models_dir=models_dir)
     period = 1.0 / rig.orbit_speed_rps
     t_end = (n_transient + n_record) * period
-    res = simulate(system, t_end, step, method, progress=False)
+    res = run_system(rs.spec(step_size=step, stop_time=t_end), method=method, progress=False)
     if not res.ok:
         return res, None
-    keep = res.times >= t_end - n_record * period - 1e-12
-    times = res.times[keep] - (t_end - n_record * period)
-    return res, (times, res.disk[keep])
+    keep = res.time >= t_end - n_record * period - 1e-12
+    times = res.time[keep] - (t_end - n_record * period)
+    return res, (times, res.xy("rotor", "disk_x", "disk_y")[keep])
 
 
 def _progress(message):
