@@ -105,6 +105,31 @@ def test_system_description_swaps_rotor_by_one_word():
         RigSystem(rotor="rigid")
 
 
+def test_cosim_imports_nothing_from_the_physics_or_the_fmu_modules():
+    """cosim/ knows FMUs only through their model descriptions (checked on the sources' imports)."""
+    import ast
+    from pathlib import Path
+
+    import rotorbearing.cosim as cosim
+
+    banned = {"bearing", "reynolds", "rotors", "models", "rig", "fmus", "kinematics", "experiments", "diagnosis",
+              "virtual_rig", "datafolder"}
+    for path in Path(cosim.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                parts = (node.module or "").split(".")
+                # relative: level 1 = cosim itself (fine); level 2 = rotorbearing.<module>
+                top = parts[0] if node.level == 2 else parts[1] if parts[0] == "rotorbearing" and len(parts) > 1 else None
+                names = {a.name for a in node.names} if node.level == 2 and not node.module else set()
+                assert node.level <= 2 and top not in banned and not names & banned, \
+                    f"{path.name} imports {'.' * node.level}{node.module or names}"
+            elif isinstance(node, ast.Import):
+                for alias in node.names:
+                    parts = alias.name.split(".")
+                    assert not (parts[0] == "rotorbearing" and len(parts) > 1 and parts[1] in banned), \
+                        f"{path.name} imports {alias.name}"
+
+
 def test_equilibrium_through_fmus_satisfies_eq15(runs):
     """Found through FMI calls alone (settle steps of the rotor FMU): c r = 2 F_f (eq. 15) to 1e-9
     relative, and the same point as the core models' Newton."""

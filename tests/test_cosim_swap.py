@@ -57,6 +57,17 @@ def pack(r):
     return dict(ok=r.success, msg=r.message, t=r.time.tolist(), disk=r.xy("rotor", "disk_x", "disk_y").tolist(),
                 eq=r.equilibrium)
 
+# the Ocvirk FMU's outputs at a few journal states (checked against the test-side closed form)
+from rotorbearing.fmus._harness import FmuHarness
+hb = FmuHarness(ocvirk, "check")
+assert hb.initialize() == 0, hb.messages
+out["ocvirk_points"] = []
+for st in ([3e-5, -9e-5, 1e-4, -2e-4, 1e-5, 0.0], [-1.2e-4, 2e-5, 0.0, 0.0, 0.0, 2e-5], [5e-5, 1.1e-4, -3e-4, 0.0, -2e-5, 1e-5]):
+    hb.set(r_x=st[0], r_y=st[1], v_x=st[2], v_y=st[3], a_x=st[4], a_y=st[5])
+    out["ocvirk_points"].append([st, hb.outputs()])
+hb.set(r_x=1e-3)
+out["ocvirk_outside"] = [hb.get("F_x"), hb.messages[-1][2], hb.step(0.0, 1e-3)]
+hb.close()
 # the Ocvirk bearings through the Python function
 out["ocvirk"] = pack(run_system(models / "ocvirk.ssp", stop_time=t_end, step=h, start="equilibrium", progress=False))
 # the elastic rotor through the command line
@@ -143,6 +154,31 @@ def _compare(t, disk, t_ref, disk_ref):
     err = np.hypot(*(disk - disk_ref).T).max()
     assert np.allclose(t, t_ref, atol=1e-12)
     return err, size
+
+
+def test_ocvirk_fmu_equals_the_closed_form_and_its_derivatives(runs):
+    """OcvirkBearing.fmu (its defaults are the rig's bearing) against tests/short_bearing_reference:
+    F to 1e-10, K and D against central differences of the reference force."""
+    from short_bearing_reference import short_bearing_force
+
+    rig = TABLE_1
+    W = 2 * math.pi * rig.orbit_speed_rps
+    geo = (rig.bearing_radius_m, rig.radial_clearance_m, rig.bearing_length_m, rig.viscosity_Pa_s)
+    for (rx, ry, vx, vy, ax, ay), out in runs["ocvirk_points"]:
+        e, v = np.array([rx - ax, ry - ay]), np.array([vx, vy])
+        F = short_bearing_force(e, v, W, *geo)
+        np.testing.assert_allclose([out["F_x"], out["F_y"]], F, rtol=1e-10, atol=1e-12)
+        de, dv = 1e-9, 1e-7
+        K = np.column_stack([-(short_bearing_force(e + de * u, v, W, *geo) - short_bearing_force(e - de * u, v, W, *geo))
+                             / (2 * de) for u in np.eye(2)])
+        D = np.column_stack([-(short_bearing_force(e, v + dv * u, W, *geo) - short_bearing_force(e, v - dv * u, W, *geo))
+                             / (2 * dv) for u in np.eye(2)])
+        np.testing.assert_allclose([out[f"K_{ij}"] for ij in ("xx", "xy", "yx", "yy")], K.ravel(), rtol=1e-6,
+                                   atol=1e-6 * np.abs(K).max())
+        np.testing.assert_allclose([out[f"D_{ij}"] for ij in ("xx", "xy", "yx", "yy")], D.ravel(), rtol=1e-6,
+                                   atol=1e-6 * np.abs(D).max())
+    F_x, message, status = runs["ocvirk_outside"]
+    assert math.isnan(F_x) and "outside the clearance" in message and status == 0
 
 
 def test_ocvirk_bearing_swapped_in_matches_its_monolithic_twin(runs):
