@@ -212,7 +212,7 @@ def test_ocvirk_bearing_swapped_in_matches_its_monolithic_twin(runs):
     assert sol.success
     err, size = _compare(t, np.array(run["disk"]), sol.t, sol.y[:2].T)
     assert size > 2e-6  # the unbalance orbit builds up
-    assert err < 5e-3 * size, f"Ocvirk swap vs monolithic: {err:.3e} m = {err / size:.2%} of {size:.3e} m"
+    assert err < 1e-3 * size, f"Ocvirk swap vs monolithic: {err:.3e} m = {err / size:.2%} of {size:.3e} m"
 
 
 def test_elastic_rotor_swapped_in_matches_model_b1(runs):
@@ -240,7 +240,7 @@ def test_elastic_rotor_swapped_in_matches_model_b1(runs):
     ref = (system.rotor.disk_port @ (eq.q[:, None] + sol.y[:system.n_q])).T
     err, size = _compare(t, disk, sol.t, ref)
     assert size > 2e-6
-    assert err < 1e-2 * size, f"elastic swap vs B1: {err:.3e} m = {err / size:.2%} of {size:.3e} m"
+    assert err < 1e-3 * size, f"elastic swap vs B1: {err:.3e} m = {err / size:.2%} of {size:.3e} m"
 
 
 @pytest.mark.parametrize("key, words", [

@@ -7,9 +7,11 @@ from pathlib import Path
 
 
 def cmd_build(args):
+    from .experiments.rig_system import write_system_ssp
     from .fmus._build import build_all
 
     build_all(out_dir=args.out, force=args.force)
+    write_system_ssp(args.out)
 
 
 def cmd_bench(args):

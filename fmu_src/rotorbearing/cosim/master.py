@@ -582,9 +582,8 @@ class Master:
             if halvings and h < h_nom:  # grow back after a success
                 h = min(2 * h, h_nom)
                 halvings -= 1
-            if bar is not None and k_step % 200 == 0:
-                bar.n = t - t_run0
-                bar.refresh()
+            if bar is not None and k_step % 50 == 0:
+                bar.update(t - t_run0 - bar.n)
         if bar is not None:
             bar.close()
         self.t = t
