@@ -284,7 +284,8 @@ LIFECYCLE = """
         for i in range(cycles + fresh):
             # the last `fresh` cycles extract, and so load, another copy of the FMU's binaries
             h = FmuHarness(path, f"i{i}", unzip_dir=d if i < cycles else None)
-            st = [h.initialize(), h.step(0.0, 1e-3)]
+            # at rest (no unbalance): every step gives the same outputs, which the state checks compare
+            st = [h.initialize(**({"unbalance_kg_m": 0.0} if "unbalance_kg_m" in h.vars else {})), h.step(0.0, 1e-3)]
             s = h.get_state(); st.append(h.step(1e-3, 1e-3)); out = h.outputs()
             st.append(h.fmu.fmi2GetFMUstate(h.fmu.component, ctypes.byref(s)))  # overwrite: shim frees the old
             s2 = h.deserialize(h.serialize(s))
