@@ -249,3 +249,41 @@ def test_fmpy_simulate_ssp_with_its_own_read_ssv_matches_the_master(models):
     assert err < 0.02 * size, f"FMPy vs master {err:.3e} m = {err / size:.2%} of {size:.3e} m"
     # and the parameters really were applied (a defaults-only run would start at r = 0)
     assert np.hypot(*(fmpy_xy[0] - start)) < 0.05 * np.hypot(*start)
+
+
+CONTAINER = """
+    import json, subprocess, sys
+    from pathlib import Path
+    models, t_end = Path(sys.argv[1]), float(sys.argv[2])
+    exe = Path(sys.executable).parent / "fmucontainer"
+    p = subprocess.run([str(exe), "-container", str(models / "RotorBearingSystem.json"), "-fmu-directory", str(models)],
+                       capture_output=True, text=True)
+    assert p.returncode == 0 and (models / "RotorBearingSystem.fmu").exists(), p.stdout + p.stderr
+    from fmpy import simulate_fmu
+    r = simulate_fmu(str(models / "RotorBearingSystem.fmu"), stop_time=t_end, step_size=1e-4, output_interval=1e-4,
+                     output=["rotor.disk_x", "rotor.disk_y"])
+    from rotorbearing.cosim import run_system
+    o = run_system(models / "RotorBearingSystem.ssp", stop_time=t_end, step=1e-4, progress=False)
+    print(json.dumps(dict(t=r["time"].tolist(), x=r["rotor.disk_x"].tolist(), y=r["rotor.disk_y"].tolist(),
+                          t_ours=o.time.tolist(), ours=o.xy("rotor", "disk_x", "disk_y").tolist())))
+"""
+
+
+def test_fmucontainer_from_our_json_runs_in_fmpy_like_the_master(models):
+    """fmu-manipulation-toolbox's SSD import drops the parameter bindings; the JSON container
+    description written beside the SSP keeps them: the container FMU it builds runs in fmpy within
+    2 % of the generic master (its sequential mode is Gauss-Seidel in SSD order)."""
+    import shutil
+    from pathlib import Path
+
+    if shutil.which("fmucontainer", path=str(Path(sys.executable).parent)) is None:
+        pytest.skip("fmu-manipulation-toolbox (fmucontainer) is not installed")
+    out = run_py(CONTAINER, models, 0.02, timeout=300)
+    ours, t = np.array(out["ours"]), np.array(out["t_ours"])
+    n = min(len(t), len(out["t"]))
+    np.testing.assert_allclose(np.array(out["t"])[:n], t[:n], rtol=0, atol=1e-9)
+    xy = np.column_stack([out["x"], out["y"]])[:n]
+    size = np.hypot(*(ours - ours[0]).T).max()
+    assert size > 1e-6
+    err = np.hypot(*(xy - ours[:n]).T).max()
+    assert err < 0.02 * size, f"container vs master: {err:.3e} m = {err / size:.2%} of {size:.3e} m"

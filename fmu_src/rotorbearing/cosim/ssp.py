@@ -16,6 +16,12 @@ An archive written by :func:`write_ssp` holds
 * ``ssd:DefaultExperiment`` (start, stop);
 * ``resources/*.fmu`` and ``resources/<name>.ssv``.
 
+fmu-manipulation-toolbox's SSD import drops all parameter bindings, so
+:func:`write_container_description` writes the same system as its JSON container description
+(``fmu``, ``path``, ``link``, ``output``, ``start``, ``step_size``; sequential scheduling in SSD
+order): ``fmucontainer -container <name>.json -fmu-directory <dir>`` builds a container FMU that
+keeps the start values.
+
 Inputs that carry a constant value (a speed, a misalignment) are given as parameter values and
 get no input connector: FMPy's ``simulate_ssp`` sets every input connector from its connection
 (0 when unconnected) before each step.
@@ -34,7 +40,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 __all__ = ["NS", "SystemSpec", "SspError", "write_ssp", "read_ssp", "check_system", "model_variables",
-           "ssv_resource"]
+           "ssv_resource", "container_description", "write_container_description"]
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -260,6 +266,38 @@ def write_ssp(path, spec: SystemSpec) -> Path:
             if source not in z.namelist():
                 z.write(spec.components[comp], source)
     part.replace(path)
+    return path
+
+
+# ----------------------------------------------------------------------------- fmucontainer
+def container_description(spec: SystemSpec, fmu_directory, name: str | None = None) -> dict:
+    """fmu-manipulation-toolbox's JSON container description of ``spec`` (FMU paths relative to
+    ``fmu_directory``; one alias ``<component>.fmu`` per component; unconnected observed outputs
+    exposed as ``<component>.<variable>``; every bound value as a start value)."""
+    variables = check_system(spec)
+    connected_out = {(sc, sv) for sc, sv, _, _ in spec.connections}
+    alias = {c: f"{c}.fmu" for c in spec.components}
+    return {
+        "name": f"{name or spec.name}.fmu", "step_size": float(spec.step_size), "mt": False, "sequential": True,
+        "auto_link": False, "auto_input": False, "auto_output": False, "auto_parameter": False,
+        "auto_local": False,
+        "fmu": list(alias.values()),
+        "path": {alias[c]: os.path.relpath(p, fmu_directory) for c, p in spec.components.items()},
+        "link": [[alias[sc], sv, alias[ec], ev] for sc, sv, ec, ev in spec.connections],
+        "output": [[alias[c], v, f"{c}.{v}"] for c, names in spec.observed.items() for v in names
+                   if (c, v) not in connected_out],
+        "start": [[alias[c], n, (bool(v) if variables[c][n].type == "Boolean" else v)]
+                  for c, vals in spec.parameters.items() for n, v in vals.items()],
+    }
+
+
+def write_container_description(path, spec: SystemSpec, fmu_directory=None) -> Path:
+    """Write :func:`container_description` as JSON (``fmu_directory``: default the file's folder)."""
+    import json
+
+    path = Path(path)
+    directory = path.parent if fmu_directory is None else Path(fmu_directory)
+    path.write_text(json.dumps(container_description(spec, directory, path.stem), indent=1) + "\n")
     return path
 
 

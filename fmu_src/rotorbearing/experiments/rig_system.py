@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cosim.master import BEARING_OUTPUTS, STATE_PORTS, rotor_input
-from ..cosim.ssp import SystemSpec, write_ssp
+from ..cosim.ssp import SystemSpec, write_container_description, write_ssp
 from ..fmus._rotor import FLUID_MODEL_CODES
 from ..fmus.elastic_rotor import elastic_core, elastic_parameters, static_shape
 from ..fmus.laval_rotor import laval_parameters
@@ -225,11 +225,13 @@ class RigSystem:
 
 
 def write_system_ssp(out_dir="models", model: str = "A1", verbose: bool = True, **kwargs) -> Path:
-    """Write ``<out_dir>/RotorBearingSystem.ssp`` (the paper's misalignment, started at the equilibrium)."""
+    """Write ``<out_dir>/RotorBearingSystem.ssp`` (the paper's misalignment, started at the
+    equilibrium) and the same system as fmucontainer's JSON, ``<out_dir>/RotorBearingSystem.json``."""
     kwargs.setdefault("misalignment_m", PAPER_MISALIGNMENT_M)
     spec_kwargs = {k: kwargs.pop(k) for k in ("step_size", "stop_time", "start") if k in kwargs}
-    path = RigSystem.for_model(model, models_dir=out_dir, **kwargs).write_ssp(Path(out_dir) / f"{SSP_NAME}.ssp",
-                                                                              **spec_kwargs)
+    spec = RigSystem.for_model(model, models_dir=out_dir, **kwargs).spec(**spec_kwargs)
+    path = write_ssp(Path(out_dir) / f"{SSP_NAME}.ssp", spec)
+    json_path = write_container_description(Path(out_dir) / f"{SSP_NAME}.json", spec)
     if verbose:
-        print(f"written: {path}")
+        print(f"written: {path}, {json_path}")
     return path
