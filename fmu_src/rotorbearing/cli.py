@@ -1,4 +1,4 @@
-"""Command line: `rotorbearing build | reproduce | bench | mesh-study | virtual-rig | diagnose | blind-benchmark`."""
+"""Command line: `rotorbearing build | reproduce | bench | cosim | mesh-study | virtual-rig | diagnose | blind-benchmark`."""
 from __future__ import annotations
 
 import argparse
@@ -7,9 +7,11 @@ from pathlib import Path
 
 
 def cmd_build(args):
+    from .experiments.rig_system import write_system_ssp
     from .fmus._build import build_all
 
     build_all(out_dir=args.out, force=args.force)
+    write_system_ssp(args.out)
 
 
 def cmd_bench(args):
@@ -44,6 +46,22 @@ def cmd_reproduce(args):
     from .experiments.reproduce import reproduce
 
     reproduce(data_dir=args.data, out_dir=args.out, diagnose=not args.no_diagnosis)
+
+
+def cmd_cosim(args):
+    """Run any FMUs connected in an SSP with the generic master; CSV of every output."""
+    from .cosim.master import CosimError, run_system
+    from .cosim.ssp import SspError
+
+    try:
+        res = run_system(args.system, stop_time=args.stop_time, step=args.step, method=args.method,
+                         start=args.start, out=args.out, progress=None)
+    except (SspError, CosimError, ValueError) as e:
+        print(f"rotorbearing cosim: error: {e}", file=sys.stderr)
+        return 2
+    print(f"{args.system}: {res.message}; {len(res.time)} rows, {len(res.values)} outputs -> {args.out} "
+          f"({res.run_time_s:.2f} s)")
+    return 0 if res.success else 1
 
 
 def cmd_virtual_rig(args, rest):
@@ -86,6 +104,14 @@ def main(argv=None):
     p.add_argument("--blind-cases", type=int, default=0, metavar="N",
                    help="`bench sweep`: also time the blind benchmark on N cases with 2 and 1 workers (default 0: skip)")
     p.set_defaults(func=cmd_bench)
+    p = sub.add_parser("cosim", help="run any FMUs connected in an SSP (generic master; CSV of every output)")
+    p.add_argument("system", help="SYSTEM.ssp (or a directory with SystemStructure.ssd)")
+    p.add_argument("--stop-time", type=float, default=None, help="s (default: the SSP's DefaultExperiment)")
+    p.add_argument("--step", type=float, default=None, help="communication step, s (default: the SSP's)")
+    p.add_argument("--method", choices=["gs", "jacobi", "iterated"], default="gs")
+    p.add_argument("--start", choices=["ssp", "equilibrium"], default="ssp")
+    p.add_argument("--out", default="result.csv")
+    p.set_defaults(func=cmd_cosim)
     p = sub.add_parser("mesh-study", help="mesh convergence table of the bearing model")
     p.add_argument("--out", default="docs/mesh_convergence.md")
     p.set_defaults(func=cmd_mesh_study)
