@@ -1,18 +1,41 @@
-"""Command line: `rotorbearing build | reproduce | bench | mesh-study | virtual-rig | diagnose | blind-benchmark`."""
+"""Command line: `rotorbearing build | reproduce | bench | mesh-study | virtual-rig | diagnose | blind-benchmark`.
+
+Every path and option is checked before any work starts; a bad one (or a measurement folder
+that breaks the data contract) gives one line on stderr and exit status 2.
+"""
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
 
+from .outputs import UsageError, check_input_folder, check_output_file, check_output_folder
+from .rig import RigDataError
+
+FORMATTER = argparse.ArgumentDefaultsHelpFormatter
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("rotorbearing")
+    except PackageNotFoundError:  # running from a source tree that was never installed
+        from . import __version__
+
+        return __version__
+
 
 def cmd_build(args):
+    check_output_folder(args.out)
     from .fmus._build import build_all
 
     build_all(out_dir=args.out, force=args.force)
 
 
 def cmd_bench(args):
+    if args.data is not None:
+        check_input_folder(args.data)
     if args.what == "bearing":
         from .studies.bearing_study import bench_bearing
 
@@ -24,71 +47,116 @@ def cmd_bench(args):
 
 
 def cmd_mesh_study(args):
+    check_output_file(args.out)
+    from .outputs import atomic_write_text
     from .studies.bearing_study import mesh_convergence, mesh_convergence_markdown
 
     text = mesh_convergence_markdown(mesh_convergence())
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text)
+    atomic_write_text(args.out, text)
     print(text)
 
 
 def cmd_reproduce(args):
+    check_output_folder(args.out)
+    if args.data is not None:
+        check_input_folder(args.data)
     from .experiments.reproduce import reproduce
 
     reproduce(data_dir=args.data, out_dir=args.out, diagnose=not args.no_diagnosis)
 
 
-def cmd_virtual_rig(args, rest):
+def _precheck_paths(argv, data_positional=False, rescore_reads_out=False):
+    """Check --out (and a DATA_DIR positional) of a command that parses its own arguments."""
+    if "-h" in argv or "--help" in argv:
+        return
+    p = argparse.ArgumentParser(add_help=False)
+    p.add_argument("--out")
+    p.add_argument("--rescore", action="store_true")
+    if data_positional:
+        p.add_argument("data_dir", nargs="?")
+    ns, _ = p.parse_known_args(argv)
+    if data_positional and ns.data_dir is not None:
+        check_input_folder(ns.data_dir, "DATA_DIR")
+    if ns.out is not None:
+        if rescore_reads_out and ns.rescore:
+            check_input_folder(ns.out, "--out")
+        else:
+            check_output_folder(ns.out)
+
+
+def cmd_virtual_rig(argv):
+    _precheck_paths(argv)
     from .virtual_rig import main_virtual_rig
 
-    return main_virtual_rig(rest)
+    return main_virtual_rig(argv)
 
 
-def cmd_diagnose(args, rest):
+def cmd_diagnose(argv):
+    _precheck_paths(argv, data_positional=True)
     from .diagnosis import main_diagnose
 
-    return main_diagnose(rest)
+    return main_diagnose(argv)
 
 
-def cmd_blind_benchmark(args, rest):
+def cmd_blind_benchmark(argv):
+    _precheck_paths(argv, rescore_reads_out=True)
     from .diagnosis import main_blind_benchmark
 
-    return main_blind_benchmark(rest)
+    return main_blind_benchmark(argv)
 
 
-# commands that parse their own arguments
-PASSTHROUGH = {"virtual-rig": cmd_virtual_rig, "diagnose": cmd_diagnose, "blind-benchmark": cmd_blind_benchmark}
+# commands that parse their own arguments (their --help lists their options)
+PASSTHROUGH = {
+    "virtual-rig": (cmd_virtual_rig, "write a synthetic measurement folder (--help for options)"),
+    "diagnose": (cmd_diagnose, "diagnose the sim-to-real gap of a measurement folder (--help)"),
+    "blind-benchmark": (cmd_blind_benchmark, "score the diagnosis on generated folders with hidden effects (--help)"),
+}
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(prog="rotorbearing", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("build", help="build models/*.fmu (and the SSP of the coupled system)")
-    p.add_argument("--out", default="models")
-    p.add_argument("--force", action="store_true")
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rotorbearing", description=__doc__, formatter_class=FORMATTER)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p = sub.add_parser("build", help="build models/*.fmu (and the SSP of the coupled system)", formatter_class=FORMATTER)
+    p.add_argument("--out", default="models", help="folder for the FMUs and the SSP file")
+    p.add_argument("--force", action="store_true", help="rebuild even the FMUs that are up to date")
     p.set_defaults(func=cmd_build)
-    p = sub.add_parser("reproduce", help="build FMUs, run experiments 1 and 2, write the report")
-    p.add_argument("--data", default=None, help="measurement folder (default: the shipped synthetic folder)")
-    p.add_argument("--out", default="results")
-    p.add_argument("--no-diagnosis", action="store_true", help="skip the diagnosis of the sim-to-real gap")
+    p = sub.add_parser("reproduce", help="build FMUs, run experiments 1 and 2, write the report",
+                       formatter_class=FORMATTER)
+    p.add_argument("--data", default=None, help="measurement folder (docs/rig-data-format.md; SI units; its noise "
+                                                "levels are rig.json's noise_position_m and noise_coefficient_rel); "
+                                                "None: the shipped synthetic folder models/rig_paper_synthetic")
+    p.add_argument("--out", default="results", help="output folder for report.md, figures, CSV and summary.json "
+                                                    "(created; existing files of the same name are replaced)")
+    p.add_argument("--no-diagnosis", action="store_true", help="skip the diagnosis of the sim-to-real gap "
+                                                               "(about half of the run time)")
     p.set_defaults(func=cmd_reproduce)
-    p = sub.add_parser("bench", help="benchmarks (print, never assert)")
-    p.add_argument("what", choices=["bearing", "experiments"])
-    p.add_argument("--data", default=None, help="measurement folder for `bench experiments`")
+    p = sub.add_parser("bench", help="benchmarks (print, never assert)", formatter_class=FORMATTER)
+    p.add_argument("what", choices=["bearing", "experiments"], help="what to time")
+    p.add_argument("--data", default=None, help="measurement folder for `bench experiments` "
+                                                "(None: the shipped synthetic folder)")
     p.set_defaults(func=cmd_bench)
-    p = sub.add_parser("mesh-study", help="mesh convergence table of the bearing model")
-    p.add_argument("--out", default="docs/mesh_convergence.md")
+    p = sub.add_parser("mesh-study", help="mesh convergence table of the bearing model", formatter_class=FORMATTER)
+    p.add_argument("--out", default="docs/mesh_convergence.md", help="markdown file to write")
     p.set_defaults(func=cmd_mesh_study)
-    for name, help_text in (("virtual-rig", "write a synthetic measurement folder (--help for options)"),
-                            ("diagnose", "diagnose the sim-to-real gap of a measurement folder (--help)"),
-                            ("blind-benchmark", "score the diagnosis on generated folders with hidden effects (--help)")):
+    for name, (_, help_text) in PASSTHROUGH.items():
         sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv and argv[0] in PASSTHROUGH:
-        return PASSTHROUGH[argv[0]](None, argv[1:])
-    args = parser.parse_args(argv)
-    return args.func(args)
+    command = argv[0] if argv else None
+    try:
+        if command in PASSTHROUGH:
+            return PASSTHROUGH[command][0](argv[1:]) or 0
+        args = _parser().parse_args(argv)
+        return args.func(args) or 0
+    except (UsageError, RigDataError) as exc:  # RigDataError covers DataFolderError: file, row and column
+        print(f"rotorbearing {command}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -6,7 +6,7 @@
     generate("out/paper", effect={"angular_misalignment": {"tilt_x_rad": 2e-3},
                                   "third_harmonic_excitation": {"backward_amplitude_N": 4.0}})
 
-    python -m rotorbearing.virtual_rig --out DIR --effect angular_misalignment \
+    rotorbearing virtual-rig --out DIR --effect angular_misalignment \
         --param tilt_x_rad=2e-3 --effect third_harmonic_excitation --param backward_amplitude_N=4 --seed 1
 
 Truth model: the Laval rotor (eq. 14, ``m r'' + c r = F_f,1 + F_f,2 + F_ext``, the preload
@@ -493,27 +493,36 @@ class _EffectAction(argparse.Action):
 
 def _parser():
     p = argparse.ArgumentParser(
-        prog="python -m rotorbearing.virtual_rig",
-        description="Write a synthetic rig measurement folder (docs/rig-data-format.md) from the truth model.",
+        prog="rotorbearing virtual-rig",
+        description="Write a synthetic rig measurement folder (docs/rig-data-format.md) from the truth model. "
+                    "All values in SI units; the noise is Gaussian, independent per value, drawn from --seed.",
         epilog="effects and their parameters: " + _valid_effects_text(),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--effect", action=_EffectAction, metavar="NAME", help="an effect (repeatable)")
+    p.add_argument("--out", required=True, help="output folder (created; files of the same name are replaced)")
+    p.add_argument("--effect", action=_EffectAction, metavar="NAME", help="an unmodelled effect (repeatable)")
     p.add_argument("--param", action=_EffectAction, metavar="KEY=VALUE",
-                   help="a parameter of the --effect given before it (repeatable)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--misalignment-m", type=float, nargs=2, default=PAPER_MISALIGNMENT_M, metavar=("AX", "AY"))
-    p.add_argument("--unbalance-kg-m", type=float, default=None, help="override rig unbalance_kg_m")
-    p.add_argument("--noise-position-m", type=float, default=1e-6)
-    p.add_argument("--noise-coefficient-rel", type=float, default=0.03)
-    p.add_argument("--mesh", default=f"{TRUTH_MESH[0]}x{TRUTH_MESH[1]}", help="truth mesh NCxNA")
-    p.add_argument("--orbit-mesh", default=f"{ORBIT_MESH[0]}x{ORBIT_MESH[1]}", help="orbit mesh NCxNA")
-    p.add_argument("--speeds", default=None, help="comma-separated speeds in rev/s")
+                   help="a parameter of the --effect given before it, SI units as in its name (repeatable)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the measurement noise")
+    p.add_argument("--misalignment-m", type=float, nargs=2, default=PAPER_MISALIGNMENT_M, metavar=("AX", "AY"),
+                   help="parallel misalignment a (bearing centre), m")
+    p.add_argument("--unbalance-kg-m", type=float, default=None,
+                   help="unbalance m_u e_u in kg m (None: rig unbalance_kg_m of Table 1)")
+    p.add_argument("--noise-position-m", type=float, default=1e-6,
+                   help="one-sigma noise of every position (equilibrium and orbit), m")
+    p.add_argument("--noise-coefficient-rel", type=float, default=0.03,
+                   help="one-sigma noise of every coefficient, relative to the direct one at that speed (K or D)")
+    p.add_argument("--mesh", default=f"{TRUTH_MESH[0]}x{TRUTH_MESH[1]}",
+                   help="truth mesh NCxNA (circumferential x axial elements) for equilibria and coefficients")
+    p.add_argument("--orbit-mesh", default=f"{ORBIT_MESH[0]}x{ORBIT_MESH[1]}",
+                   help="mesh NCxNA of the orbit's time integration")
+    p.add_argument("--speeds", default=None,
+                   help="comma-separated speeds in rev/s (None: " + ",".join(f"{s:g}" for s in DEFAULT_SPEEDS) + ")")
     p.add_argument("--note", default="", help="text appended to rig.json's description")
     p.add_argument("--no-truth", action="store_true", help="do not write truth.json")
     p.add_argument("--no-orbit", action="store_true", help="do not write orbit.csv")
-    p.add_argument("--orbit-revolutions", type=int, default=4)
-    p.add_argument("--samples-per-revolution", type=int, default=64)
+    p.add_argument("--orbit-revolutions", type=int, default=4, help="whole revolutions recorded in orbit.csv")
+    p.add_argument("--samples-per-revolution", type=int, default=64, help="orbit samples per revolution")
     p.set_defaults(effects=[])
     return p
 

@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..datafolder import read_folder
+from ..datafolder import DataFolderError, read_folder
 from ..models import make_system, equilibrium
+from ..outputs import check_output_folder, staged_output
 from .equilibrium import equilibrium_curve, identify_misalignment
 from .orbit import orbit_deviation, orbit_metrics, run_orbit_models, runtime_table
 
@@ -164,7 +165,7 @@ IDENTIFICATION_MESH = (32, 6)  # 16 x 3 biases a by ~2 um against a converged tr
 def experiment_1(folder, out, identification_mesh=IDENTIFICATION_MESH):
     rig = folder.rig
     if folder.equilibrium is None:
-        raise SystemExit(f"{folder.path}: experiment 1 needs equilibrium.csv")
+        raise DataFolderError(f"{folder.path}: experiment 1 needs equilibrium.csv (not found)")
     speeds = np.asarray(folder.equilibrium["speed_rps"], float)
     measured = np.column_stack([folder.equilibrium["x_m"], folder.equilibrium["y_m"]])
     _progress(f"experiment 1: identifying the misalignment from {speeds.size} equilibrium positions")
@@ -378,9 +379,16 @@ def run_diagnosis(data_dir, out_dir):
 
 
 def reproduce(data_dir=None, out_dir="results", identification_mesh=IDENTIFICATION_MESH, diagnose=True):
+    """The main job. The folder is read and checked, and ``out_dir`` checked, before any work;
+    every output is written to a temporary folder beside ``out_dir`` and moved in at the end
+    (report.md and summary.json last), so a failed or interrupted run leaves ``out_dir`` as it was."""
     start = time.perf_counter()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    check_output_folder(out_dir)
+    folder = read_folder(data_dir or SHIPPED_FOLDER)
+    if folder.equilibrium is None:
+        raise DataFolderError(f"{folder.path}: experiment 1 needs equilibrium.csv (not found)")
+    for note in folder.notes:
+        _progress(note)
     try:
         from ..fmus._build import build_all
 
@@ -388,17 +396,15 @@ def reproduce(data_dir=None, out_dir="results", identification_mesh=IDENTIFICATI
         build_all(out_dir=SHIPPED_FOLDER.parent, verbose=False)
     except Exception as exc:  # the monolithic route still runs; the report says what failed
         _progress(f"FMU build failed: {exc}")
-    folder = read_folder(data_dir or SHIPPED_FOLDER)
-    for note in folder.notes:
-        _progress(note)
-    e1, fit = experiment_1(folder, out, identification_mesh)
-    e2, _ = experiment_2(folder, np.asarray(e1["misalignment_m"]), out)
-    summary = dict(data_folder=str(folder.path), data_description=folder.rig.description,
-                   experiment1=e1, experiment2=e2)
-    if diagnose:
-        summary["diagnosis"] = run_diagnosis(folder.path, out / "diagnosis")
-    summary["run_time_s"] = time.perf_counter() - start
-    _report(out, summary)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
-    _progress(f"wrote {out / 'report.md'} and summary.json in {summary['run_time_s']:.1f} s")
+    with staged_output(out_dir) as out:
+        e1, fit = experiment_1(folder, out, identification_mesh)
+        e2, _ = experiment_2(folder, np.asarray(e1["misalignment_m"]), out)
+        summary = dict(data_folder=str(folder.path), data_description=folder.rig.description,
+                       experiment1=e1, experiment2=e2)
+        if diagnose:
+            summary["diagnosis"] = run_diagnosis(folder.path, out / "diagnosis")
+        summary["run_time_s"] = time.perf_counter() - start
+        _report(out, summary)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    _progress(f"wrote {Path(out_dir) / 'report.md'} and summary.json in {summary['run_time_s']:.1f} s")
     return summary
