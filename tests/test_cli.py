@@ -154,3 +154,25 @@ def test_every_option_has_help_and_shows_its_default(command):
             continue
         assert action.help, f"{command[0]} {action.option_strings or action.dest}: no help text"
     assert isinstance(sub.formatter_class("x"), cli.FORMATTER)
+
+
+def test_impossible_data_is_refused_before_any_fit(tmp_path, monkeypatch, capsys):
+    """The issue's case: the last line cut inside a number (6.63e-07 m -> 6.63 m) once ran a 16-minute diagnosis."""
+    import shutil
+
+    import rotorbearing.diagnosis.decide as decide
+    import rotorbearing.experiments.reproduce as reproduce
+
+    calls = []
+    monkeypatch.setattr(decide, "run_diagnosis", lambda *a, **k: calls.append("run_diagnosis"))
+    monkeypatch.setattr(reproduce, "experiment_1", lambda *a, **k: calls.append("experiment_1"))
+    bad = Path(shutil.copytree(SHIPPED, tmp_path / "cut"))
+    text = (bad / "equilibrium.csv").read_text().rstrip("\n")
+    (bad / "equilibrium.csv").write_text(text[:text.rindex(",") + 5] + "\n")
+    for argv in (["diagnose", str(bad), "--out", str(tmp_path / "d")],
+                 ["reproduce", "--data", str(bad), "--out", str(tmp_path / "r")]):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert "equilibrium.csv: row 18 (line 19), column 'y_m'" in err, err
+        assert not (tmp_path / "d").exists() and not (tmp_path / "r").exists()
+    assert calls == []

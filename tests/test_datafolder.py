@@ -259,3 +259,78 @@ def test_writer_removes_stale_files(folder):
 def test_not_a_folder(tmp_path):
     with pytest.raises(DataFolderError, match="not a folder"):
         read_folder(tmp_path / "nope")
+
+
+# --- plausibility against the rig, on corrupted copies of the shipped folder ---------------------------------
+SHIPPED = Path(__file__).resolve().parents[1] / "models" / "rig_paper_synthetic"
+
+
+@pytest.fixture
+def shipped_copy(tmp_path):
+    import shutil
+
+    return Path(shutil.copytree(SHIPPED, tmp_path / "copy"))
+
+
+def _edit_cell(folder, name, data_row, column, edit):
+    """Replace one cell (data_row counts from 1 below the header) by edit(old text)."""
+    def change(L):
+        header = L[0].split(",")
+        cells = L[data_row].split(",")
+        cells[header.index(column)] = edit(cells[header.index(column)])
+        L[data_row] = ",".join(cells)
+        return L
+    _rewrite(folder, name, change)
+
+
+def test_shipped_folder_is_plausible():
+    m = read_folder(SHIPPED)
+    assert m.warnings == [] and m.notes == []
+
+
+def test_last_line_cut_inside_a_number_is_refused(shipped_copy):
+    # the issue's case: 6.630633723762616e-07 m cut to 6.63 m in the last line
+    n = len((shipped_copy / "equilibrium.csv").read_text().splitlines()) - 1
+    _edit_cell(shipped_copy, "equilibrium.csv", n, "y_m", lambda old: old[:4])
+    _expect(shipped_copy, "equilibrium.csv", f"row {n} ", "column 'y_m'", "clearance diameter")
+
+
+def test_position_in_micrometres_is_refused(shipped_copy):
+    _edit_cell(shipped_copy, "equilibrium.csv", 2, "x_m", lambda old: repr(float(old) * 1e6))
+    _expect(shipped_copy, "equilibrium.csv", "row 2 ", "column 'x_m'", "2 x 0.00017 m")
+
+
+def test_orbit_sample_far_outside_the_clearance_circle_is_refused(shipped_copy):
+    _edit_cell(shipped_copy, "orbit.csv", 100, "y_m", lambda old: repr(float(old) + 4e-4))
+    _expect(shipped_copy, "orbit.csv", "row 100 ", "column 'y_m'", "clearance diameter")
+
+
+def test_a_position_within_the_clearance_diameter_is_accepted(shipped_copy):
+    # 1.5 clearances from the reference position: unusual, but possible inside the bearing
+    _edit_cell(shipped_copy, "equilibrium.csv", 1, "x_m", lambda old: repr(1.5 * 170e-6))
+    m = read_folder(shipped_copy)
+    assert m.equilibrium["x_m"][0] == 1.5 * 170e-6
+
+
+def test_negative_direct_damping_is_refused(shipped_copy):
+    _edit_cell(shipped_copy, "coefficients.csv", 5, "D_Ns_per_m", lambda old: "-" + old)
+    _expect(shipped_copy, "coefficients.csv", "row 5 ", "column 'D_Ns_per_m'", "> 0")
+
+
+def test_negative_direct_stiffness_is_a_warning(shipped_copy):
+    _edit_cell(shipped_copy, "coefficients.csv", 7, "K_N_per_m", lambda old: "-" + old)
+    m = read_folder(shipped_copy)
+    assert len(m.warnings) == 1 and "row 7 " in m.warnings[0] and "'K_N_per_m'" in m.warnings[0]
+    assert m.notes == ["warning: " + m.warnings[0]]
+
+
+def test_reference_row_off_zero_is_a_warning(shipped_copy):
+    n = len((shipped_copy / "equilibrium.csv").read_text().splitlines()) - 1  # the 100 rev/s row
+    _edit_cell(shipped_copy, "equilibrium.csv", n, "x_m", lambda old: "2e-5")
+    m = read_folder(shipped_copy)
+    assert len(m.warnings) == 1 and f"row {n} " in m.warnings[0] and "reference speed" in m.warnings[0]
+
+
+def test_duplicated_coefficient_speed_is_refused(shipped_copy):
+    _edit_cell(shipped_copy, "coefficients.csv", 4, "speed_rps", lambda old: "5.0")  # row 3 is 5 rev/s
+    _expect(shipped_copy, "coefficients.csv", "row 4 ", "column 'speed_rps'", "increase strictly")

@@ -17,6 +17,10 @@ required column, a non-numeric / NaN / infinite value, speeds or times that do n
 increase strictly, non-uniform orbit sampling, or an orbit that does not span whole
 revolutions at ``orbit_speed_rps``.
 
+After the contract, :func:`check_plausibility` holds the values against the rig (before any
+fit): impossible values raise :class:`DataFolderError`, values a real rig can produce but
+that deserve a look are recorded in ``warnings`` (and in ``notes``).
+
 ``truth.json`` (generated data only) is never opened by :func:`read_folder`; only a
 scoring function may call :func:`read_truth`.
 """
@@ -42,6 +46,8 @@ __all__ = [
     "COLUMNS",
     "ORBIT_SAMPLING_RTOL",
     "ORBIT_REVOLUTION_TOL",
+    "PLAUSIBILITY_NOISE_SIGMAS",
+    "check_plausibility",
 ]
 
 #: required columns of each CSV file, in the contract's order
@@ -69,7 +75,8 @@ class MeasurementFolder:
     equilibrium, coefficients, orbit: numpy structured arrays whose field names are the
     contract's columns (e.g. ``folder.orbit["x_m"]``), or ``None`` if the file is absent.
     skipped: names of the CSV files that were absent. notes: human-readable record of
-    everything skipped or ignored (absent files, extra columns).
+    everything skipped or ignored (absent files, extra columns) and of every warning.
+    warnings: plausibility warnings (:func:`check_plausibility`), each naming file, row and column.
     """
 
     path: Path
@@ -79,6 +86,7 @@ class MeasurementFolder:
     orbit: np.ndarray | None = None
     skipped: list = field(default_factory=list)
     notes: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
 
     @property
     def orbit_revolutions(self) -> int | None:
@@ -190,6 +198,93 @@ def _check_orbit(path: Path, orbit: np.ndarray, lines: list, speed_rps: float) -
             f"(tolerance {ORBIT_REVOLUTION_TOL} rev){hint}"
         )
 
+#: margin of the plausibility bounds on positions, in position-noise sigmas
+PLAUSIBILITY_NOISE_SIGMAS = 5.0
+
+
+def _row_text(path: Path, lines, r: int, column: str) -> str:
+    line = f" (line {lines[r]})" if lines else ""
+    return f"{path}: row {r + 1}{line}, column '{column}'"
+
+
+def check_plausibility(folder: MeasurementFolder, line_numbers: dict | None = None) -> list:
+    """Hold the folder's values against its rig; raise on impossible values, return warnings.
+
+    Positions (equilibrium.csv, orbit.csv) are relative to the reference-speed position and the
+    journal centre never leaves the clearance circle, so no two positions can be more than the
+    clearance diameter ``2 c`` apart; with ``sigma = noise_position_m``:
+
+    * error: a position farther than ``2 c + 5 sigma`` from the reference position (a value cut
+      inside its number, mm or um written as m);
+    * error: an orbit sample farther than ``2 c + 5 sigma`` from the orbit's mean (the mean of a
+      closed orbit lies inside the circle, so no sample can be);
+    * error: a mean direct damping ``D <= 0``: a passive oil film dissipates energy, so the
+      symmetric part of the damping matrix is positive definite and its trace positive; the
+      coefficient noise is relative to D itself and cannot flip its sign;
+    * warning: a mean direct stiffness ``K <= 0``: a real rig can produce it, since K falls towards
+      zero as the journal approaches the bearing centre (lightly loaded, or lifted by an
+      unmodelled pressure) and an identified value then scatters around zero;
+    * warning: the row at ``reference_speed_rps`` farther than ``5 sigma`` from zero (it is zero
+      by definition; a real rig produces this when the reference was measured in another run
+      and drifted);
+    * warning: an orbit larger than the clearance radius c (possible only for an orbit whose
+      centre is far off the bearing centre; check the units).
+
+    Speeds and times that do not increase strictly (duplicates included) are refused earlier,
+    by the contract checks of :func:`read_folder`.
+    """
+    rig = folder.rig
+    c = rig.radial_clearance_m
+    sigma = rig.noise_position_m or 0.0
+    bound = 2 * c + PLAUSIBILITY_NOISE_SIGMAS * sigma
+    lines = line_numbers or {}
+    warnings = []
+    for name, table in (("equilibrium.csv", folder.equilibrium), ("orbit.csv", folder.orbit)):
+        if table is None:
+            continue
+        path = folder.path / name
+        xy = np.column_stack([table["x_m"], table["y_m"]])
+        for label, ref in (("the reference-speed position", np.zeros(2)),) + (
+                (("the orbit's mean", xy.mean(axis=0)),) if name == "orbit.csv" else ()):
+            dist = np.hypot(*(xy - ref).T)
+            r = int(np.argmax(dist))
+            if dist[r] > bound:
+                col = "x_m" if abs(xy[r, 0] - ref[0]) >= abs(xy[r, 1] - ref[1]) else "y_m"
+                raise DataFolderError(
+                    f"{_row_text(path, lines.get(name), r, col)}: position ({xy[r, 0]!r}, {xy[r, 1]!r}) m is "
+                    f"{dist[r]:.3g} m from {label}, more than the clearance diameter 2 x {c:g} m "
+                    f"(+ {PLAUSIBILITY_NOISE_SIGMAS:g} x noise {sigma:g} m = {bound:.3g} m): impossible inside the "
+                    f"bearing (a number cut short, or not in metres?)")
+    if folder.orbit is not None:
+        xy = np.column_stack([folder.orbit["x_m"], folder.orbit["y_m"]])
+        size = float(np.max(np.hypot(*(xy - xy.mean(axis=0)).T)))
+        if size > c + PLAUSIBILITY_NOISE_SIGMAS * sigma:
+            warnings.append(f"{folder.path / 'orbit.csv'}: the orbit reaches {size:.3g} m from its mean, more than "
+                            f"the clearance radius {c:g} m: possible only far off the bearing centre; check the units")
+    eq = folder.equilibrium
+    if eq is not None:
+        at_ref = np.flatnonzero(np.isclose(eq["speed_rps"], rig.reference_speed_rps, rtol=1e-9, atol=0))
+        if at_ref.size:
+            r = int(at_ref[0])
+            dist = float(np.hypot(eq["x_m"][r], eq["y_m"][r]))
+            if dist > PLAUSIBILITY_NOISE_SIGMAS * sigma:
+                warnings.append(f"{_row_text(folder.path / 'equilibrium.csv', lines.get('equilibrium.csv'), r, 'x_m')}: "
+                                f"the row at the reference speed {rig.reference_speed_rps:g} rev/s is {dist:.3g} m "
+                                f"from zero (expected zero within {PLAUSIBILITY_NOISE_SIGMAS:g} x noise {sigma:g} m)")
+    co = folder.coefficients
+    if co is not None:
+        path = folder.path / "coefficients.csv"
+        bad = np.flatnonzero(co["D_Ns_per_m"] <= 0)
+        if bad.size:
+            r = int(bad[0])
+            raise DataFolderError(f"{_row_text(path, lines.get('coefficients.csv'), r, 'D_Ns_per_m')}: mean direct "
+                                  f"damping must be > 0 (a passive oil film dissipates energy), got "
+                                  f"{co['D_Ns_per_m'][r]!r} N s/m")
+        for r in np.flatnonzero(co["K_N_per_m"] <= 0):
+            warnings.append(f"{_row_text(path, lines.get('coefficients.csv'), int(r), 'K_N_per_m')}: mean direct "
+                            f"stiffness {co['K_N_per_m'][r]!r} N/m <= 0 (possible only near the bearing centre)")
+    return warnings
+
 
 def read_folder(path) -> MeasurementFolder:
     """Read a measurement folder; never opens ``truth.json``."""
@@ -203,6 +298,7 @@ def read_folder(path) -> MeasurementFolder:
     except RigDataError as exc:
         raise DataFolderError(str(exc)) from None
     folder = MeasurementFolder(path=path, rig=rig)
+    line_numbers = {}
     for name in COLUMNS:
         file = path / name
         if not file.exists():
@@ -213,6 +309,9 @@ def read_folder(path) -> MeasurementFolder:
         if name == "orbit.csv":
             _check_orbit(file, data, lines, rig.orbit_speed_rps)
         setattr(folder, name[:-4], data)
+        line_numbers[name] = lines
+    folder.warnings.extend(check_plausibility(folder, line_numbers))
+    folder.notes.extend(f"warning: {w}" for w in folder.warnings)
     return folder
 
 
