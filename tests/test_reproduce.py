@@ -82,3 +82,80 @@ def test_corrupt_folder_names_file_and_column(folder, tmp_path):
     (bad / "equilibrium.csv").write_text(text)
     with pytest.raises(DataFolderError, match=r"equilibrium\.csv.*y_m|y_m.*equilibrium\.csv"):
         reproduce(data_dir=bad, out_dir=tmp_path / "out")
+
+
+def _refuse_constant(name):
+    raise ValueError(f"summary.json holds {name}, which strict JSON parsers reject")
+
+
+def test_summary_json_is_strict_json(reproduced):
+    out, summary = reproduced
+    on_disk = json.loads((out / "summary.json").read_text(), parse_constant=_refuse_constant)
+    for row, mem in zip(on_disk["experiment2"]["step_study"], summary["experiment2"]["step_study"]):
+        if mem["failed"]:  # a failed run has no error: null, with the reason beside it
+            assert row["orbit_error"] is None and row["orbit_error_reason"].startswith("run failed: ")
+        else:
+            assert row["orbit_error"] == mem["orbit_error"]
+
+
+def test_strict_json_value_gives_null_and_reason():
+    from rotorbearing.experiments.reproduce import strict_json_value
+
+    rows = [dict(orbit_error=float("inf"), failure="t = 0.01 s: film thickness <= 0"),
+            dict(relative_time=np.float64("nan")), dict(orbit_error=np.float64(0.5), n=np.int64(3))]
+    text = json.dumps(strict_json_value({"rows": rows}), allow_nan=False)
+    back = json.loads(text, parse_constant=_refuse_constant)["rows"]
+    assert back[0] == dict(orbit_error=None, orbit_error_reason="run failed: t = 0.01 s: film thickness <= 0",
+                           failure="t = 0.01 s: film thickness <= 0")
+    assert back[1]["relative_time"] is None and "nan" in back[1]["relative_time_reason"]
+    assert back[2] == dict(orbit_error=0.5, n=3)
+
+
+def _overlap(a, b):
+    return a.x0 < b.x1 and b.x0 < a.x1 and a.y0 < b.y1 and b.y0 < a.y1
+
+
+def test_fig9_marks_failed_runs_and_its_tick_labels_do_not_overlap():
+    import matplotlib.pyplot as plt
+
+    from rotorbearing.experiments.reproduce import step_study_figure
+
+    period = 1 / 21
+    study = [dict(method=m, steps_per_revolution=n, step_s=period / n, failed=(m == "jacobi" and n <= 20),
+                  orbit_error=float("inf") if (m == "jacobi" and n <= 20) else 1.0 / n ** (2 if m == "gs" else 1))
+             for n in (10, 20, 40, 80, 160, 320) for m in ("gs", "jacobi")]
+    fig = step_study_figure(study)
+    ax = fig.axes[0]
+    fig.canvas.draw()
+    labels = [t for t in ax.get_xticklabels() if t.get_text()]
+    assert len(labels) == 6
+    boxes = [t.get_window_extent() for t in labels]
+    assert not any(_overlap(p, q) for i, p in enumerate(boxes) for q in boxes[i + 1:])
+    drawn = {line.get_label(): line for line in ax.get_lines()}
+    zoh = drawn["zero-order hold"]
+    assert np.all(np.isfinite(zoh.get_ydata())) and len(zoh.get_ydata()) == 4  # failed runs are not data
+    failed = drawn["zero-order hold: run failed (no orbit)"]
+    np.testing.assert_allclose(sorted(failed.get_xdata()), [period / 20, period / 10])
+    assert failed.get_marker() == "x"
+    plt.close(fig)
+
+
+def test_fig8_legends_do_not_cover_the_data():
+    from types import SimpleNamespace
+
+    import matplotlib.pyplot as plt
+
+    from rotorbearing.experiments.reproduce import orbit_figure
+
+    t = np.linspace(0, 2 / 21, 128, endpoint=False)
+    orbits = {n: SimpleNamespace(disk=np.column_stack([1e-5 * np.cos(2 * np.pi * 21 * t) + k * 1e-7,
+                                                       2e-5 * np.sin(2 * np.pi * 21 * t)]))
+              for k, n in enumerate(("A1", "A2", "B1", "B2"))}
+    measured = {"x_m": 1.1e-5 * np.cos(2 * np.pi * 21 * t), "y_m": 2e-5 * np.sin(2 * np.pi * 21 * t)}
+    fig = orbit_figure(orbits, measured, np.array([-1.5e-4, 7e-5]), np.array([1e-4, -5e-5]))
+    fig.canvas.draw()
+    for ax in fig.axes:
+        legend = ax.get_legend()
+        assert legend is not None
+        assert not _overlap(legend.get_window_extent(), ax.get_window_extent())
+    plt.close(fig)

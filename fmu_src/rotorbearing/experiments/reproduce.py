@@ -7,6 +7,8 @@ folder, and writes report.md, PNG figures, CSV files and summary.json.
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import sys
 import time
@@ -126,10 +128,14 @@ def _plot_coefficients(out, curve, measured):
     return "fig7_coefficients.png"
 
 
-def _plot_orbits(out, orbits, measured_orbit, a, reference_position):
+def orbit_figure(orbits, measured_orbit, a, reference_position):
+    """Fig. 8: (a) orbit at its equilibrium, (b) orbit shapes; legends below the axes, off the data."""
+    import matplotlib
+
+    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 5))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 6))
     ax = axes[0]
     a1 = orbits["A1"]
     ax.plot((a1.disk[:, 0] - a[0]) * UM, (a1.disk[:, 1] - a[1]) * UM, "b-", label="A1 (absolute, e = r - a)")
@@ -139,7 +145,6 @@ def _plot_orbits(out, orbits, measured_orbit, a, reference_position):
         ax.plot(xm * UM, ym * UM, "k.", ms=3, label="measured (+ simulated reference)")
     ax.set(xlabel="e_x [um]", ylabel="e_y [um]", title="(a) orbit at its equilibrium position")
     ax.axis("equal")
-    ax.legend(fontsize=8)
     ax = axes[1]
     for name, style in zip(("A1", "A2", "B1", "B2"), ("b-", "c--", "r-", "m--")):
         if name in orbits:
@@ -151,9 +156,17 @@ def _plot_orbits(out, orbits, measured_orbit, a, reference_position):
                 (measured_orbit["y_m"] - measured_orbit["y_m"].mean()) * UM, "k.", ms=3, label="measured")
     ax.set(xlabel="x - mean [um]", ylabel="y - mean [um]", title="(b) orbit shapes")
     ax.axis("equal")
-    ax.legend(fontsize=8)
+    for ax in axes:
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, frameon=False)
     fig.suptitle("Unbalance orbit (paper Fig. 8)")
     fig.tight_layout()
+    return fig
+
+
+def _plot_orbits(out, orbits, measured_orbit, a, reference_position):
+    import matplotlib.pyplot as plt
+
+    fig = orbit_figure(orbits, measured_orbit, a, reference_position)
     fig.savefig(out / "fig8_orbits.png", dpi=120)
     plt.close(fig)
     return "fig8_orbits.png"
@@ -249,10 +262,23 @@ def experiment_2(folder, a, out, zoh_extra_steps_per_revolution=()):
     runs = [(n, m) for n in (10, 20, 40, 80, 160, 320) for m in ("gs", "jacobi")]
     runs += [(n, "jacobi") for n in zoh_extra_steps_per_revolution]
     for n_per_rev, method in runs:
-        res, orbit = fmu_orbit(rig, a, "A1", period / n_per_rev, method)
+        if method == "jacobi":  # expected to fail at large steps: said once below, not per run
+            with contextlib.redirect_stderr(io.StringIO()):
+                res, orbit = fmu_orbit(rig, a, "A1", period / n_per_rev, method)
+        else:
+            res, orbit = fmu_orbit(rig, a, "A1", period / n_per_rev, method)
+            if orbit is None:
+                _progress(f"experiment 2: Gauss-Seidel at P/{n_per_rev} FAILED (unexpected): {res.failure}")
         err = float(orbit_deviation(orbits["A1"], orbit, omega, remove_mean=False)) if orbit is not None else float("inf")
         step_study.append(dict(method=method, steps_per_revolution=n_per_rev, step_s=period / n_per_rev,
                                orbit_error=err, run_time_s=res.run_time_s, failed=orbit is None))
+        if orbit is None:
+            step_study[-1]["failure"] = str(res.failure)
+    zoh_failed = [f"P/{r['steps_per_revolution']}" for r in step_study if r["method"] == "jacobi" and r["failed"]]
+    if zoh_failed:
+        _progress(f"experiment 2: zero-order hold failed at {', '.join(zoh_failed)} as expected at large steps "
+                  "(without interface Jacobians the explicit coupling is unstable there and drives the journal "
+                  "into the bearing wall, film thickness <= 0; marked 'failed' in Fig. 9)")
     files.append(_plot_step_study(out, step_study))
     files.append(_csv(out / "exp2_step_study.csv", ["steps_per_revolution", "step_s", "is_zoh", "orbit_error", "run_time_s"],
                       [[r["steps_per_revolution"], r["step_s"], r["method"] == "jacobi", r["orbit_error"], r["run_time_s"]]
@@ -261,22 +287,69 @@ def experiment_2(folder, a, out, zoh_extra_steps_per_revolution=()):
                 measured_orbit=measured_metrics, files=files), orbits
 
 
+def step_study_figure(study):
+    """Fig. 9: orbit error against communication step; failed runs marked 'x' at the top, never drawn as data."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    for method, style, label in (("gs", "bo-", "Gauss-Seidel with interface Jacobians"), ("jacobi", "rs-", "zero-order hold")):
+        rows = [r for r in study if r["method"] == method]
+        ok = [r for r in rows if not r["failed"]]
+        ax.loglog([r["step_s"] for r in ok], [r["orbit_error"] for r in ok], style, label=label)
+        failed = [r for r in rows if r["failed"]]
+        if failed:  # at the top of the axes (x in data, y in axes coordinates)
+            ax.plot([r["step_s"] for r in failed], [0.95] * len(failed), style[0] + "x", ms=10, mew=2,
+                    transform=ax.get_xaxis_transform(), label=f"{label}: run failed (no orbit)")
+    ax.axhline(0.01, color="k", lw=0.8, ls=":", label="1 % of the semi-major axis")
+    steps = sorted({(r["steps_per_revolution"], r["step_s"]) for r in study}, key=lambda p: p[1])
+    ax.xaxis.set_major_locator(FixedLocator([s for _, s in steps]))
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xticklabels([f"P/{n}\n{s * 1e3:.2g}" for n, s in steps], fontsize=8)
+    ax.set(xlabel="communication step [ms] (P = one revolution)", ylabel="max orbit deviation / semi-major axis (A1)",
+           title="Accuracy against communication step")
+    ax.legend(fontsize=8, loc="lower right")
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    return fig
+
+
 def _plot_step_study(out, study):
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    for method, style, label in (("gs", "bo-", "Gauss-Seidel with interface Jacobians"), ("jacobi", "rs-", "zero-order hold")):
-        rows = [r for r in study if r["method"] == method]
-        ax.loglog([r["step_s"] for r in rows], [min(r["orbit_error"], 10.0) for r in rows], style, label=label)
-    ax.axhline(0.01, color="k", lw=0.8, ls=":", label="1 % of the semi-major axis")
-    ax.set(xlabel="communication step [s]", ylabel="max orbit deviation / semi-major axis (A1)",
-           title="Accuracy against communication step (errors clipped at 10)")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
+    fig = step_study_figure(study)
     fig.savefig(out / "fig9_step_study.png", dpi=120)
     plt.close(fig)
     return "fig9_step_study.png"
+
+
+def strict_json_value(obj, reason=None):
+    """``obj`` with every non-finite float replaced by None and a ``<key>_reason`` beside it.
+
+    Strict JSON has no Infinity or NaN. A dict row with a ``failure`` entry gives that as the
+    reason (e.g. a run that failed has no orbit error), otherwise the reason names the value.
+    """
+    if isinstance(obj, dict):
+        row_reason = f"run failed: {obj['failure']}" if obj.get("failure") else None
+        out = {}
+        for key, value in obj.items():
+            out[key] = strict_json_value(value, row_reason)
+            if isinstance(value, (float, np.floating)) and not np.isfinite(value):
+                out[f"{key}_reason"] = row_reason or f"not a finite number ({float(value)!r})"
+        return out
+    if isinstance(obj, (list, tuple)):
+        return [strict_json_value(v, reason) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.ndarray):
+        return strict_json_value(obj.tolist(), reason)
+    return obj
 
 
 def _report(out, summary):
@@ -405,6 +478,6 @@ def reproduce(data_dir=None, out_dir="results", identification_mesh=IDENTIFICATI
             summary["diagnosis"] = run_diagnosis(folder.path, out / "diagnosis")
         summary["run_time_s"] = time.perf_counter() - start
         _report(out, summary)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+        (out / "summary.json").write_text(json.dumps(strict_json_value(summary), indent=2, allow_nan=False))
     _progress(f"wrote {Path(out_dir) / 'report.md'} and summary.json in {summary['run_time_s']:.1f} s")
     return summary
