@@ -252,15 +252,18 @@ class TruthModel:
             raise RuntimeError(f"equilibrium at {speed_rps} rev/s did not converge (|R| = {np.linalg.norm(R):.3g} N)")
         return r, K, D
 
-    def orbit(self, speed_rps, t_eval, r_start, transient_revolutions=3, rtol=1e-6, method="BDF"):
+    def orbit(self, speed_rps, t_eval, r_start, transient_revolutions=3, rtol=1e-6, method="BDF", progress=None):
         """Time-domain orbit (nonlinear fluid forces; implicit BDF or Radau with the bearings'
         K, D as Jacobian) at t_eval, started at rest at r_start at t = -transient_revolutions /
-        speed. Returns positions (n, 2) and the solver result."""
+        speed. Returns positions (n, 2) and the solver result. ``progress(t)``, if given, is
+        called with the time of every right-hand-side evaluation."""
         omega = 2 * np.pi * float(speed_rps)
         m, c = self.m, self.c
         t0 = -transient_revolutions / float(speed_rps)
 
         def rhs(t, y):
+            if progress is not None:
+                progress(t)
             F, _, _ = self.fluid(y[:2], y[2:], omega, linearize=False)
             acc = (F - c * y[:2] + self.external_force(t, omega)) / m
             return np.concatenate([y[2:], acc])
@@ -324,6 +327,15 @@ def _description(rig, effects, mesh, seed, noise_pos, noise_rel, orbit_spec, ext
     return text + (" " + extra if extra else "")
 
 
+def _progress_bar(iterable, verbose, desc, unit, total=None):
+    """A progress bar on stderr (tqdm) for the command line; silent when not ``verbose``."""
+    from tqdm import tqdm
+
+    return tqdm(iterable, total=total, desc=desc, unit=unit, disable=not verbose, file=sys.stderr,
+                mininterval=1.0, leave=True, bar_format="{desc}: {n:g}/{total_fmt} {unit} [{elapsed}<{remaining}]"
+                if iterable is None else None)
+
+
 def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNMENT_M, seed=0,
              rig: RigParameters = TABLE_1, *, speeds=DEFAULT_SPEEDS, noise_position_m=1e-6,
              noise_coefficient_rel=0.03, orbit=True, orbit_revolutions=4, samples_per_revolution=64,
@@ -359,7 +371,7 @@ def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNM
     all_speeds = sorted(set(speeds.tolist()) | {float(rig.reference_speed_rps)}, reverse=True)
     sol = {}
     r = None
-    for s in all_speeds:
+    for s in _progress_bar(all_speeds, verbose, "virtual-rig: equilibria and coefficients", "speed"):
         r, K, D = model.equilibrium(s, r0=r)
         sol[s] = (r, K, D)
     ref = sol[float(rig.reference_speed_rps)][0]
@@ -390,8 +402,17 @@ def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNM
         omodel = model if tuple(orbit_mesh) == model.mesh else TruthModel(rig, effects, misalignment_m, orbit_mesh)
         near = sol[f][0] if f in sol else eq_abs[np.argmin(np.abs(speeds - f))]
         r_orbit_start = omodel.equilibrium(f, r0=near)[0]
-        pos, _ = omodel.orbit(f, np.concatenate([t_pre, t]), r_orbit_start,
-                              transient_revolutions=transient_revolutions, rtol=orbit_rtol, method=orbit_method)
+        t0_orbit = -transient_revolutions * T
+        with _progress_bar(None, verbose, f"virtual-rig: orbit at {f:g} rev/s (time integration)", "rev",
+                           total=transient_revolutions + orbit_revolutions) as bar:
+            def advance(t_now):
+                done = round(min((t_now - t0_orbit) / T, bar.total), 1)
+                if done > bar.n:
+                    bar.update(done - bar.n)
+            pos, _ = omodel.orbit(f, np.concatenate([t_pre, t]), r_orbit_start,
+                                  transient_revolutions=transient_revolutions, rtol=orbit_rtol, method=orbit_method,
+                                  progress=advance if verbose else None)
+            bar.update(bar.total - bar.n)
         model.n_force_evaluations += omodel.n_force_evaluations if omodel is not model else 0
         pre, pos = pos[:samples_per_revolution], pos[samples_per_revolution:]
         report.orbit_mesh = omodel.mesh
