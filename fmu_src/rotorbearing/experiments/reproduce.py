@@ -67,6 +67,13 @@ def _progress(message):
     print(f"[reproduce {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
 
 
+def _bar(iterable, desc, unit):
+    """A progress bar on stderr for a terminal; silent when stderr is not a terminal (pytest, log files)."""
+    from tqdm import tqdm
+
+    return tqdm(iterable, desc=desc, unit=unit, file=sys.stderr, disable=None, leave=False)
+
+
 def _csv(path, header, rows):
     np.savetxt(path, np.asarray(rows, dtype=float), delimiter=",", header=",".join(header), comments="", fmt="%.10g")
     return path.name
@@ -261,7 +268,7 @@ def experiment_2(folder, a, out, zoh_extra_steps_per_revolution=()):
     step_study = []
     runs = [(n, m) for n in (10, 20, 40, 80, 160, 320) for m in ("gs", "jacobi")]
     runs += [(n, "jacobi") for n in zoh_extra_steps_per_revolution]
-    for n_per_rev, method in runs:
+    for n_per_rev, method in _bar(runs, "experiment 2: step study", "run"):
         if method == "jacobi":  # expected to fail at large steps: said once below, not per run
             with contextlib.redirect_stderr(io.StringIO()):
                 res, orbit = fmu_orbit(rig, a, "A1", period / n_per_rev, method)
@@ -433,8 +440,10 @@ def run_diagnosis(data_dir, out_dir):
     """The diagnosis (issue 5) of the same folder, summarised for the report."""
     from ..diagnosis import diagnose as diagnose_folder
 
-    _progress("diagnosis of the sim-to-real gap (rotorbearing diagnose)")
-    result = diagnose_folder(data_dir, out_dir, plots=True)
+    _progress("diagnosis of the sim-to-real gap (rotorbearing diagnose; a few minutes, a line per fit)")
+    t0 = time.perf_counter()
+    result = diagnose_folder(data_dir, out_dir, plots=True, log=lambda message: _progress(f"diagnosis: {message}"))
+    _progress(f"diagnosis: done ({time.perf_counter() - t0:.0f} s)")
     verdict = result["verdict"]
     # the accepted effects in the order they were added: round i tried every candidate on top of the first i
     accepted = []
@@ -466,7 +475,9 @@ def reproduce(data_dir=None, out_dir="results", identification_mesh=IDENTIFICATI
         from ..fmus._build import build_all
 
         _progress("building missing FMUs")
+        t0 = time.perf_counter()
         build_all(out_dir=SHIPPED_FOLDER.parent, verbose=False)
+        _progress(f"FMUs ready ({time.perf_counter() - t0:.1f} s)")
     except Exception as exc:  # the monolithic route still runs; the report says what failed
         _progress(f"FMU build failed: {exc}")
     with staged_output(out_dir) as out:
