@@ -159,3 +159,37 @@ def test_fig8_legends_do_not_cover_the_data():
         assert legend is not None
         assert not _overlap(legend.get_window_extent(), ax.get_window_extent())
     plt.close(fig)
+
+
+def test_model_curve_without_effects_matches_experiment_1s_model():
+    """Second method: the closing-the-loop curves (virtual-rig truth model, both bearings at their axial
+    positions) and experiment 1's equilibrium_curve (model A, eq. 15) agree when there is no effect."""
+    from rotorbearing.experiments.diagnosed import model_curve
+    from rotorbearing.experiments.equilibrium import equilibrium_curve
+    from rotorbearing.rig import TABLE_1
+
+    a, speeds = (-1.5e-4, 7e-5), np.array([3.0, 10.0, 30.0, 100.0])
+    ref = equilibrium_curve(TABLE_1, a, speeds, n_circumferential=16, n_axial=3)
+    curve = model_curve(TABLE_1, a, {}, speeds, speeds, (16, 3))
+    np.testing.assert_allclose(curve.relative_positions, ref.relative_positions, atol=1e-10)
+    for name in ("K", "k", "D", "d"):
+        scale = np.abs(ref.K if name in "Kk" else ref.D)
+        np.testing.assert_array_less(np.abs(curve.coefficients[name] - getattr(ref, name)) / scale, 1e-6)
+
+
+def test_compare_models_finds_no_gap_for_the_true_model(tmp_path):
+    """On noise-free tilted data, the model with the true a and tilt closes the gap; A1 without the tilt does not."""
+    from rotorbearing.datafolder import read_folder
+    from rotorbearing.experiments.diagnosed import compare_models
+
+    a, tilt = [-1.5e-4, 7e-5], {"angular_misalignment": {"tilt_x_rad": 0.0, "tilt_y_rad": 2e-3}}
+    generate(tmp_path / "tilt", effect=tilt, misalignment_m=a, seed=0, speeds=(3, 6, 12, 25, 50, 100),
+             noise_position_m=0, noise_coefficient_rel=0, mesh=(16, 3), orbit=False)
+    folder = read_folder(tmp_path / "tilt")
+    diagnosis = {"verdict": {"effect_parameters": tilt}, "baseline": {"misalignment_m": [-1.6e-4, 6.6e-5]},
+                 "final_misalignment_m": a}
+    exp1, base, final = compare_models(folder, a, diagnosis, (16, 3))
+    assert final.position_residual_rms_m < 1e-10
+    assert max(final.coefficient_rms_gap_rel.values()) < 1e-6
+    assert exp1.position_residual_rms_m > 1e-6  # the tilt moves the equilibria by micrometres
+    assert exp1.coefficient_rms_gap_rel["K"] > 0.03  # and stiffens the bearings by more than the rig's noise

@@ -209,7 +209,7 @@ def experiment_1(folder, out, identification_mesh=IDENTIFICATION_MESH):
     positions_fmu = fmu_equilibria(rig, a, speeds)
     paper_mesh_curve = equilibrium_curve(rig, a, speeds)  # the FMUs' 16 x 3 mesh, monolithic
     fmu_deviation = float(np.max(np.hypot(*(positions_fmu - paper_mesh_curve.positions).T)) / rig.radial_clearance_m)
-    coeff_gap = {}
+    coeff_gap, near_orbit = {}, None
     if folder.coefficients is not None:
         mc = folder.coefficients
         sim = equilibrium_curve(rig, a, np.asarray(mc["speed_rps"], float), n_circumferential=identification_mesh[0],
@@ -217,12 +217,17 @@ def experiment_1(folder, out, identification_mesh=IDENTIFICATION_MESH):
         for name, col in (("K", "K_N_per_m"), ("k", "k_N_per_m"), ("D", "D_Ns_per_m"), ("d", "d_Ns_per_m")):
             scale = np.abs(sim.K if name in "Kk" else sim.D)
             coeff_gap[name] = float(np.sqrt(np.mean(((getattr(sim, name) - mc[col]) / scale) ** 2)))
+        # the bearings' stiffness and damping near the orbit speed set the orbit size of experiment 2
+        i = int(np.argmin(np.abs(np.asarray(mc["speed_rps"]) - rig.orbit_speed_rps)))
+        near_orbit = dict(speed_rps=float(mc["speed_rps"][i]), K_measured_N_per_m=float(mc["K_N_per_m"][i]),
+                          K_model_N_per_m=float(sim.K[i]), D_measured_Ns_per_m=float(mc["D_Ns_per_m"][i]),
+                          D_model_Ns_per_m=float(sim.D[i]))
     summary = dict(
         misalignment_m=a.tolist(), misalignment_ci95_m=np.asarray(fit.ci95).tolist(),
         identification_mesh=list(identification_mesh),
         position_residual_rms_m=float(fit.residual_rms), speeds_rps=speeds.tolist(),
         fmu_vs_monolithic_equilibrium_max_over_clearance=fmu_deviation,
-        coefficient_rms_gap_rel=coeff_gap, files=files,
+        coefficient_rms_gap_rel=coeff_gap, coefficients_near_orbit_speed=near_orbit, files=files,
     )
     return summary, fit
 
@@ -359,6 +364,105 @@ def strict_json_value(obj, reason=None):
     return obj
 
 
+def _noise_text(summary):
+    noise = summary.get("noise") or {}
+    rel = noise.get("coefficient_rel")
+    return f"{100 * rel:g} % of the direct coefficient" if rel else "not stated in rig.json"
+
+
+def _orbit_size_text(summary) -> list:
+    """Measured against simulated orbit size, and what sets it: the bearings' K and D near the orbit speed."""
+    e1, e2 = summary["experiment1"], summary["experiment2"]
+    mo = e2["measured_orbit"]
+    a1 = next(r for r in e2["table2_monolithic"] if r["model"] == "A1")
+    ratio = a1["semi_major_m"] / mo["semi_major_m"]
+    text = (f"Measured orbit: semi-major {mo['semi_major_m'] * UM:.2f} um, semi-minor {mo['semi_minor_m'] * UM:.2f} "
+            f"um; model A1 (the experiment-1 misalignment, no other effect): {a1['semi_major_m'] * UM:.2f} x "
+            f"{a1['semi_minor_m'] * UM:.2f} um: the simulated semi-major axis is {abs(100 * (ratio - 1)):.0f} % "
+            f"{'larger' if ratio >= 1 else 'smaller'} than the measured one. The semi-axes are those of the best-fit 1X ellipse (forward + backward 1X harmonics), so "
+            "higher harmonics (a 3X excitation squares the orbit, Fig. 8b) hardly change them. The orbit's size is "
+            "set by the unbalance force against the bearings' stiffness and damping at the orbit speed.")
+    near = e1.get("coefficients_near_orbit_speed")
+    if near:
+        dk = near["K_measured_N_per_m"] / near["K_model_N_per_m"] - 1
+        dd = near["D_measured_Ns_per_m"] / near["D_model_Ns_per_m"] - 1
+        def versus(x):
+            return f"{abs(100 * x):.0f} % {'above' if x >= 0 else 'below'}"
+
+        text += (f" At {near['speed_rps']:g} rev/s the measured K is {versus(dk)} and D {versus(dd)} the "
+                 f"model's (noise {_noise_text(summary)}): "
+                 + ("the real bearings are stiffer and better damped than model A1's, which shrinks the orbit. "
+                    "A1 cannot stiffen its bearings there without moving the equilibria of experiment 1, so an "
+                    "effect it lacks is at work (" + ("the diagnosis below names it)." if summary.get("diagnosis")
+                                                else "`rotorbearing diagnose` names it).") if dk > 0 and ratio > 1 else
+                    "compare with the orbit's gap."))
+    out = [text]
+    if summary.get("shipped_folder"):
+        out += ["", "On the shipped folder the cause is known from its truth.json (angular misalignment 2 mrad and a "
+                    "backward 3X force, which model A1 lacks); `docs/orbit_size_shipped_folder.md` separates the "
+                    "parts: the tilt stiffens the bearings and accounts for most of the gap, the misalignment "
+                    "that experiment 1 identifies without it (its fit absorbs the tilt) for the rest, and the 3X force "
+                    "for almost nothing."]
+    return out
+
+
+def _um_pair(v):
+    return f"({v[0] * UM:.1f}, {v[1] * UM:.1f})"
+
+
+def _experiment_1_again_text(summary) -> list:
+    """Which misalignment holds under which model, and the gap before and after, in Figs. 6 and 7."""
+    again = summary["experiment1_again"]
+    rows = again["models"]
+    lines = ["## Experiment 1 again, with the diagnosed model (Figs. 6, 7)", "",
+             "Three misalignments come out of this folder. Each is the best fit of a different model to different "
+             "data, and each 95 % interval is the spread *under its own model*; none includes the error of a "
+             "model that lacks an effect present in the data.", "",
+             "| model | fitted to | a [um] | 95 % interval [um] | equilibrium residual rms [um] | "
+             "rms gap K / k / D / d |", "|---|---|---|---|---|---|"]
+    for row in rows:
+        name, fitted = row["model"].split(": ", 1)
+        ci = row.get("misalignment_ci95_m")
+        gaps = row["coefficient_rms_gap_rel"]
+        lines.append(f"| {name} | {fitted} | {_um_pair(row['misalignment_m'])} | "
+                     f"{'+- ' + _um_pair(ci) if ci else '-'} | {row['position_residual_rms_m'] * UM:.2f} | "
+                     + (" / ".join(f"{100 * gaps[k]:.1f} %" for k in 'KkDd') if gaps else "-") + " |")
+    exp1, base, final = rows
+    status = again["status"]
+    effects = ", ".join(final["effects"]) or "no effect"
+    noise = summary.get("noise") or {}
+    text = ("Experiment 1 is the paper's procedure: model A1 fitted to the equilibrium curve alone. When the data "
+            "hold an effect A1 lacks, that fit absorbs it into a, and the interval, which only measures the noise, "
+            "does not cover the shift. The diagnosis baseline fits the same A1 to every observable (equilibria, "
+            "K, k, D, d and the orbit harmonics); the missing effect pulls each observable a different way, so its "
+            "a differs again, and both baselines leave a gap far above the noise "
+            f"(noise: {(noise.get('position_m') or 0) * UM:g} um on positions, {_noise_text(summary)} on "
+            "coefficients). ")
+    if status == "explained":
+        text += (f"With {effects} added, one model fits every observable within noise (verdict: explained), and "
+                 f"its misalignment {_um_pair(final['misalignment_m'])} um is the one that holds: the rig's parallel "
+                 f"misalignment under a model that has the effect. Experiment 1's value is the misalignment model A1 "
+                 f"needs to mimic that effect in the equilibrium curve alone.")
+    elif status == "none":
+        text += ("The diagnosis finds no unmodelled effect: the baseline fits within noise and its misalignment "
+                 "holds; experiment 1's value differs from it only by what the equilibrium curve alone determines.")
+    else:
+        text += (f"With {effects} the remaining gap is still significant (verdict: unexplained): no model here "
+                 "fits every observable within noise, so every misalignment above is conditional on its model.")
+    lines += ["", text]
+    if summary.get("shipped_folder"):
+        lines += ["", "On the shipped folder, its `truth.json` holds a = (-150, 70) um with a 2 mrad angular "
+                      "misalignment (the paper's Fig. 6 value, and the cause the paper suspects for its d gap): the "
+                      "diagnosed model's a is the one to compare with it."]
+    lines += ["", "The gap before (experiment 1, blue) and after (diagnosed, red):", "",
+              "![equilibrium, diagnosed](fig6_diagnosed.png)", ""]
+    if "fig7_diagnosed.png" in again["files"]:
+        lines += ["![coefficients, diagnosed](fig7_diagnosed.png)", ""]
+    lines.append(f"(Curves of all three models on the same {again['mesh'][0]} x {again['mesh'][1]} mesh, the Laval "
+                 "rotor on the rig's two bearings at their axial positions.)")
+    return lines
+
+
 def _report(out, summary):
     e1, e2 = summary["experiment1"], summary["experiment2"]
     a, ci = e1["misalignment_m"], e1["misalignment_ci95_m"]
@@ -368,6 +472,11 @@ def _report(out, summary):
         f"Data folder: `{summary['data_folder']}`  ",
         f"{summary['data_description']}",
         "",
+    ]
+    if summary.get("data_warnings"):
+        lines += ["Warnings on the data (plausible on a real rig, but worth a look):", ""]
+        lines += [f"- {w}" for w in summary["data_warnings"]] + [""]
+    lines += [
         "## Experiment 1: static equilibrium positions (Figs. 6, 7)",
         "",
         f"Identified parallel misalignment a = [{a[0] * 1e3:.4f}, {a[1] * 1e3:.4f}] mm, 95 % interval "
@@ -381,8 +490,15 @@ def _report(out, summary):
         "model); the FMU route uses 16 x 3 and agrees with the monolithic 16 x 3 equilibria to "
         f"{e1['fmu_vs_monolithic_equilibrium_max_over_clearance']:.1e} of the clearance.",
         "",
-        "Mean coefficients of one bearing, simulated against measured: rms gap relative to the",
-        "direct coefficient: " + ", ".join(f"{k} {v:.3f}" for k, v in e1["coefficient_rms_gap_rel"].items()),
+        "Fig. 7 shows the paper's mean coefficients of one bearing at each speed, from the stiffness and damping "
+        "matrices of eq. 17 (K_ij = -dF_i/dr_j, D_ij = -dF_i/dv_j of the fluid force F on the journal, linearised "
+        "at the equilibrium): **K** = (K_xx + K_yy)/2, the direct stiffness (N/m); **k** = (K_xy + K_yx)/2, the "
+        "coupling (cross) stiffness; **D** = (D_xx + D_yy)/2, the direct damping (N s/m); **d** = (D_xy + D_yx)/2, "
+        "the coupling damping.",
+        "",
+        "Simulated against measured, rms gap relative to the direct coefficient (K for K and k, D for D and d; "
+        f"the measurement noise is {_noise_text(summary)}): "
+        + ", ".join(f"{k} {v:.3f}" for k, v in e1["coefficient_rms_gap_rel"].items()) + ".",
         "",
         "![coefficients](fig7_coefficients.png)",
         "",
@@ -415,9 +531,7 @@ def _report(out, summary):
         lines.append(f"| P/{n} ({runs[next(iter(runs))]['step_s'] * 1e3:.3f} ms) | {cell('gs')} | {cell('jacobi')} |")
     lines += ["", "![step study](fig9_step_study.png)"]
     if e2.get("measured_orbit"):
-        mo = e2["measured_orbit"]
-        lines += ["", f"Measured orbit: semi-major {mo['semi_major_m'] * UM:.2f} um, semi-minor "
-                      f"{mo['semi_minor_m'] * UM:.2f} um."]
+        lines += [""] + _orbit_size_text(summary)
     diag = summary.get("diagnosis")
     if diag:
         lines += ["", "## Diagnosis of the sim-to-real gap", "",
@@ -432,6 +546,8 @@ def _report(out, summary):
                          f"| {100 * c['held_out_reduction']:.1f} % |")
         lines += ["", f"Remaining gap: {diag['remaining_gap'] or 'none (within noise)'}", "",
                   "![gap map](diagnosis/gap_map.png)", ""]
+    if summary.get("experiment1_again"):
+        lines += [""] + _experiment_1_again_text(summary)
     lines += ["", f"Total run time {summary['run_time_s']:.1f} s.", ""]
     (out / "report.md").write_text("\n".join(lines))
 
@@ -454,10 +570,29 @@ def run_diagnosis(data_dir, out_dir):
                 accepted.append(dict(name=name, parameters=c["parameters"], held_out_reduction=c["held_out_reduction"],
                                      held_out_chi2_before=c["held_out_chi2_before"],
                                      held_out_chi2_after=c["held_out_chi2_after"]))
-    return dict(status=verdict["status"], effects=verdict["effects"], accepted=accepted,
-                baseline_gap=result["gap_baseline"]["summary"],
-                remaining_gap=verdict.get("remaining_gap", ""), summary=verdict.get("summary", ""),
-                files=["diagnosis/diagnosis.json", "diagnosis/diagnosis.md", "diagnosis/gap_map.png"])
+    summary = dict(status=verdict["status"], effects=verdict["effects"], accepted=accepted,
+                   baseline_gap=result["gap_baseline"]["summary"],
+                   remaining_gap=verdict.get("remaining_gap", ""), summary=verdict.get("summary", ""),
+                   files=["diagnosis/diagnosis.json", "diagnosis/diagnosis.md", "diagnosis/gap_map.png"])
+    return summary, result
+
+
+def experiment_1_again(folder, out, e1, diagnosis_result, mesh=IDENTIFICATION_MESH):
+    """Figs. 6 and 7 again with the diagnosis baseline and the diagnosed model beside experiment 1's A1."""
+    from .diagnosed import compare_models, plot_coefficients, plot_equilibria
+
+    _progress("experiment 1 again with the diagnosed model (Figs. 6, 7)")
+    curves = compare_models(folder, e1["misalignment_m"], diagnosis_result, mesh)
+    measured = np.column_stack([folder.equilibrium["x_m"], folder.equilibrium["y_m"]])
+    files = [plot_equilibria(out / "fig6_diagnosed.png", curves, measured)]
+    if folder.coefficients is not None:
+        files.append(plot_coefficients(out / "fig7_diagnosed.png", curves, folder.coefficients))
+    rows = [dict(model=c.label, misalignment_m=c.misalignment_m.tolist(), effects=c.effects,
+                 position_residual_rms_m=c.position_residual_rms_m, coefficient_rms_gap_rel=c.coefficient_rms_gap_rel)
+            for c in curves]
+    rows[0]["misalignment_ci95_m"] = e1["misalignment_ci95_m"]
+    rows[1]["misalignment_ci95_m"] = diagnosis_result["baseline"].get("misalignment_ci95_m")
+    return dict(models=rows, status=diagnosis_result["verdict"]["status"], mesh=list(mesh), files=files)
 
 
 def reproduce(data_dir=None, out_dir="results", identification_mesh=IDENTIFICATION_MESH, diagnose=True):
@@ -484,9 +619,13 @@ def reproduce(data_dir=None, out_dir="results", identification_mesh=IDENTIFICATI
         e1, fit = experiment_1(folder, out, identification_mesh)
         e2, _ = experiment_2(folder, np.asarray(e1["misalignment_m"]), out)
         summary = dict(data_folder=str(folder.path), data_description=folder.rig.description,
-                       experiment1=e1, experiment2=e2)
+                       shipped_folder=folder.path.resolve() == SHIPPED_FOLDER,
+                       noise=dict(position_m=folder.rig.noise_position_m,
+                                  coefficient_rel=folder.rig.noise_coefficient_rel),
+                       data_warnings=list(folder.warnings), experiment1=e1, experiment2=e2)
         if diagnose:
-            summary["diagnosis"] = run_diagnosis(folder.path, out / "diagnosis")
+            summary["diagnosis"], diagnosis_result = run_diagnosis(folder.path, out / "diagnosis")
+            summary["experiment1_again"] = experiment_1_again(folder, out, e1, diagnosis_result, identification_mesh)
         summary["run_time_s"] = time.perf_counter() - start
         _report(out, summary)
         (out / "summary.json").write_text(json.dumps(strict_json_value(summary), indent=2, allow_nan=False))
