@@ -193,3 +193,27 @@ def test_compare_models_finds_no_gap_for_the_true_model(tmp_path):
     assert max(final.coefficient_rms_gap_rel.values()) < 1e-6
     assert exp1.position_residual_rms_m > 1e-6  # the tilt moves the equilibria by micrometres
     assert exp1.coefficient_rms_gap_rel["K"] > 0.03  # and stiffens the bearings by more than the rig's noise
+
+
+def test_experiment_1_again_tells_which_misalignment_holds(folder, reproduced, tmp_path):
+    """The closing section of the report from a diagnosis result (here a stand-in: the truth of this no-effect
+    folder as the diagnosed model): three misalignments, their gaps, the figures."""
+    from rotorbearing.datafolder import read_folder
+    from rotorbearing.experiments.reproduce import _experiment_1_again_text, experiment_1_again
+
+    _, summary = reproduced
+    truth = read_truth(folder)["misalignment_m"]
+    diagnosis = {"verdict": {"status": "none", "effect_parameters": {}},
+                 "baseline": {"misalignment_m": truth, "misalignment_ci95_m": [1e-6, 1e-6]},
+                 "final_misalignment_m": truth}
+    again = experiment_1_again(read_folder(folder), tmp_path, summary["experiment1"], diagnosis)
+    exp1, base, final = again["models"]
+    assert exp1["misalignment_m"] == summary["experiment1"]["misalignment_m"]
+    assert final["misalignment_m"] == truth
+    # on experiment 1's mesh the identified a is the least-squares fit of these positions: no other a fits better
+    assert exp1["position_residual_rms_m"] <= final["position_residual_rms_m"] * (1 + 1e-6)
+    for name in again["files"]:
+        assert (tmp_path / name).stat().st_size > 10_000
+    text = "\n".join(_experiment_1_again_text(dict(summary, experiment1_again=again)))
+    assert "| experiment 1 |" in text and "| diagnosed |" in text and "(fig6_diagnosed.png)" in text
+    assert "no unmodelled effect" in text

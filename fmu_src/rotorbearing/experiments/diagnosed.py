@@ -58,8 +58,8 @@ def model_curve(rig, misalignment_m, effects, speeds_rps, coefficient_speeds_rps
 
 
 def _gaps(curve: ModelCurve, measured_rel, measured_coefficients):
-    curve.position_residual_rms_m = float(np.sqrt(np.mean(np.sum((curve.relative_positions - measured_rel) ** 2,
-                                                                 axis=1))))
+    # rms over both coordinates of every speed, as experiment 1's fit reports it
+    curve.position_residual_rms_m = float(np.sqrt(np.mean((curve.relative_positions - measured_rel) ** 2)))
     if measured_coefficients is not None:
         gaps = {}
         for name, col in COEFFICIENTS:
@@ -128,7 +128,7 @@ def plot_coefficients(path, curves, measured):
         for curve, style in zip(curves, STYLES):
             ax.plot(curve.coefficient_speeds_rps, curve.coefficients[name], style, label=curve.label)
         gaps = " / ".join(f"{100 * c.coefficient_rms_gap_rel[name]:.1f}" for c in curves)
-        ax.set(ylabel=f"{name} [{unit}]", title=f"{name}: rms gap {gaps} %", xscale="log")
+        ax.set(ylabel=f"{name} [{unit}]", title=f"{name}: rms gap {gaps} % (experiment 1 / baseline / diagnosed)", xscale="log")
         ax.title.set_fontsize(9)
         ax.grid(alpha=0.3)
     for ax in axes[1]:

@@ -429,7 +429,8 @@ def _experiment_1_again_text(summary) -> list:
                      + (" / ".join(f"{100 * gaps[k]:.1f} %" for k in 'KkDd') if gaps else "-") + " |")
     exp1, base, final = rows
     status = again["status"]
-    effects = ", ".join(final["effects"]) or "no effect"
+    effects = "; ".join(f"{name} (" + ", ".join(f"{k} = {v:.3g}" for k, v in params.items()) + ")"
+                        for name, params in final["effects"].items()) or "no effect"
     noise = summary.get("noise") or {}
     text = ("Experiment 1 is the paper's procedure: model A1 fitted to the equilibrium curve alone. When the data "
             "hold an effect A1 lacks, that fit absorbs it into a, and the interval, which only measures the noise, "
