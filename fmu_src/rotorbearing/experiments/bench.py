@@ -46,8 +46,9 @@ def bench_experiments(data_dir=None, out=sys.stdout):
     print("accuracy against communication step (A1, orbit deviation from the monolithic A1 / semi-major axis):",
           file=out)
     for r in e2["step_study"]:
+        error = "failed (no orbit; expected for ZOH at large steps)" if r["failed"] else f"{r['orbit_error']:.2e}"
         print(f"  {r['method']:6} P/{r['steps_per_revolution']:<4d} step {r['step_s'] * 1e3:7.3f} ms  "
-              f"error {r['orbit_error']:.2e}  run {r['run_time_s']:.2f} s{'  FAILED' if r['failed'] else ''}", file=out)
+              f"run {r['run_time_s']:6.2f} s  error {error}", file=out)
     gs_default = next(r for r in e2["step_study"] if r["method"] == "gs"
                       and r["steps_per_revolution"] == DEFAULT_STEPS_PER_REVOLUTION)
     best, ratio = _equal_accuracy_step_ratio(e2["step_study"], gs_default["orbit_error"])
