@@ -176,3 +176,14 @@ def test_impossible_data_is_refused_before_any_fit(tmp_path, monkeypatch, capsys
         assert "equilibrium.csv: row 18 (line 19), column 'y_m'" in err, err
         assert not (tmp_path / "d").exists() and not (tmp_path / "r").exists()
     assert calls == []
+
+
+def test_virtual_rig_shows_progress_on_stderr(tmp_path, capsys):
+    argv = ["virtual-rig", "--out", str(tmp_path / "f"), "--speeds", "3,100", "--mesh", "16x3", "--orbit-mesh", "16x3",
+            "--orbit-revolutions", "1", "--samples-per-revolution", "16"]
+    assert cli.main(argv) == 0
+    captured = capsys.readouterr()
+    assert "virtual-rig: equilibria and coefficients" in captured.err and "| 2/2 " in captured.err
+    assert "virtual-rig: orbit at 21 rev/s" in captured.err and "4/4 rev" in captured.err
+    assert "virtual-rig" not in captured.out  # progress goes to stderr, results to stdout
+    assert (tmp_path / "f" / "orbit.csv").exists()
