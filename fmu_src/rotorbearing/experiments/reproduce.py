@@ -442,8 +442,8 @@ def _experiment_1_again_text(summary) -> list:
     if status == "explained":
         text += (f"With {effects} added, one model fits every observable within noise (verdict: explained), and "
                  f"its misalignment {_um_pair(final['misalignment_m'])} um is the one that holds: the rig's parallel "
-                 f"misalignment under a model that has the effect. Experiment 1's value is the misalignment model A1 "
-                 f"needs to mimic that effect in the equilibrium curve alone.")
+                 f"misalignment under a model that has these effects. Experiment 1's value is the misalignment model "
+                 f"A1 needs to mimic them in the equilibrium curve alone.")
     elif status == "none":
         text += ("The diagnosis finds no unmodelled effect: the baseline fits within noise and its misalignment "
                  "holds; experiment 1's value differs from it only by what the equilibrium curve alone determines.")
@@ -482,7 +482,10 @@ def _report(out, summary):
         "",
         f"Identified parallel misalignment a = [{a[0] * 1e3:.4f}, {a[1] * 1e3:.4f}] mm, 95 % interval "
         f"+- [{ci[0] * UM:.2f}, {ci[1] * UM:.2f}] um (paper: [-0.15, 0.07] mm); "
-        f"position residual rms {e1['position_residual_rms_m'] * UM:.2f} um.",
+        f"position residual rms {e1['position_residual_rms_m'] * UM:.2f} um. The interval is the spread of the "
+        "noise under model A1 alone; an effect in the data that A1 lacks can shift a by more than that"
+        + (" (which misalignment holds, and why: *Experiment 1 again* at the end)." if summary.get("diagnosis")
+           else " (`rotorbearing diagnose`, or `reproduce` without `--no-diagnosis`, tests for four such effects)."),
         "",
         "![equilibrium](fig6_equilibrium.png)",
         "",
