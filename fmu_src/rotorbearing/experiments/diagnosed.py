@@ -128,15 +128,17 @@ def plot_coefficients(path, curves, measured):
         for curve, style in zip(curves, STYLES):
             ax.plot(curve.coefficient_speeds_rps, curve.coefficients[name], style, label=curve.label)
         gaps = " / ".join(f"{100 * c.coefficient_rms_gap_rel[name]:.1f}" for c in curves)
-        ax.set(ylabel=f"{name} [{unit}]", title=f"{name}: rms gap {gaps} % (experiment 1 / baseline / diagnosed)", xscale="log")
+        ax.set(ylabel=f"{name} [{unit}]", title=f"{name}: rms gap {gaps} %", xscale="log")
         ax.title.set_fontsize(9)
         ax.grid(alpha=0.3)
     for ax in axes[1]:
         ax.set(xlabel="speed [rev/s]")
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.08, 1, 0.96))
-    fig.suptitle("Mean stiffness and damping of one bearing (paper Fig. 7): baseline and diagnosed model")
+    fig.tight_layout(rect=(0, 0.08, 1, 0.95))
+    fig.suptitle("Mean stiffness and damping of one bearing (paper Fig. 7): baseline and diagnosed model\n"
+                 "rms gap to the measured values, relative to the direct coefficient: experiment 1 / baseline / "
+                 "diagnosed", fontsize=10)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path.name

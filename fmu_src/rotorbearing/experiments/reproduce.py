@@ -460,7 +460,9 @@ def _experiment_1_again_text(summary) -> list:
     if "fig7_diagnosed.png" in again["files"]:
         lines += ["![coefficients, diagnosed](fig7_diagnosed.png)", ""]
     lines.append(f"(Curves of all three models on the same {again['mesh'][0]} x {again['mesh'][1]} mesh, the Laval "
-                 "rotor on the rig's two bearings at their axial positions.)")
+                 "rotor on the rig's two bearings at their axial positions. Fig. 7 above draws experiment 1's A1, "
+                 "blue here; the diagnosis's `curves.png` draws its own baseline, green here: two baselines, two "
+                 "misalignments.)")
     return lines
 
 
