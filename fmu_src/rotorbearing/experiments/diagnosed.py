@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..virtual_rig import TruthModel, mean_coefficients_one_bearing
+from ..virtual_rig import TruthModel
+from .equilibrium import mean_coefficients
 
 __all__ = ["ModelCurve", "model_curve", "compare_models", "plot_equilibria", "plot_coefficients"]
 
@@ -50,7 +51,9 @@ def model_curve(rig, misalignment_m, effects, speeds_rps, coefficient_speeds_rps
         r, K, D = model.equilibrium(s, r0=r)
         solved[s] = (r, K, D)
     rel = np.array([solved[float(s)][0] - solved[ref][0] for s in speeds_rps])
-    table = np.array([mean_coefficients_one_bearing(*solved[float(s)][1:]) for s in coefficient_speeds_rps])
+    # the model holds the two bearings' total; the contract's coefficients are those of ONE bearing
+    table = np.array([mean_coefficients(0.5 * solved[float(s)][1], 0.5 * solved[float(s)][2])
+                      for s in coefficient_speeds_rps])
     coefficients = {name: table[:, j] for j, (name, _) in enumerate(COEFFICIENTS)} if table.size else {}
     return ModelCurve(label=label, misalignment_m=np.asarray(misalignment_m, float), effects=dict(effects or {}),
                       speeds_rps=np.asarray(speeds_rps, float), relative_positions=rel, coefficients=coefficients,
