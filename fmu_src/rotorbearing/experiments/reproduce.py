@@ -439,6 +439,12 @@ def _experiment_1_again_text(summary) -> list:
             "a differs again, and both baselines leave a gap far above the noise "
             f"(noise: {(noise.get('position_m') or 0) * UM:g} um on positions, {_noise_text(summary)} on "
             "coefficients). ")
+    unbalance = again.get("baseline_unbalance")
+    if unbalance and abs(unbalance["unbalance_kg_m"] / unbalance["unbalance_rig_json_kg_m"] - 1) > 0.05:
+        text += (f"The diagnosis baseline also calibrates the unbalance, to {unbalance['unbalance_kg_m']:.3g} kg m "
+                 f"against rig.json's {unbalance['unbalance_rig_json_kg_m']:.3g} kg m: its orbit comes nearer the data's "
+                 "size through a smaller force, where the data's orbit is small because its bearings are stiffer "
+                 "(see the orbit size above). ")
     if status == "explained":
         text += (f"With {effects} added, one model fits every observable within noise (verdict: explained), and "
                  f"its misalignment {_um_pair(final['misalignment_m'])} um is the one that holds: the rig's parallel "
@@ -598,7 +604,11 @@ def experiment_1_again(folder, out, e1, diagnosis_result, mesh=IDENTIFICATION_ME
             for c in curves]
     rows[0]["misalignment_ci95_m"] = e1["misalignment_ci95_m"]
     rows[1]["misalignment_ci95_m"] = diagnosis_result["baseline"].get("misalignment_ci95_m")
-    return dict(models=rows, status=diagnosis_result["verdict"]["status"], mesh=list(mesh), files=files)
+    baseline = diagnosis_result["baseline"]
+    unbalance = ({k: baseline[k] for k in ("unbalance_kg_m", "unbalance_rig_json_kg_m")}
+                 if {"unbalance_kg_m", "unbalance_rig_json_kg_m"} <= set(baseline) else None)
+    return dict(models=rows, status=diagnosis_result["verdict"]["status"], mesh=list(mesh), files=files,
+                baseline_unbalance=unbalance)
 
 
 def reproduce(data_dir=None, out_dir="results", identification_mesh=IDENTIFICATION_MESH, diagnose=True):
