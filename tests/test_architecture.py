@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "fmu_src" / "rotorbearing"
 
 #: unit -> layer (docs/architecture.md, "layers and the import rule")
 LAYERS = {
-    "rig": 0, "harmonics": 0, "_blas": 0,
+    "rig": 0, "harmonics": 0, "_blas": 0, "outputs": 0,
     "reynolds": 1, "kinematics": 1, "rotors": 1, "datafolder": 1,
     "bearing": 2, "__init__": 2.5,  # re-exports layers 0-2
     "models": 3, "virtual_rig": 3, "studies": 3, "sweep": 3,
@@ -49,8 +49,11 @@ def _imported_modules(path: Path) -> list[tuple[int, str]]:
                 base = package.split(".")[: len(package.split(".")) - node.level + 1]
                 if node.module:
                     found.append((node.lineno, ".".join(base + [node.module])))
-                else:  # from . import x: x may be a unit
-                    found += [(node.lineno, ".".join(base + [alias.name])) for alias in node.names]
+                else:  # from . import x: x is a module of the package, or a name of its __init__
+                    for alias in node.names:
+                        here = PACKAGE.parent.joinpath(*base, alias.name)
+                        is_module = here.is_dir() or here.with_suffix(".py").is_file()
+                        found.append((node.lineno, ".".join(base + ([alias.name] if is_module else []))))
             elif node.module:
                 found.append((node.lineno, node.module))
     return [(line, name) for line, name in found if name == "rotorbearing" or name.startswith("rotorbearing.")]

@@ -6,7 +6,7 @@
     generate("out/paper", effect={"angular_misalignment": {"tilt_x_rad": 2e-3},
                                   "third_harmonic_excitation": {"backward_amplitude_N": 4.0}})
 
-    python -m rotorbearing.virtual_rig --out DIR --effect angular_misalignment \
+    rotorbearing virtual-rig --out DIR --effect angular_misalignment \
         --param tilt_x_rad=2e-3 --effect third_harmonic_excitation --param backward_amplitude_N=4 --seed 1
 
 Truth model: the Laval rotor (eq. 14, ``m r'' + c r = F_f,1 + F_f,2 + F_ext``, the preload
@@ -252,15 +252,18 @@ class TruthModel:
             raise RuntimeError(f"equilibrium at {speed_rps} rev/s did not converge (|R| = {np.linalg.norm(R):.3g} N)")
         return r, K, D
 
-    def orbit(self, speed_rps, t_eval, r_start, transient_revolutions=3, rtol=1e-6, method="BDF"):
+    def orbit(self, speed_rps, t_eval, r_start, transient_revolutions=3, rtol=1e-6, method="BDF", progress=None):
         """Time-domain orbit (nonlinear fluid forces; implicit BDF or Radau with the bearings'
         K, D as Jacobian) at t_eval, started at rest at r_start at t = -transient_revolutions /
-        speed. Returns positions (n, 2) and the solver result."""
+        speed. Returns positions (n, 2) and the solver result. ``progress(t)``, if given, is
+        called with the time of every right-hand-side evaluation."""
         omega = 2 * np.pi * float(speed_rps)
         m, c = self.m, self.c
         t0 = -transient_revolutions / float(speed_rps)
 
         def rhs(t, y):
+            if progress is not None:
+                progress(t)
             F, _, _ = self.fluid(y[:2], y[2:], omega, linearize=False)
             acc = (F - c * y[:2] + self.external_force(t, omega)) / m
             return np.concatenate([y[2:], acc])
@@ -318,6 +321,15 @@ def _description(rig, effects, mesh, seed, noise_pos, noise_rel, orbit_spec, ext
     return text + (" " + extra if extra else "")
 
 
+def _progress_bar(iterable, verbose, desc, unit, total=None):
+    """A progress bar on stderr (tqdm) for the command line; silent when not ``verbose``."""
+    from tqdm import tqdm
+
+    return tqdm(iterable, total=total, desc=desc, unit=unit, disable=not verbose, file=sys.stderr,
+                mininterval=1.0, leave=True, bar_format="{desc}: {n:g}/{total_fmt} {unit} [{elapsed}<{remaining}]"
+                if iterable is None else None)
+
+
 def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNMENT_M, seed=0,
              rig: RigParameters = TABLE_1, *, speeds=DEFAULT_SPEEDS, noise_position_m=1e-6,
              noise_coefficient_rel=0.03, orbit=True, orbit_revolutions=4, samples_per_revolution=64,
@@ -353,7 +365,7 @@ def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNM
     all_speeds = sorted(set(speeds.tolist()) | {float(rig.reference_speed_rps)}, reverse=True)
     sol = {}
     r = None
-    for s in all_speeds:
+    for s in _progress_bar(all_speeds, verbose, "virtual-rig: equilibria and coefficients", "speed"):
         r, K, D = model.equilibrium(s, r0=r)
         sol[s] = (r, K, D)
     ref = sol[float(rig.reference_speed_rps)][0]
@@ -384,8 +396,17 @@ def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNM
         omodel = model if tuple(orbit_mesh) == model.mesh else TruthModel(rig, effects, misalignment_m, orbit_mesh)
         near = sol[f][0] if f in sol else eq_abs[np.argmin(np.abs(speeds - f))]
         r_orbit_start = omodel.equilibrium(f, r0=near)[0]
-        pos, _ = omodel.orbit(f, np.concatenate([t_pre, t]), r_orbit_start,
-                              transient_revolutions=transient_revolutions, rtol=orbit_rtol, method=orbit_method)
+        t0_orbit = -transient_revolutions * T
+        with _progress_bar(None, verbose, f"virtual-rig: orbit at {f:g} rev/s (time integration)", "rev",
+                           total=transient_revolutions + orbit_revolutions) as bar:
+            def advance(t_now):
+                done = round(min((t_now - t0_orbit) / T, bar.total), 1)
+                if done > bar.n:
+                    bar.update(done - bar.n)
+            pos, _ = omodel.orbit(f, np.concatenate([t_pre, t]), r_orbit_start,
+                                  transient_revolutions=transient_revolutions, rtol=orbit_rtol, method=orbit_method,
+                                  progress=advance if verbose else None)
+            bar.update(bar.total - bar.n)
         model.n_force_evaluations += omodel.n_force_evaluations if omodel is not model else 0
         pre, pos = pos[:samples_per_revolution], pos[samples_per_revolution:]
         report.orbit_mesh = omodel.mesh
@@ -486,27 +507,36 @@ class _EffectAction(argparse.Action):
 
 def _parser():
     p = argparse.ArgumentParser(
-        prog="python -m rotorbearing.virtual_rig",
-        description="Write a synthetic rig measurement folder (docs/rig-data-format.md) from the truth model.",
+        prog="rotorbearing virtual-rig",
+        description="Write a synthetic rig measurement folder (docs/rig-data-format.md) from the truth model. "
+                    "All values in SI units; the noise is Gaussian, independent per value, drawn from --seed.",
         epilog="effects and their parameters: " + _valid_effects_text(),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--effect", action=_EffectAction, metavar="NAME", help="an effect (repeatable)")
+    p.add_argument("--out", required=True, help="output folder (created; files of the same name are replaced)")
+    p.add_argument("--effect", action=_EffectAction, metavar="NAME", help="an unmodelled effect (repeatable)")
     p.add_argument("--param", action=_EffectAction, metavar="KEY=VALUE",
-                   help="a parameter of the --effect given before it (repeatable)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--misalignment-m", type=float, nargs=2, default=PAPER_MISALIGNMENT_M, metavar=("AX", "AY"))
-    p.add_argument("--unbalance-kg-m", type=float, default=None, help="override rig unbalance_kg_m")
-    p.add_argument("--noise-position-m", type=float, default=1e-6)
-    p.add_argument("--noise-coefficient-rel", type=float, default=0.03)
-    p.add_argument("--mesh", default=f"{TRUTH_MESH[0]}x{TRUTH_MESH[1]}", help="truth mesh NCxNA")
-    p.add_argument("--orbit-mesh", default=f"{ORBIT_MESH[0]}x{ORBIT_MESH[1]}", help="orbit mesh NCxNA")
-    p.add_argument("--speeds", default=None, help="comma-separated speeds in rev/s")
+                   help="a parameter of the --effect given before it, SI units as in its name (repeatable)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the measurement noise")
+    p.add_argument("--misalignment-m", type=float, nargs=2, default=PAPER_MISALIGNMENT_M, metavar=("AX", "AY"),
+                   help="parallel misalignment a (bearing centre), m")
+    p.add_argument("--unbalance-kg-m", type=float, default=None,
+                   help="unbalance m_u e_u in kg m (None: rig unbalance_kg_m of Table 1)")
+    p.add_argument("--noise-position-m", type=float, default=1e-6,
+                   help="one-sigma noise of every position (equilibrium and orbit), m")
+    p.add_argument("--noise-coefficient-rel", type=float, default=0.03,
+                   help="one-sigma noise of every coefficient, relative to the direct one at that speed (K or D)")
+    p.add_argument("--mesh", default=f"{TRUTH_MESH[0]}x{TRUTH_MESH[1]}",
+                   help="truth mesh NCxNA (circumferential x axial elements) for equilibria and coefficients")
+    p.add_argument("--orbit-mesh", default=f"{ORBIT_MESH[0]}x{ORBIT_MESH[1]}",
+                   help="mesh NCxNA of the orbit's time integration")
+    p.add_argument("--speeds", default=None,
+                   help="comma-separated speeds in rev/s (None: " + ",".join(f"{s:g}" for s in DEFAULT_SPEEDS) + ")")
     p.add_argument("--note", default="", help="text appended to rig.json's description")
     p.add_argument("--no-truth", action="store_true", help="do not write truth.json")
     p.add_argument("--no-orbit", action="store_true", help="do not write orbit.csv")
-    p.add_argument("--orbit-revolutions", type=int, default=4)
-    p.add_argument("--samples-per-revolution", type=int, default=64)
+    p.add_argument("--orbit-revolutions", type=int, default=4, help="whole revolutions recorded in orbit.csv")
+    p.add_argument("--samples-per-revolution", type=int, default=64, help="orbit samples per revolution")
     p.set_defaults(effects=[])
     return p
 
