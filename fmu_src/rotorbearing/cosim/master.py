@@ -150,6 +150,7 @@ class CosimRun:
     n_stepped: int = 0  # doStep calls of the stepped (non-bearing) components, repeats included
     n_bearing_evaluations: int = 0  # output reads of bearing instances
     n_rollbacks: int = 0
+    decoupled: bool = False  # stepped from output time to output time (Master.decoupled)
     run_time_s: float = 0.0
     failure: CosimFailure | None = None
     equilibrium: dict | None = None
@@ -457,10 +458,25 @@ class Master:
         return eq
 
     # ------------------------------------------------------------------ run
+    def decoupled(self) -> bool:
+        """True when nothing couples the components after the first step: every stepped component
+        is a frozen rotor (``fluid_model`` = 2) and none takes an input from another stepped
+        component.  Such a rotor integrates its frozen linear model exactly over any step
+        (docs/fmu_interface.md), so the step is only the output grid."""
+        stepped = set(self.stepped)
+        return bool(stepped) and stepped <= self.frozen_rotors and not any(
+            sc in stepped for c in stepped for _, sc, _ in self.feeds[c])
+
     def run(self, stop_time: float | None = None, step: float | None = None, method: str = "gs", *,
-            rollback: bool = True, iterations: int = 1, max_halvings: int = 8, record_every: int = 1,
-            progress: bool | None = None) -> CosimRun:
-        """Run from the current time to ``stop_time`` (default: the SSP's) with step ``step``."""
+            output_interval: float | None = None, output_start: float | None = None, rollback: bool = True,
+            iterations: int = 1, max_halvings: int = 8, progress: bool | None = None) -> CosimRun:
+        """Run from the current time to ``stop_time`` (default: the SSP's) with step ``step``.
+
+        Outputs are recorded at ``output_start + j * output_interval`` and at the stop time
+        (default: every step from the current time on, which is also recorded); steps are
+        shortened to land on them.  A :meth:`decoupled` system steps from output time to output
+        time directly (one doStep up to ``output_start``), saves no state for rollback (halving an
+        exact step cannot change it) and feeds its rotors once, at the first step."""
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         stop = self.spec.stop_time if stop_time is None else float(stop_time)
@@ -469,11 +485,19 @@ class Master:
             raise ValueError(f"step must be a positive number of seconds, got {h_nom!r}")
         if not stop > self.t:
             raise ValueError(f"stop time {stop!r} s must be after the current time {self.t!r} s")
+        dt_out = h_nom if output_interval is None else float(output_interval)
+        if not (dt_out > 0 and math.isfinite(dt_out)):
+            raise ValueError(f"output_interval must be a positive number of seconds, got {output_interval!r}")
+        t_out0 = self.t if output_start is None else float(output_start)
+        if not (math.isfinite(t_out0) and self.t <= t_out0 <= stop):
+            raise ValueError(f"output_start {output_start!r} s must lie between the current time {self.t!r} s "
+                             f"and the stop time {stop!r} s")
         insts = self.instances
         stepped = [insts[c] for c in self.stepped]
         zero_kd = method == "jacobi"
-        use_rollback = (rollback or method == "iterated") and all(i.can_rollback for i in stepped)
-        n_iter = iterations if method == "iterated" else 0
+        decoupled = self.decoupled()
+        use_rollback = (rollback or method == "iterated") and all(i.can_rollback for i in stepped) and not decoupled
+        n_iter = iterations if method == "iterated" and not decoupled else 0
         counters = dict(n_steps=0, n_rejected=0, n_stepped=0, n_rollbacks=0)
         n_eval0 = self.n_bearing_evaluations
         names = [(c, n) for c, i in insts.items() for t in ("Real", "Integer", "Boolean") for n in i.outputs[t]]
@@ -485,8 +509,10 @@ class Master:
         # bearings are evaluated once (their outputs are then the frozen values)
         frozen_bearings = {lk.bearing for lk in self.links if lk.rotor in self.frozen_rotors}
         skip = frozen_bearings if self._frozen_done else set()
+        feed_rotors = not (decoupled and self._frozen_done)
 
         t = t_run0 = self.t
+        eps = 1e-12 * max(abs(stop), h_nom)
         for inst in stepped:
             st = inst.read()
             if st >= 2:
@@ -495,15 +521,17 @@ class Master:
             st, who, msg = self._evaluate_bearings(skip)
             if st >= 2:
                 failure = CosimFailure(t, who, _STATUS[st], msg)
-        if failure is None:
+        if failure is None and t_out0 <= t + eps:
             times.append(t)
             rows.append([insts[c].out[n] for c, n in names])
         if frozen_bearings:
             self._frozen_done = True
             skip = frozen_bearings
+        j_out = 0 if t_out0 > t + eps else 1
+        t_next = min(t_out0 + j_out * dt_out, stop)  # next output time
 
-        eps = 1e-12 * max(abs(stop), h_nom)
-        h, halvings, k_step = h_nom, 0, 0
+        h = math.inf if decoupled else h_nom
+        halvings, k_step = 0, 0
         bar = None
         show = progress if progress is not None else None
         if show is not False:
@@ -515,14 +543,15 @@ class Master:
             except Exception:
                 bar = None
         while failure is None and t < stop - eps:
-            h_try = min(h, stop - t)
+            h_try = min(h, t_next - t)
             start_out = {c: dict(insts[c].out) for c in self.spec.components}
             saved = {c: insts[c].call(insts[c].fmu.getFMUstate)[1] for c in self.stepped} if use_rollback else {}
             extra: dict = {}
             fail_here = None
             for it in range(n_iter + 1):
-                for c in self.stepped:
-                    self._feed(c, zero_kd, extra.get(c))
+                if feed_rotors:
+                    for c in self.stepped:
+                        self._feed(c, zero_kd, extra.get(c))
                 for inst in stepped:
                     n0 = len(inst.messages)
                     st = inst.call(inst.fmu.doStep, t, h_try, True)[0]
@@ -560,25 +589,30 @@ class Master:
                     continue
                 failure = fail_here
                 break
+            feed_rotors = not decoupled
             for c in self.stepped:
                 if use_rollback:
                     insts[c].call(insts[c].fmu.freeFMUstate, saved[c])
             for b in self.bearings:  # algebraic, but their time stays in step with the system
-                inst = insts[b]
-                n0 = len(inst.messages)
-                st = inst.call(inst.fmu.doStep, t, h_try, True)[0]
-                if st >= 2:
-                    failure = CosimFailure(t, b, _STATUS.get(st, str(st)), inst.message(n0) or "doStep failed")
+                if b in skip and decoupled:
+                    continue  # not read again: brought to the stop time in one doStep below
+                failure = self._step_bearing(b, t, h_try)
+                if failure is not None:
+                    break
             if failure is not None:
                 break
             t = t + h_try
-            if abs(t - round(t / h_nom) * h_nom) < eps:
+            if abs(t - t_next) < eps:
+                t = t_next
+            elif abs(t - round(t / h_nom) * h_nom) < eps:
                 t = round(t / h_nom) * h_nom
             counters["n_steps"] += 1
             k_step += 1
-            if k_step % record_every == 0 or t >= stop - eps:
+            if t >= t_next - eps:
                 times.append(t)
                 rows.append([insts[c].out[n] for c, n in names])
+                j_out += 1
+                t_next = min(t_out0 + j_out * dt_out, stop)
             if halvings and h < h_nom:  # grow back after a success
                 h = min(2 * h, h_nom)
                 halvings -= 1
@@ -586,6 +620,11 @@ class Master:
                 bar.update(t - t_run0 - bar.n)
         if bar is not None:
             bar.close()
+        if decoupled and failure is None and t > t_run0:
+            for b in sorted(skip):
+                failure = self._step_bearing(b, t_run0, t - t_run0)
+                if failure is not None:
+                    break
         self.t = t
         data = np.array(rows, dtype=float).reshape(len(rows), len(names))
         values = {f"{c}.{n}": data[:, j] for j, (c, n) in enumerate(names)}
@@ -596,8 +635,16 @@ class Master:
             message = f"failed at {failure}; results up to t = {times[-1] if times else self.t:.6g} s only"
         return CosimRun(success=failure is None, message=message, time=np.array(times), values=values, method=method,
                         step=h_nom, run_time_s=time.perf_counter() - wall0, failure=failure,
-                        equilibrium=self.equilibrium, messages=msgs,
+                        equilibrium=self.equilibrium, messages=msgs, decoupled=decoupled,
                         n_bearing_evaluations=self.n_bearing_evaluations - n_eval0, **counters)
+
+    def _step_bearing(self, b, t, h) -> CosimFailure | None:
+        inst = self.instances[b]
+        n0 = len(inst.messages)
+        st = inst.call(inst.fmu.doStep, t, h, True)[0]
+        if st >= 2:
+            return CosimFailure(t, b, _STATUS.get(st, str(st)), inst.message(n0) or "doStep failed")
+        return None
 
     def _corrections(self, start_out) -> dict:
         """Rotor input overrides for the iterated method: F + half the nonlinearity defect at the end."""
