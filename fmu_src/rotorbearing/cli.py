@@ -55,7 +55,7 @@ def cmd_cosim(args):
 
     try:
         res = run_system(args.system, stop_time=args.stop_time, step=args.step, method=args.method,
-                         start=args.start, out=args.out, progress=None)
+                         start=args.start, out=args.out, progress=None, output_interval=args.output_interval)
     except (SspError, CosimError, ValueError) as e:
         print(f"rotorbearing cosim: error: {e}", file=sys.stderr)
         return 2
@@ -110,6 +110,8 @@ def main(argv=None):
     p.add_argument("--step", type=float, default=None, help="communication step, s (default: the SSP's)")
     p.add_argument("--method", choices=["gs", "jacobi", "iterated"], default="gs")
     p.add_argument("--start", choices=["ssp", "equilibrium"], default="ssp")
+    p.add_argument("--output-interval", type=float, default=None,
+                   help="s between recorded rows (default: every step); a decoupled system steps at it")
     p.add_argument("--out", default="result.csv")
     p.set_defaults(func=cmd_cosim)
     p = sub.add_parser("mesh-study", help="mesh convergence table of the bearing model")

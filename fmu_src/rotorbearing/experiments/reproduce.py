@@ -53,7 +53,9 @@ def fmu_orbit(rig, a, model, step, method="gs", n_transient=6, n_record=2, model
     rs = RigSystem.for_model(model, rig=rig, misalignment_m=tuple(a), models_dir=models_dir)
     period = 1.0 / rig.orbit_speed_rps
     t_end = (n_transient + n_record) * period
-    res = run_system(rs.spec(step_size=step, stop_time=t_end), method=method, progress=False)
+    # outputs over the recorded revolutions only: a linearized system steps straight to them
+    res = run_system(rs.spec(step_size=step, stop_time=t_end), method=method, progress=False,
+                     output_start=t_end - n_record * period)
     if not res.ok:
         return res, None
     keep = res.time >= t_end - n_record * period - 1e-12
