@@ -1,60 +1,141 @@
-"""`rotorbearing bench experiments`: the Table 2 analogue, measured side by side in one run (prints only).
+"""`rotorbearing bench experiments`: the Table 2 analogue through the FMUs, measured side by side
+in one run (prints only, asserts nothing), and the accuracy of Gauss-Seidel against zero-order
+hold over the communication step.
 
-Targets (issue): B1 at most 5x A1, A2 and B2 at most 2 % of A1, each nonlinear model's
-experiment-2 run under 60 s on 2 cores, and the default Gauss-Seidel step at least 20x
-larger than the zero-order-hold step of equal accuracy.
+* Table 2: A1, A2, B1, B2 through the FMUs (the generic master, Gauss-Seidel at step P/40, outputs
+  over the recorded revolutions only: the linearized systems are decoupled and step straight to
+  them) and as monolithic ODEs (``rotorbearing.models``, Radau).  Run time is the best of
+  ``repeat`` runs (the machine is shared; its load average is printed before and after);
+  the orbit error is the largest distance between the FMU orbit and its monolithic twin over
+  the last revolution, at the FMU's output times (the twin is sampled at a multiple of the
+  output rate, so nothing is interpolated), over the twin's semi-major axis.
+* Step study: model A1 at steps P/10 .. P/320, Gauss-Seidel (interface Jacobians) against
+  zero-order hold, orbit deviation from the monolithic A1.
+
+Targets (issues): B1 at most 5x A1, A2 and B2 at most 2 % of A1 each, the default Gauss-Seidel
+step at least 20x larger than the zero-order-hold step of equal accuracy.
 """
 from __future__ import annotations
 
+import math
+import os
 import sys
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
-from .reproduce import DEFAULT_STEPS_PER_REVOLUTION, SHIPPED_FOLDER, experiment_1, experiment_2, read_folder
+from ..harmonics import orbit_deviation, orbit_metrics
+from .orbit import run_orbit_models
+from .reproduce import DEFAULT_STEPS_PER_REVOLUTION, MODELS_DIR, SHIPPED_FOLDER, fmu_orbit, read_folder
+from .rig_system import MODELS as FMU_MODELS
+from .rig_system import PAPER_MISALIGNMENT_M
+
+__all__ = ["bench_experiments", "table2_through_fmus", "orbit_error_at_samples"]
+
+N_TRANSIENT, N_RECORD = 6, 2  # revolutions of the FMU runs (as experiment 2)
 
 
-def _equal_accuracy_step_ratio(study, target):
-    """Largest step of each method whose error is within ``target``; their ratio (GS / ZOH)."""
-    best = {}
-    for method in ("gs", "jacobi"):
-        ok = [r["step_s"] for r in study if r["method"] == method and r["orbit_error"] <= target]
-        best[method] = max(ok) if ok else None
-    ratio = best["gs"] / best["jacobi"] if best["gs"] and best["jacobi"] else float("nan")
-    return best, ratio
+def orbit_error_at_samples(times, xy, twin, omega: float) -> float:
+    """max over the last revolution of |z(t_i) - z_twin(t_i)| / the twin's semi-major axis.
+
+    ``times`` are key-phasor times (t = 0: unbalance along +x, as the twin's); the twin
+    (an OrbitResult) must be sampled at every phase of ``times`` (a multiple of their rate).
+    """
+    period = 2 * math.pi / omega
+    t, xy = np.asarray(times, float), np.asarray(xy, float)
+    keep = t >= t[-1] - period * (1 - 1e-9)
+    n_twin = twin.samples_per_revolution
+    phase = np.mod(t[keep], period)
+    k = np.rint(phase / (period / n_twin)).astype(int)
+    if np.max(np.abs(phase - k * period / n_twin)) > 1e-9 * period:
+        raise ValueError(f"the twin's {n_twin} samples per revolution do not contain the output phases")
+    ref = twin.disk[-n_twin:][k % n_twin]  # the twin's last revolution, phases k P / n_twin
+    semi = orbit_metrics(twin.times, twin.disk, omega).semi_major
+    return float(np.max(np.hypot(*(xy[keep] - ref).T)) / semi)
 
 
-def bench_experiments(data_dir=None, out=sys.stdout):
-    folder = read_folder(data_dir or SHIPPED_FOLDER)
-    with tempfile.TemporaryDirectory() as tmp:
-        e1, _ = experiment_1(folder, Path(tmp))
-        a = np.asarray(e1["misalignment_m"])
-        e2, _ = experiment_2(folder, a, Path(tmp), zoh_extra_steps_per_revolution=(640, 1280))
-    mono = {r["model"]: r for r in e2["table2_monolithic"]}
-    print("Table 2 analogue (paper: A1 11.7 s 100 %, A2 1.06 %, B1 11478 %, B2 38.1 %), identified a = "
-          f"[{a[0] * 1e3:.4f}, {a[1] * 1e3:.4f}] mm, {folder.path}", file=out)
-    print(f"{'model':6} {'FMU run [s]':>12} {'rel. to A1':>11} {'orbit err':>10} {'monolithic [s]':>15} {'rel.':>8}",
-          file=out)
-    for row in e2["table2"]:
-        m = mono[row["model"]]
-        print(f"{row['model']:6} {row['run_time_s']:12.3f} {100 * row['relative_time']:10.1f}% "
-              f"{100 * row['orbit_error']:9.2f}% {m['run_time_s']:15.3f} {100 * m['relative_time']:7.1f}%", file=out)
-    rel = {r["model"]: r["relative_time"] for r in e2["table2"]}
-    print(f"targets: B1/A1 = {rel['B1']:.2f} (<= 5); A2/A1 = {100 * rel['A2']:.1f} % and B2/A1 = "
-          f"{100 * rel['B2']:.1f} % (<= 2 %)", file=out)
+def table2_through_fmus(rig, a, twins, steps_per_revolution=DEFAULT_STEPS_PER_REVOLUTION, repeat=3,
+                        models_dir=MODELS_DIR) -> list[dict]:
+    """Rows {model, run_time_s, relative_time, n_steps, n_bearing_evaluations, orbit_error, decoupled}."""
+    omega = 2 * math.pi * rig.orbit_speed_rps
+    step = 1.0 / rig.orbit_speed_rps / steps_per_revolution
+    rows = []
+    for model in FMU_MODELS:
+        best = None
+        for _ in range(repeat):
+            res, orbit = fmu_orbit(rig, a, model, step, n_transient=N_TRANSIENT, n_record=N_RECORD,
+                                   models_dir=models_dir)
+            if orbit is None:
+                raise RuntimeError(f"{model} through the FMUs failed: {res.message}")
+            if best is None or res.run_time_s < best[0].run_time_s:
+                best = (res, orbit)
+        res, (times, xy) = best
+        rows.append(dict(model=model, run_time_s=res.run_time_s, n_steps=res.n_steps, n_stepped=res.n_stepped,
+                         n_bearing_evaluations=res.n_bearing_evaluations, decoupled=res.decoupled,
+                         orbit_error=orbit_error_at_samples(times, xy, twins[model], omega)))
+    ref = rows[0]["run_time_s"]
+    for row in rows:
+        row["relative_time"] = row["run_time_s"] / ref
+    return rows
+
+
+def _load() -> str:
+    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def _step_study(rig, a, twin_a1, models_dir, out):
+    omega = 2 * math.pi * rig.orbit_speed_rps
+    period = 1.0 / rig.orbit_speed_rps
+    study = []
     print("accuracy against communication step (A1, orbit deviation from the monolithic A1 / semi-major axis):",
           file=out)
-    for r in e2["step_study"]:
-        print(f"  {r['method']:6} P/{r['steps_per_revolution']:<4d} step {r['step_s'] * 1e3:7.3f} ms  "
-              f"error {r['orbit_error']:.2e}  run {r['run_time_s']:.2f} s{'  FAILED' if r['failed'] else ''}", file=out)
-    gs_default = next(r for r in e2["step_study"] if r["method"] == "gs"
-                      and r["steps_per_revolution"] == DEFAULT_STEPS_PER_REVOLUTION)
-    best, ratio = _equal_accuracy_step_ratio(e2["step_study"], gs_default["orbit_error"])
-    zoh = f"{best['jacobi'] * 1e3:.3f} ms" if best["jacobi"] else "none of the tried steps"
-    print(f"default GS step P/{DEFAULT_STEPS_PER_REVOLUTION} has error {gs_default['orbit_error']:.2e}; ZOH reaches it at "
-          f"{zoh}: step ratio {ratio:.1f} (target >= 20; nan = ZOH never reached it)", file=out)
-    best1, ratio1 = _equal_accuracy_step_ratio(e2["step_study"], 0.01)
-    print(f"at 1 % accuracy: GS step {best1['gs'] * 1e3 if best1['gs'] else float('nan'):.3f} ms, ZOH "
-          f"{best1['jacobi'] * 1e3 if best1['jacobi'] else float('nan'):.3f} ms, ratio {ratio1:.1f}", file=out)
-    return e2
+    for n_per_rev in (10, 20, 40, 80, 160, 320, 640, 1280):
+        for method in ("gs", "jacobi"):
+            if method == "gs" and n_per_rev > 320:
+                continue
+            res, orbit = fmu_orbit(rig, a, "A1", period / n_per_rev, method, n_transient=N_TRANSIENT,
+                                   n_record=N_RECORD, models_dir=models_dir)
+            err = orbit_deviation(twin_a1, orbit, omega, remove_mean=False) if orbit is not None else math.inf
+            study.append(dict(method=method, n=n_per_rev, err=err, run=res.run_time_s))
+            print(f"  {method:6} P/{n_per_rev:<4d} step {period / n_per_rev * 1e3:7.3f} ms  error {err:.2e}  "
+                  f"run {res.run_time_s:.2f} s{'  FAILED' if orbit is None else ''}", file=out, flush=True)
+    gs_default = next(r for r in study if r["method"] == "gs" and r["n"] == DEFAULT_STEPS_PER_REVOLUTION)
+    zoh = [r["n"] for r in study if r["method"] == "jacobi" and r["err"] <= gs_default["err"]]
+    ratio = f"{min(zoh) / DEFAULT_STEPS_PER_REVOLUTION:.0f}" if zoh else "> " + str(
+        max(r["n"] for r in study) // DEFAULT_STEPS_PER_REVOLUTION)
+    print(f"default GS step P/{DEFAULT_STEPS_PER_REVOLUTION} has error {gs_default['err']:.2e}; zero-order hold "
+          f"reaches it at P/{min(zoh) if zoh else 'none tried'}: step ratio {ratio} (target >= 20)", file=out)
+    return study
+
+
+def bench_experiments(data_dir=None, out=sys.stdout, *, misalignment_m=PAPER_MISALIGNMENT_M, repeat=3,
+                      step_study=True, models_dir=MODELS_DIR):
+    """Print the Table 2 analogue (and the step study); return the rows."""
+    from ..fmus._build import build_all
+
+    folder = read_folder(data_dir or SHIPPED_FOLDER)
+    rig, a = folder.rig, tuple(misalignment_m)
+    build_all(models_dir, verbose=False)
+    load_before = _load()
+    n_out = DEFAULT_STEPS_PER_REVOLUTION
+    twins = run_orbit_models(rig, a, samples_per_revolution=4 * n_out)
+    rows = table2_through_fmus(rig, a, twins, n_out, repeat, models_dir)
+    mono_ref = twins["A1"].run_time_s
+    print(f"Table 2 analogue through the FMUs, rig of {folder.path}, a = [{a[0] * 1e3:.3f}, {a[1] * 1e3:.3f}] mm, "
+          f"{rig.orbit_speed_rps:g} rev/s, {N_TRANSIENT} + {N_RECORD} revolutions, Gauss-Seidel step "
+          f"P/{n_out}, run time best of {repeat}; load average (1, 5, 15 min) before: {load_before}", file=out)
+    print("paper (variable-step solver): A1 11.7 s 100 %, A2 1.06 %, B1 11478 %, B2 38.1 %", file=out)
+    print(f"{'model':6} {'FMU run [s]':>12} {'rel. to A1':>11} {'doSteps':>8} {'bearing ev.':>12} "
+          f"{'orbit err':>10} {'monolithic [s]':>15} {'rel.':>8}", file=out)
+    for row in rows:
+        m = twins[row["model"]].run_time_s
+        print(f"{row['model']:6} {row['run_time_s']:12.4f} {100 * row['relative_time']:10.2f}% {row['n_steps']:8d} "
+              f"{row['n_bearing_evaluations']:12d} {100 * row['orbit_error']:9.4f}% {m:15.3f} "
+              f"{100 * m / mono_ref:7.1f}%", file=out)
+    rel = {r["model"]: r["relative_time"] for r in rows}
+    print(f"targets: B1/A1 = {rel['B1']:.2f} (<= 5); A2/A1 = {100 * rel['A2']:.2f} % and B2/A1 = "
+          f"{100 * rel['B2']:.2f} % (<= 2 %); orbit error of each model to its twin <= 1 %", file=out)
+    print(f"load average after: {_load()}", file=out, flush=True)
+    if step_study:
+        _step_study(rig, a, twins["A1"], models_dir, out)
+        print(f"load average after the step study: {_load()}", file=out)
+    return rows
