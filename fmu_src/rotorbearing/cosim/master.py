@@ -21,6 +21,14 @@ hold); ``"iterated"`` GS plus ``iterations`` corrections per step with rollback:
 the end state, R rolled back and the step repeated with half the defect between B's force and the
 linearised force added to F.
 
+Output grid and decoupled systems: rows are recorded at ``output_start + j * output_interval``
+(default: every step).  A rotor whose Integer parameter ``fluid_model`` is 2 reads its bearing
+inputs at the first step only and integrates its frozen linear model exactly over any step; when
+every stepped component is such a rotor and none is fed by another, the system is *decoupled*
+(:meth:`Master.decoupled`): after the first step nothing couples the components, so the master
+steps from output time to output time, its bearings are evaluated once and stepped once, at the
+end.
+
 Failures: a doStep returning fmi2Discard/fmi2Error or a bearing with non-finite outputs rolls the
 stepped components back (when they can get/set their state) and retries with half the step, up
 to ``max_halvings`` times.  If it still fails the run stops: ``success`` is False, ``message``

@@ -10,7 +10,8 @@ hold over the communication step.
   the last revolution, at the FMU's output times (the twin is sampled at a multiple of the
   output rate, so nothing is interpolated), over the twin's semi-major axis.
 * Step study: model A1 at steps P/10 .. P/320, Gauss-Seidel (interface Jacobians) against
-  zero-order hold, orbit deviation from the monolithic A1.
+  zero-order hold (to P/1280), the same orbit error against the monolithic A1 (outputs every
+  step, at most every P/40).
 
 Targets (issues): B1 at most 5x A1, A2 and B2 at most 2 % of A1 each, the default Gauss-Seidel
 step at least 20x larger than the zero-order-hold step of equal accuracy.
@@ -23,7 +24,7 @@ import sys
 
 import numpy as np
 
-from ..harmonics import orbit_deviation, orbit_metrics
+from ..harmonics import orbit_metrics
 from .orbit import run_orbit_models
 from .reproduce import DEFAULT_STEPS_PER_REVOLUTION, MODELS_DIR, SHIPPED_FOLDER, fmu_orbit, read_folder
 from .rig_system import MODELS as FMU_MODELS
@@ -86,15 +87,17 @@ def _step_study(rig, a, twin_a1, models_dir, out):
     omega = 2 * math.pi * rig.orbit_speed_rps
     period = 1.0 / rig.orbit_speed_rps
     study = []
-    print("accuracy against communication step (A1, orbit deviation from the monolithic A1 / semi-major axis):",
-          file=out)
+    print("accuracy against communication step (A1, orbit error to the monolithic A1 at the output times, "
+          "every step up to P/40):", file=out)
     for n_per_rev in (10, 20, 40, 80, 160, 320, 640, 1280):
         for method in ("gs", "jacobi"):
             if method == "gs" and n_per_rev > 320:
                 continue
+            # outputs at the step, at most P/40 (phases the twin has)
             res, orbit = fmu_orbit(rig, a, "A1", period / n_per_rev, method, n_transient=N_TRANSIENT,
-                                   n_record=N_RECORD, models_dir=models_dir)
-            err = orbit_deviation(twin_a1, orbit, omega, remove_mean=False) if orbit is not None else math.inf
+                                   n_record=N_RECORD, models_dir=models_dir,
+                                   output_interval=period / min(n_per_rev, DEFAULT_STEPS_PER_REVOLUTION))
+            err = orbit_error_at_samples(*orbit, twin_a1, omega) if orbit is not None else math.inf
             study.append(dict(method=method, n=n_per_rev, err=err, run=res.run_time_s))
             print(f"  {method:6} P/{n_per_rev:<4d} step {period / n_per_rev * 1e3:7.3f} ms  error {err:.2e}  "
                   f"run {res.run_time_s:.2f} s{'  FAILED' if orbit is None else ''}", file=out, flush=True)

@@ -44,7 +44,8 @@ def fmu_equilibria(rig, a, speeds, models_dir=MODELS_DIR):
     return positions
 
 
-def fmu_orbit(rig, a, model, step, method="gs", n_transient=6, n_record=2, models_dir=MODELS_DIR):
+def fmu_orbit(rig, a, model, step, method="gs", n_transient=6, n_record=2, models_dir=MODELS_DIR,
+              output_interval=None):
     """Experiment 2 through the FMUs: steady unbalance orbit of ``model`` (A1..B2) with the generic
     master, started at the core models' equilibrium (the SSP's start)."""
     from ..cosim.master import run_system
@@ -55,7 +56,7 @@ def fmu_orbit(rig, a, model, step, method="gs", n_transient=6, n_record=2, model
     t_end = (n_transient + n_record) * period
     # outputs over the recorded revolutions only: a linearized system steps straight to them
     res = run_system(rs.spec(step_size=step, stop_time=t_end), method=method, progress=False,
-                     output_start=t_end - n_record * period)
+                     output_start=t_end - n_record * period, output_interval=output_interval)
     if not res.ok:
         return res, None
     keep = res.time >= t_end - n_record * period - 1e-12
