@@ -47,3 +47,22 @@ def built_fmus(tmp_path_factory):
         print(json.dumps([str(p) for p in build_all(sys.argv[1], verbose=False)]))
         """, out)
     return out
+
+
+@pytest.fixture(scope="module")
+def fmu_process():
+    """One spawned interpreter per test module for its FMU scenarios (module-level ``scenario_*``
+    functions, called through :func:`in_fmu_process`). Not pytest's own process: the FMUs load their
+    embedded Python package into the host process and stay loaded for its life (the same FMU binary
+    of another test module would share that state), and a crash inside an FMU must fail the module's
+    tests, not end the session. The worker is reused by every scenario of the module."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        yield pool
+
+
+def in_fmu_process(pool, scenario, *args, timeout=600):
+    """``scenario(*args)`` in the module's FMU process; its (picklable) return value comes back."""
+    return pool.submit(scenario, *args).result(timeout=timeout)

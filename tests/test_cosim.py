@@ -2,18 +2,18 @@
 experiments.rig_system: LavalRotor/ElasticRotor + two JournalBearing FMUs.
 
 Each FMU scenario is a module-level function ``scenario_*`` next to the tests that assert on its
-result.  The scenarios run in one spawned interpreter per module (``fmu_process``), not in
-pytest's own: the FMUs load their embedded Python package into the host process and stay loaded
-for the life of the process (the same FMU binary of another test module would share that state),
-and a crash inside an FMU must fail these tests, not end the test session.  The spawned worker is
-reused by every scenario of the module, so the isolation costs one interpreter start.
+result (CosimRuns come back pickled).  The scenarios run in one spawned interpreter per module
+(conftest's ``fmu_process``), not in pytest's own: the FMUs load their embedded Python package
+into the host process and stay loaded for the life of the process (the same FMU binary of
+another test module would share that state), and a crash inside an FMU must fail these tests,
+not end the test session.  The worker is reused by every scenario of the module, so the
+isolation costs one interpreter start.
 """
 import math
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
+from conftest import in_fmu_process
 
 from rotorbearing.experiments.rig_system import RigSystem
 from rotorbearing.rig import TABLE_1
@@ -22,19 +22,6 @@ A = (-0.15e-3, 0.07e-3)  # the paper's misalignment
 W = 2 * math.pi * TABLE_1.orbit_speed_rps
 PERIOD = 2 * math.pi / W
 N_REV = 6  # revolutions of the orbit scenarios (from the static equilibrium)
-
-
-# ----------------------------------------------------------------------------- the FMU process
-@pytest.fixture(scope="module")
-def fmu_process():
-    """One spawned interpreter that runs this module's scenarios (see the module docstring)."""
-    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        yield pool
-
-
-def in_fmu_process(pool, scenario, *args):
-    """``scenario(*args)`` in the FMU process; its return value (CosimRuns pickle) comes back."""
-    return pool.submit(scenario, *args).result(timeout=600)
 
 
 def system(models, **kw) -> RigSystem:

@@ -11,19 +11,22 @@
   variable; a run that fails mid-way is reported with time, component and message and its CSV
   is marked incomplete.
 
-All FMU work in one subprocess (pythonfmu FMUs share one interpreter per process).
+Each FMU scenario is a module-level function ``scenario_*`` next to the tests that assert on its
+result, run in the module's spawned FMU process (conftest's ``fmu_process``: the FMUs stay loaded
+in their host process, and an FMU crash must fail these tests, not the session); the command
+line runs in its own process, called from the tests.
 """
 import csv
-import json
 import math
+import shutil
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.integrate
+from conftest import in_fmu_process
 
 from rotorbearing.experiments.rig_system import PAPER_MISALIGNMENT_M
 from rotorbearing.rig import TABLE_1
@@ -31,122 +34,43 @@ from rotorbearing.rig import TABLE_1
 ROOT = Path(__file__).resolve().parents[1]
 T_END = 0.05  # s, about one revolution at 21 rev/s
 H = 1e-4  # s, communication step
+CLI = Path(sys.executable).parent / "rotorbearing"
 
-SCRIPT = r'''
-import json, subprocess, sys, zipfile
-from pathlib import Path
-from xml.etree import ElementTree as ET
-import numpy as np
-models, root, t_end, h = Path(sys.argv[1]), Path(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
-sys.path.insert(0, str(root / "examples"))
-sys.path.insert(0, str(root / "examples" / "ocvirk_bearing"))
-from swap_component import NS, swap
-from build import build as build_ocvirk
-from rotorbearing.fmus import build_all
-from rotorbearing.experiments.rig_system import PAPER_MISALIGNMENT_M, RigSystem, write_system_ssp
-from rotorbearing.cosim import EquilibriumError, Master, SspError, run_system
 
-build_all(models, verbose=False)
-ssp = write_system_ssp(models, verbose=False)          # A1 with the paper's misalignment
-ocvirk = build_ocvirk(models)
-out = {}
-out["removed_bearing"] = swap(ssp, models / "ocvirk.ssp", {"bearing_1", "bearing_2"}, ocvirk)
-out["removed_rotor"] = swap(ssp, models / "elastic.ssp", {"rotor"}, models / "ElasticRotor.fmu")
+def _examples():
+    for sub in ("examples", "examples/ocvirk_bearing"):
+        if str(ROOT / sub) not in sys.path:
+            sys.path.insert(0, str(ROOT / sub))
 
-def pack(r):
-    return dict(ok=r.success, msg=r.message, t=r.time.tolist(), disk=r.xy("rotor", "disk_x", "disk_y").tolist(),
-                eq=r.equilibrium)
 
-# the Ocvirk FMU's outputs at a few journal states (checked against the test-side closed form)
-from rotorbearing.fmus._harness import FmuHarness
-hb = FmuHarness(ocvirk, "check")
-assert hb.initialize() == 0, hb.messages
-out["ocvirk_points"] = []
-for st in ([3e-5, -9e-5, 1e-4, -2e-4, 1e-5, 0.0], [-1.2e-4, 2e-5, 0.0, 0.0, 0.0, 2e-5], [5e-5, 1.1e-4, -3e-4, 0.0, -2e-5, 1e-5]):
-    hb.set(r_x=st[0], r_y=st[1], v_x=st[2], v_y=st[3], a_x=st[4], a_y=st[5])
-    out["ocvirk_points"].append([st, hb.outputs()])
-hb.set(r_x=1e-3)
-out["ocvirk_outside"] = [hb.get("F_x"), hb.messages[-1][2], hb.step(0.0, 1e-3)]
-hb.close()
-# the Ocvirk bearings through the Python function
-out["ocvirk"] = pack(run_system(models / "ocvirk.ssp", stop_time=t_end, step=h, start="equilibrium", progress=False))
-# the elastic rotor through the command line
-cli = Path(sys.executable).parent / "rotorbearing"
-p = subprocess.run([str(cli), "cosim", str(models / "elastic.ssp"), "--stop-time", str(t_end), "--step", str(h),
-                    "--start", "equilibrium", "--out", str(models / "elastic.csv")], capture_output=True, text=True)
-out["elastic_cli"] = [p.returncode, p.stdout, p.stderr]
+def cli(*args):
+    """``rotorbearing ARGS`` in its own process: (exit code, stdout, stderr)."""
+    p = subprocess.run([str(CLI), *map(str, args)], capture_output=True, text=True, timeout=600)
+    return p.returncode, p.stdout, p.stderr
 
-# ---- bad systems: each an edit of the SSP
-def edit(name, ssd=None, ssv=None, drop=()):
-    with zipfile.ZipFile(ssp) as z:
-        files = {n: z.read(n) for n in z.namelist() if n not in drop}
-    if ssd:
-        r = ET.fromstring(files["SystemStructure.ssd"]); ssd(r); files["SystemStructure.ssd"] = ET.tostring(r)
-    if ssv:
-        key = "resources/RotorBearingSystem.ssv"
-        r = ET.fromstring(files[key]); ssv(r); files[key] = ET.tostring(r)
-    path = models / f"{name}.ssp"
-    with zipfile.ZipFile(path, "w") as z:
-        for n, d in files.items():
-            z.writestr(n, d)
-    return path
 
-def connection(r, end_connector):
-    c = r.find("ssd:System/ssd:Connections/ssd:Connection[@endConnector='F1_x']", NS)
-    c.set("endConnector", end_connector)
+# ----------------------------------------------------------------------------- the swapped systems
+def scenario_swapped_systems(models):
+    """The rig's SSP (A1, the paper's misalignment), the Ocvirk FMU, and the two swaps of the SSP."""
+    _examples()
+    from build import build as build_ocvirk
+    from swap_component import swap
 
-def add_parameter(r, name, value):
-    p = ET.SubElement(r.find("ssv:Parameters", NS), f"{{{NS['ssv']}}}Parameter", name=name)
-    ET.SubElement(p, f"{{{NS['ssv']}}}Real", value=value)
+    from rotorbearing.experiments.rig_system import write_system_ssp
 
-def set_parameter(r, name, value):
-    r.find(f"ssv:Parameters/ssv:Parameter[@name='{name}']/ssv:Real", NS).set("value", value)
-
-bad = {
-    "missing_variable": edit("bad1", ssd=lambda r: connection(r, "F1_z")),
-    "causality": edit("bad2", ssd=lambda r: connection(r, "r1_x")),
-    "type": edit("bad3", ssd=lambda r: connection(r, "settle")),
-    "binding": edit("bad4", ssv=lambda r: add_parameter(r, "rotor.shaft_stifness", "3e5")),
-    "missing_fmu": edit("bad5", drop=("resources/LavalRotor.fmu",)),
-}
-out["bad"] = {}
-for key, path in bad.items():
-    try:
-        with Master(path):
-            out["bad"][key] = None
-    except SspError as e:
-        out["bad"][key] = str(e)
-p = subprocess.run([str(cli), "cosim", str(bad["missing_variable"]), "--out", str(models / "bad.csv")],
-                   capture_output=True, text=True)
-out["bad_cli"] = [p.returncode, p.stderr, (models / "bad.csv").exists()]
-# fails mid-run: a huge unbalance drives the journal into the shell
-huge = edit("huge", ssv=lambda r: set_parameter(r, "rotor.unbalance_kg_m", "5.0"))
-r = run_system(huge, stop_time=0.1, step=1e-3, progress=False)
-out["huge"] = dict(ok=r.success, msg=r.message, t_last=float(r.time[-1]), n=len(r.time),
-                   failure=[r.failure.time, r.failure.component, r.failure.status, r.failure.message])
-p = subprocess.run([str(cli), "cosim", str(huge), "--stop-time", "0.1", "--step", "1e-3", "--out",
-                    str(models / "huge.csv")], capture_output=True, text=True)
-out["huge_cli"] = [p.returncode, p.stdout, p.stderr]
-# equilibrium that does not converge is an error, never a result
-try:
-    with Master(RigSystem(misalignment_m=PAPER_MISALIGNMENT_M, models_dir=models).spec(start="centred")) as m:
-        m.find_equilibrium(max_iter=2)
-    out["no_convergence"] = None
-except EquilibriumError as e:
-    out["no_convergence"] = str(e)
-print(json.dumps(out))
-'''
+    ssp = write_system_ssp(models, verbose=False)
+    ocvirk = build_ocvirk(models)
+    return dict(ssp=ssp, ocvirk=ocvirk, ocvirk_ssp=models / "ocvirk.ssp", elastic_ssp=models / "elastic.ssp",
+                removed_bearing=swap(ssp, models / "ocvirk.ssp", {"bearing_1", "bearing_2"}, ocvirk),
+                removed_rotor=swap(ssp, models / "elastic.ssp", {"rotor"}, models / "ElasticRotor.fmu"))
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    models = tmp_path_factory.mktemp("models")
-    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(SCRIPT), str(models), str(ROOT), str(T_END), str(H)],
-                          capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, f"subprocess failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
-    out["models"] = str(models)
-    return out
+def systems(fmu_process, built_fmus, tmp_path_factory):
+    models = tmp_path_factory.mktemp("swap_models")
+    for fmu in built_fmus.glob("*.fmu"):
+        shutil.copy(fmu, models)
+    return in_fmu_process(fmu_process, scenario_swapped_systems, models)
 
 
 def _compare(t, disk, t_ref, disk_ref):
@@ -156,7 +80,24 @@ def _compare(t, disk, t_ref, disk_ref):
     return err, size
 
 
-def test_ocvirk_fmu_equals_the_closed_form_and_its_derivatives(runs):
+def scenario_ocvirk_points(ocvirk_fmu):
+    """The Ocvirk FMU's outputs at a few journal states, and at one outside the clearance."""
+    from rotorbearing.fmus._harness import FmuHarness
+
+    hb = FmuHarness(ocvirk_fmu, "check")
+    assert hb.initialize() == 0, hb.messages
+    points = []
+    for st in ([3e-5, -9e-5, 1e-4, -2e-4, 1e-5, 0.0], [-1.2e-4, 2e-5, 0.0, 0.0, 0.0, 2e-5],
+               [5e-5, 1.1e-4, -3e-4, 0.0, -2e-5, 1e-5]):
+        hb.set(r_x=st[0], r_y=st[1], v_x=st[2], v_y=st[3], a_x=st[4], a_y=st[5])
+        points.append([st, hb.outputs()])
+    hb.set(r_x=1e-3)
+    outside = [hb.get("F_x"), hb.messages[-1][2], hb.step(0.0, 1e-3)]
+    hb.close()
+    return points, outside
+
+
+def test_ocvirk_fmu_equals_the_closed_form_and_its_derivatives(fmu_process, systems):
     """OcvirkBearing.fmu (its defaults are the rig's bearing) against tests/short_bearing_reference:
     F to 1e-10, K and D against central differences of the reference force."""
     from short_bearing_reference import short_bearing_force
@@ -164,7 +105,8 @@ def test_ocvirk_fmu_equals_the_closed_form_and_its_derivatives(runs):
     rig = TABLE_1
     W = 2 * math.pi * rig.orbit_speed_rps
     geo = (rig.bearing_radius_m, rig.radial_clearance_m, rig.bearing_length_m, rig.viscosity_Pa_s)
-    for (rx, ry, vx, vy, ax, ay), out in runs["ocvirk_points"]:
+    points, outside = in_fmu_process(fmu_process, scenario_ocvirk_points, systems["ocvirk"])
+    for (rx, ry, vx, vy, ax, ay), out in points:
         e, v = np.array([rx - ax, ry - ay]), np.array([vx, vy])
         F = short_bearing_force(e, v, W, *geo)
         np.testing.assert_allclose([out["F_x"], out["F_y"]], F, rtol=1e-10, atol=1e-12)
@@ -177,22 +119,29 @@ def test_ocvirk_fmu_equals_the_closed_form_and_its_derivatives(runs):
                                    atol=1e-6 * np.abs(K).max())
         np.testing.assert_allclose([out[f"D_{ij}"] for ij in ("xx", "xy", "yx", "yy")], D.ravel(), rtol=1e-6,
                                    atol=1e-6 * np.abs(D).max())
-    F_x, message, status = runs["ocvirk_outside"]
+    F_x, message, status = outside
     assert math.isnan(F_x) and "outside the clearance" in message and status == 0
 
 
-def test_ocvirk_bearing_swapped_in_matches_its_monolithic_twin(runs):
+def scenario_run_from_equilibrium(ssp):
+    """The archive from its static equilibrium (found through FMI calls alone) over T_END."""
+    from rotorbearing.cosim import run_system
+
+    return run_system(ssp, stop_time=T_END, step=H, start="equilibrium", progress=False)
+
+
+def test_ocvirk_bearing_swapped_in_matches_its_monolithic_twin(fmu_process, systems):
     from short_bearing_reference import short_bearing_force
 
     # the edit removed exactly the JournalBearing parameters the Ocvirk FMU does not have
-    assert sorted(runs["removed_bearing"]) == [f"bearing_{k}.{n}" for k in (1, 2)
+    assert sorted(systems["removed_bearing"]) == [f"bearing_{k}.{n}" for k in (1, 2)
                                                for n in ("density", "tilt_x", "tilt_y", "z_offset")]
-    run = runs["ocvirk"]
-    assert run["ok"], run["msg"]
+    run = in_fmu_process(fmu_process, scenario_run_from_equilibrium, systems["ocvirk_ssp"])
+    assert run.success, run.message
     rig, a = TABLE_1, np.array(PAPER_MISALIGNMENT_M)
     W = 2 * math.pi * rig.orbit_speed_rps
     geo = (rig.bearing_radius_m, rig.radial_clearance_m, rig.bearing_length_m, rig.viscosity_Pa_s)
-    eq = run["eq"]
+    eq = run.equilibrium
     r0 = np.array([eq["rotor.r1_x"], eq["rotor.r1_y"]])
     c, m = rig.shaft_stiffness_N_per_m, rig.rotor_mass_kg
     # the FMI-only equilibrium is the closed form's: c r = 2 F(r - a, 0) (eq. 15)
@@ -206,24 +155,25 @@ def test_ocvirk_bearing_swapped_in_matches_its_monolithic_twin(runs):
         f = f + rig.unbalance_kg_m * W**2 * np.array([math.cos(W * t), math.sin(W * t)])
         return np.r_[v, f / m]
 
-    t = np.array(run["t"])
+    t = run.time
     sol = scipy.integrate.solve_ivp(rhs, (0, t[-1]), np.r_[r0, 0, 0], method="DOP853", t_eval=t, rtol=1e-10,
                                     atol=1e-15)
     assert sol.success
-    err, size = _compare(t, np.array(run["disk"]), sol.t, sol.y[:2].T)
+    err, size = _compare(t, run.xy("rotor", "disk_x", "disk_y"), sol.t, sol.y[:2].T)
     assert size > 2e-6  # the unbalance orbit builds up
     assert err < 1e-3 * size, f"Ocvirk swap vs monolithic: {err:.3e} m = {err / size:.2%} of {size:.3e} m"
 
 
-def test_elastic_rotor_swapped_in_matches_model_b1(runs):
+def test_elastic_rotor_swapped_in_matches_model_b1(systems, tmp_path):
     from rotorbearing.models import OrbitODE, equilibrium, make_system, unbalance_force
 
     # only the Laval rotor's shaft stiffness is not a variable of ElasticRotor.fmu (its defaults are Table 1)
-    assert runs["removed_rotor"] == ["rotor.shaft_stiffness_N_per_m"]
-    rc, stdout, stderr = runs["elastic_cli"]
+    assert systems["removed_rotor"] == ["rotor.shaft_stiffness_N_per_m"]
+    rc, stdout, stderr = cli("cosim", systems["elastic_ssp"], "--stop-time", T_END, "--step", H,
+                             "--start", "equilibrium", "--out", tmp_path / "elastic.csv")
     assert rc == 0, stderr
     assert "complete" in stdout
-    with open(Path(runs["models"]) / "elastic.csv") as fh:
+    with open(tmp_path / "elastic.csv") as fh:
         rows = list(csv.reader(fh))
     header = rows[0]
     assert header[0] == "time" and "rotor.disk_x" in header and "bearing_2.D_yy" in header
@@ -243,6 +193,79 @@ def test_elastic_rotor_swapped_in_matches_model_b1(runs):
     assert err < 1e-3 * size, f"elastic swap vs B1: {err:.3e} m = {err / size:.2%} of {size:.3e} m"
 
 
+# ----------------------------------------------------------------------------- bad systems
+def edited(ssp, path, ssd=None, ssv=None, drop=()):
+    """A copy of the archive with its SSD / system-level SSV edited in place, files dropped."""
+    import zipfile
+    from xml.etree import ElementTree as ET
+
+    with zipfile.ZipFile(ssp) as z:
+        files = {n: z.read(n) for n in z.namelist() if n not in drop}
+    if ssd:
+        r = ET.fromstring(files["SystemStructure.ssd"])
+        ssd(r)
+        files["SystemStructure.ssd"] = ET.tostring(r)
+    if ssv:
+        key = "resources/RotorBearingSystem.ssv"
+        r = ET.fromstring(files[key])
+        ssv(r)
+        files[key] = ET.tostring(r)
+    with zipfile.ZipFile(path, "w") as z:
+        for n, d in files.items():
+            z.writestr(n, d)
+    return path
+
+
+def _ns():
+    _examples()
+    from swap_component import NS
+
+    return NS
+
+
+def reconnect(r, end_connector):
+    c = r.find("ssd:System/ssd:Connections/ssd:Connection[@endConnector='F1_x']", _ns())
+    c.set("endConnector", end_connector)
+
+
+def add_parameter(r, name, value):
+    from xml.etree import ElementTree as ET
+
+    ns = _ns()
+    p = ET.SubElement(r.find("ssv:Parameters", ns), f"{{{ns['ssv']}}}Parameter", name=name)
+    ET.SubElement(p, f"{{{ns['ssv']}}}Real", value=value)
+
+
+def set_parameter(r, name, value):
+    r.find(f"ssv:Parameters/ssv:Parameter[@name='{name}']/ssv:Real", _ns()).set("value", value)
+
+
+BAD_EDITS = {
+    "missing_variable": dict(ssd=lambda r: reconnect(r, "F1_z")),
+    "causality": dict(ssd=lambda r: reconnect(r, "r1_x")),
+    "type": dict(ssd=lambda r: reconnect(r, "settle")),
+    "binding": dict(ssv=lambda r: add_parameter(r, "rotor.shaft_stifness", "3e5")),
+    "missing_fmu": dict(drop=("resources/LavalRotor.fmu",)),
+}
+
+
+@pytest.fixture(scope="module")
+def bad_systems(systems, tmp_path_factory):
+    out = tmp_path_factory.mktemp("bad_systems")
+    return {key: edited(systems["ssp"], out / f"{key}.ssp", **kw) for key, kw in BAD_EDITS.items()}
+
+
+def scenario_open(ssp):
+    """Open the archive in the master: the SspError's message, or None if it opened."""
+    from rotorbearing.cosim import Master, SspError
+
+    try:
+        with Master(ssp):
+            return None
+    except SspError as e:
+        return str(e)
+
+
 @pytest.mark.parametrize("key, words", [
     ("missing_variable", ["rotor", "F1_z", "no variable"]),
     ("causality", ["rotor.r1_x", "causality", "output"]),
@@ -250,32 +273,53 @@ def test_elastic_rotor_swapped_in_matches_model_b1(runs):
     ("binding", ["rotor", "shaft_stifness", "no variable"]),
     ("missing_fmu", ["component rotor", "LavalRotor.fmu", "missing"]),
 ])
-def test_bad_system_is_reported_before_the_first_step(runs, key, words):
-    msg = runs["bad"][key]
+def test_bad_system_is_reported_before_the_first_step(fmu_process, bad_systems, key, words):
+    msg = in_fmu_process(fmu_process, scenario_open, bad_systems[key])
     assert msg is not None, f"{key}: no error"
     for w in words:
         assert w in msg, (key, msg)
 
 
-def test_bad_system_on_the_command_line(runs):
-    rc, stderr, wrote = runs["bad_cli"]
-    assert rc == 2 and "F1_z" in stderr and not wrote
+def test_bad_system_on_the_command_line(bad_systems, tmp_path):
+    rc, _, stderr = cli("cosim", bad_systems["missing_variable"], "--out", tmp_path / "bad.csv")
+    assert rc == 2 and "F1_z" in stderr and not (tmp_path / "bad.csv").exists()
 
 
-def test_failure_mid_run_is_reported_and_marked_incomplete(runs):
-    h = runs["huge"]
-    assert not h["ok"]
-    t, comp, status, msg = h["failure"]
-    assert comp.startswith("bearing_") and status == "Discard" and "film thickness" in msg
-    assert 0 < t < 0.1 and h["t_last"] <= t < 0.1
-    assert "failed" in h["msg"] and comp in h["msg"]
-    rc, stdout, stderr = runs["huge_cli"]
+def scenario_run(ssp, stop_time, step):
+    from rotorbearing.cosim import run_system
+
+    return run_system(ssp, stop_time=stop_time, step=step, progress=False)
+
+
+def test_failure_mid_run_is_reported_and_marked_incomplete(fmu_process, systems, tmp_path):
+    """A huge unbalance drives the journal into the shell mid-run."""
+    huge = edited(systems["ssp"], tmp_path / "huge.ssp", ssv=lambda r: set_parameter(r, "rotor.unbalance_kg_m", "5.0"))
+    run = in_fmu_process(fmu_process, scenario_run, huge, 0.1, 1e-3)
+    assert not run.success
+    f = run.failure
+    assert f.component.startswith("bearing_") and f.status == "Discard" and "film thickness" in f.message
+    assert 0 < f.time < 0.1 and run.time[-1] <= f.time < 0.1
+    assert "failed" in run.message and f.component in run.message
+    rc, stdout, stderr = cli("cosim", huge, "--stop-time", 0.1, "--step", 1e-3, "--out", tmp_path / "huge.csv")
     assert rc == 1
-    text = (Path(runs["models"]) / "huge.csv").read_text().splitlines()
+    text = (tmp_path / "huge.csv").read_text().splitlines()
     assert text[0].startswith("# INCOMPLETE:") and "film thickness" in text[0]
     assert text[1].startswith("time,")
 
 
-def test_equilibrium_not_converged_is_an_error(runs):
-    msg = runs["no_convergence"]
+def scenario_equilibrium_in_two_iterations(models):
+    """Newton from the centred start stopped after 2 iterations: the EquilibriumError's message."""
+    from rotorbearing.cosim import EquilibriumError, Master
+    from rotorbearing.experiments.rig_system import RigSystem
+
+    try:
+        with Master(RigSystem(misalignment_m=PAPER_MISALIGNMENT_M, models_dir=models).spec(start="centred")) as m:
+            m.find_equilibrium(max_iter=2)
+    except EquilibriumError as e:
+        return str(e)
+    return None
+
+
+def test_equilibrium_not_converged_is_an_error(fmu_process, systems):
+    msg = in_fmu_process(fmu_process, scenario_equilibrium_in_two_iterations, systems["ssp"].parent)
     assert msg is not None and "did not converge" in msg

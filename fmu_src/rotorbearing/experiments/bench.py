@@ -103,10 +103,13 @@ def _step_study(rig, a, twin_a1, models_dir, out):
                   f"run {res.run_time_s:.2f} s{'  FAILED' if orbit is None else ''}", file=out, flush=True)
     gs_default = next(r for r in study if r["method"] == "gs" and r["n"] == DEFAULT_STEPS_PER_REVOLUTION)
     zoh = [r["n"] for r in study if r["method"] == "jacobi" and r["err"] <= gs_default["err"]]
-    ratio = f"{min(zoh) / DEFAULT_STEPS_PER_REVOLUTION:.0f}" if zoh else "> " + str(
-        max(r["n"] for r in study) // DEFAULT_STEPS_PER_REVOLUTION)
+    if zoh:
+        reach = f"reaches it at P/{min(zoh)}: step ratio {min(zoh) / DEFAULT_STEPS_PER_REVOLUTION:.0f}"
+    else:
+        n_max = max(r["n"] for r in study)
+        reach = f"does not reach it down to P/{n_max}: step ratio > {n_max // DEFAULT_STEPS_PER_REVOLUTION}"
     print(f"default GS step P/{DEFAULT_STEPS_PER_REVOLUTION} has error {gs_default['err']:.2e}; zero-order hold "
-          f"reaches it at P/{min(zoh) if zoh else 'none tried'}: step ratio {ratio} (target >= 20)", file=out)
+          f"{reach} (target >= 20)", file=out)
     return study
 
 
