@@ -66,3 +66,13 @@ def fmu_process():
 def in_fmu_process(pool, scenario, *args, timeout=600):
     """``scenario(*args)`` in the module's FMU process; its (picklable) return value comes back."""
     return pool.submit(scenario, *args).result(timeout=timeout)
+
+
+def in_fresh_process(scenario, *args, timeout=600):
+    """``scenario(*args)`` in a spawned interpreter of its own, for scenarios that must not share a
+    process with any other FMU host (e.g. libcosim or a container FMU next to fmpy's imports)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return pool.submit(scenario, *args).result(timeout=timeout)
