@@ -84,7 +84,7 @@ def cmd_cosim(args):
 
     try:
         res = run_system(args.system, stop_time=args.stop_time, step=args.step, method=args.method,
-                         start=args.start, out=args.out, progress=None)
+                         start=args.start, out=args.out, progress=None, output_interval=args.output_interval)
     except (SspError, CosimError, ValueError) as e:
         print(f"rotorbearing cosim: error: {e}", file=sys.stderr)
         return 2
@@ -174,6 +174,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=["gs", "jacobi", "iterated"], default="gs",
                    help="Gauss-Seidel with interface Jacobians, zero-order hold, or iterated")
     p.add_argument("--start", choices=["ssp", "equilibrium"], default="ssp", help="initial state")
+    p.add_argument("--output-interval", type=float, default=None,
+                   help="s between recorded rows (None: every step); a decoupled system steps at it")
     p.add_argument("--out", default="result.csv", help="CSV file of every output")
     p.set_defaults(func=cmd_cosim)
     p = sub.add_parser("mesh-study", help="mesh convergence table of the bearing model", formatter_class=FORMATTER)
