@@ -10,23 +10,33 @@ Eccentricity (paper: _B e = r - a), extended by an angular misalignment:
 with tilt = (tilt_x, tilt_y) the slope of the journal axis relative to the bearing axis.
 Force (eq. 13), linearisation (eqs. 16, 17): K_f = -dF/dr, D_f = -dF/dr' with the
 cavitation set frozen at the solution (exact derivatives of the active branch).
+
+Two implementations of one evaluation, selected by ``kernel``: "numpy" (the reference,
+vectorised numpy/scipy in :mod:`.reynolds.assembly` and :mod:`.reynolds.lcp`) and
+"compiled" (:mod:`.reynolds.kernel`, numba; dense free systems only).  The default uses the
+compiled kernel where it applies and numba is installed (``ROTORBEARING_KERNEL=numpy``
+switches the default off process-wide).
 """
 from __future__ import annotations
 
 import copy
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from ._blas import limit_blas_threads
 from .kinematics import film_kinematics
-from .reynolds.assembly import ReynoldsOperators
+from .reynolds import compiled
+from .reynolds.assembly import DENSE_LIMIT, ReynoldsOperators
 from .reynolds.lcp import LCPResult, SubsetFactor, solve_lcp
 from .reynolds.mesh import structured_film_mesh
 from .rig import TABLE_1, RigParameters
 
-__all__ = ["JournalBearing", "BearingResult", "BearingInputError"]
+__all__ = ["JournalBearing", "BearingResult", "BearingInputError", "KERNELS"]
+
+KERNELS = ("numpy", "compiled")
 
 _COMPLEX_STEP = 1e-30  # relative to the clearance; complex-step derivatives have no cancellation error
 
@@ -49,6 +59,19 @@ class BearingResult:
     lcp: LCPResult
 
 
+def _vector2(name, value):
+    """Two finite floats from a length-2 sequence (the fast path of :func:`_finite_vector`)."""
+    try:
+        x, y = value
+        x, y = float(x), float(y)
+    except (TypeError, ValueError):
+        x, y = _finite_vector(name, value)
+        return float(x), float(y)
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise BearingInputError(f"{name} must be finite, got {[x, y]}")
+    return x, y
+
+
 def _finite_vector(name, value, size=2):
     arr = np.asarray(value, dtype=float).reshape(-1)
     if arr.size != size:
@@ -68,15 +91,17 @@ class JournalBearing:
     p_end_2 (Pa) the prescribed pressure at the axial ends z = -L/2 and z = +L/2.
     film_start_angle (rad, optional, for comparisons with Raimondi & Boyd): also
     prescribe p = 0 on the axial node line at that angle (their film starts at h_max).
+    kernel: "numpy" (reference) or "compiled" (numba, dense free systems with lcp_method
+    "bpp"); None picks "compiled" where it applies and numba is installed.
     """
 
     PARAMETERS = ("radius", "clearance", "length", "viscosity", "density", "n_circumferential", "n_axial",
-                  "tilt_x", "tilt_y", "z_offset", "p_end_1", "p_end_2", "lcp_method", "film_start_angle")
+                  "tilt_x", "tilt_y", "z_offset", "p_end_1", "p_end_2", "lcp_method", "film_start_angle", "kernel")
 
     def __init__(self, *, radius=TABLE_1.bearing_radius_m, clearance=TABLE_1.radial_clearance_m,
                  length=TABLE_1.bearing_length_m, viscosity=TABLE_1.viscosity_Pa_s,
                  density=TABLE_1.density_kg_per_m3, n_circumferential=16, n_axial=3, tilt_x=0.0, tilt_y=0.0,
-                 z_offset=0.0, p_end_1=0.0, p_end_2=0.0, lcp_method="bpp", film_start_angle=None, **unknown):
+                 z_offset=0.0, p_end_1=0.0, p_end_2=0.0, lcp_method="bpp", film_start_angle=None, kernel=None, **unknown):
         if unknown:
             raise BearingInputError(f"unknown option(s) {sorted(unknown)}; known: {list(self.PARAMETERS)}")
         limit_blas_threads()
@@ -120,6 +145,35 @@ class JournalBearing:
         self.p_dirichlet[self.ops.end_2] = self.p_end[1]
         self._has_end_pressure = any(p != 0 for p in self.p_end)
         self.warm_start: np.ndarray | None = None  # active set of the last solve
+        self.kernel = self._choose_kernel(kernel)
+        if self.kernel == "compiled":
+            self._compiled = compiled.load_kernel()
+            ops = self.ops
+            # contiguous arrays of fixed dtypes: one compiled specialisation for every bearing
+            self._kernel_arrays = tuple(np.ascontiguousarray(x, dtype=dt) for x, dt in (
+                (ops.z_q, float), (ops.cos_phi, float), (ops.sin_phi, float), (ops.weights, float), (ops.N, float),
+                (ops.dN_dy, float), (ops.G_flat, float), (mesh.elements, np.int64), (ops.free_index, np.int64),
+                (self.p_dirichlet, float)))
+
+    def _choose_kernel(self, kernel):
+        applicable = self.lcp_method == "bpp" and self.ops.n_free <= DENSE_LIMIT
+        if kernel is None:
+            if os.environ.get("ROTORBEARING_KERNEL", "").strip().lower() == "numpy" or not applicable:
+                return "numpy"
+            return "compiled" if compiled.available() else "numpy"
+        if kernel not in KERNELS:
+            raise BearingInputError(f"kernel must be one of {list(KERNELS)} or None, got {kernel!r}")
+        if kernel == "compiled" and not applicable:
+            raise BearingInputError(
+                f"kernel='compiled' needs lcp_method='bpp' (got {self.lcp_method!r}) and at most {DENSE_LIMIT} free "
+                f"nodes (the {self.mesh.n_circumferential} x {self.mesh.n_axial} mesh has {self.ops.n_free}); "
+                "use kernel='numpy'")
+        if kernel == "compiled":
+            try:
+                compiled.load_kernel()
+            except (ImportError, OSError) as exc:
+                raise BearingInputError(f"kernel='compiled' is not available here: {exc}") from None
+        return kernel
 
     @classmethod
     def from_rig(cls, rig: RigParameters, **options) -> "JournalBearing":
@@ -130,7 +184,7 @@ class JournalBearing:
         return dict(radius=self.radius, clearance=self.clearance, length=self.length, viscosity=self.viscosity,
                     density=self.density, n_circumferential=self.mesh.n_circumferential, n_axial=self.mesh.n_axial,
                     tilt_x=float(self.tilt[0]), tilt_y=float(self.tilt[1]), z_offset=self.z_offset,
-                    p_end_1=self.p_end[0], p_end_2=self.p_end[1], lcp_method=self.lcp_method)
+                    p_end_1=self.p_end[0], p_end_2=self.p_end[1], lcp_method=self.lcp_method, kernel=self.kernel)
 
     # -- state for FMU get/set state ---------------------------------------------------------
     def get_state(self):
@@ -145,14 +199,18 @@ class JournalBearing:
         return e0[0] + self.tilt[0] * self.ops.z_q, e0[1] + self.tilt[1] * self.ops.z_q, e0
 
     def _check_film(self, r, a):
-        """h_min = c - max |e(z)| over the bearing (|e(z)| is convex in z: its max is at an end)."""
-        e0 = r - a + self.tilt * self.z_offset
-        ends = [e0 + self.tilt * (s * self.length / 2) for s in (-1, 1)]
-        e_max = max(float(np.hypot(*e)) for e in ends)
+        """h_min = c - max |e(z)| over the bearing (|e(z)| is convex in z: its max is at an end).
+
+        r, a: (x, y) pairs; returns h_min and the mid-plane eccentricity e0 = r - a + tilt z_offset.
+        """
+        tx, ty = float(self.tilt[0]), float(self.tilt[1])
+        e0 = (r[0] - a[0] + tx * self.z_offset, r[1] - a[1] + ty * self.z_offset)
+        half = self.length / 2
+        e_max = max(math.hypot(e0[0] - tx * half, e0[1] - ty * half), math.hypot(e0[0] + tx * half, e0[1] + ty * half))
         h_min = self.clearance - e_max
         if h_min <= 0:
             raise BearingInputError(
-                f"film thickness <= 0: eccentricity |e| = {e_max:.6g} m (r - a = {(r - a).tolist()} m, "
+                f"film thickness <= 0: eccentricity |e| = {e_max:.6g} m (r - a = {[r[0] - a[0], r[1] - a[1]]} m, "
                 f"tilt = {self.tilt.tolist()} rad) reaches the clearance {self.clearance:.6g} m"
             )
         return h_min, e0
@@ -162,9 +220,10 @@ class JournalBearing:
                                self.journal_radius, self.radius)
 
     def _validated(self, r, v, omega, a):
-        r = _finite_vector("r", r)
-        v = _finite_vector("v", v)
-        a = _finite_vector("a", a)
+        """(x, y) float pairs r, v, a and a float omega; BearingInputError names a bad value."""
+        r = _vector2("r", r)
+        v = _vector2("v", v)
+        a = _vector2("a", a)
         omega = float(omega)
         if not math.isfinite(omega):
             raise BearingInputError(f"omega must be finite, got {omega}")
@@ -175,8 +234,8 @@ class JournalBearing:
         """The paper's discrete operators on all nodes: A(q), b(q, q'), N, W(q) (eqs. 3 and 13)."""
         r, v, omega, a = self._validated(r, v, omega, a)
         self._check_film(r, a)
-        e_x, e_y, _ = self._eccentricity_at_points(r, a)
-        kin = self._kinematics(e_x, e_y, v, omega)
+        e_x, e_y, _ = self._eccentricity_at_points(np.array(r), np.array(a))
+        kin = self._kinematics(e_x, e_y, np.array(v), omega)
         A, b, W = self.ops.full_matrices(kin, self.density, self.viscosity)
         return A, b, self.ops.mass_matrix, W
 
@@ -188,6 +247,34 @@ class JournalBearing:
         """
         r, v, omega, a = self._validated(r, v, omega, a)
         h_min, e0 = self._check_film(r, a)
+        if self.kernel == "compiled":
+            return self._evaluate_compiled(e0, v, omega, h_min, linearize)
+        return self._evaluate_numpy(np.array(r), np.array(v), omega, np.array(a), h_min, e0, linearize)
+
+    def _evaluate_compiled(self, e0, v, omega, h_min, linearize):
+        n_free = self.ops.n_free
+        if self.warm_start is None:
+            active = np.zeros(n_free, dtype=bool)
+        else:
+            if self.warm_start.shape != (n_free,):
+                raise ValueError(f"warm-start active set has shape {self.warm_start.shape}, expected ({n_free},)")
+            active = self.warm_start.copy()
+        status, iterations, murty, P, P_free, w_free, force, dF = self._compiled.evaluate(
+            e0[0], e0[1], float(self.tilt[0]), float(self.tilt[1]), v[0], v[1], omega, self.journal_radius,
+            self.radius, self.density, self.viscosity, *self._kernel_arrays, active, bool(linearize))
+        if status != self._compiled.STATUS_OK:
+            raise RuntimeError(f"cavitation LCP failed: no convergence in {iterations} pivoting steps")
+        self.warm_start = active
+        lcp = LCPResult(P_free, w_free, active.copy(), iterations, True, "converged", murty, "bpp", None)
+        stiffness = damping = None
+        if linearize:
+            stiffness = -dF[:2].T  # K[i, j] = -dF_i/dr_j
+            damping = -dF[2:].T
+        return BearingResult(force=force, stiffness=stiffness, damping=damping,
+                             eccentricity_ratio=math.hypot(e0[0], e0[1]) / self.clearance, h_min=h_min,
+                             p_max=float(P.max()), pressure=P, lcp=lcp)
+
+    def _evaluate_numpy(self, r, v, omega, a, h_min, e0, linearize):
         ops = self.ops
         e_x, e_y, _ = self._eccentricity_at_points(r, a)
         kin = self._kinematics(e_x, e_y, v, omega)
@@ -210,7 +297,7 @@ class JournalBearing:
         if linearize:
             stiffness, damping = self._linearize(e_x, e_y, v, omega, P, p_q, kin, lcp, A_ff)
         return BearingResult(force=force, stiffness=stiffness, damping=damping,
-                             eccentricity_ratio=float(np.hypot(*e0) / self.clearance), h_min=h_min,
+                             eccentricity_ratio=math.hypot(e0[0], e0[1]) / self.clearance, h_min=h_min,
                              p_max=float(P.max()), pressure=P, lcp=lcp)
 
     def force(self, r, v, omega, a=(0.0, 0.0)) -> np.ndarray:

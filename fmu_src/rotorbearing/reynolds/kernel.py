@@ -1,0 +1,386 @@
+"""Compiled bearing kernel (numba): kinematics, assembly, cavitation LCP, force and frozen-set K, D.
+
+The same arithmetic as the numpy reference (``rotorbearing.bearing`` with
+``rotorbearing.reynolds.assembly`` and ``.lcp``), in loops over elements and
+quadrature points, so that one evaluation pays one call's dispatch instead of a
+few dozen numpy calls:
+
+* kinematics of eqs. 2 and 8-12 at every quadrature point, and the element
+  Poiseuille matrices and load vectors of eq. 3, scattered straight into the
+  dense free system A_ff P = b_f;
+* the LCP 0 <= P ⊥ A P - b >= 0 by block principal pivoting with Murty's
+  fallback (Judice & Pires 1994), warm-started from the previous active set,
+  each step a Cholesky factor (LAPACK, through numba) of A_FF on the current set;
+* the force of eq. 13 and, with the set frozen, K_f and D_f of eq. 17 from a
+  complex step through the kinematics and four solves with the final factor.
+
+This module imports only numpy, numba and math: :mod:`rotorbearing.reynolds.compiled`
+copies it to a stable, content-addressed path so that numba's on-disk cache stays
+warm even when an FMU importer extracts the package to a fresh directory.
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+STATUS_OK = 0
+STATUS_NO_CONVERGENCE = 1
+
+_TOL_P = 1e-13  # as in reynolds.lcp.block_principal_pivoting
+_TOL_W = 1e-12
+
+
+@njit(cache=True, inline="always")
+def _kinematics(e_x, e_y, de_x, de_y, omega, c, s, R1, R2):
+    """Eqs. 2, 8-12 at one point (real or complex): h, v1, dh/dt, journal normal (x, y)."""
+    e_r = e_x * c + e_y * s
+    e_t = -e_x * s + e_y * c
+    sq = np.sqrt(R1 * R1 - e_t * e_t)
+    h1 = e_r + sq
+    dh1_dy = (e_t + e_t * e_r / sq) / R2
+    u1 = omega * e_t + de_x * c + de_y * s
+    v1 = omega * sq - de_x * s + de_y * c
+    dh_dt = -u1 + v1 * dh1_dy
+    dh1_dphi = dh1_dy * R2
+    normal_x = (h1 * c + dh1_dphi * s) / R2
+    normal_y = (h1 * s - dh1_dphi * c) / R2
+    return R2 - h1, v1, dh_dt, normal_x, normal_y
+
+
+@njit(cache=True)
+def _cholesky_solve(L, x):
+    """Solve L L^T X = X in place for the columns of x (m, k); L lower triangular (row access only)."""
+    m, k = x.shape
+    for i in range(m):
+        for r in range(i):
+            lir = L[i, r]
+            for c in range(k):
+                x[i, c] -= lir * x[r, c]
+        inv = 1.0 / L[i, i]
+        for c in range(k):
+            x[i, c] *= inv
+    for i in range(m - 1, -1, -1):
+        inv = 1.0 / L[i, i]
+        for c in range(k):
+            x[i, c] *= inv
+        for r in range(i):
+            lir = L[i, r]
+            for c in range(k):
+                x[r, c] -= lir * x[i, c]
+
+
+@njit(cache=True)
+def _factor_subset(A, idx, m):
+    """Cholesky factor (lower) of A[idx[:m], idx[:m]]; raises numpy.linalg.LinAlgError if not definite."""
+    sub = np.empty((m, m))
+    for i in range(m):
+        ii = idx[i]
+        for j in range(m):
+            sub[i, j] = A[ii, idx[j]]
+    return np.linalg.cholesky(sub)
+
+
+@njit(cache=True)
+def _bpp(A, b, active, max_full_swaps):
+    """Block principal pivoting (reynolds.lcp.block_principal_pivoting, the same rules).
+
+    ``active`` (bool, n) is the warm start on entry and the final set on exit.
+    Returns (P, w, iterations, murty_steps, status, L, idx, m): L the Cholesky factor of
+    A_FF on the final set F = idx[:m].
+    """
+    n = b.shape[0]
+    max_iter = 10 * n + 50
+    scale_b = 1e-300
+    for i in range(n):
+        if abs(b[i]) > scale_b:
+            scale_b = abs(b[i])
+    best_infeasible = n + 1
+    swaps_left = max_full_swaps
+    murty = 0
+    P = np.zeros(n)
+    w = np.empty(n)
+    idx = np.empty(n, np.int64)
+    sol = np.empty((n, 1))
+    bad = np.zeros(n, np.bool_)
+    L = np.empty((0, 0))
+    m = 0
+    for it in range(1, max_iter + 1):
+        m = 0
+        for i in range(n):
+            P[i] = 0.0
+            if active[i]:
+                idx[m] = i
+                m += 1
+        if m > 0:
+            L = _factor_subset(A, idx, m)
+            for k in range(m):
+                sol[k, 0] = b[idx[k]]
+            _cholesky_solve(L, sol[:m])
+            for k in range(m):
+                P[idx[k]] = sol[k, 0]
+        scale_p = 1e-300
+        for i in range(n):
+            if abs(P[i]) > scale_p:
+                scale_p = abs(P[i])
+        n_bad = 0
+        last_bad = -1
+        for i in range(n):
+            acc = -b[i]
+            for k in range(m):
+                acc += A[i, idx[k]] * P[idx[k]]
+            w[i] = acc
+            if active[i]:
+                flag = P[i] < -_TOL_P * scale_p
+            else:
+                flag = acc < -_TOL_W * scale_b
+            bad[i] = flag
+            if flag:
+                n_bad += 1
+                last_bad = i
+        if n_bad == 0:
+            for i in range(n):
+                if active[i]:
+                    w[i] = 0.0
+                    if P[i] < 0.0:
+                        P[i] = 0.0
+                else:
+                    P[i] = 0.0
+            return P, w, it, murty, STATUS_OK, L, idx, m
+        if n_bad < best_infeasible:
+            best_infeasible = n_bad
+            swaps_left = max_full_swaps
+            for i in range(n):
+                if bad[i]:
+                    active[i] = not active[i]
+        elif swaps_left > 0:
+            swaps_left -= 1
+            for i in range(n):
+                if bad[i]:
+                    active[i] = not active[i]
+        else:  # Murty's rule on the largest infeasible index
+            murty += 1
+            active[last_bad] = not active[last_bad]
+    return P, w, max_iter, murty, STATUS_NO_CONVERGENCE, L, idx, m
+
+
+@njit(cache=True)
+def _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
+              z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, p_dirichlet, nf):
+    """Dense free system A_ff, b_f - A_fd p_d (eq. 3) and the point values h, n1 (eq. 13)."""
+    ne, nq = z_q.shape
+    inv12 = 1.0 / (12.0 * viscosity)
+    half_rho = 0.5 * density
+    h = np.empty((ne, nq))
+    nx = np.empty((ne, nq))
+    ny = np.empty((ne, nq))
+    A = np.zeros((nf, nf))
+    b = np.zeros(nf)
+    Ae = np.empty(64)
+    be = np.empty(8)
+    kq = np.empty(nq)
+    for e in range(ne):
+        for q in range(nq):
+            c = cos_phi[e, q]
+            s = sin_phi[e, q]
+            z = z_q[e, q]
+            hh, v1, dh_dt, n_x, n_y = _kinematics(e0_x + tilt_x * z, e0_y + tilt_y * z, v_x, v_y, omega, c, s,
+                                                  R1, R2)
+            h[e, q] = hh
+            nx[e, q] = n_x
+            ny[e, q] = n_y
+            kq[q] = density * hh * hh * hh * inv12
+            couette = half_rho * hh * v1 * weights[q]
+            squeeze = -density * dh_dt * weights[q]
+            if q == 0:
+                for i in range(8):
+                    be[i] = couette * dN_dy[q, i] + squeeze * N[q, i]
+            else:
+                for i in range(8):
+                    be[i] += couette * dN_dy[q, i] + squeeze * N[q, i]
+        for k in range(64):
+            Ae[k] = kq[0] * G_flat[0, k]
+        for q in range(1, nq):
+            kk = kq[q]
+            for k in range(64):
+                Ae[k] += kk * G_flat[q, k]
+        for i in range(8):
+            fi = free_index[elements[e, i]]
+            if fi < 0:
+                continue
+            b[fi] += be[i]
+            for j in range(8):
+                node_j = elements[e, j]
+                fj = free_index[node_j]
+                if fj >= 0:
+                    A[fi, fj] += Ae[i * 8 + j]
+                else:
+                    b[fi] -= Ae[i * 8 + j] * p_dirichlet[node_j]
+    return A, b, h, nx, ny
+
+
+@njit(cache=True)
+def evaluate(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
+             z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, p_dirichlet,
+             active, linearize):
+    """One bearing evaluation (eqs. 3, 13 and 17) on a dense free system.
+
+    e0 = r - a + tilt * z_offset (mid-plane eccentricity), tilt the journal's slope; the
+    eccentricity at a point is e0 + tilt * z.  ``active`` (bool, n_free): warm start on
+    entry, final cavitation set on exit.
+
+    Returns (status, iterations, murty_steps, P_nodes, P_free, w_free, force (2,),
+    dF (4, 2) = dF/d(r_x, r_y, v_x, v_y), filled only if ``linearize``).
+    """
+    ne, nq = z_q.shape
+    n_nodes = free_index.shape[0]
+    A, b, h, nx, ny = _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
+                                z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, p_dirichlet,
+                                active.shape[0])
+    P_free, w_free, iterations, murty, status, L, idx, m = _bpp(A, b, active, 3)
+    force = np.zeros(2)
+    dF = np.zeros((4, 2))
+    P = p_dirichlet.copy()
+    if status != STATUS_OK:
+        return status, iterations, murty, P, P_free, w_free, force, dF
+    for i in range(n_nodes):
+        fi = free_index[i]
+        if fi >= 0:
+            P[i] = P_free[fi]
+    p_q = np.empty((ne, nq))
+    fx = 0.0
+    fy = 0.0
+    for e in range(ne):
+        for q in range(nq):
+            acc = 0.0
+            for i in range(8):
+                acc += P[elements[e, i]] * N[q, i]
+            p_q[e, q] = acc
+            wp = acc * weights[q]
+            fx -= wp * nx[e, q]
+            fy -= wp * ny[e, q]
+    force[0] = fx
+    force[1] = fy
+    if not linearize:
+        return status, iterations, murty, P, P_free, w_free, force, dF
+    _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
+               z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, nx, ny, P, p_q,
+               L, idx, m, dF)
+    return status, iterations, murty, P, P_free, w_free, force, dF
+
+
+@njit(cache=True)
+def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
+               z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, nx, ny, P, p_q,
+               L, idx, m, dF):
+    """dF/d(r_x, r_y, v_x, v_y) with the cavitation set frozen (eq. 17), into dF (4, 2).
+
+    dP_F = A_FF^-1 (db_F - dA_F. P), dF = dW P + W dP.  The point derivatives of h, v1,
+    dh/dt and the normal are the chain rule through eqs. 8-12 (forward mode, written out:
+    the numpy reference takes them by a complex step, the two agree to round-off).
+    """
+    ne, nq = z_q.shape
+    n_nodes = free_index.shape[0]
+    nf = free_index.max() + 1
+    inv12 = 1.0 / (12.0 * viscosity)
+    half_rho = 0.5 * density
+    dnx = np.empty((2, ne, nq))  # the normal depends on the position only
+    dny = np.empty((2, ne, nq))
+    rhs_free = np.zeros((nf, 4))
+    Pe = np.empty(8)
+    GP = np.empty((nq, 8))
+    rhs_e = np.zeros((8, 4))
+    dk = np.empty(2)
+    dcou = np.empty(4)
+    dsqz = np.empty(4)
+    for e in range(ne):
+        for i in range(8):
+            Pe[i] = P[elements[e, i]]
+        for q in range(nq):
+            for i in range(8):
+                acc = 0.0
+                for j in range(8):
+                    acc += G_flat[q, i * 8 + j] * Pe[j]
+                GP[q, i] = acc
+        rhs_e[:, :] = 0.0
+        for q in range(nq):
+            c = cos_phi[e, q]
+            s = sin_phi[e, q]
+            wq = weights[q]
+            z = z_q[e, q]
+            ex = e0_x + tilt_x * z
+            ey = e0_y + tilt_y * z
+            e_r = ex * c + ey * s
+            e_t = -ex * s + ey * c
+            sq = math.sqrt(R1 * R1 - e_t * e_t)
+            h1 = e_r + sq
+            g = e_t + e_t * e_r / sq  # d h1 / d phi
+            v1 = omega * sq - v_x * s + v_y * c
+            hh = R2 - h1
+            for d in range(2):  # position directions: d e_r, d e_t along r_x, r_y
+                de_r = c if d == 0 else s
+                de_t = -s if d == 0 else c
+                dsq = -e_t * de_t / sq
+                dh1 = de_r + dsq
+                dg = de_t + (de_t * e_r + e_t * de_r) / sq - e_t * e_r * dsq / (sq * sq)
+                du1 = omega * de_t
+                dv1 = omega * dsq
+                ddh_dt = -du1 + (dv1 * g + v1 * dg) / R2
+                dh = -dh1
+                dnx[d, e, q] = (dh1 * c + dg * s) / R2
+                dny[d, e, q] = (dh1 * s - dg * c) / R2
+                dk[d] = 3.0 * density * hh * hh * dh * inv12
+                dcou[d] = half_rho * (dh * v1 + hh * dv1) * wq
+                dsqz[d] = -density * ddh_dt * wq
+            # velocity directions: only u1 and v1 move (du1, dv1) = (c, -s) along v_x, (s, c) along v_y
+            dcou[2] = half_rho * hh * (-s) * wq
+            dsqz[2] = -density * (-c + (-s) * g / R2) * wq
+            dcou[3] = half_rho * hh * c * wq
+            dsqz[3] = -density * (-s + c * g / R2) * wq
+            for i in range(8):
+                dny_i = dN_dy[q, i]
+                n_i = N[q, i]
+                gp = GP[q, i]
+                rhs_e[i, 0] += dcou[0] * dny_i + dsqz[0] * n_i - dk[0] * gp
+                rhs_e[i, 1] += dcou[1] * dny_i + dsqz[1] * n_i - dk[1] * gp
+                rhs_e[i, 2] += dcou[2] * dny_i + dsqz[2] * n_i
+                rhs_e[i, 3] += dcou[3] * dny_i + dsqz[3] * n_i
+        for i in range(8):
+            fi = free_index[elements[e, i]]
+            if fi >= 0:
+                for d in range(4):
+                    rhs_free[fi, d] += rhs_e[i, d]
+    # solve with the final factor; free nodes outside the set stay cavitated (dP = 0)
+    dP = np.zeros((n_nodes, 4))
+    if m > 0:
+        x = np.empty((m, 4))
+        for k in range(m):
+            for d in range(4):
+                x[k, d] = rhs_free[idx[k], d]
+        _cholesky_solve(L, x)
+        node_of_free = np.empty(nf, np.int64)
+        for i in range(n_nodes):
+            if free_index[i] >= 0:
+                node_of_free[free_index[i]] = i
+        for k in range(m):
+            node = node_of_free[idx[k]]
+            for d in range(4):
+                dP[node, d] = x[k, d]
+    g = np.zeros((4, 2))
+    dp = np.empty(4)
+    for e in range(ne):
+        for q in range(nq):
+            dp[:] = 0.0
+            for i in range(8):
+                node = elements[e, i]
+                n_i = N[q, i]
+                for d in range(4):
+                    dp[d] += dP[node, d] * n_i
+            wq = weights[q]
+            pw = p_q[e, q] * wq
+            for d in range(4):
+                g[d, 0] -= nx[e, q] * dp[d] * wq
+                g[d, 1] -= ny[e, q] * dp[d] * wq
+            for d in range(2):
+                g[d, 0] -= dnx[d, e, q] * pw
+                g[d, 1] -= dny[d, e, q] * pw
+    dF[:, :] = g
