@@ -49,10 +49,11 @@ def test_raimondi_boyd_free_lcp_needs_no_film_start_line():
         assert attitude == pytest.approx(row["phi_deg"], abs=1.0)
 
 
-def test_raimondi_boyd_default_mesh_error_is_reported():
+@pytest.mark.parametrize("kernel", ["numpy", "compiled"])
+def test_raimondi_boyd_default_mesh_error_is_reported(kernel):
     """The paper's 16 x 3 mesh: the error stays within 2.5 % and 1.5 degrees (docs/mesh_convergence.md)."""
     length = 0.5
-    jb = JournalBearing(radius=R, clearance=C, length=length, viscosity=MU, density=1.0)
+    jb = JournalBearing(radius=R, clearance=C, length=length, viscosity=MU, density=1.0, kernel=kernel)
     errors = []
     for row in RB_QUARTER:
         S, attitude = sommerfeld_and_attitude(jb, row["eps"], length)

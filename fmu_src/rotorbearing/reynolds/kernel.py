@@ -81,15 +81,16 @@ def _factor_subset(A, idx, m):
 
 
 @njit(cache=True)
-def _bpp(A, b, active, max_full_swaps):
+def _bpp(A, b, active, max_full_swaps, murty_only):
     """Block principal pivoting (reynolds.lcp.block_principal_pivoting, the same rules).
 
-    ``active`` (bool, n) is the warm start on entry and the final set on exit.
+    ``active`` (bool, n) is the warm start on entry and the final set on exit; ``murty_only``
+    uses single pivots throughout (for tests of the fallback).
     Returns (P, w, iterations, murty_steps, status, L, idx, m): L the Cholesky factor of
     A_FF on the final set F = idx[:m].
     """
     n = b.shape[0]
-    max_iter = 10 * n + 50
+    max_iter = (10 * n + 50) * (20 if murty_only else 1)
     scale_b = 1e-300
     for i in range(n):
         if abs(b[i]) > scale_b:
@@ -146,13 +147,13 @@ def _bpp(A, b, active, max_full_swaps):
                 else:
                     P[i] = 0.0
             return P, w, it, murty, STATUS_OK, L, idx, m
-        if n_bad < best_infeasible:
+        if n_bad < best_infeasible and not murty_only:
             best_infeasible = n_bad
             swaps_left = max_full_swaps
             for i in range(n):
                 if bad[i]:
                     active[i] = not active[i]
-        elif swaps_left > 0:
+        elif swaps_left > 0 and not murty_only:
             swaps_left -= 1
             for i in range(n):
                 if bad[i]:
@@ -236,7 +237,7 @@ def evaluate(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visco
     A, b, h, nx, ny = _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
                                 z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, p_dirichlet,
                                 active.shape[0])
-    P_free, w_free, iterations, murty, status, L, idx, m = _bpp(A, b, active, 3)
+    P_free, w_free, iterations, murty, status, L, idx, m = _bpp(A, b, active, 3, False)
     force = np.zeros(2)
     dF = np.zeros((4, 2))
     P = p_dirichlet.copy()
