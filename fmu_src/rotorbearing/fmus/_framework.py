@@ -162,6 +162,12 @@ class FmuSlave(Fmi2Slave):
         self._values: dict[str, Any] = {}
         self._model = None
         self._model_params: dict | None = None  # parameters the current model was built with
+        # per-call bookkeeping precomputed (a cycle's Python layers otherwise cost as much as a bearing solve)
+        self._parameter_names = frozenset(v.name for v in cls.variables if v.causality == "parameter")
+        self._input_names = tuple(v.name for v in cls.variables if v.causality == "input")
+        self._output_names = frozenset(v.name for v in cls.variables if v.causality == "output")
+        self._params_dirty = True  # a parameter may differ from _model_params
+        self._dynamic = type(self).advance is not FmuSlave.advance
         self._outputs_valid = False
         self._problem: tuple[Fmi2Status, str] | None = None  # why the last computation failed
         self._time = 0.0
@@ -169,6 +175,13 @@ class FmuSlave(Fmi2Slave):
         for v in cls.variables:
             self._values[v.name] = v.start if v.causality != "output" else (math.nan if v.type is float else v.type(0))
             self._register(v)
+        # value reference -> name of the Real variables, for the fast get_real / set_real
+        self._real_names = {vr: var.name for vr, var in self.vars.items() if isinstance(var, Real)}
+        self._real_settable = {vr: name for vr, name in self._real_names.items() if name not in self._output_names}
+        self._real_parameter_vrs = frozenset(vr for vr, name in self._real_settable.items()
+                                             if name in self._parameter_names)
+        self._output_types = {v.name: v.type for v in cls.variables if v.causality == "output"}
+        self._outputs_all_real = all(t is float for t in self._output_types.values())
 
     # ------------------------------------------------------------------ variables
     def _register(self, v: Variable):
@@ -189,6 +202,8 @@ class FmuSlave(Fmi2Slave):
         v = self._by_name[name]
         self._values[name] = v.type(value)
         self._outputs_valid = False
+        if name in self._parameter_names:
+            self._params_dirty = True
 
     def _get_output(self, name):
         if not self._outputs_valid:
@@ -203,7 +218,8 @@ class FmuSlave(Fmi2Slave):
         return {v.name: self._values[v.name] for v in self.variables if v.causality == "parameter"}
 
     def inputs(self) -> dict:
-        return {v.name: self._values[v.name] for v in self.variables if v.causality == "input"}
+        values = self._values
+        return {name: values[name] for name in self._input_names}
 
     # ------------------------------------------------------------------ hooks
     def build_model(self, p: Mapping[str, Any]):  # pragma: no cover - abstract
@@ -232,6 +248,11 @@ class FmuSlave(Fmi2Slave):
 
     # ------------------------------------------------------------------ core logic
     def _check_finite(self, kind: str, values: Mapping[str, Any]) -> str | None:
+        try:  # fast path: a finite sum means every (numeric) value is finite
+            if math.isfinite(sum(values.values())):
+                return None
+        except TypeError:  # strings among the values
+            pass
         for name, value in values.items():
             if isinstance(value, float) and not math.isfinite(value):
                 return f"{kind} {name} = {value!r} is not finite"
@@ -239,8 +260,11 @@ class FmuSlave(Fmi2Slave):
 
     def _ensure_model(self) -> bool:
         """Build the model if needed; on invalid parameters set ``_problem`` (error)."""
+        if self._model is not None and not self._params_dirty:
+            return True
         params = self.parameters()
         if self._model is not None and params == self._model_params:
+            self._params_dirty = False
             return True
         msg = self._check_finite("parameter", params)
         if msg is None:
@@ -252,6 +276,7 @@ class FmuSlave(Fmi2Slave):
                 msg = f"building the model failed: {type(e).__name__}: {e}\n{traceback.format_exc()}"
             else:
                 old, self._model, self._model_params = self._model, model, params
+                self._params_dirty = False
                 if old is not None:
                     self.on_rebuild(old, model)
                 return True
@@ -287,8 +312,13 @@ class FmuSlave(Fmi2Slave):
                 self._outputs_valid = True
                 return False
             else:
-                for name, value in out.items():
-                    self._values[name] = self._by_name[name].type(value)
+                values = self._values
+                if self._outputs_all_real and all(type(value) is float for value in out.values()):
+                    values.update(out)
+                else:
+                    types = self._output_types
+                    for name, value in out.items():
+                        values[name] = types[name](value)
                 self._outputs_valid = True
                 return True
         self._problem = (Fmi2Status.discard, msg)
@@ -327,6 +357,9 @@ class FmuSlave(Fmi2Slave):
                 if self._problem is not None:
                     self._report(f"fmi2DoStep at t={current_time!r}")
                     return False
+            if not self._dynamic:  # algebraic: outputs are current, nothing to integrate
+                self._time = float(current_time) + float(step_size)
+                return True
             u = self.inputs()
             try:
                 self.advance(self._model, u, float(current_time), float(step_size))
@@ -335,7 +368,7 @@ class FmuSlave(Fmi2Slave):
                 self._report(f"fmi2DoStep at t={current_time!r}")
                 return False
             self._time = float(current_time) + float(step_size)
-            if type(self).advance is not FmuSlave.advance:  # dynamic: outputs change with the state
+            if self._dynamic:  # outputs change with the state
                 self._outputs_valid = False
                 if not self._refresh():
                     self._report(f"fmi2DoStep at t={current_time!r}")
@@ -361,7 +394,21 @@ class FmuSlave(Fmi2Slave):
                      Fmi2Status.error)
 
     def get_real(self, vrs):
-        return self._guard_get(Fmi2Slave.get_real, vrs, math.nan)
+        try:
+            names = [self._real_names[vr] for vr in vrs]
+        except (KeyError, TypeError):  # not a Real: pythonfmu's path names the value reference
+            return self._guard_get(Fmi2Slave.get_real, vrs, math.nan)
+        try:
+            if not self._outputs_valid:
+                for name in names:
+                    if name in self._output_names:
+                        self._get_output(name)  # refresh once (and log a failure once)
+                        break
+            values = self._values
+            return [float(values[name]) for name in names]
+        except Exception as e:
+            self.log(f"get of value references {list(vrs)} failed: {type(e).__name__}: {e}", Fmi2Status.error)
+            return [math.nan] * len(vrs)
 
     def get_integer(self, vrs):
         return self._guard_get(Fmi2Slave.get_integer, vrs, 0)
@@ -373,7 +420,19 @@ class FmuSlave(Fmi2Slave):
         return self._guard_get(Fmi2Slave.get_string, vrs, "")
 
     def set_real(self, vrs, values):
-        self._guard_set(Fmi2Slave.set_real, vrs, values)
+        settable = self._real_settable
+        if not all(vr in settable for vr in vrs):  # outputs or other types: pythonfmu's path reports them
+            return self._guard_set(Fmi2Slave.set_real, vrs, values)
+        try:
+            stored = self._values
+            for vr, value in zip(vrs, values):
+                stored[settable[vr]] = float(value)
+            self._outputs_valid = False
+            if not self._params_dirty and not self._real_parameter_vrs.isdisjoint(vrs):
+                self._params_dirty = True
+        except Exception as e:
+            self.log(f"set of value references {list(vrs)} to {list(values)} failed: {type(e).__name__}: {e}",
+                     Fmi2Status.error)
 
     def set_integer(self, vrs, values):
         self._guard_set(Fmi2Slave.set_integer, vrs, values)
@@ -420,6 +479,7 @@ class FmuSlave(Fmi2Slave):
                 return
             state = copy.deepcopy(state)  # the importer may restore the same state again
             self._values.update(state["values"])
+            self._params_dirty = True
             self._time = state["time"]
             self._initialized = state["initialized"]
             saved_params, saved_model = state["model_params"], state["model"]

@@ -67,8 +67,9 @@ class JournalBearingSlave(FmuSlave):
 
     def compute_outputs(self, jb, u, t):
         res = jb.evaluate((u["r_x"], u["r_y"]), (u["v_x"], u["v_y"]), u["omega"], (u["a_x"], u["a_y"]))
-        (kxx, kxy), (kyx, kyy) = res.stiffness
-        (dxx, dxy), (dyx, dyy) = res.damping
-        return dict(F_x=res.force[0], F_y=res.force[1], K_xx=kxx, K_xy=kxy, K_yx=kyx, K_yy=kyy,
+        f_x, f_y = res.force.tolist()  # plain floats: cheaper to unpack than numpy scalars
+        kxx, kxy, kyx, kyy = res.stiffness.ravel().tolist()
+        dxx, dxy, dyx, dyy = res.damping.ravel().tolist()
+        return dict(F_x=f_x, F_y=f_y, K_xx=kxx, K_xy=kxy, K_yx=kyx, K_yy=kyy,
                     D_xx=dxx, D_xy=dxy, D_yx=dyx, D_yy=dyy, eccentricity_ratio=res.eccentricity_ratio,
                     h_min=res.h_min, p_max=res.p_max)
