@@ -16,7 +16,7 @@ def cmd_bench(args):
     if args.what == "bearing":
         from .studies.bearing_study import bench_bearing
 
-        bench_bearing()
+        bench_bearing(ross_python=args.ross_python, fmu=not args.no_fmu)
     elif args.what == "experiments":
         from .experiments.bench import bench_experiments
 
@@ -75,6 +75,8 @@ def main(argv=None):
     p = sub.add_parser("bench", help="benchmarks (print, never assert)")
     p.add_argument("what", choices=["bearing", "experiments"])
     p.add_argument("--data", default=None, help="measurement folder for `bench experiments`")
+    p.add_argument("--ross-python", default=None, help="`bench bearing`: interpreter with ROSS 3.1 to compare with")
+    p.add_argument("--no-fmu", action="store_true", help="`bench bearing`: skip the FMU cycle and instantiation")
     p.set_defaults(func=cmd_bench)
     p = sub.add_parser("mesh-study", help="mesh convergence table of the bearing model")
     p.add_argument("--out", default="docs/mesh_convergence.md")

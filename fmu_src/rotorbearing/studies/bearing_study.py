@@ -1,15 +1,23 @@
 """Bearing study: mesh convergence (docs/mesh_convergence.md) and the bearing benchmark.
 
-`rotorbearing bench bearing` prints, measured side by side in one run, the time of a
-force evaluation and of an (F, K_f, D_f) evaluation on the paper's 16 x 3 mesh along a
-realistic orbit (warm-started), against the floor of one dense LU factor-and-solve of
-the same free system.
+`rotorbearing bench bearing` prints, measured side by side in one run (interleaved rounds,
+medians): a force evaluation and an (F, K_f, D_f) evaluation on the paper's 16 x 3 mesh along
+a realistic orbit (warm-started), numpy and compiled kernels, against the floor of one dense
+LU factor-and-solve of the same free system; a JournalBearing.fmu set/doStep/get cycle
+against a direct evaluate, and the FMU's instantiation with a cold and a warm kernel cache;
+the equilibrium-and-coefficients job of ROSS's PlainJournal, and ROSS itself on it when
+``--ross-python`` names an interpreter with ROSS (3.x needs Python >= 3.13).
 """
 from __future__ import annotations
 
-import importlib.util
+import json
+import os
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.linalg import lapack
@@ -18,6 +26,8 @@ from ..bearing import JournalBearing
 from ..rig import TABLE_1
 
 MESHES = ((16, 3), (32, 6), (64, 12), (128, 24))
+ROSS_SPEEDS_RPS = (10.0, 20.0, 30.0, 40.0, 50.0, 60.0)  # the bearing benchmark's job against ROSS PlainJournal
+ROSS_LOAD_N = 25.0
 ECCENTRICITIES = (0.2, 0.6, 0.9)
 
 
@@ -80,39 +90,237 @@ def _time_per_call(fn, n):
     return (time.perf_counter() - start) / n
 
 
-def bench_bearing(rig=TABLE_1, n=400, out=sys.stdout) -> dict:
-    jb = JournalBearing.from_rig(rig)
-    r, v, omega = _orbit(jb.clearance, n)
-    jb.evaluate(r[0], v[0], omega)  # warm start and caches
-    t_force = _time_per_call(lambda i: jb.evaluate(r[i], v[i], omega, linearize=False), n)
-    t_full = _time_per_call(lambda i: jb.evaluate(r[i], v[i], omega), n)
-    # the floor: one dense LU factor-and-solve of the same free system
+def _interleaved(cases, n, rounds):
+    """Median time per call (s) of each case, measured in interleaved rounds (machine load hits all alike)."""
+    times = {name: [] for name in cases}
+    for _ in range(rounds):
+        for name, fn in cases.items():
+            fn(0)
+            times[name].append(_time_per_call(fn, n))
+    return {name: float(np.median(t)) for name, t in times.items()}
+
+
+def _lu_floor_system(jb, r, v, omega):
+    """The dense free system A_ff, b_f of one state (the LU floor's input)."""
     ops = jb.ops
-    e_x, e_y, _ = jb._eccentricity_at_points(r[0], np.zeros(2))
-    kin = jb._kinematics(e_x, e_y, v[0], omega)
-    A, b = ops.free_system(ops.element_poiseuille(ops.poiseuille_coefficient(kin.h, jb.density, jb.viscosity)),
+    e_x, e_y, _ = jb._eccentricity_at_points(np.asarray(r, float), np.zeros(2))
+    kin = jb._kinematics(e_x, e_y, np.asarray(v, float), omega)
+    return ops.free_system(ops.element_poiseuille(ops.poiseuille_coefficient(kin.h, jb.density, jb.viscosity)),
                            ops.element_rhs(kin, jb.density), None)
-    t_lu = _time_per_call(lambda i: lapack.dgesv(A, b), n * 5)
-    iterations = np.mean([jb.evaluate(r[i], v[i], omega, linearize=False).lcp.iterations for i in range(n)])
+
+
+def bench_kernels(rig=TABLE_1, n=200, rounds=5) -> dict:
+    """Force-only and force + K + D per evaluation, numpy and compiled kernels, against one dense LU."""
+    bearings = {k: JournalBearing.from_rig(rig, kernel=k) for k in ("numpy", "compiled")}
+    jb = bearings["numpy"]
+    r, v, omega = _orbit(jb.clearance, n)
+    A, b = _lu_floor_system(jb, r[0], v[0], omega)
+    cases = {"dense LU": lambda i: lapack.dgesv(A, b)}
+    for kernel, bearing in bearings.items():
+        cases[f"{kernel} force"] = lambda i, bb=bearing: bb.evaluate(r[i], v[i], omega, linearize=False)
+        cases[f"{kernel} F+K+D"] = lambda i, bb=bearing: bb.evaluate(r[i], v[i], omega)
+    t = _interleaved(cases, n, rounds)
+    iterations = float(np.mean([jb.evaluate(r[i], v[i], omega, linearize=False).lcp.iterations for i in range(n)]))
+    return dict(free_unknowns=int(jb.ops.n_free), times_s=t, mean_lcp_iterations=iterations)
+
+
+_FMU_CYCLE = """
+import json, sys, time
+t0 = time.perf_counter()
+from rotorbearing.fmus._harness import FmuHarness
+h = FmuHarness(sys.argv[1], "bench")
+status = h.initialize()
+h.set(r_y=-85e-6)
+status = max(status, h.step(0.0, 1e-3))
+F = h.get("F_y")
+print(json.dumps(dict(seconds=time.perf_counter() - t0, status=status, F_y=F)))
+h.close()
+"""
+
+
+def _instantiation_seconds(fmu_path, cache_dir):
+    """Import, instantiate, initialise and one doStep of the bearing FMU in a fresh interpreter."""
+    env = dict(os.environ, ROTORBEARING_CACHE_DIR=str(cache_dir))
+    proc = subprocess.run([sys.executable, "-c", _FMU_CYCLE, str(fmu_path)], capture_output=True, text=True,
+                          env=env, timeout=600)
+    if proc.returncode != 0:
+        raise RuntimeError(f"FMU instantiation run failed ({proc.returncode}): {proc.stderr[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def bench_fmu(rig=TABLE_1, n=200, rounds=5) -> dict:
+    """A JournalBearing.fmu set/doStep/get cycle (fmpy) against a direct evaluate of the same states,
+    and the instantiation time of the FMU with a cold and a warm kernel cache."""
+    from ..fmus._build import build_fmu
+    from ..fmus._harness import FmuHarness
+
+    with tempfile.TemporaryDirectory(prefix="rotorbearing-bench-") as tmp:
+        fmu_path = build_fmu("JournalBearing", tmp)
+        cache = Path(tmp) / "kernel-cache"
+        cold = _instantiation_seconds(fmu_path, cache)
+        warm = _instantiation_seconds(fmu_path, cache)
+        h = FmuHarness(fmu_path, "bench")
+        h.initialize(**rig.bearing_kwargs())
+        fmu = h.fmu
+        inputs = [h.vars[k].valueReference for k in ("r_x", "r_y", "v_x", "v_y", "omega", "a_x", "a_y")]
+        outputs = [h.vars[k].valueReference for k in ("F_x", "F_y", "K_xx", "K_xy", "K_yx", "K_yy", "D_xx",
+                                                      "D_xy", "D_yx", "D_yy", "eccentricity_ratio", "h_min",
+                                                      "p_max")]
+        jb = JournalBearing.from_rig(rig)
+        r, v, omega = _orbit(jb.clearance, n)
+        rows = [[float(r[i, 0]), float(r[i, 1]), float(v[i, 0]), float(v[i, 1]), float(omega), 0.0, 0.0]
+                for i in range(n)]
+
+        def cycle(i):
+            fmu.setReal(inputs, rows[i])
+            fmu.doStep(0.0, 1e-3)
+            return fmu.getReal(outputs)
+
+        def direct(i):
+            x = rows[i]
+            return jb.evaluate((x[0], x[1]), (x[2], x[3]), x[4], (x[5], x[6]))
+
+        t = _interleaved({"direct evaluate": direct, "FMU cycle": cycle}, n, rounds)
+        agree = float(np.abs(np.array(cycle(5)[:2]) - direct(5).force).max())
+        h.close()
+    return dict(times_s=t, kernel=jb.kernel, cold_instantiation_s=cold["seconds"],
+                warm_instantiation_s=warm["seconds"], fmu_minus_direct_force_N=agree)
+
+
+def equilibrium_job(rig=TABLE_1, speeds_rps=ROSS_SPEEDS_RPS, load_N=ROSS_LOAD_N, kernel=None):
+    """ROSS PlainJournal's job on our model: equilibrium under a vertical load and the 8 coefficients at
+    each speed (Newton on F(r) = (0, load) with the tangent K, from the previous speed's position)."""
+    jb = JournalBearing.from_rig(rig, kernel=kernel)
+    target = np.array([0.0, load_N])
+    r = np.array([0.0, -0.3 * jb.clearance])
+    rows = []
+    for speed in speeds_rps:
+        omega = 2 * np.pi * speed
+        for _ in range(50):
+            res = jb.evaluate(r, (0.0, 0.0), omega)
+            residual = res.force - target
+            if np.abs(residual).max() <= 1e-9 * load_N:
+                break
+            step = np.linalg.solve(res.stiffness, residual)
+            limit = 0.5 * (jb.clearance - np.hypot(*r))  # stay inside the clearance
+            scale = min(1.0, limit / max(np.hypot(*step), 1e-300))
+            r = r + scale * step
+        else:
+            raise RuntimeError(f"equilibrium under {load_N} N at {speed} rev/s not found in 50 Newton steps")
+        rows.append(dict(speed_rps=speed, eccentricity_ratio=res.eccentricity_ratio, K=res.stiffness.tolist(),
+                         D=res.damping.tolist()))
+    return rows
+
+
+_ROSS_SCRIPT = """
+import json, sys, time
+try:
+    import ross
+    from ross.bearings.plain_journal import PlainJournal
+except Exception as exc:
+    print(json.dumps(dict(error=f"cannot import ross.PlainJournal: {type(exc).__name__}: {exc}")))
+    sys.exit(0)
+p = json.loads(sys.argv[1])
+import numpy as np
+t0 = time.perf_counter()
+try:
+    b = PlainJournal(n=0, axial_length=p["length"], journal_radius=p["journal_radius"],
+                     radial_clearance=p["clearance"], elements_circumferential=p["n_circumferential"],
+                     elements_axial=p["n_axial"], n_pad=1, pad_arc_length=360, preload=0, geometry="circular",
+                     reference_temperature=p["temperature_C"], frequency=np.array(p["omegas"]),
+                     fxs_load=0, fys_load=-p["load_N"], groove_factor=[0.5], lubricant=p["lubricant"],
+                     method="perturbation", operating_type="flooded")
+except Exception as exc:
+    print(json.dumps(dict(error=f"PlainJournal failed: {type(exc).__name__}: {exc}", version=ross.__version__)))
+    sys.exit(0)
+print(json.dumps(dict(seconds=time.perf_counter() - t0, version=ross.__version__, kxx=list(map(float, b.kxx)))))
+"""
+
+
+def run_ross(ross_python, rig=TABLE_1, speeds_rps=ROSS_SPEEDS_RPS, load_N=ROSS_LOAD_N, timeout=1800) -> dict:
+    """Time ROSS's PlainJournal on the same job in another interpreter (ROSS 3.x needs Python >= 3.13).
+
+    Returns {"seconds", "version", ...} or {"error": message}; never raises on a missing or broken ROSS.
+    """
+    exe = shutil.which(str(ross_python)) or str(ross_python)
+    if not Path(exe).is_file():
+        return dict(error=f"--ross-python {ross_python!r}: no such interpreter")
+    jb = JournalBearing.from_rig(rig)
+    params = dict(length=jb.length, journal_radius=jb.journal_radius, clearance=jb.clearance,
+                  n_circumferential=jb.mesh.n_circumferential, n_axial=jb.mesh.n_axial, load_N=load_N,
+                  omegas=[2 * np.pi * s for s in speeds_rps], temperature_C=40.0,
+                  lubricant=dict(temperature1=313.15, temperature2=373.15, liquid_viscosity1=jb.viscosity,
+                                 liquid_viscosity2=jb.viscosity * 0.999, liquid_density=jb.density,
+                                 liquid_specific_heat=1950.0, liquid_thermal_conductivity=0.13))
+    try:
+        proc = subprocess.run([exe, "-c", _ROSS_SCRIPT, json.dumps(params)], capture_output=True, text=True,
+                              timeout=timeout)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return dict(error=f"running {exe}: {type(exc).__name__}: {exc}")
+    lines = proc.stdout.strip().splitlines()
+    if proc.returncode != 0 or not lines:
+        return dict(error=f"{exe} exited with {proc.returncode}: {proc.stderr.strip()[-500:]}")
+    try:
+        return json.loads(lines[-1])
+    except json.JSONDecodeError:
+        return dict(error=f"{exe} printed no result: {lines[-1][:200]}")
+
+
+def bench_bearing(rig=TABLE_1, n=200, rounds=5, ross_python=None, fmu=True, out=sys.stdout) -> dict:
+    """`rotorbearing bench bearing`: every ratio of the bearing side by side in one run (never asserted)."""
+    kernels = bench_kernels(rig, n, rounds)
+    t = kernels["times_s"]
+    lu = t["dense LU"]
+    report = dict(kernels=kernels, blas=_blas_info(), load=_load())
+    print(f"bearing benchmark: {rig.description or 'rig'}", file=out)
+    print(f"  16 x 3 mesh, {kernels['free_unknowns']} free unknowns, {n} states along a 21 rev/s orbit "
+          f"(warm-started), median of {rounds} interleaved rounds; load average {report['load']}", file=out)
+    print(f"  BLAS: {report['blas']}", file=out)
+    print(f"  {'':24s} {'numpy':>18s} {'compiled':>18s}", file=out)
+    for what in ("force", "F+K+D"):
+        cells = [f"{t[f'{k} {what}'] * 1e6:8.1f} us {t[f'{k} {what}'] / lu:5.2f}x" for k in ("numpy", "compiled")]
+        print(f"  {what + ' per evaluation':24s} {cells[0]:>18s} {cells[1]:>18s}", file=out)
+    print(f"  {'dense LU factor+solve':24s} {lu * 1e6:8.1f} us (the floor)", file=out)
+    print(f"  mean LCP pivoting steps  {kernels['mean_lcp_iterations']:.2f}", file=out)
+    if fmu:
+        f = bench_fmu(rig, n, rounds)
+        report["fmu"] = f
+        d, c = f["times_s"]["direct evaluate"], f["times_s"]["FMU cycle"]
+        print(f"  JournalBearing.fmu ({f['kernel']} kernel): set/doStep/get cycle {c * 1e6:.1f} us, direct evaluate "
+              f"{d * 1e6:.1f} us: {c / d:.3f}x (+{(c - d) * 1e6:.1f} us)", file=out)
+        print(f"  FMU import + instantiate + initialise + 1 doStep in a fresh process: cold kernel cache "
+              f"{f['cold_instantiation_s']:.2f} s, warm {f['warm_instantiation_s']:.2f} s", file=out)
+    t0 = time.perf_counter()
+    ours = equilibrium_job(rig)
+    t_ours = time.perf_counter() - t0
+    report["equilibrium_job_s"] = t_ours
+    print(f"  equilibrium under {ROSS_LOAD_N} N + 8 coefficients at {len(ROSS_SPEEDS_RPS)} speeds: "
+          f"{t_ours * 1e3:.1f} ms (eps {ours[0]['eccentricity_ratio']:.3f} .. {ours[-1]['eccentricity_ratio']:.3f})",
+          file=out)
+    if ross_python is None:
+        print("  ROSS: not run (--ross-python PATH: an interpreter with ROSS 3.1, Python >= 3.13)", file=out)
+    else:
+        ross = run_ross(ross_python, rig)
+        report["ross"] = ross
+        if "error" in ross:
+            print(f"  ROSS: {ross['error']}", file=out)
+        else:
+            print(f"  ROSS {ross.get('version')} PlainJournal, same job: {ross['seconds']:.2f} s "
+                  f"({ross['seconds'] / t_ours:.0f}x our time)", file=out)
+    return report
+
+
+def _blas_info():
     try:
         from threadpoolctl import threadpool_info
-
-        blas = ", ".join(f"{p['internal_api']} {p['num_threads']} thread(s)" for p in threadpool_info()
-                         if p.get("user_api") == "blas")
     except ImportError:
-        blas = "threadpoolctl not installed (BLAS threads as set by OPENBLAS_NUM_THREADS etc.)"
-    ross = ("not installable beside us: ROSS 3.x needs Python >= 3.13, this is "
-            f"{sys.version_info.major}.{sys.version_info.minor}") if importlib.util.find_spec("ross") is None else \
-        "installed, but the side-by-side ROSS run is not implemented yet"
-    report = dict(free_unknowns=int(ops.n_free), force_us=t_force * 1e6, force_K_D_us=t_full * 1e6,
-                  dense_lu_us=t_lu * 1e6, force_over_lu=t_force / t_lu, full_over_lu=t_full / t_lu,
-                  mean_lcp_iterations=float(iterations), blas=blas, ross=ross)
-    print(f"bearing benchmark, {rig.description or 'rig'}: 16 x 3 mesh, {ops.n_free} free unknowns, "
-          f"{n} states along a 21 rev/s orbit (warm-started)", file=out)
-    print(f"  BLAS: {blas}", file=out)
-    print(f"  force evaluation           {t_force * 1e6:9.1f} us   ({t_force / t_lu:5.1f} x LU floor)", file=out)
-    print(f"  force + K_f + D_f          {t_full * 1e6:9.1f} us   ({t_full / t_lu:5.1f} x LU floor)", file=out)
-    print(f"  dense LU factor+solve      {t_lu * 1e6:9.1f} us   (the floor)", file=out)
-    print(f"  mean LCP pivoting steps    {iterations:9.2f}", file=out)
-    print(f"  ROSS fluid-film bearing:   {ross}", file=out)
-    return report
+        return "threadpoolctl not installed (BLAS threads as set by OPENBLAS_NUM_THREADS etc.)"
+    return ", ".join(f"{p['internal_api']} {p['num_threads']} thread(s)" for p in threadpool_info()
+                     if p.get("user_api") == "blas")
+
+
+def _load():
+    try:
+        return " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        return "unknown"
