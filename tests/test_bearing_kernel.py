@@ -79,7 +79,7 @@ def test_compiled_lcp_murty_fallback_terminates_on_adversarial_start():
     b = np.ascontiguousarray(b[free])
     exact = solve_lcp(A, b)
     active = ~exact.active_set
-    P, w, iterations, murty, status, *_ = compiled.load_kernel()._bpp(A, b, active, 3, True)
+    P, w, iterations, murty, status, *_ = compiled.load_kernel()._bpp(A, b, active, 3, True, np.arange(b.size))
     assert status == 0 and murty > 0
     assert np.array_equal(active, exact.active_set)
     assert np.abs(P - exact.pressure).max() <= 1e-9 * np.abs(exact.pressure).max()

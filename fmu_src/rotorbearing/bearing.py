@@ -148,12 +148,7 @@ class JournalBearing:
         self.kernel = self._choose_kernel(kernel)
         if self.kernel == "compiled":
             self._compiled = compiled.load_kernel()
-            ops = self.ops
-            # contiguous arrays of fixed dtypes: one compiled specialisation for every bearing
-            self._kernel_arrays = tuple(np.ascontiguousarray(x, dtype=dt) for x, dt in (
-                (ops.z_q, float), (ops.cos_phi, float), (ops.sin_phi, float), (ops.weights, float), (ops.N, float),
-                (ops.dN_dy, float), (ops.G_flat, float), (mesh.elements, np.int64), (ops.free_index, np.int64),
-                (self.p_dirichlet, float)))
+            self._kernel_arrays = compiled.kernel_arrays(self.ops, mesh.elements, self.p_dirichlet)
 
     def _choose_kernel(self, kernel):
         applicable = self.lcp_method == "bpp" and self.ops.n_free <= DENSE_LIMIT

@@ -28,6 +28,8 @@ import tempfile
 import threading
 from pathlib import Path
 
+import numpy as np
+
 _SOURCE = Path(__file__).with_name("kernel.py")
 _lock = threading.Lock()
 _kernel = None
@@ -111,3 +113,33 @@ def available() -> bool:
     except (ImportError, OSError):
         return False
     return True
+
+
+def banded_order(ops) -> np.ndarray:
+    """A bandwidth-reducing order of the free nodes (reverse Cuthill-McKee on A_ff's pattern).
+
+    order[k] is the free-node index (position in ``ops.free``) placed at position k.  The
+    kernel's Cholesky keeps to the envelope of the rows, so its cost falls with the bandwidth
+    (the periodic mesh in the reference's row-by-row order couples the first and last nodes of
+    each row).
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    nf = ops.n_free
+    rows, cols = ops._ff_flat // nf, ops._ff_flat % nf
+    pattern = csr_matrix((np.ones(rows.size), (rows, cols)), shape=(nf, nf))
+    return np.asarray(reverse_cuthill_mckee(pattern, symmetric_mode=True), dtype=np.int64)
+
+
+def kernel_arrays(ops, elements, p_dirichlet) -> tuple:
+    """The state-independent arrays of :func:`kernel.evaluate`, contiguous and of fixed dtypes (one
+    compiled specialisation serves every bearing)."""
+    order = banded_order(ops)
+    position = np.empty_like(order)
+    position[order] = np.arange(order.size)
+    free_index = np.where(ops.free_index >= 0, position[np.maximum(ops.free_index, 0)], -1)
+    return tuple(np.ascontiguousarray(x, dtype=dt) for x, dt in (
+        (ops.z_q, float), (ops.cos_phi, float), (ops.sin_phi, float), (ops.weights, float), (ops.N, float),
+        (ops.dN_dy, float), (ops.G_flat, float), (elements, np.int64), (free_index, np.int64),
+        (order, np.int64), (p_dirichlet, float)))

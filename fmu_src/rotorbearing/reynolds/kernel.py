@@ -48,11 +48,12 @@ def _kinematics(e_x, e_y, de_x, de_y, omega, c, s, R1, R2):
 
 
 @njit(cache=True)
-def _cholesky_solve(L, x):
-    """Solve L L^T X = X in place for the columns of x (m, k); L lower triangular (row access only)."""
+def _cholesky_solve(L, first, x):
+    """Solve L L^T X = X in place for the columns of x (m, k); L lower triangular, row i nonzero from
+    column first[i] on (the envelope), accessed by rows only."""
     m, k = x.shape
     for i in range(m):
-        for r in range(i):
+        for r in range(first[i], i):
             lir = L[i, r]
             for c in range(k):
                 x[i, c] -= lir * x[r, c]
@@ -63,7 +64,7 @@ def _cholesky_solve(L, x):
         inv = 1.0 / L[i, i]
         for c in range(k):
             x[i, c] *= inv
-        for r in range(i):
+        for r in range(first[i], i):
             lir = L[i, r]
             for c in range(k):
                 x[r, c] -= lir * x[i, c]
@@ -71,23 +72,50 @@ def _cholesky_solve(L, x):
 
 @njit(cache=True)
 def _factor_subset(A, idx, m):
-    """Cholesky factor (lower) of A[idx[:m], idx[:m]]; raises numpy.linalg.LinAlgError if not definite."""
-    sub = np.empty((m, m))
+    """Envelope Cholesky factor of A[idx[:m], idx[:m]]: (L, first), L lower with row i zero left of first[i].
+
+    The free nodes come in a bandwidth-reducing order (reverse Cuthill-McKee, see
+    :mod:`rotorbearing.reynolds.compiled`), so every principal submatrix is banded and its
+    factor keeps to the envelope of the rows (no fill outside it).  Raises
+    numpy.linalg.LinAlgError if the submatrix is not positive definite.
+    """
+    L = np.zeros((m, m))
+    first = np.empty(m, np.int64)
     for i in range(m):
         ii = idx[i]
-        for j in range(m):
-            sub[i, j] = A[ii, idx[j]]
-    return np.linalg.cholesky(sub)
+        f = i
+        for j in range(i):
+            if A[ii, idx[j]] != 0.0:
+                f = j
+                break
+        first[i] = f
+        for j in range(f, i + 1):
+            L[i, j] = A[ii, idx[j]]
+    for i in range(m):
+        fi = first[i]
+        for j in range(fi, i + 1):
+            start = max(fi, first[j])
+            acc = L[i, j]
+            for k in range(start, j):
+                acc -= L[i, k] * L[j, k]
+            if j < i:
+                L[i, j] = acc / L[j, j]
+            else:
+                if not acc > 0.0:
+                    raise np.linalg.LinAlgError("Poiseuille matrix not positive definite")
+                L[i, i] = math.sqrt(acc)
+    return L, first
 
 
 @njit(cache=True)
-def _bpp(A, b, active, max_full_swaps, murty_only):
+def _bpp(A, b, active, max_full_swaps, murty_only, rank):
     """Block principal pivoting (reynolds.lcp.block_principal_pivoting, the same rules).
 
     ``active`` (bool, n) is the warm start on entry and the final set on exit; ``murty_only``
-    uses single pivots throughout (for tests of the fallback).
-    Returns (P, w, iterations, murty_steps, status, L, idx, m): L the Cholesky factor of
-    A_FF on the final set F = idx[:m].
+    uses single pivots throughout (for tests of the fallback); ``rank`` (int, n): the index each
+    unknown has in the reference's order, for Murty's rule (largest index first).
+    Returns (P, w, iterations, murty_steps, status, L, first, idx, m): L (envelope ``first``)
+    the Cholesky factor of A_FF on the final set F = idx[:m].
     """
     n = b.shape[0]
     max_iter = (10 * n + 50) * (20 if murty_only else 1)
@@ -104,6 +132,7 @@ def _bpp(A, b, active, max_full_swaps, murty_only):
     sol = np.empty((n, 1))
     bad = np.zeros(n, np.bool_)
     L = np.empty((0, 0))
+    first = np.empty(0, np.int64)
     m = 0
     for it in range(1, max_iter + 1):
         m = 0
@@ -113,10 +142,10 @@ def _bpp(A, b, active, max_full_swaps, murty_only):
                 idx[m] = i
                 m += 1
         if m > 0:
-            L = _factor_subset(A, idx, m)
+            L, first = _factor_subset(A, idx, m)
             for k in range(m):
                 sol[k, 0] = b[idx[k]]
-            _cholesky_solve(L, sol[:m])
+            _cholesky_solve(L, first, sol[:m])
             for k in range(m):
                 P[idx[k]] = sol[k, 0]
         scale_p = 1e-300
@@ -137,7 +166,8 @@ def _bpp(A, b, active, max_full_swaps, murty_only):
             bad[i] = flag
             if flag:
                 n_bad += 1
-                last_bad = i
+                if last_bad < 0 or rank[i] > rank[last_bad]:
+                    last_bad = i
         if n_bad == 0:
             for i in range(n):
                 if active[i]:
@@ -146,7 +176,7 @@ def _bpp(A, b, active, max_full_swaps, murty_only):
                         P[i] = 0.0
                 else:
                     P[i] = 0.0
-            return P, w, it, murty, STATUS_OK, L, idx, m
+            return P, w, it, murty, STATUS_OK, L, first, idx, m
         if n_bad < best_infeasible and not murty_only:
             best_infeasible = n_bad
             swaps_left = max_full_swaps
@@ -161,7 +191,7 @@ def _bpp(A, b, active, max_full_swaps, murty_only):
         else:  # Murty's rule on the largest infeasible index
             murty += 1
             active[last_bad] = not active[last_bad]
-    return P, w, max_iter, murty, STATUS_NO_CONVERGENCE, L, idx, m
+    return P, w, max_iter, murty, STATUS_NO_CONVERGENCE, L, first, idx, m
 
 
 @njit(cache=True)
@@ -221,13 +251,16 @@ def _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visc
 
 @njit(cache=True)
 def evaluate(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
-             z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, p_dirichlet,
+             z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order, p_dirichlet,
              active, linearize):
     """One bearing evaluation (eqs. 3, 13 and 17) on a dense free system.
 
     e0 = r - a + tilt * z_offset (mid-plane eccentricity), tilt the journal's slope; the
     eccentricity at a point is e0 + tilt * z.  ``active`` (bool, n_free): warm start on
-    entry, final cavitation set on exit.
+    entry, final cavitation set on exit.  ``free_index`` maps a node to its position in the
+    kernel's order of the free nodes (-1 for prescribed nodes), ``order`` a position to the
+    node's index in the reference's order (:attr:`ReynoldsOperators.free`); inputs and
+    outputs on the free nodes are in the reference's order.
 
     Returns (status, iterations, murty_steps, P_nodes, P_free, w_free, force (2,),
     dF (4, 2) = dF/d(r_x, r_y, v_x, v_y), filled only if ``linearize``).
@@ -237,7 +270,17 @@ def evaluate(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visco
     A, b, h, nx, ny = _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
                                 z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, p_dirichlet,
                                 active.shape[0])
-    P_free, w_free, iterations, murty, status, L, idx, m = _bpp(A, b, active, 3, False)
+    nf = active.shape[0]
+    active_b = np.empty(nf, np.bool_)  # the kernel's (bandwidth-reducing) order of the free nodes
+    for k in range(nf):
+        active_b[k] = active[order[k]]
+    P_b, w_b, iterations, murty, status, L, first, idx, m = _bpp(A, b, active_b, 3, False, order)
+    P_free = np.empty(nf)
+    w_free = np.empty(nf)
+    for k in range(nf):
+        active[order[k]] = active_b[k]
+        P_free[order[k]] = P_b[k]
+        w_free[order[k]] = w_b[k]
     force = np.zeros(2)
     dF = np.zeros((4, 2))
     P = p_dirichlet.copy()
@@ -246,7 +289,7 @@ def evaluate(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visco
     for i in range(n_nodes):
         fi = free_index[i]
         if fi >= 0:
-            P[i] = P_free[fi]
+            P[i] = P_b[fi]
     p_q = np.empty((ne, nq))
     fx = 0.0
     fy = 0.0
@@ -265,14 +308,14 @@ def evaluate(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visco
         return status, iterations, murty, P, P_free, w_free, force, dF
     _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
                z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, nx, ny, P, p_q,
-               L, idx, m, dF)
+               L, first, idx, m, dF)
     return status, iterations, murty, P, P_free, w_free, force, dF
 
 
 @njit(cache=True)
 def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
                z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, nx, ny, P, p_q,
-               L, idx, m, dF):
+               L, first, idx, m, dF):
     """dF/d(r_x, r_y, v_x, v_y) with the cavitation set frozen (eq. 17), into dF (4, 2).
 
     dP_F = A_FF^-1 (db_F - dA_F. P), dF = dW P + W dP.  The point derivatives of h, v1,
@@ -357,7 +400,7 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
         for k in range(m):
             for d in range(4):
                 x[k, d] = rhs_free[idx[k], d]
-        _cholesky_solve(L, x)
+        _cholesky_solve(L, first, x)
         node_of_free = np.empty(nf, np.int64)
         for i in range(n_nodes):
             if free_index[i] >= 0:
