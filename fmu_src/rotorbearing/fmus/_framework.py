@@ -313,7 +313,7 @@ class FmuSlave(Fmi2Slave):
                 return False
             else:
                 values = self._values
-                if self._outputs_all_real and all(type(value) is float for value in out.values()):
+                if self._outputs_all_real:  # get_real converts with float() on the way out
                     values.update(out)
                 else:
                     types = self._output_types
@@ -421,7 +421,7 @@ class FmuSlave(Fmi2Slave):
 
     def set_real(self, vrs, values):
         settable = self._real_settable
-        if not all(vr in settable for vr in vrs):  # outputs or other types: pythonfmu's path reports them
+        if not settable.keys() >= set(vrs):  # outputs or other types: pythonfmu's path reports them
             return self._guard_set(Fmi2Slave.set_real, vrs, values)
         try:
             stored = self._values

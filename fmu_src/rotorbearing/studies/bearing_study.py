@@ -155,7 +155,7 @@ def bench_fmu(rig=TABLE_1, n=200, rounds=5) -> dict:
     from ..fmus._harness import FmuHarness
 
     with tempfile.TemporaryDirectory(prefix="rotorbearing-bench-") as tmp:
-        fmu_path = build_fmu("JournalBearing", tmp)
+        fmu_path, _ = build_fmu("JournalBearing", tmp)
         cache = Path(tmp) / "kernel-cache"
         cold = _instantiation_seconds(fmu_path, cache)
         warm = _instantiation_seconds(fmu_path, cache)
