@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 
+from pythonfmu.enums import Fmi2Status
+
 from ..bearing import JournalBearing
 from ..rig import TABLE_1
 from ._framework import FmuSlave, input_, output, parameter
@@ -59,7 +61,10 @@ class JournalBearingSlave(FmuSlave):
     )
 
     def build_model(self, p):
-        return JournalBearing(**p)
+        jb = JournalBearing(**p)
+        # which implementation this host runs (the compiled kernel falls back to numpy without numba)
+        self.log(f"bearing kernel: {jb.kernel}", Fmi2Status.ok)
+        return jb
 
     def on_rebuild(self, old, new):  # tunable change: keep the warm start if the mesh is the same
         if all(old.parameters[k] == new.parameters[k] for k in _GEOMETRY):
