@@ -290,13 +290,16 @@ def bench_bearing(rig=TABLE_1, n=200, rounds=5, ross_python=None, fmu=True, out=
               f"{d * 1e6:.1f} us: {c / d:.3f}x (+{(c - d) * 1e6:.1f} us)", file=out)
         print(f"  FMU import + instantiate + initialise + 1 doStep in a fresh process: cold kernel cache "
               f"{f['cold_instantiation_s']:.2f} s, warm {f['warm_instantiation_s']:.2f} s", file=out)
-    t0 = time.perf_counter()
-    ours = equilibrium_job(rig)
-    t_ours = time.perf_counter() - t0
-    report["equilibrium_job_s"] = t_ours
-    print(f"  equilibrium under {ROSS_LOAD_N} N + 8 coefficients at {len(ROSS_SPEEDS_RPS)} speeds: "
-          f"{t_ours * 1e3:.1f} ms (eps {ours[0]['eccentricity_ratio']:.3f} .. {ours[-1]['eccentricity_ratio']:.3f})",
-          file=out)
+    job = {}
+    for kernel in ("numpy", "compiled"):
+        t0 = time.perf_counter()
+        ours = equilibrium_job(rig, kernel=kernel)
+        job[kernel] = time.perf_counter() - t0
+    t_ours = job["compiled"]
+    report["equilibrium_job_s"] = job
+    print(f"  equilibrium under {ROSS_LOAD_N} N + 8 coefficients at {len(ROSS_SPEEDS_RPS)} speeds "
+          f"(eps {ours[0]['eccentricity_ratio']:.3f} .. {ours[-1]['eccentricity_ratio']:.3f}): numpy "
+          f"{job['numpy'] * 1e3:.1f} ms, compiled {t_ours * 1e3:.1f} ms ({job['numpy'] / t_ours:.1f}x)", file=out)
     if ross_python is None:
         print("  ROSS: not run (--ross-python PATH: an interpreter with ROSS 3.1, Python >= 3.13)", file=out)
     else:
@@ -306,7 +309,8 @@ def bench_bearing(rig=TABLE_1, n=200, rounds=5, ross_python=None, fmu=True, out=
             print(f"  ROSS: {ross['error']}", file=out)
         else:
             print(f"  ROSS {ross.get('version')} PlainJournal, same job: {ross['seconds']:.2f} s "
-                  f"({ross['seconds'] / t_ours:.0f}x our time)", file=out)
+                  f"({ross['seconds'] / t_ours:.0f}x our compiled, {ross['seconds'] / job['numpy']:.0f}x our numpy time)",
+                  file=out)
     return report
 
 
