@@ -10,9 +10,10 @@ few dozen numpy calls:
   dense free system A_ff P = b_f;
 * the LCP 0 <= P ⊥ A P - b >= 0 by block principal pivoting with Murty's
   fallback (Judice & Pires 1994), warm-started from the previous active set,
-  each step a Cholesky factor (LAPACK, through numba) of A_FF on the current set;
-* the force of eq. 13 and, with the set frozen, K_f and D_f of eq. 17 from a
-  complex step through the kinematics and four solves with the final factor.
+  each step an envelope Cholesky factor of A_FF on the current set (the free
+  nodes come in a bandwidth-reducing order);
+* the force of eq. 13 and, with the set frozen, K_f and D_f of eq. 17 from the
+  chain rule through the kinematics and four solves with the final factor.
 
 This module imports only numpy, numba and math: :mod:`rotorbearing.reynolds.compiled`
 copies it to a stable, content-addressed path so that numba's on-disk cache stays
@@ -32,10 +33,10 @@ _TOL_W = 1e-12
 
 @njit(cache=True, inline="always")
 def _kinematics(e_x, e_y, de_x, de_y, omega, c, s, R1, R2):
-    """Eqs. 2, 8-12 at one point (real or complex): h, v1, dh/dt, journal normal (x, y)."""
+    """Eqs. 2, 8-12 at one point: h, v1, dh/dt, journal normal (x, y) (as ``kinematics.film_kinematics``)."""
     e_r = e_x * c + e_y * s
     e_t = -e_x * s + e_y * c
-    sq = np.sqrt(R1 * R1 - e_t * e_t)
+    sq = math.sqrt(R1 * R1 - e_t * e_t)
     h1 = e_r + sq
     dh1_dy = (e_t + e_t * e_r / sq) / R2
     u1 = omega * e_t + de_x * c + de_y * s
@@ -197,11 +198,10 @@ def _bpp(A, b, active, max_full_swaps, murty_only, rank):
 @njit(cache=True)
 def _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
               z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, p_dirichlet, nf):
-    """Dense free system A_ff, b_f - A_fd p_d (eq. 3) and the point values h, n1 (eq. 13)."""
+    """Dense free system A_ff, b_f - A_fd p_d (eq. 3) and the journal normal n1 at the points (eq. 13)."""
     ne, nq = z_q.shape
     inv12 = 1.0 / (12.0 * viscosity)
     half_rho = 0.5 * density
-    h = np.empty((ne, nq))
     nx = np.empty((ne, nq))
     ny = np.empty((ne, nq))
     A = np.zeros((nf, nf))
@@ -216,7 +216,6 @@ def _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visc
             z = z_q[e, q]
             hh, v1, dh_dt, n_x, n_y = _kinematics(e0_x + tilt_x * z, e0_y + tilt_y * z, v_x, v_y, omega, c, s,
                                                   R1, R2)
-            h[e, q] = hh
             nx[e, q] = n_x
             ny[e, q] = n_y
             kq[q] = density * hh * hh * hh * inv12
@@ -246,7 +245,7 @@ def _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visc
                     A[fi, fj] += Ae[i * 8 + j]
                 else:
                     b[fi] -= Ae[i * 8 + j] * p_dirichlet[node_j]
-    return A, b, h, nx, ny
+    return A, b, nx, ny
 
 
 @njit(cache=True)
@@ -267,9 +266,9 @@ def evaluate(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visco
     """
     ne, nq = z_q.shape
     n_nodes = free_index.shape[0]
-    A, b, h, nx, ny = _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
-                                z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, p_dirichlet,
-                                active.shape[0])
+    A, b, nx, ny = _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
+                             z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, p_dirichlet,
+                             active.shape[0])
     nf = active.shape[0]
     active_b = np.empty(nf, np.bool_)  # the kernel's (bandwidth-reducing) order of the free nodes
     for k in range(nf):
