@@ -16,7 +16,11 @@ def cmd_bench(args):
     if args.what == "bearing":
         from .studies.bearing_study import bench_bearing
 
-        bench_bearing(ross_python=args.ross_python, fmu=not args.no_fmu)
+        bench_bearing(ross_python=args.ross_python)
+        if not args.no_fmu:
+            from .fmus.overhead import bench_fmu_overhead, print_fmu_overhead
+
+            print_fmu_overhead(bench_fmu_overhead())
     elif args.what == "experiments":
         from .experiments.bench import bench_experiments
 

@@ -4,8 +4,8 @@
 medians): a force evaluation and an (F, K_f, D_f) evaluation on the paper's 16 x 3 mesh along
 a realistic orbit (warm-started), numpy and compiled kernels, against the floor of one dense
 LU factor-and-solve of the same free system; a JournalBearing.fmu set/doStep/get cycle
-against a direct evaluate, and the FMU's instantiation with a cold and a warm kernel cache;
-the equilibrium-and-coefficients job of ROSS's PlainJournal, and ROSS itself on it when
+against a direct evaluate, and the FMU's instantiation with a cold and a warm kernel cache
+(:mod:`rotorbearing.fmus.overhead`, a layer above this one); the equilibrium-and-coefficients job of ROSS's PlainJournal, and ROSS itself on it when
 ``--ross-python`` names an interpreter with ROSS (3.x needs Python >= 3.13).
 """
 from __future__ import annotations
@@ -15,7 +15,6 @@ import os
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -124,69 +123,6 @@ def bench_kernels(rig=TABLE_1, n=200, rounds=5) -> dict:
     return dict(free_unknowns=int(jb.ops.n_free), times_s=t, mean_lcp_iterations=iterations)
 
 
-_FMU_CYCLE = """
-import json, sys, time
-t0 = time.perf_counter()
-from rotorbearing.fmus._harness import FmuHarness
-h = FmuHarness(sys.argv[1], "bench")
-status = h.initialize()
-h.set(r_y=-85e-6)
-status = max(status, h.step(0.0, 1e-3))
-F = h.get("F_y")
-print(json.dumps(dict(seconds=time.perf_counter() - t0, status=status, F_y=F)))
-h.close()
-"""
-
-
-def _instantiation_seconds(fmu_path, cache_dir):
-    """Import, instantiate, initialise and one doStep of the bearing FMU in a fresh interpreter."""
-    env = dict(os.environ, ROTORBEARING_CACHE_DIR=str(cache_dir))
-    proc = subprocess.run([sys.executable, "-c", _FMU_CYCLE, str(fmu_path)], capture_output=True, text=True,
-                          env=env, timeout=600)
-    if proc.returncode != 0:
-        raise RuntimeError(f"FMU instantiation run failed ({proc.returncode}): {proc.stderr[-2000:]}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
-
-
-def bench_fmu(rig=TABLE_1, n=200, rounds=5) -> dict:
-    """A JournalBearing.fmu set/doStep/get cycle (fmpy) against a direct evaluate of the same states,
-    and the instantiation time of the FMU with a cold and a warm kernel cache."""
-    from ..fmus._build import build_fmu
-    from ..fmus._harness import FmuHarness
-
-    with tempfile.TemporaryDirectory(prefix="rotorbearing-bench-") as tmp:
-        fmu_path, _ = build_fmu("JournalBearing", tmp)
-        cache = Path(tmp) / "kernel-cache"
-        cold = _instantiation_seconds(fmu_path, cache)
-        warm = _instantiation_seconds(fmu_path, cache)
-        h = FmuHarness(fmu_path, "bench")
-        h.initialize(**rig.bearing_kwargs())
-        fmu = h.fmu
-        inputs = [h.vars[k].valueReference for k in ("r_x", "r_y", "v_x", "v_y", "omega", "a_x", "a_y")]
-        outputs = [h.vars[k].valueReference for k in ("F_x", "F_y", "K_xx", "K_xy", "K_yx", "K_yy", "D_xx",
-                                                      "D_xy", "D_yx", "D_yy", "eccentricity_ratio", "h_min",
-                                                      "p_max")]
-        jb = JournalBearing.from_rig(rig)
-        r, v, omega = _orbit(jb.clearance, n)
-        rows = [[float(r[i, 0]), float(r[i, 1]), float(v[i, 0]), float(v[i, 1]), float(omega), 0.0, 0.0]
-                for i in range(n)]
-
-        def cycle(i):
-            fmu.setReal(inputs, rows[i])
-            fmu.doStep(0.0, 1e-3)
-            return fmu.getReal(outputs)
-
-        def direct(i):
-            x = rows[i]
-            return jb.evaluate((x[0], x[1]), (x[2], x[3]), x[4], (x[5], x[6]))
-
-        t = _interleaved({"direct evaluate": direct, "FMU cycle": cycle}, n, rounds)
-        agree = float(np.abs(np.array(cycle(5)[:2]) - direct(5).force).max())
-        h.close()
-    return dict(times_s=t, kernel=jb.kernel, cold_instantiation_s=cold["seconds"],
-                warm_instantiation_s=warm["seconds"], fmu_minus_direct_force_N=agree)
-
-
 def equilibrium_job(rig=TABLE_1, speeds_rps=ROSS_SPEEDS_RPS, load_N=ROSS_LOAD_N, kernel=None):
     """ROSS PlainJournal's job on our model: equilibrium under a vertical load and the 8 coefficients at
     each speed (Newton on F(r) = (0, load) with the tangent K, from the previous speed's position)."""
@@ -266,8 +202,9 @@ def run_ross(ross_python, rig=TABLE_1, speeds_rps=ROSS_SPEEDS_RPS, load_N=ROSS_L
         return dict(error=f"{exe} printed no result: {lines[-1][:200]}")
 
 
-def bench_bearing(rig=TABLE_1, n=200, rounds=5, ross_python=None, fmu=True, out=sys.stdout) -> dict:
-    """`rotorbearing bench bearing`: every ratio of the bearing side by side in one run (never asserted)."""
+def bench_bearing(rig=TABLE_1, n=200, rounds=5, ross_python=None, out=sys.stdout) -> dict:
+    """`rotorbearing bench bearing`: the kernels against the LU floor and the ROSS job, side by side in one
+    run (never asserted); the FMU cycle is :func:`rotorbearing.fmus.overhead.bench_fmu_overhead`."""
     kernels = bench_kernels(rig, n, rounds)
     t = kernels["times_s"]
     lu = t["dense LU"]
@@ -282,14 +219,6 @@ def bench_bearing(rig=TABLE_1, n=200, rounds=5, ross_python=None, fmu=True, out=
         print(f"  {what + ' per evaluation':24s} {cells[0]:>18s} {cells[1]:>18s}", file=out)
     print(f"  {'dense LU factor+solve':24s} {lu * 1e6:8.1f} us (the floor)", file=out)
     print(f"  mean LCP pivoting steps  {kernels['mean_lcp_iterations']:.2f}", file=out)
-    if fmu:
-        f = bench_fmu(rig, n, rounds)
-        report["fmu"] = f
-        d, c = f["times_s"]["direct evaluate"], f["times_s"]["FMU cycle"]
-        print(f"  JournalBearing.fmu ({f['kernel']} kernel): set/doStep/get cycle {c * 1e6:.1f} us, direct evaluate "
-              f"{d * 1e6:.1f} us: {c / d:.3f}x (+{(c - d) * 1e6:.1f} us)", file=out)
-        print(f"  FMU import + instantiate + initialise + 1 doStep in a fresh process: cold kernel cache "
-              f"{f['cold_instantiation_s']:.2f} s, warm {f['warm_instantiation_s']:.2f} s", file=out)
     job = {}
     for kernel in ("numpy", "compiled"):
         t0 = time.perf_counter()
