@@ -113,6 +113,19 @@ def test_kernel_keeps_warm_start_and_state_like_the_reference():
         jb.evaluate([0.0, -80e-6], [0, 0], OMEGA)
 
 
+def test_compiled_bearing_copies_and_pickles():
+    """Sweeps send bearings to workers and FMU states deep-copy them: same results after both."""
+    import copy
+    import pickle
+
+    jb = JournalBearing(kernel="compiled")
+    ref = jb.evaluate([10e-6, -90e-6], [1e-3, 0], OMEGA)
+    for other in (copy.deepcopy(jb), pickle.loads(pickle.dumps(jb))):
+        assert other.kernel == "compiled"
+        res = other.evaluate([10e-6, -90e-6], [1e-3, 0], OMEGA)
+        assert np.array_equal(res.force, ref.force) and np.array_equal(res.stiffness, ref.stiffness)
+
+
 def test_bundled_copy_of_the_package_reuses_the_persistent_kernel_cache(tmp_path):
     """An FMU runs a renamed copy of the package from a fresh directory: the kernel must come from
     the same content-addressed file and load from numba's cache, not compile again."""

@@ -146,8 +146,7 @@ class JournalBearing:
         self._has_end_pressure = any(p != 0 for p in self.p_end)
         self.warm_start: np.ndarray | None = None  # active set of the last solve
         self.kernel = self._choose_kernel(kernel)
-        if self.kernel == "compiled":
-            self._compiled = compiled.load_kernel()
+        if self.kernel == "compiled":  # the module itself is looked up per call: it does not pickle
             self._kernel_arrays = compiled.kernel_arrays(self.ops, mesh.elements, self.p_dirichlet)
 
     def _choose_kernel(self, kernel):
@@ -254,10 +253,11 @@ class JournalBearing:
             if self.warm_start.shape != (n_free,):
                 raise ValueError(f"warm-start active set has shape {self.warm_start.shape}, expected ({n_free},)")
             active = self.warm_start.copy()
-        status, iterations, murty, P, P_free, w_free, force, dF = self._compiled.evaluate(
+        kernel = compiled.load_kernel()
+        status, iterations, murty, P, P_free, w_free, force, dF = kernel.evaluate(
             e0[0], e0[1], float(self.tilt[0]), float(self.tilt[1]), v[0], v[1], omega, self.journal_radius,
             self.radius, self.density, self.viscosity, *self._kernel_arrays, active, bool(linearize))
-        if status != self._compiled.STATUS_OK:
+        if status != kernel.STATUS_OK:
             raise RuntimeError(f"cavitation LCP failed: no convergence in {iterations} pivoting steps")
         self.warm_start = active
         lcp = LCPResult(P_free, w_free, active.copy(), iterations, True, "converged", murty, "bpp", None)
