@@ -29,7 +29,7 @@ status = h.initialize()
 h.set(r_y=-85e-6)
 status = max(status, h.step(0.0, 1e-3))
 F = h.get("F_y")
-print(json.dumps(dict(seconds=time.perf_counter() - t0, status=status, F_y=F)))
+print(json.dumps(dict(seconds=time.perf_counter() - t0, cpu_s=time.process_time(), status=status, F_y=F)))
 h.close()
 """
 
@@ -77,7 +77,8 @@ def bench_fmu_overhead(rig=TABLE_1, n=200, rounds=5) -> dict:
         agree = float(np.abs(np.array(cycle(5)[:2]) - direct(5).force).max())
         h.close()
     return dict(times_s=t, kernel=jb.kernel, cold_instantiation_s=cold["seconds"],
-                warm_instantiation_s=warm["seconds"], fmu_minus_direct_force_N=agree)
+                warm_instantiation_s=warm["seconds"], cold_process_cpu_s=cold["cpu_s"],
+                warm_process_cpu_s=warm["cpu_s"], fmu_minus_direct_force_N=agree)
 
 
 
@@ -87,4 +88,5 @@ def print_fmu_overhead(f: dict, out=sys.stdout) -> None:
     print(f"  JournalBearing.fmu ({f['kernel']} kernel): set/doStep/get cycle {c * 1e6:.1f} us, direct evaluate "
           f"{d * 1e6:.1f} us: {c / d:.3f}x (+{(c - d) * 1e6:.1f} us)", file=out)
     print(f"  FMU import + instantiate + initialise + 1 doStep in a fresh process: cold kernel cache "
-          f"{f['cold_instantiation_s']:.2f} s, warm {f['warm_instantiation_s']:.2f} s", file=out)
+          f"{f['cold_instantiation_s']:.2f} s, warm {f['warm_instantiation_s']:.2f} s (CPU time of the whole "
+          f"process: {f['cold_process_cpu_s']:.2f} s, {f['warm_process_cpu_s']:.2f} s)", file=out)
