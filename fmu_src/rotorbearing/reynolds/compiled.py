@@ -41,7 +41,12 @@ def cache_root() -> Path:
     if explicit:
         return Path(explicit)
     xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "rotorbearing"
+    if xdg:
+        return Path(xdg) / "rotorbearing"
+    try:
+        return Path.home() / ".cache" / "rotorbearing"
+    except (RuntimeError, KeyError):  # no HOME and no passwd entry (a host with a bare environment)
+        return Path(tempfile.gettempdir()) / f"rotorbearing-{os.getuid()}"
 
 
 def _stable_copy(source: bytes, digest: str) -> Path:
