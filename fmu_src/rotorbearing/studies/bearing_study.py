@@ -125,13 +125,21 @@ def bench_kernels(rig=TABLE_1, n=200, rounds=5) -> dict:
 
 def equilibrium_job(rig=TABLE_1, speeds_rps=ROSS_SPEEDS_RPS, load_N=ROSS_LOAD_N, kernel=None):
     """ROSS PlainJournal's job on our model: equilibrium under a vertical load and the 8 coefficients at
-    each speed (Newton on F(r) = (0, load) with the tangent K, from the previous speed's position)."""
+    each speed (Newton on F(r) = (0, load) with the tangent K, from the previous equilibrium moved along
+    the branch's tangent)."""
     jb = JournalBearing.from_rig(rig, kernel=kernel)
     target = np.array([0.0, load_N])
     r = np.array([0.0, -0.3 * jb.clearance])
     rows = []
+    previous = None  # (omega, K) at the last equilibrium
     for speed in speeds_rps:
         omega = 2 * np.pi * speed
+        if previous is not None:
+            # at rest F = omega f(r): along the equilibrium branch dr/domega = K^-1 F / omega
+            r = r + np.linalg.solve(previous[1], target) * (omega - previous[0]) / previous[0]
+            limit = 0.9 * jb.clearance
+            if np.hypot(*r) > limit:
+                r *= limit / np.hypot(*r)
         for _ in range(50):
             res = jb.evaluate(r, (0.0, 0.0), omega)
             residual = res.force - target
@@ -143,6 +151,7 @@ def equilibrium_job(rig=TABLE_1, speeds_rps=ROSS_SPEEDS_RPS, load_N=ROSS_LOAD_N,
             r = r + scale * step
         else:
             raise RuntimeError(f"equilibrium under {load_N} N at {speed} rev/s not found in 50 Newton steps")
+        previous = (omega, res.stiffness)
         rows.append(dict(speed_rps=speed, eccentricity_ratio=res.eccentricity_ratio, K=res.stiffness.tolist(),
                          D=res.damping.tolist()))
     return rows
