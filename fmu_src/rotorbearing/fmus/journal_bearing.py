@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 
+from pythonfmu.enums import Fmi2Status
+
 from ..bearing import JournalBearing
 from ..rig import TABLE_1
 from ._framework import FmuSlave, input_, output, parameter
@@ -59,7 +61,10 @@ class JournalBearingSlave(FmuSlave):
     )
 
     def build_model(self, p):
-        return JournalBearing(**p)
+        jb = JournalBearing(**p)
+        # which implementation this host runs (the compiled kernel falls back to numpy without numba)
+        self.log(f"bearing kernel: {jb.kernel}", Fmi2Status.ok)
+        return jb
 
     def on_rebuild(self, old, new):  # tunable change: keep the warm start if the mesh is the same
         if all(old.parameters[k] == new.parameters[k] for k in _GEOMETRY):
@@ -67,8 +72,9 @@ class JournalBearingSlave(FmuSlave):
 
     def compute_outputs(self, jb, u, t):
         res = jb.evaluate((u["r_x"], u["r_y"]), (u["v_x"], u["v_y"]), u["omega"], (u["a_x"], u["a_y"]))
-        (kxx, kxy), (kyx, kyy) = res.stiffness
-        (dxx, dxy), (dyx, dyy) = res.damping
-        return dict(F_x=res.force[0], F_y=res.force[1], K_xx=kxx, K_xy=kxy, K_yx=kyx, K_yy=kyy,
+        f_x, f_y = res.force.tolist()  # plain floats: cheaper to unpack than numpy scalars
+        kxx, kxy, kyx, kyy = res.stiffness.ravel().tolist()
+        dxx, dxy, dyx, dyy = res.damping.ravel().tolist()
+        return dict(F_x=f_x, F_y=f_y, K_xx=kxx, K_xy=kxy, K_yx=kyx, K_yy=kyy,
                     D_xx=dxx, D_xy=dxy, D_yx=dyx, D_yy=dyy, eccentricity_ratio=res.eccentricity_ratio,
                     h_min=res.h_min, p_max=res.p_max)
