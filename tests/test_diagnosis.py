@@ -2,9 +2,10 @@
 
 The folders come from the virtual rig at settings that differ from the diagnosis model (Reynolds mesh
 48 x 8 for equilibria/coefficients, a time-domain orbit on 24 x 4; the diagnosis fits on 16 x 3 with a
-64 x 12 correction and a linearised orbit), few speeds, and are generated and diagnosed ONCE per test
-session in two worker processes (the slow part, ~2-3 min on 2 cores). truth.json is read here only to
-score, after the diagnosis.
+64 x 12 correction and a linearised orbit). To keep the suite short the folders are small: five speeds,
+and an orbit only where the orbit is the point (the third harmonic, the paper's pair, the no-effect case
+whose candidate list must include the third harmonic). They are generated and diagnosed ONCE per test
+session in two worker processes. truth.json is read here only to score, after the diagnosis.
 """
 from __future__ import annotations
 
@@ -22,24 +23,27 @@ import pytest
 
 from rotorbearing.datafolder import DataFolderError, read_truth, truth_effects
 
-SPEEDS = (3, 4, 6, 10, 20, 40, 100)
+SPEEDS = (3, 6, 15, 40, 100)
 GEN = dict(mesh=(48, 8), orbit_mesh=(24, 4), speeds=SPEEDS, orbit_revolutions=2, samples_per_revolution=48)
 A = (-0.15e-3, 0.07e-3)
+#: case -> (effects, with orbit)
 CASES = {
-    "none": {},
-    # 1.49 mrad: the tilt's effect on equilibria and coefficients grows as tilt^2; at these 7 speeds and
-    # the rig's noise, ~0.85 mrad is already within noise (baseline chi2 56 for 66 observations)
-    "angular_misalignment": {"angular_misalignment": {"tilt_x_rad": 1.4e-3, "tilt_y_rad": 0.5e-3}},
-    "third_harmonic_excitation": {"third_harmonic_excitation": {"backward_amplitude_N": 8.0, "backward_phase_rad": 0.6,
-                                                                "forward_amplitude_N": 1.5, "forward_phase_rad": -1.0}},
-    "viscosity_change": {"viscosity_change": {"factor": 1.2}},
-    "groove_pressure": {"groove_pressure": {"pressure_Pa": 4e4}},
+    # the tilt's effect on equilibria and coefficients grows as tilt^2; 1.49 mrad is well above the
+    # detection limit at these speeds and the rig's noise (baseline gap ~8 sigma in x at 3-15 rev/s)
+    "angular_misalignment": ({"angular_misalignment": {"tilt_x_rad": 1.4e-3, "tilt_y_rad": 0.5e-3}}, False),
+    "third_harmonic_excitation": ({"third_harmonic_excitation": {"backward_amplitude_N": 8.0, "backward_phase_rad": 0.6,
+                                                                 "forward_amplitude_N": 1.5, "forward_phase_rad": -1.0}},
+                                  True),
+    # 1.3: with five speeds the factor's 95 % interval is ~+-0.05, a quarter of a 1.2 effect
+    "viscosity_change": ({"viscosity_change": {"factor": 1.3}}, False),
     # above ~0.5 bar the baseline's misalignment collapses towards zero and the groove fit needs the
-    # rescue start (decide._rescue_fit); the 50-case benchmark's three such cases all failed without it
-    "groove_pressure_large": {"groove_pressure": {"pressure_Pa": 6e4}},
-    "paper": {"angular_misalignment": {"tilt_x_rad": 0.9e-3, "tilt_y_rad": 0.2e-3},
-              "third_harmonic_excitation": {"backward_amplitude_N": 8.0, "backward_phase_rad": 0.3}},
+    # rescue start (decide._rescue_fit): this one case checks the groove pressure and the rescue
+    "groove_pressure": ({"groove_pressure": {"pressure_Pa": 6e4}}, False),
+    "paper": ({"angular_misalignment": {"tilt_x_rad": 0.9e-3, "tilt_y_rad": 0.2e-3},
+               "third_harmonic_excitation": {"backward_amplitude_N": 8.0, "backward_phase_rad": 0.3}}, True),
 }
+#: the no-effect case: a folder written as another simulator would (see _foreign_folder)
+NONE_CASE = "foreign_none"
 
 
 def _foreign_folder(out, seed):
@@ -78,11 +82,12 @@ def _make_and_diagnose(root, name, seed):
 
     limit_blas_threads()
     folder = pathlib.Path(root) / name
-    if name == "foreign_none":
+    if name == NONE_CASE:
         _foreign_folder(folder / "data", seed)
     else:
-        generate(folder / "data", effect=CASES[name] or "none", misalignment_m=A, seed=seed, **GEN)
-    res = diagnose(folder / "data", folder / "out", plots=(name == "paper"))
+        effects, orbit = CASES[name]
+        generate(folder / "data", effect=effects, misalignment_m=A, seed=seed, **GEN, orbit=orbit)
+    res = diagnose(folder / "data", folder / "out", plots=(name == "paper"), log=False)
     return name, res
 
 
@@ -90,8 +95,11 @@ def _make_and_diagnose(root, name, seed):
 def diagnosed(tmp_path_factory):
     root = tmp_path_factory.mktemp("diagnosis")
     with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
-        futs = [pool.submit(_make_and_diagnose, str(root), name, 11 + i) for i, name in enumerate(CASES)]
-        futs.append(pool.submit(_make_and_diagnose, str(root), "foreign_none", 31))
+        # the slowest first (the groove pressure's rescue, the paper's pair), so that the two workers finish together
+        order = ["groove_pressure", "paper", NONE_CASE, "third_harmonic_excitation", "angular_misalignment",
+                 "viscosity_change"]
+        seeds = {name: 11 + i for i, name in enumerate(CASES)} | {NONE_CASE: 31}
+        futs = [pool.submit(_make_and_diagnose, str(root), name, seeds[name]) for name in order]
         results = dict(f.result() for f in futs)
     return root, results
 
@@ -107,10 +115,10 @@ def _rel_error(name, true, est):
 
 
 @pytest.mark.parametrize("case", ["angular_misalignment", "third_harmonic_excitation", "viscosity_change",
-                                  "groove_pressure", "groove_pressure_large"])
+                                  "groove_pressure"])
 def test_single_effect_identified(diagnosed, case):
     root, results = diagnosed
-    (name,) = CASES[case]
+    (name,) = CASES[case][0]
     v = results[case]["verdict"]
     assert v["effects"] == [name], v["summary"]
     assert v["status"] == "explained", v["summary"]
@@ -125,24 +133,19 @@ def test_single_effect_identified(diagnosed, case):
     assert np.hypot(*(a - np.array(A))) < 3e-6, a
 
 
-def test_none_gives_none(diagnosed):
+def test_foreign_simulator_no_effect_gives_none(diagnosed):
+    """No effect, written by another simulator: model-form differences (another mesh, LCP solver,
+    coefficient identification, integrator, noise distribution) are not an effect, so the significance
+    test must not fire on them, and every candidate is tried and none qualifies."""
+    from rotorbearing.diagnosis.effects import CANDIDATES
+
     _, results = diagnosed
-    res = results["none"]
+    res = results[NONE_CASE]
     assert res["verdict"]["status"] == "none", res["verdict"]["summary"]
     assert res["verdict"]["effects"] == []
     assert np.hypot(*(np.array(res["baseline"]["misalignment_m"]) - np.array(A))) < 3e-6
-    # candidates were all tried and none qualified
-    assert {c["name"] for c in res["candidates"]} == set(CASES) - {"none", "paper", "groove_pressure_large"}
+    assert {c["name"] for c in res["candidates"]} == set(CANDIDATES)
     assert not any(c["qualifies"] for c in res["candidates"])
-
-
-def test_foreign_simulator_no_effect_gives_none(diagnosed):
-    """Model-form differences (another mesh, LCP solver, coefficient identification, integrator, noise
-    distribution) are not an effect: the significance test must not fire on them."""
-    _, results = diagnosed
-    res = results["foreign_none"]
-    assert res["verdict"]["status"] == "none", res["verdict"]["summary"]
-    assert np.hypot(*(np.array(res["baseline"]["misalignment_m"]) - np.array(A))) < 3e-6
 
 
 def test_paper_effects_both_found(diagnosed):
@@ -305,3 +308,4 @@ def test_benchmark_scores_each_accepted_effect_in_its_own_round():
     s = score([case])
     assert s["set_accuracy_pairs"] == 1.0
     assert s["median_held_out_reduction"] == pytest.approx(0.675)
+

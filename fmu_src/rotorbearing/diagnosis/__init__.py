@@ -21,18 +21,35 @@ from pathlib import Path
 
 from .._blas import limit_blas_threads  # one BLAS thread (ROTORBEARING_BLAS_THREADS overrides)
 
-__all__ = ["diagnose", "main_diagnose", "main_blind_benchmark", "limit_blas_threads"]
+__all__ = ["diagnose", "stderr_progress", "main_diagnose", "main_blind_benchmark", "limit_blas_threads"]
+
+
+def stderr_progress(prefix="diagnosis"):
+    """A log function that writes one plain line per diagnosis step to stderr, with the elapsed time."""
+    t0 = time.perf_counter()
+
+    def say(*parts):
+        print(f"{prefix} [{time.perf_counter() - t0:6.1f} s] " + " ".join(str(p) for p in parts), file=sys.stderr,
+              flush=True)
+
+    return say
 
 
 def diagnose(data_dir, out_dir=None, *, plots=True, log=None, **options) -> dict:
-    """Diagnose the measurement folder ``data_dir``; write the report to ``out_dir`` if given."""
+    """Diagnose the measurement folder ``data_dir``; write the report to ``out_dir`` if given.
+
+    ``log``: a function called with one line per step (baseline, every candidate, every added or dropped
+    effect); None (default) writes those lines to stderr (:func:`stderr_progress`), False is silent.
+    """
     from ..datafolder import read_folder
     from .decide import run_diagnosis
     from .report import write_report
 
     limit_blas_threads()
+    if log is None:
+        log = stderr_progress()
     folder = read_folder(data_dir)
-    result, internals = run_diagnosis(folder, log=log, **options)
+    result, internals = run_diagnosis(folder, log=log or None, **options)
     if out_dir is not None:
         write_report(out_dir, result, internals, plots=plots)
     return result
@@ -63,7 +80,7 @@ def main_diagnose(argv=None) -> int:
 
     t0 = time.perf_counter()
     try:
-        res = diagnose(ns.data_dir, ns.out, plots=not ns.no_plots, log=None if ns.quiet else print,
+        res = diagnose(ns.data_dir, ns.out, plots=not ns.no_plots, log=False if ns.quiet else print,
                        mesh=mesh(ns.mesh), fine_mesh=mesh(ns.fine_mesh))
     except DataFolderError as exc:
         print(f"rotorbearing diagnose: error: {exc}", file=sys.stderr)
