@@ -309,3 +309,200 @@ def test_benchmark_scores_each_accepted_effect_in_its_own_round():
     assert s["set_accuracy_pairs"] == 1.0
     assert s["median_held_out_reduction"] == pytest.approx(0.675)
 
+
+# --------------------------------------------------------------------------- fast: the decision rule on fabricated numbers
+def test_holm_step_down_against_its_definition():
+    from rotorbearing.diagnosis.gap import holm_step_down
+
+    # thresholds alpha/4, alpha/3, alpha/2, alpha = 0.0025, 0.00333, 0.005, 0.01: the second p-value fails its
+    # threshold, so the step-down stops there although the third and fourth pass theirs
+    sig, adj = holm_step_down([0.0099, 0.0024, 0.0049, 0.0034], 0.01)
+    assert sig == [False, True, False, False]
+    assert adj == pytest.approx([0.0102, 0.0096, 0.0102, 0.0102])
+    # Holm rejects at least what Bonferroni rejects (0.001 only) and here more (0.004 <= 0.01 / 2)
+    assert holm_step_down([0.3, 0.001, 0.004], 0.01)[0] == [False, True, True]
+    with pytest.raises(ValueError, match="alpha"):
+        holm_step_down([0.1], 1.5)
+    with pytest.raises(ValueError, match="p-values"):
+        holm_step_down([1.2], 0.01)
+
+
+def test_holm_family_wise_error_rate_under_the_null():
+    """Under the null (independent uniform p-values) the chance of any rejection is at most alpha, and for
+    independent tests close to it (1 - (1 - alpha/m)^m): Monte Carlo, 4000 families of 12 cells."""
+    from rotorbearing.diagnosis.gap import holm_step_down
+
+    rng = np.random.default_rng(3)
+    alpha, m, n = 0.05, 12, 4000
+    rate = np.mean([any(holm_step_down(rng.uniform(size=m), alpha)[0]) for _ in range(n)])
+    expected = 1 - (1 - alpha / m) ** m
+    assert abs(rate - expected) < 4 * math.sqrt(expected * (1 - expected) / n), (rate, expected)
+
+
+def _fabricated_observations(values, pred, sigma, observable, speed, kind, component, cell):
+    from rotorbearing.diagnosis.gap import Observations
+
+    n = len(values)
+    return Observations(values=np.asarray(values, float), sigma_noise=np.asarray(sigma, float), sigma_model=np.zeros(n),
+                        observable=list(observable), speed=np.asarray(speed, float), cell=list(cell),
+                        fold=np.arange(n) % 2, kind=list(kind), component=list(component), eq_speeds=None,
+                        coef_speeds=None, orbit_speed=None, orbit_blocks=[], reference_speed=100.0)
+
+
+def test_gap_map_cells_follow_holm():
+    """Four one-observation cells with z = 4, 3, 2.6, 0.5 (chi2, 1 dof: p = 6.3e-5, 0.0027, 0.0093, 0.62) at
+    family-wise alpha 0.01: the first two pass alpha/4 and alpha/3, the third fails alpha/2."""
+    from rotorbearing.diagnosis.gap import gap_map
+
+    z = np.array([4.0, 3.0, 2.6, 0.5])
+    obs = _fabricated_observations(z, np.zeros(4), np.ones(4), ["K", "k", "D", "d"], [60] * 4, ["coef"] * 4,
+                                   [(60.0, n) for n in "KkDd"], [(n, "50-100 rev/s") for n in "KkDd"])
+    gm = gap_map(obs, z, 0.01)
+    assert [c["significant"] for c in gm.cells] == [True, True, False, False]
+    assert gm.significant and "K at 50-100 rev/s" in gm.words and "D at" not in gm.words
+
+
+def test_held_out_thresholds_are_the_chi2_quantiles():
+    from rotorbearing.diagnosis.selection import held_out_threshold
+
+    # chi2 0.99 quantiles, e.g. Abramowitz & Stegun table 26.8: 6.635, 9.210, 13.277
+    assert [round(held_out_threshold(p), 3) for p in (1, 2, 4)] == [6.635, 9.21, 13.277]
+    with pytest.raises(ValueError, match="p_added = 0"):
+        held_out_threshold(0)
+
+
+def test_decision_rule_each_condition_alone_rejects():
+    from rotorbearing.diagnosis.selection import Comparison, least_paying, pays
+
+    good = dict(effect="viscosity_change", delta_bic=-40.0, held_out_gain=30.0, p_added=1, parameters_beyond_neutral=True)
+    assert pays(Comparison(**good)) == (True, "")
+    for change, words in ((dict(delta_bic=-9.9), "dBIC"), (dict(held_out_gain=6.6), "held-out gain"),
+                          (dict(parameters_beyond_neutral=False), "2 SE of neutral"),
+                          (dict(collinear_with="groove_pressure"), "correlated")):
+        ok, why = pays(Comparison(**{**good, **change}))
+        assert not ok and words in why and why.count(";") == 0, (change, why)
+    # the backward step drops the one that pays least (highest dBIC) among those that do not pay
+    a = Comparison(**{**good, "effect": "a", "delta_bic": -5.0})
+    b = Comparison(**{**good, "effect": "b", "delta_bic": 3.0})
+    c = Comparison(**{**good, "effect": "c", "delta_bic": 8.0, "parameters_beyond_neutral": True, "held_out_gain": 50})
+    assert least_paying([a, b, Comparison(**good)]).effect == "b"
+    assert least_paying([a, b, c]).effect == "c"
+    assert least_paying([Comparison(**good)]) is None
+
+
+def test_status_is_never_explained_with_a_significant_cell():
+    from rotorbearing.diagnosis.selection import verdict_status
+
+    assert verdict_status(["viscosity_change"], True, True) == "unexplained"
+    assert verdict_status([], True, True) == "unexplained"
+    assert verdict_status(["viscosity_change"], True, False) == "explained"
+    assert verdict_status([], False, False) == "none"
+
+
+class _FakeProblem:
+    """Stands in for fit.Problem with fabricated fits per effect set (no bearing solve): chi2 and held-out
+    chi2 per set, the parameters and their covariance of the full fit."""
+
+    def __init__(self, obs, table):
+        self.obs, self.table = obs, table
+
+    def _fit(self, effects, mask=None):
+        from rotorbearing.diagnosis.fit import FitResult, nl_spec
+
+        key = frozenset(effects)
+        chi2, ho, theta, se = self.table[key]
+        names = [s[0] for s in nl_spec(tuple(effects))]
+        return FitResult(effects=tuple(effects), names=names, theta={**{n: 0.0 for n in names}, **theta}, lin={},
+                         chi2=chi2 if mask is None else ho / 2, z=np.zeros(self.obs.n), pred=np.zeros(self.obs.n),
+                         cov=np.diag([se.get(n, 1e-6) ** 2 for n in names]), lin_cov=None, lin_names=[],
+                         n_params=len(names), n_obs=self.obs.n, nfev=0, iterations=1, mask=mask)
+
+    def fit(self, effects, theta0, mask=None, **_):
+        return self._fit(effects, mask)
+
+    def evaluate(self, theta, effects, mask=None, **_):
+        from types import SimpleNamespace
+
+        return SimpleNamespace(chi2=self.table[frozenset(effects)][1] / 2)
+
+    def refresh_corrections(self, *_):
+        pass
+
+    def get_corrections(self):
+        return None
+
+    def set_corrections(self, _):
+        pass
+
+
+def test_backward_step_drops_an_effect_that_stopped_paying():
+    """Issue 13's independent two-effect case: viscosity accepted first, then groove pressure and tilt explain
+    the data; viscosity's factor ends 1.01 +- 0.02 (within 1 SE of neutral) and its removal costs nothing, so
+    the backward step drops it; the groove pressure, whose removal costs chi2 400, stays."""
+    from rotorbearing.diagnosis.decide import _backward_test
+    from rotorbearing.diagnosis.selection import least_paying
+
+    n = 60
+    obs = _fabricated_observations(np.zeros(n), np.zeros(n), np.ones(n), ["x"] * n, [3.0] * n, ["eq"] * n,
+                                   [(3.0, "x")] * n, [("x", "3-20 rev/s")] * n)
+    V, G, T = "viscosity_change", "groove_pressure", "angular_misalignment"
+    full = {"factor": 1.01, "pressure": 4e4, "tilt_x": 1.2e-3, "tilt_y": 0.3e-3}
+    se = {"factor": 0.02, "pressure": 1e3, "tilt_x": 1e-4, "tilt_y": 1e-4}
+    table = {frozenset((V, G, T)): (58.0, 62.0, full, se), frozenset((G, T)): (58.5, 62.2, full, se),
+             frozenset((V, T)): (460.0, 480.0, full, se), frozenset((V, G)): (200.0, 210.0, full, se)}
+    problem = _FakeProblem(obs, table)
+    current = (V, G, T)
+    cur = problem._fit(current)
+    tests = [_backward_test(problem, current, cur, 62.0, e, {}, {}, {}, lambda *_: None) for e in (V, G)]
+    assert [t.effect for t in tests] == [V, G]
+    assert not tests[0].parameters_beyond_neutral and tests[0].delta_bic > 0
+    assert tests[1].delta_bic < -300 and tests[1].parameters_beyond_neutral
+    assert least_paying(tests).effect == V
+
+
+def test_remaining_gap_described_in_physical_units():
+    """A fabricated residual: K 5 % high at 60 and 100 rev/s only, and a 2 um backward 3X harmonic. The
+    description finds both cells, the free correction recovers +5 % of K and the 2 um harmonic, and the
+    orbit's rms difference (Parseval on the harmonics) equals a time-domain rms of the same difference."""
+    from rotorbearing.diagnosis.gap import gap_map
+    from rotorbearing.diagnosis.remaining import describe_remaining, shrinkage
+
+    speeds = [3.0, 10.0, 30.0, 60.0, 100.0]
+    vals, pred, sig, name, spd, kind, comp, cell = [], [], [], [], [], [], [], []
+    for s in speeds:
+        rng_label = "3-20 rev/s" if s < 20 else ("20-50 rev/s" if s < 50 else "50-100 rev/s")
+        model = {"K": 2e6 * (1 + s / 100), "k": 5e5, "D": 3e3, "d": 1e2}
+        for n_, m_ in model.items():
+            pred.append(m_)
+            vals.append(m_ * (1.05 if n_ == "K" and s >= 50 else 1.0))
+            sig.append(0.01 * (model["K"] if n_ in "Kk" else model["D"]))
+            name.append(n_); spd.append(s); kind.append("coef"); comp.append((s, n_)); cell.append((n_, rng_label))
+    h3 = 2e-6 * np.exp(0.7j)
+    for b in (0, 1):
+        for part, v in (("re", h3.real), ("im", h3.imag)):
+            pred.append(0.0); vals.append(v); sig.append(0.2e-6)
+            name.append("3X bwd"); spd.append(21.0); kind.append("orbit"); comp.append((b, 3, "b", part))
+            cell.append(("3X bwd", "orbit 21 rev/s"))
+    obs = _fabricated_observations(vals, pred, sig, name, spd, kind, comp, cell)
+    pred = np.array(pred)
+    z = (obs.values - pred) / obs.sigma
+    gm = gap_map(obs, z, 0.01)
+    desc = {(d["observable"], d["range"]): d for d in describe_remaining(obs, pred, gm)}
+    assert set(desc) == {("K", "50-100 rev/s"), ("3X bwd", "orbit 21 rev/s")}
+    k = desc[("K", "50-100 rev/s")]
+    assert k["unit"] == "% of K" and k["free_correction"] == pytest.approx(5.0, rel=1e-9)
+    assert k["chi2_after"] == pytest.approx(0.0, abs=1e-9) and k["trend_per_decade"] > 0
+    o = desc[("3X bwd", "orbit 21 rev/s")]
+    assert o["harmonic_order"] == 3 and o["whirl"] == "backward"
+    assert o["free_harmonic_amplitude_m"] == pytest.approx(2e-6) and o["free_harmonic_phase_rad"] == pytest.approx(0.7)
+    from types import SimpleNamespace
+
+    none_gap = gap_map(obs, np.zeros(obs.n), 0.01)
+    sh = shrinkage(obs, SimpleNamespace(pred=pred), SimpleNamespace(pred=obs.values.copy()), gm, none_gap)
+    w = 2 * math.pi * 21.0
+    t = np.linspace(0, 2 * math.pi / w, 4001)[:-1]
+    diff = h3 * np.exp(-3j * w * t)  # the backward 3X part of z = x + i y
+    assert sh["before"]["orbit_rms_m"] == pytest.approx(float(np.sqrt(np.mean(np.abs(diff) ** 2))), rel=1e-9)
+    assert sh["after"]["orbit_rms_m"] == 0.0
+    assert "um" in sh["words"] and "% of the direct coefficient" in sh["words"]
+

@@ -27,17 +27,18 @@ import math
 import time
 
 import numpy as np
-import scipy.stats
 
 from .effects import CANDIDATES, NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem, _fmt_theta
 from .gap import MODEL_FLOOR, build_observations, gap_map
+from .remaining import characterised_prediction, describe_remaining, shrinkage
+from .selection import (BIC_THRESHOLD, COLLINEAR, HELD_OUT_ALPHA, NEUTRAL_SE, Comparison, least_paying, pays,
+                        verdict_status)
+from .selection import held_out_threshold as _held_out_thr
 
 __all__ = ["run_diagnosis", "BIC_THRESHOLD", "HELD_OUT_ALPHA", "CONFOUND_BIC", "ALPHA"]
 
 ALPHA = 0.01
-BIC_THRESHOLD = 10.0
-HELD_OUT_ALPHA = 0.01
 CONFOUND_BIC = 6.0
 
 _SEPARATE_HINTS = {
@@ -219,7 +220,7 @@ def _rescue_fit(problem, effects, c, cur, say, cycles=3):
     return f
 
 
-def _significant_parameters(fit, c, k=2.0):
+def _significant_parameters(fit, c, k=NEUTRAL_SE):
     """True if at least one of candidate ``c``'s parameters differs from its neutral value by > k standard errors."""
     if c == "third_harmonic_excitation":
         C = fit.lin_cov
@@ -240,7 +241,7 @@ def _significant_parameters(fit, c, k=2.0):
     return False
 
 
-def _collinear(fit, current, c, limit=0.9):
+def _collinear(fit, current, c, limit=COLLINEAR):
     """(accepted effect, correlation) if a parameter of ``c`` is correlated beyond ``limit`` with one of an
     accepted effect's in the joint fit's covariance; else None."""
     if not current or fit.cov is None:
@@ -316,6 +317,52 @@ def _far_tilt_check(problem, effects, fit, polished, saved):
     return fit
 
 
+def _accept(problem, current, fits, corrs, held_out_of, say):
+    """The accepted model ``current``: one more correction cycle at its fit (so that the next candidates do
+    not gain from it), the mesh uncertainty there, a refit with covariance, its held-out chi^2."""
+    problem.set_corrections(corrs[current])
+    cur = fits[current]
+    problem.refresh_corrections(cur.theta, cur.lin, current)
+    problem.update_mesh_uncertainty(cur.theta)
+    cur = problem.fit(current, cur.theta, max_iter=3)
+    fits[current] = cur
+    corrs[current] = problem.get_corrections()
+    held_out_of[current] = _held_out(problem, current, cur, say)
+    return cur, held_out_of[current]
+
+
+def _backward_test(problem, current, cur, cur_ho, e, fits, corrs, held_out_of, say):
+    """Does accepted effect ``e`` still pay given the others? Fits ``current`` without ``e`` (from the
+    current fit, its own corrections at its own fit, as every candidate) and compares by the forward rule
+    (:func:`.selection.pays`). Returns the :class:`.selection.Comparison` (None if the reduced model fails);
+    the problem's corrections are left at ``current``'s."""
+    reduced = tuple(x for x in current if x != e)
+    own = {s_[0] for s_ in NONLINEAR.get(e, ())}
+    kept = problem.get_corrections()
+    try:
+        start = {k: v for k, v in cur.theta.items() if k not in own}
+        f = problem.fit(reduced, start, max_iter=4, covariance=False)
+        f = _refit_corrected(problem, reduced, f)
+        corrs[reduced] = problem.get_corrections()
+        ho = _held_out(problem, reduced, f, say)
+    except Exception as exc:  # noqa: BLE001 - the reduced model has no equilibrium: e is needed, keep it
+        say(f"  without {e}: failed ({exc}); kept")
+        problem.set_corrections(kept)
+        return None
+    problem.set_corrections(kept)
+    fits[reduced], held_out_of[reduced] = f, ho
+    cmp = Comparison(effect=e, delta_bic=cur.bic() - f.bic(), held_out_gain=ho - cur_ho,
+                     p_added=cur.n_params - f.n_params, parameters_beyond_neutral=_significant_parameters(cur, e))
+    ok, why = pays(cmp)
+    say(f"  {e} given {'+'.join(reduced)}: dBIC {cmp.delta_bic:+.1f}, held-out gain {cmp.held_out_gain:.1f} "
+        f"({'still pays' if ok else 'no longer pays: ' + why})")
+    return cmp
+
+
+def _fmt_params(params):
+    return ", ".join(f"{k} = {v:.4g}" for k, v in params.items())
+
+
 def _separating_cell(problem, pa, pb):
     obs = problem.obs
     d = np.abs(pa - pb) / obs.sigma
@@ -362,7 +409,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     gap0 = gap_map(obs, base.z, alpha)
     say("gap: " + gap0.words)
 
-    # 2./3./4. candidates, greedy forward selection
+    # 2./3./4. candidates, stepwise selection (forward, then backward elimination after every addition)
     current = ()
     cur = base
     cur_ho = _held_out(problem, current, cur, say)
@@ -370,14 +417,17 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     candidates_out = []
     rounds = []
     confounded = []
+    path = []
     gap_now = gap0
-    chi2_thr = {p: float(scipy.stats.chi2.isf(HELD_OUT_ALPHA, p)) for p in range(1, 8)}
     fits = {(): base}
     corrs = {(): problem.get_corrections()}
+    held_out_of = {(): cur_ho}
+    visited = {frozenset()}
     while True:
         remaining = [c for c in cands if c not in current]
         if not remaining:
             break
+        say(f"round {len(rounds) + 1}: trying {', '.join(remaining)} on top of {'+'.join(current) or 'the baseline'}")
         tried = []
         saved = problem.get_corrections()
         def attempt(c, rescue=False):
@@ -415,16 +465,16 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                 say(f"  {c}: failed{' (rescue)' if rescue else ''} ({exc})")
                 return
             corrs[eff] = corr_eff
+            held_out_of[eff] = ho
             p_add = f.n_params - cur.n_params
             d_bic = f.bic() - cur.bic()
-            ho_gain = cur_ho - ho
             red = 1.0 - ho / cur_ho if cur_ho > 0 else 0.0
-            ok = d_bic < -BIC_THRESHOLD and ho_gain > chi2_thr.get(p_add, chi2_thr[7])
-            if not _significant_parameters(f, c):  # the gain came from elsewhere (e.g. the refreshed correction)
-                ok = False
             collinear = _collinear(f, current, c)
+            cmp = Comparison(effect=c, delta_bic=d_bic, held_out_gain=cur_ho - ho, p_added=p_add,
+                             parameters_beyond_neutral=_significant_parameters(f, c),
+                             collinear_with=collinear[0] if collinear else None)
+            ok, why = pays(cmp)
             if collinear:
-                ok = False
                 confounded.append(dict(effects=[collinear[0], c], delta_bic_difference=None,
                                        prediction_change_cosine=None, parameter_correlation=collinear[1],
                                        separating_measurement=_SEPARATE_HINTS.get(frozenset((collinear[0], c)), "")
@@ -436,15 +486,15 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             entry = dict(name=c, parameters=params, parameters_ci95=ci, gap_before=_cells_sigma(gap_now),
                          gap_after=_cells_sigma(gm), gap_after_summary=gm.words, held_out_reduction=red,
                          held_out_chi2_before=cur_ho, held_out_chi2_after=ho,
-                         held_out_significant=bool(ho_gain > chi2_thr.get(p_add, chi2_thr[7])),
+                         held_out_significant=bool(cur_ho - ho > _held_out_thr(p_add)),
                          information_criterion=dict(chi2=f.chi2, aic=f.aic(), bic=f.bic(), delta_aic=f.aic() - cur.aic(),
                                                     delta_bic=d_bic, n_params=f.n_params, n_obs=f.n_obs),
-                         qualifies=bool(ok), on_top_of=list(current),
+                         qualifies=bool(ok), why_not=why, on_top_of=list(current),
                          misalignment_m=[f.theta["a_x"], f.theta["a_y"]], rescued=rescue)
             tried[:] = [t for t in tried if t.get("name") != c] + [entry]
             fits[eff] = f
             say(f"  {'+'.join(eff)}: dBIC {d_bic:+.1f}, held-out chi2 {cur_ho:.1f} -> {ho:.1f} (reduction {red:+.3f}) "
-                f"({'qualifies' if ok else 'no'}) params {params}")
+                f"({'qualifies' if ok else 'no: ' + why}) params {_fmt_params(params)}")
 
         for c in remaining:
             attempt(c)
@@ -453,17 +503,18 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         # the landscape for the effects that move the whole curve; start those again without it
         best_chi2_per_obs = min((t["information_criterion"]["chi2"] / t["information_criterion"]["n_obs"]
                                  for t in tried if "information_criterion" in t), default=math.inf)
-        if best_chi2_per_obs > RESCUE_CHI2_PER_OBS:
+        if best_chi2_per_obs > RESCUE_CHI2_PER_OBS and any(c in RESCUE_EFFECTS for c in remaining):
             say(f"  no candidate fits (best chi2/n {best_chi2_per_obs:.0f} > {RESCUE_CHI2_PER_OBS:.0f}): "
                 f"rescue starts on the {RESCUE_MESH[0]}x{RESCUE_MESH[1]} mesh for {', '.join(RESCUE_EFFECTS)}")
             for c in remaining:
                 if c in RESCUE_EFFECTS:
                     attempt(c, rescue=True)
         problem.set_corrections(saved)
-        rounds.append(dict(on_top_of=list(current), tried=tried))
+        rounds.append(dict(on_top_of=list(current), tried=tried, backward=[]))
         if not current:
             candidates_out = tried
-        good = sorted([t for t in tried if t.get("qualifies")], key=lambda t: t["information_criterion"]["delta_bic"])
+        good = sorted([t for t in tried if t.get("qualifies") and frozenset(current + (t["name"],)) not in visited],
+                      key=lambda t: t["information_criterion"]["delta_bic"])
         if not good:
             break
         best = good[0]
@@ -482,28 +533,50 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                     - best["information_criterion"]["delta_bic"], prediction_change_cosine=cosang,
                     separating_measurement=f"{cell[0]} at {cell[1]} (the two fitted models differ there by rms "
                                            f"{rms:.1f} sigma, max {mx:.1f} sigma)" + (f"; also: {hint}" if hint else "")))
+        path.append(dict(action="added", effect=best["name"], on_top_of=list(current),
+                         delta_bic=best["information_criterion"]["delta_bic"],
+                         held_out_gain=best["held_out_chi2_before"] - best["held_out_chi2_after"], reason="qualifies"))
         current = current + (best["name"],)
-        problem.set_corrections(corrs[current])
-        cur = fits[current]
-        # one more correction cycle at the accepted model, so that the next candidates do not gain from it
-        problem.refresh_corrections(cur.theta, cur.lin, current)
-        problem.update_mesh_uncertainty(cur.theta)
-        cur = problem.fit(current, cur.theta, max_iter=3)
-        fits[current] = cur
-        corrs[current] = problem.get_corrections()
-        cur_ho = _held_out(problem, current, cur, say)
+        visited.add(frozenset(current))
+        cur, cur_ho = _accept(problem, current, fits, corrs, held_out_of, say)
         gap_now = gap_map(obs, cur.z, alpha)
-        say(f"accepted {best['name']}: remaining {gap_now.words}")
+        say(f"added {best['name']}: remaining {gap_now.words}")
+        # backward elimination: every earlier accepted effect again, given the others (the one just added
+        # has passed the same rule on top of them); drop the one that pays least while any does not pay
+        while len(current) > 1:
+            tests = []
+            for e in current[:-1] if path[-1]["action"] == "added" else current:
+                t = _backward_test(problem, current, cur, cur_ho, e, fits, corrs, held_out_of, say)
+                if t is not None:
+                    tests.append(t)
+            rounds[-1]["backward"] += [dict(effect=t.effect, given=[x for x in current if x != t.effect],
+                                            delta_bic=t.delta_bic, held_out_gain=t.held_out_gain, p=t.p_added,
+                                            parameters_beyond_neutral=t.parameters_beyond_neutral,
+                                            pays=pays(t)[0], why_not=pays(t)[1]) for t in tests]
+            drop = least_paying(tests)
+            if drop is None:
+                break
+            reduced = tuple(x for x in current if x != drop.effect)
+            if frozenset(reduced) in visited:
+                say(f"  {drop.effect} no longer pays ({pays(drop)[1]}) but {'+'.join(reduced) or 'the baseline'} "
+                    "was left before: kept")
+                break
+            path.append(dict(action="dropped", effect=drop.effect, on_top_of=list(reduced), delta_bic=drop.delta_bic,
+                             held_out_gain=drop.held_out_gain, reason=pays(drop)[1]))
+            current = reduced
+            visited.add(frozenset(current))
+            problem.set_corrections(corrs[current])
+            cur, cur_ho = fits[current], held_out_of[current]
+            gap_now = gap_map(obs, cur.z, alpha)
+            say(f"dropped {drop.effect} ({pays(drop)[1]}): remaining {gap_now.words}")
         # no stop on a non-significant gap map alone: a fitted effect has more power than the omnibus cell
         # test (the paper's small tilt under a large 3X shows only through its fit); selection ends when
-        # no candidate qualifies, whose two tests guard against false alarms
-    # refit baseline with final corrections for a consistent before/after comparison of curves
+        # no candidate qualifies, whose tests guard against false alarms
     final = cur
     gap_final = gap_map(obs, final.z, alpha)
-    if not current:
-        status = "unexplained" if gap0.significant else "none"
-    else:
-        status = "unexplained" if gap_final.significant else "explained"
+    status = verdict_status(current, gap0.significant, gap_final.significant)
+    remaining_cells = describe_remaining(obs, final.pred, gap_final)
+    shrink = shrinkage(obs, base, final, gap0, gap_final)
     # correlations between parameters of different accepted effects
     correlations = []
     if len(current) > 1 and final.cov is not None:
@@ -519,8 +592,9 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         effects_out.append(dict(name=e, parameters=params, parameters_ci95=ci))
     verdict = dict(status=status, effects=list(current), effect_parameters={e["name"]: e["parameters"] for e in effects_out},
                    details=effects_out, remaining_gap=gap_final.words if gap_final.significant else "",
+                   remaining_cells=remaining_cells, gap_shrinks=shrink, selection_path=path,
                    confounded=confounded, parameter_correlations=correlations)
-    words = _verdict_words(status, effects_out, gap0, gap_final, confounded)
+    words = _verdict_words(status, effects_out, gap0, gap_final, confounded, remaining_cells, shrink)
     verdict["summary"] = words
     result = dict(
         folder=str(folder.path), verdict=verdict, baseline=_baseline_summary(base, rig),
@@ -530,7 +604,8 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                    correction_mesh=list(fine_mesh) if fine_mesh else None,
                    orbit="linearised harmonic response + frozen nonlinear correction from one A1 time-domain run"
                    if nonlinear_orbit else "linearised harmonic response",
-                   model_form_floor=MODEL_FLOOR, decision=dict(alpha_familywise=alpha, bic_threshold=BIC_THRESHOLD,
+                   model_form_floor=MODEL_FLOOR, decision=dict(selection="stepwise (forward, backward elimination)", alpha_familywise=alpha,
+                                                              bic_threshold=BIC_THRESHOLD, neutral_se=NEUTRAL_SE,
                                                               held_out_alpha=HELD_OUT_ALPHA, confound_bic=CONFOUND_BIC,
                                                               rescue_chi2_per_obs=RESCUE_CHI2_PER_OBS,
                                                               rescue_mesh=list(RESCUE_MESH),
@@ -542,21 +617,25 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         model_evaluations=problem.nfev, bearing_solves=problem.model.n_force_evaluations
         + (problem.fine.n_force_evaluations if problem.fine else 0),
     )
-    internals = dict(obs=obs, problem=problem, base=base, final=final, gap0=gap0, gap_final=gap_final, fits=fits)
+    internals = dict(obs=obs, problem=problem, base=base, final=final, gap0=gap0, gap_final=gap_final, fits=fits,
+                     characterised=characterised_prediction(obs, final.pred, gap_final))
     return result, internals
 
 
-def _verdict_words(status, effects, gap0, gap_final, confounded):
+def _verdict_words(status, effects, gap0, gap_final, confounded, remaining_cells, shrink):
     if status == "none":
         return "No unmodelled effect: the calibrated baseline fits every observable within noise (" + gap0.words + ")."
     parts = []
     if effects:
-        parts.append("Effects that explain the gap: " + "; ".join(
+        parts.append(("Effects that explain the gap: " if status == "explained" else "Effects accepted: ") + "; ".join(
             f"{e['name']} (" + ", ".join(f"{k} = {v:.4g} +- {e['parameters_ci95'].get(k, float('nan')):.2g}"
                                          for k, v in e["parameters"].items()) + ")" for e in effects) + ".")
     parts.append("Baseline " + gap0.words + ".")
+    if effects:
+        parts.append(shrink["words"])
     if status == "unexplained":
-        parts.append("Remaining " + gap_final.words + ": no candidate explains it.")
+        parts.append("Remaining " + gap_final.words + ": no candidate explains it. What remains, and the shape of "
+                     "the missing physics: " + " | ".join(c["words"] for c in remaining_cells) + ".")
     for c in confounded:
         parts.append(f"Confounded: {c['effects'][0]} vs {c['effects'][1]}; separate them by {c['separating_measurement']}.")
     return " ".join(parts)

@@ -29,7 +29,7 @@ from ..datafolder import DataFolderError
 from ..experiments.orbit import orbit_harmonics
 
 __all__ = ["MODEL_FLOOR", "SPEED_RANGES", "ORBIT_OBSERVABLES", "Observations", "build_observations", "gap_map",
-           "GapMap"]
+           "GapMap", "holm_step_down"]
 
 #: model-form uncertainty floors (one sigma), added in quadrature to the noise
 MODEL_FLOOR = {
@@ -240,6 +240,29 @@ def _sigma_of_p(p):
     return float(max(0.0, scipy.stats.norm.isf(p)))
 
 
+def holm_step_down(p_values, alpha):
+    """Holm's step-down test (Holm 1979): ([significant], [adjusted p]) in the order of ``p_values``.
+
+    With the p-values sorted, p_(1) <= ... <= p_(m), reject while p_(i) <= alpha / (m - i + 1) and stop at
+    the first that is not; the adjusted p-value is max_{j <= i} min(1, (m - j + 1) p_(j)). The family-wise
+    error rate is at most alpha whatever the dependence between the tests.
+    """
+    p = [float(v) for v in p_values]
+    if not 0 < alpha < 1:
+        raise ValueError(f"alpha must be in (0, 1), got {alpha!r}")
+    if any(not 0 <= v <= 1 for v in p):
+        raise ValueError(f"p-values must be in [0, 1], got {p}")
+    m = len(p)
+    significant, adjusted = [False] * m, [1.0] * m
+    running, stop = 0.0, False
+    for rank, j in enumerate(sorted(range(m), key=lambda i: p[i])):
+        running = max(running, min(1.0, (m - rank) * p[j]))
+        adjusted[j] = running
+        stop = stop or p[j] > alpha / (m - rank)
+        significant[j] = not stop
+    return significant, adjusted
+
+
 def gap_map(obs: Observations, z: np.ndarray, alpha=0.01, mask=None) -> GapMap:
     """Per (observable, speed range) cell: chi^2 test, Holm over all cells at family-wise ``alpha``."""
     sel = np.ones(obs.n, bool) if mask is None else mask
@@ -256,20 +279,9 @@ def gap_map(obs: Observations, z: np.ndarray, alpha=0.01, mask=None) -> GapMap:
         p = float(scipy.stats.chi2.sf(chi2, n))
         cells.append(dict(observable=key[0], range=key[1], n=n, chi2=chi2, p=p, rms_z=float(np.sqrt(chi2 / n)),
                           max_z=float(zz[np.argmax(np.abs(zz))]), sigma=_sigma_of_p(p)))
-    # Holm step-down
-    order = np.argsort([c["p"] for c in cells])
-    m = len(cells)
-    running = 0.0
-    stop = False
-    for rank, j in enumerate(order):
-        adj = min(1.0, (m - rank) * cells[j]["p"])
-        running = max(running, adj)
-        cells[j]["p_holm"] = running
-        if not stop and cells[j]["p"] <= alpha / (m - rank):
-            cells[j]["significant"] = True
-        else:
-            stop = True
-            cells[j]["significant"] = False
+    significant, adjusted = holm_step_down([c["p"] for c in cells], alpha)
+    for c, s_, a_ in zip(cells, significant, adjusted):
+        c["significant"], c["p_holm"] = s_, a_
     sig = [c for c in cells if c["significant"]]
     sig.sort(key=lambda c: -c["sigma"])
     if sig:

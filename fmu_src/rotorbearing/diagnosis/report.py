@@ -69,6 +69,7 @@ def _plots(out: Path, result, internals):
         files.append(key)
     # --- curves: measured vs baseline vs corrected
     base, final = internals["base"], internals["final"]
+    characterised = internals["characterised"]
     panels = [("eq", "x"), ("eq", "y"), ("coef", "K"), ("coef", "k"), ("coef", "D"), ("coef", "d")]
     fig, axes = plt.subplots(2, 3, figsize=(13, 7))
     for ax, (kind, name) in zip(axes.ravel(), panels):
@@ -82,6 +83,11 @@ def _plots(out: Path, result, internals):
         ax.plot(s, base.pred[idx] * scale, "-", color="tab:blue", label="baseline")
         if result["verdict"]["effects"]:
             ax.plot(s, final.pred[idx] * scale, "--", color="tab:red", label="+" + "+".join(result["verdict"]["effects"]))
+        free = [k for k, i in enumerate(idx) if characterised[i] != final.pred[i]]
+        if free:  # the free characterisation of a remaining significant cell: the shape of the missing physics
+            ax.plot(s[free], characterised[np.array(idx)[free]] * scale, "s", mfc="none", color="tab:green",
+                    label="+ free correction (remaining gap)")
+            ax.legend(fontsize=7)
         ax.set_xscale("log")
         ax.set_xlabel("speed, rev/s")
         ax.set_ylabel({"x": "x rel, um", "y": "y rel, um", "K": "K, N/m", "k": "k, N/m", "D": "D, N s/m",
@@ -100,14 +106,18 @@ def _plots(out: Path, result, internals):
         allxy = np.concatenate([b[1] for b in obs.orbit_blocks])
         ax.plot((allxy[:, 0] - allxy[:, 0].mean()) * 1e6, (allxy[:, 1] - allxy[:, 1].mean()) * 1e6, ".", ms=2,
                 color="k", label="measured")
-        for fit, style, lab in ((base, "-", "baseline"), (final, "--", "+" + "+".join(result["verdict"]["effects"]))):
-            if fit is final and not result["verdict"]["effects"]:
+        orbit_free = any(characterised[i] != final.pred[i] for i in range(obs.n) if obs.kind[i] == "orbit")
+        for pred, style, lab in ((base.pred, "-", "baseline"), (final.pred, "--", "+" + "+".join(result["verdict"]["effects"])),
+                                 (characterised, ":", "+ free harmonic (remaining gap)")):
+            if pred is final.pred and not result["verdict"]["effects"]:
+                continue
+            if pred is characterised and not orbit_free:
                 continue
             z = np.zeros_like(t, dtype=complex)
             for i in range(obs.n):
                 if obs.kind[i] == "orbit" and obs.component[i][0] == 0:
                     _, n, fb, part = obs.component[i]
-                    v = fit.pred[i] * (1 if part == "re" else 1j)
+                    v = pred[i] * (1 if part == "re" else 1j)
                     z += v * np.exp((1j if fb == "f" else -1j) * n * w * t)
             ax.plot(z.real * 1e6, z.imag * 1e6, style, label=lab)
         ax.set_aspect("equal")
@@ -161,7 +171,19 @@ def _markdown(result, plots):
                 if "error" in c:
                     continue
                 L.append(f"- on top of {'+'.join(r['on_top_of'])}: {c['name']}: dBIC {c['information_criterion']['delta_bic']:+.1f}, "
-                         f"held-out reduction {c['held_out_reduction']:+.3f}, {'qualifies' if c['qualifies'] else 'no'}")
+                         f"held-out reduction {c['held_out_reduction']:+.3f}, "
+                         f"{'qualifies' if c['qualifies'] else 'no (' + c.get('why_not', '') + ')'}")
+    L += ["", "## Selection path (stepwise: forward, then every earlier effect tested again given the others)", ""]
+    if not v["selection_path"]:
+        L.append("- no effect added")
+    for k, step in enumerate(v["selection_path"], 1):
+        L.append(f"{k}. {step['action']} {step['effect']} ({'on top of ' + '+'.join(step['on_top_of']) if step['action'] == 'added' else 'given ' + ('+'.join(step['on_top_of']) or 'the baseline')}): "
+                 f"dBIC {step['delta_bic']:+.1f}, held-out gain {step['held_out_gain']:.1f}"
+                 + (f" -- {step['reason']}" if step["action"] == "dropped" else ""))
+    for r in result["rounds"]:
+        for t in r.get("backward", []):
+            L.append(f"   - backward test: {t['effect']} given {'+'.join(t['given'])}: dBIC {t['delta_bic']:+.1f}, "
+                     f"held-out gain {t['held_out_gain']:.1f}, {'still pays' if t['pays'] else 'no longer pays (' + t['why_not'] + ')'}")
     if v["confounded"]:
         L += ["", "## Confounded candidates", ""]
         for c in v["confounded"]:
@@ -173,6 +195,19 @@ def _markdown(result, plots):
                      f"cosine of their prediction changes {c['prediction_change_cosine']:.2f}; separating measurement: "
                      f"{c['separating_measurement']}")
     L += ["", "## After the selected effects", "", result["gap_final"]["summary"], ""]
+    if v["effects"]:
+        L += ["### How far the gap shrinks", "", v["gap_shrinks"]["words"], "",
+              "| observable | speeds | sigma before | sigma after |", "|---|---|---|---|"]
+        for c in v["gap_shrinks"]["cells"]:
+            L.append(f"| {c['observable']} | {c['range']} | {c['sigma_before']:.1f}{'*' if c['significant_before'] else ''} | "
+                     f"{c['sigma_after']:.1f}{'*' if c['significant_after'] else ''} |")
+        L += ["", "(* significant, Holm at the family-wise alpha)", ""]
+    if v["remaining_cells"]:
+        L += ["### What remains (no candidate explains it)", "",
+              "Each significant cell, in physical units, with a generic characterisation fitted to the residual "
+              "(the shape of the missing physics, not a cause; green squares / dotted orbit in the plots):", ""]
+        L += [f"- {c['words']} ({c['sigma']:.1f} sigma)" for c in v["remaining_cells"]]
+        L.append("")
     m = result["model"]
     L += ["## Model and decision rule", "",
           f"- {m['rotor']}; Reynolds mesh {m['mesh'][0]}x{m['mesh'][1]} per bearing for the fits, with a frozen "
@@ -180,8 +215,11 @@ def _markdown(result, plots):
           else f"- {m['rotor']}; mesh {m['mesh']}",
           f"- orbit: {m['orbit']}",
           f"- model-form uncertainty floor (added in quadrature to the noise): {m['model_form_floor']}",
-          f"- decision: {m['decision']}: an effect is accepted when dBIC < -{m['decision']['bic_threshold']:g} and the "
-          "held-out chi^2 improvement (alternate speeds / orbit halves, both ways) is significant",
+          f"- decision: {m['decision']}: an effect is added when dBIC < -{m['decision']['bic_threshold']:g}, the "
+          "held-out chi^2 improvement (alternate speeds / orbit halves, both ways) is significant, a parameter lies "
+          "beyond 2 SE of neutral and none is collinear with an accepted effect's; after every addition each "
+          "earlier effect is tested again by the same rule given the others and dropped if it no longer pays; "
+          "`explained` only when no significant cell remains",
           f"- rescue: when no candidate of a round reaches chi2/n <= {m['decision'].get('rescue_chi2_per_obs', 20):g}, "
           f"{', '.join(m['decision'].get('rescue_effects', []))} is started again from a grid on a "
           f"{'x'.join(map(str, m['decision'].get('rescue_mesh', [])))} model without the frozen correction "

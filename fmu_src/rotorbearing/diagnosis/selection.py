@@ -1,0 +1,86 @@
+"""The decision rule of the stepwise selection, free of any model: does an effect pay, given the others?
+
+An effect E "pays" on top of a set S (forward: adding E to S; backward: keeping E in S + E) when all of
+
+* BIC: BIC(S + E) - BIC(S) < -:data:`BIC_THRESHOLD` (BIC = chi^2 + p ln n; 10 is "very strong" evidence);
+* held-out: chi^2_held-out(S) - chi^2_held-out(S + E) exceeds the chi^2(p_E) quantile at
+  1 - :data:`HELD_OUT_ALPHA` (each model fitted on one fold, alternate speeds and orbit halves, and
+  scored on the other, both ways);
+* size: at least one of E's parameters lies more than :data:`NEUTRAL_SE` standard errors from its
+  neutral value in the fit of S + E (otherwise the gain came from elsewhere, e.g. a refreshed correction);
+* identifiability: no parameter of E correlates beyond :data:`COLLINEAR` with one of S's in that fit.
+
+The selection (:func:`rotorbearing.diagnosis.decide.run_diagnosis`) adds the qualifying candidate with the
+lowest BIC, then tests every earlier accepted effect again given the others by the same rule and drops
+the one that pays least while any does not pay; a set of effects is never visited twice.
+
+The status (:func:`verdict_status`) is ``none`` when nothing was accepted and the baseline's gap map has
+no significant cell, ``explained`` when effects were accepted and the final gap map has no significant
+cell, and ``unexplained`` whenever a significant cell remains -- never ``explained`` with one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import scipy.stats
+
+__all__ = ["BIC_THRESHOLD", "HELD_OUT_ALPHA", "NEUTRAL_SE", "COLLINEAR", "Comparison", "held_out_threshold",
+           "pays", "least_paying", "verdict_status"]
+
+BIC_THRESHOLD = 10.0
+HELD_OUT_ALPHA = 0.01
+NEUTRAL_SE = 2.0
+COLLINEAR = 0.9
+
+
+def held_out_threshold(p_added: int) -> float:
+    """chi^2(p_added) quantile at 1 - HELD_OUT_ALPHA: the held-out gain a p-parameter effect must exceed."""
+    if p_added < 1:
+        raise ValueError(f"an effect adds at least one parameter, got p_added = {p_added}")
+    return float(scipy.stats.chi2.isf(HELD_OUT_ALPHA, p_added))
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Model S + E against the nested model S (the numbers the rule needs, nothing else)."""
+
+    effect: str
+    delta_bic: float  # BIC(S + E) - BIC(S)
+    held_out_gain: float  # chi2_held-out(S) - chi2_held-out(S + E)
+    p_added: int  # parameters E adds
+    parameters_beyond_neutral: bool  # some parameter of E more than NEUTRAL_SE standard errors from neutral
+    collinear_with: str | None = None  # an effect of S whose parameters correlate beyond COLLINEAR with E's
+
+
+def pays(c: Comparison) -> tuple[bool, str]:
+    """(True, "") if ``c.effect`` pays on top of the others; else (False, every reason it does not)."""
+    reasons = []
+    if not c.delta_bic < -BIC_THRESHOLD:
+        reasons.append(f"dBIC {c.delta_bic:+.1f} not below -{BIC_THRESHOLD:g}")
+    thr = held_out_threshold(c.p_added)
+    if not c.held_out_gain > thr:
+        reasons.append(f"held-out gain {c.held_out_gain:.1f} not above {thr:.1f} (chi2 quantile, {c.p_added} "
+                       f"parameter{'s' if c.p_added > 1 else ''})")
+    if not c.parameters_beyond_neutral:
+        reasons.append(f"parameters within {NEUTRAL_SE:g} SE of neutral")
+    if c.collinear_with:
+        reasons.append(f"parameters correlated beyond {COLLINEAR:g} with {c.collinear_with}'s")
+    return (not reasons), "; ".join(reasons)
+
+
+def least_paying(comparisons):
+    """The comparison to drop in a backward step: among those that do not pay, the one with the highest
+    dBIC (the least evidence for keeping it); None if every effect pays."""
+    failing = [c for c in comparisons if not pays(c)[0]]
+    if not failing:
+        return None
+    return max(failing, key=lambda c: (c.delta_bic, -c.held_out_gain))
+
+
+def verdict_status(accepted, baseline_gap_significant: bool, final_gap_significant: bool) -> str:
+    """``none`` / ``explained`` / ``unexplained`` (see the module docstring)."""
+    if final_gap_significant:
+        return "unexplained"
+    if not accepted:
+        return "unexplained" if baseline_gap_significant else "none"
+    return "explained"
