@@ -506,3 +506,40 @@ def test_remaining_gap_described_in_physical_units():
     assert sh["after"]["orbit_rms_m"] == 0.0
     assert "um" in sh["words"] and "% of the direct coefficient" in sh["words"]
 
+
+def test_withheld_effect_scoring():
+    """Leave-one-effect-out scoring on fabricated case records: right = unexplained with no effect named
+    outside the truth; a substitute that leaves no significant cell is scored apart."""
+    from rotorbearing.diagnosis.blind import score
+
+    size = {"groove_pressure": {"pressure_Pa": 4e4}, "third_harmonic_excitation": {"backward_amplitude_N": 8.0},
+            "viscosity_change": {"factor": 1.2}}
+
+    def case(truth, effects, status, gap, withheld="groove_pressure"):
+        return dict(index=0, truth={k: size[k] for k in truth}, effects=effects, status=status, final_gap_significant=gap,
+                    withheld=withheld, parameters={k: size[k] for k in effects}, candidates=[], accepted_held_out=[],
+                    misalignment_m=None,
+                    diagnose_s=1.0, generate_s=1.0, error=None)
+
+    cases = [case(["groove_pressure"], [], "unexplained", True),
+             case(["groove_pressure", "third_harmonic_excitation"], ["third_harmonic_excitation"], "unexplained", True),
+             case(["groove_pressure"], ["viscosity_change"], "unexplained", True),
+             case(["groove_pressure"], ["viscosity_change"], "explained", False),
+             case(["groove_pressure"], [], "none", False),
+             case(["viscosity_change"], ["viscosity_change"], "explained", False)]  # not holding the withheld one
+    w = score(cases)["withheld"]
+    assert (w["n"], w["unexplained"], w["right"], w["substitute_within_noise"], w["substitute_named"], w["missed"]) == \
+        (5, 3, 2, 1, 1, 1)
+    assert score(cases[-1:])["withheld"] is None
+    assert score([case(["viscosity_change"], ["viscosity_change"], "explained", True)])["explained_with_significant_cell"] == 1
+
+
+def test_withhold_option_checked_before_any_work(tmp_path, capsys):
+    from rotorbearing.diagnosis.blind import case_types, main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--cases", "1", "--out", str(tmp_path / "b"), "--withhold", "bogus_effect", "--workers", "1"])
+    assert exc.value.code == 2 and "bogus_effect" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
+    assert all("groove_pressure" in t for t in case_types("groove_pressure", withheld_only=True))
+    assert len(case_types("groove_pressure", withheld_only=True)) == 2

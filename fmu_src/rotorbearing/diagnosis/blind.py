@@ -12,6 +12,11 @@ Ranges (uniform unless said; stated in the report):
   groove pressure  [0.2, 0.6] bar
   noise            rig.json's: 1 um on positions, 3 % on coefficients (the virtual rig's defaults)
 
+Leave-one-effect-out (``--withhold EFFECT``): the same cases, but the diagnosis's candidate list lacks EFFECT.
+On the cases holding it, the right verdict is ``unexplained`` with no effect named in its place; a case where
+another effect explains the data within noise is scored apart (:func:`score_withheld`). ``--withheld-only``
+keeps only the case types that hold EFFECT (case i is then of type i mod their number).
+
 Generation settings that differ from the diagnosis model (so model-form differences are exercised):
 Reynolds mesh :data:`GEN_MESH` (diagnosis: 16x3 fits + 64x12 correction) for equilibria/coefficients;
 the orbit by time integration of the nonlinear model (the generator's BDF, 3 revolutions of run-out, 4
@@ -29,7 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CASE_TYPES", "draw_case", "run_case", "run_benchmark", "score", "main"]
+from .effects import CANDIDATES
+
+__all__ = ["CASE_TYPES", "case_types", "draw_case", "run_case", "run_benchmark", "score", "main"]
 
 CASE_TYPES = (
     ("none",), ("angular_misalignment",), ("third_harmonic_excitation",), ("viscosity_change",), ("groove_pressure",),
@@ -42,10 +49,22 @@ GEN_SPEEDS = (3, 4, 5, 6, 8, 10, 12, 15, 20, 25, 30, 40, 50, 70, 100)
 PAPER_A = (-0.15e-3, 0.07e-3)
 
 
-def draw_case(seed: int, index: int):
-    """(effect dict, misalignment) of case ``index`` with seed ``seed`` (= S + index)."""
+def case_types(withhold=None, withheld_only=False):
+    """The case types of a benchmark: :data:`CASE_TYPES`, or with ``withheld_only`` those holding ``withhold``."""
+    if withhold is not None and withhold not in CANDIDATES:
+        raise ValueError(f"--withhold {withhold!r}: not a candidate effect (one of {', '.join(CANDIDATES)})")
+    if withheld_only:
+        if withhold is None:
+            raise ValueError("withheld_only needs an effect to withhold")
+        return tuple(t for t in CASE_TYPES if withhold in t)
+    return CASE_TYPES
+
+
+def draw_case(seed: int, index: int, types=CASE_TYPES):
+    """(effect dict, misalignment) of case ``index`` with seed ``seed`` (= S + index); its type is
+    ``types[index % len(types)]``."""
     rng = np.random.default_rng(seed)
-    kinds = CASE_TYPES[index % len(CASE_TYPES)]
+    kinds = types[index % len(types)]
     effects = {}
     for k in kinds:
         if k == "angular_misalignment":
@@ -104,13 +123,15 @@ def accepted_held_out(result) -> list:
     return out
 
 
-def run_case(out_root, seed: int, index: int, generate_kwargs=None):
+def run_case(out_root, seed: int, index: int, generate_kwargs=None, withhold=None, withheld_only=False):
+    """Generate case ``index`` and diagnose it blind; with ``withhold`` the diagnosis's candidate list lacks
+    that effect (the data may hold it)."""
     from ..datafolder import read_truth, truth_effects
     from ..virtual_rig import generate
-    from . import diagnose, limit_blas_threads
+    from . import diagnose, limit_blas_threads, stderr_progress
 
     limit_blas_threads()
-    effects, a = draw_case(seed, index)
+    effects, a = draw_case(seed, index, case_types(withhold, withheld_only))
     folder = Path(out_root) / f"case_{index:03d}"
     t0 = time.perf_counter()
     kw = dict(mesh=GEN_MESH, orbit_mesh=GEN_ORBIT_MESH, speeds=GEN_SPEEDS)
@@ -119,7 +140,9 @@ def run_case(out_root, seed: int, index: int, generate_kwargs=None):
     t_gen = time.perf_counter() - t0
     t1 = time.perf_counter()
     try:
-        res = diagnose(folder / "data", folder / "diagnosis", plots=False)
+        cands = tuple(c for c in CANDIDATES if c != withhold)
+        res = diagnose(folder / "data", folder / "diagnosis", plots=False, candidates=cands,
+                       log=stderr_progress(f"case {index}"))
         err = None
     except Exception as exc:  # noqa: BLE001 - a failed case is scored as wrong, not fatal
         res, err = None, f"{type(exc).__name__}: {exc}"
@@ -127,7 +150,9 @@ def run_case(out_root, seed: int, index: int, generate_kwargs=None):
     truth = truth_effects(read_truth(folder / "data"))  # scoring only, after the diagnosis
     return dict(index=index, seed=seed, truth=truth, truth_misalignment_m=list(a), error=err,
                 status=None if res is None else res["verdict"]["status"],
-                effects=[] if res is None else res["verdict"]["effects"],
+                effects=[] if res is None else res["verdict"]["effects"], withheld=withhold,
+                final_gap_significant=None if res is None else bool(res["gap_final"]["significant"]),
+                remaining_gap=None if res is None else res["verdict"]["remaining_gap"],
                 parameters={} if res is None else res["verdict"]["effect_parameters"],
                 misalignment_m=None if res is None else res["final_misalignment_m"],
                 candidates=[] if res is None else [
@@ -163,6 +188,7 @@ def score(cases):
                 ho_gap.append(acc["held_out_gap_reduction"])
         if c["misalignment_m"] is not None:
             a_err.append(float(np.hypot(*(np.array(c["misalignment_m"]) - np.array(c["truth_misalignment_m"])))))
+    explained_with_gap = sum(1 for c in cases if c["status"] == "explained" and c.get("final_gap_significant"))
     tilt_vec = [_tilt_vector_error(c["truth"]["angular_misalignment"], c["parameters"]["angular_misalignment"])
                 for c in cases if "angular_misalignment" in c["truth"] and "angular_misalignment" in c["effects"]]
     med = lambda v: float(np.median(v)) if v else float("nan")  # noqa: E731
@@ -177,9 +203,40 @@ def score(cases):
         median_diagnose_s=med([c["diagnose_s"] for c in cases]), max_diagnose_s=max([c["diagnose_s"] for c in cases], default=float("nan")),
         median_generate_s=med([c["generate_s"] for c in cases]),
         errors=sum(1 for c in cases if c["error"]),
+        explained_with_significant_cell=explained_with_gap,
+        withheld=score_withheld(cases),
         per_effect={k: {"n": v["n"], "found": v["found"], "median_parameter_error_rel": med(v["errors"])}
                     for k, v in per_effect.items()},
     )
+
+
+def score_withheld(cases):
+    """Cases whose truth holds the effect withheld from the candidate list (None if no case withheld one).
+
+    right: ``unexplained`` and no effect named outside the truth (the other true effects may be named);
+    substitute_within_noise: another effect named and no significant cell left (it explains the data
+    within noise: scored apart, neither right nor a false explanation with a gap left);
+    substitute_named: an effect outside the truth named although a significant cell is left or status none;
+    missed: ``none`` (the withheld effect within noise of the baseline)."""
+    held = [c for c in cases if c.get("withheld") and c["withheld"] in c["truth"]]
+    if not held:
+        return None
+    out = dict(n=len(held), unexplained=0, right=0, substitute_within_noise=0, substitute_named=0, missed=0)
+    for c in held:
+        foreign = set(c["effects"]) - set(c["truth"])
+        if c["status"] == "unexplained":
+            out["unexplained"] += 1
+        if c["status"] == "unexplained" and not foreign:
+            out["right"] += 1
+        elif foreign and c["status"] == "explained" and not c.get("final_gap_significant"):
+            out["substitute_within_noise"] += 1
+        elif foreign:
+            out["substitute_named"] += 1
+        elif c["status"] == "none":
+            out["missed"] += 1
+    out["unexplained_rate"] = out["unexplained"] / out["n"]
+    out["right_rate"] = out["right"] / out["n"]
+    return out
 
 
 def table(summary, cases):
@@ -197,25 +254,39 @@ def table(summary, cases):
          f"| median misalignment error | {s['median_misalignment_error_m'] * 1e6:.2f} um |",
          f"| diagnosis run time per case (median / max) | {s['median_diagnose_s']:.1f} s / {s['max_diagnose_s']:.1f} s |",
          f"| generation run time per case (median) | {s['median_generate_s']:.1f} s |",
-         f"| failed cases | {s['errors']} |", "",
+         f"| failed cases | {s['errors']} |",
+         f"| `explained` with a significant remaining cell | {s['explained_with_significant_cell']} |", ""]
+    w = s.get("withheld")
+    if w:
+        L += ["| withheld-effect cases (truth holds the effect the candidate list lacks) | value |", "|---|---|",
+              f"| cases | {w['n']} |",
+              f"| called `unexplained` | {w['unexplained']} ({w['unexplained_rate']:.2f}) |",
+              f"| right (`unexplained`, no effect named in its place) | {w['right']} ({w['right_rate']:.2f}) |",
+              f"| another effect explains the data within noise (scored apart) | {w['substitute_within_noise']} |",
+              f"| another effect named, a significant cell left or status none | {w['substitute_named']} |",
+              f"| `none` (within noise of the baseline) | {w['missed']} |", ""]
+    L += [
          "| effect | cases | found | median parameter error |", "|---|---|---|---|"]
     for k, v in s["per_effect"].items():
         L.append(f"| {k} | {v['n']} | {v['found']} | {v['median_parameter_error_rel']:.3f} |")
-    L += ["", "| case | truth | diagnosed (status) | parameter errors | diagnose s |", "|---|---|---|---|---|"]
+    L += ["", "| case | truth | diagnosed (status) | parameter errors | remaining gap | diagnose s |",
+          "|---|---|---|---|---|---|"]
     for c in cases:
         errs = ", ".join(f"{n} {_param_error(n, t, c['parameters'][n]):.2f}" for n, t in c["truth"].items() if n in c["effects"])
-        L.append(f"| {c['index']} | {'+'.join(c['truth']) or 'none'} | {'+'.join(c['effects']) or '-'} ({c['status']}) "
-                 f"| {errs} | {c['diagnose_s']:.1f} |")
+        truth = "+".join((f"{n} (withheld)" if n == c.get("withheld") else n) for n in c["truth"]) or "none"
+        L.append(f"| {c['index']} | {truth} | {'+'.join(c['effects']) or '-'} ({c['status']}) "
+                 f"| {errs} | {c.get('remaining_gap') or ''} | {c['diagnose_s']:.1f} |")
     return "\n".join(L)
 
 
 def _case_task(task, rng):
     """One blind case in a sweep worker (generation and diagnosis both happen inside the worker)."""
-    return run_case(task["out_root"], task["seed"], task["index"], task.get("generate_kwargs"))
+    return run_case(task["out_root"], task["seed"], task["index"], task.get("generate_kwargs"), task.get("withhold"),
+                    task.get("withheld_only", False))
 
 
 def run_benchmark(n_cases: int, seed: int, out_dir, log=print, generate_kwargs=None, start: int = 0,
-                  workers=None, scheduler=None):
+                  workers=None, scheduler=None, withhold=None, withheld_only=False):
     """Run cases ``start .. start + n_cases - 1`` through the sweep layer (:func:`rotorbearing.sweep.run_sweep`).
 
     Finished cases are stored in ``out_dir/cases.jsonl`` as they complete, so an interrupted benchmark
@@ -225,8 +296,9 @@ def run_benchmark(n_cases: int, seed: int, out_dir, log=print, generate_kwargs=N
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    tasks = [dict(id=i, out_root=str(out / "cases"), seed=seed + i, index=i, generate_kwargs=generate_kwargs)
-             for i in range(start, start + n_cases)]
+    case_types(withhold, withheld_only)  # a bad effect name fails here, before any work
+    tasks = [dict(id=i, out_root=str(out / "cases"), seed=seed + i, index=i, generate_kwargs=generate_kwargs,
+                  withhold=withhold, withheld_only=withheld_only) for i in range(start, start + n_cases)]
     t0 = time.perf_counter()
     sweep = run_sweep(_case_task, tasks, workers=workers, scheduler=scheduler, out=out / "cases.jsonl", seed=seed,
                       desc="blind benchmark")
@@ -235,7 +307,7 @@ def run_benchmark(n_cases: int, seed: int, out_dir, log=print, generate_kwargs=N
         _progress(log, c, t0)
     for f in sweep.failures:
         log(f"case {f.task.get('index')}: FAILED in the worker: {f.error}")
-    summary = _write(out, cases)
+    summary = _write(out, cases, dict(seed=seed, withhold=withhold, withheld_only=withheld_only))
     summary["sweep"] = dict(backend=sweep.backend, n_workers=sweep.n_workers, wall_s=sweep.wall_s,
                             startup_s=sweep.startup_s, failed_tasks=len(sweep.failures))
     return summary, cases
@@ -247,12 +319,14 @@ def _progress(log, c, t0):
         f"[{time.perf_counter() - t0:.0f} s]")
 
 
-def _write(out, cases):
+def _write(out, cases, run=None):
     cases = sorted(cases, key=lambda c: c["index"])
     summary = score(cases)
+    run = run or {}
+    types = case_types(run.get("withhold"), run.get("withheld_only", False))
     (out / "benchmark.json").write_text(json.dumps({"summary": summary, "cases": cases, "settings": dict(
-        case_types=[list(t) for t in CASE_TYPES], gen_mesh=GEN_MESH, gen_orbit_mesh=GEN_ORBIT_MESH,
-        gen_speeds=GEN_SPEEDS)}, indent=2, default=float) + "\n")
+        case_types=[list(t) for t in types], gen_mesh=GEN_MESH, gen_orbit_mesh=GEN_ORBIT_MESH,
+        gen_speeds=GEN_SPEEDS, **run)}, indent=2, default=float) + "\n")
     doc = (__doc__ or "").strip()
     (out / "benchmark.md").write_text("# Blind benchmark of `rotorbearing diagnose`\n\n" + table(summary, cases) +
                                       "\n\n## Settings\n\n```\n" + doc + "\n```\n")
@@ -273,7 +347,8 @@ def rescore(out_dir):
         if diag.exists():
             c["accepted_held_out"] = accepted_held_out(json.loads(diag.read_text()))
         cases.append(c)
-    summary = _write(out, cases)
+    old = json.loads((out / "benchmark.json").read_text()).get("settings", {}) if (out / "benchmark.json").exists() else {}
+    summary = _write(out, cases, {k: old[k] for k in ("seed", "withhold", "withheld_only") if k in old})
     return summary, sorted(cases, key=lambda c: c["index"])
 
 
@@ -285,6 +360,11 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True)
     p.add_argument("--start", type=int, default=0, help="first case index (to split a benchmark over runs)")
     p.add_argument("--rescore", action="store_true", help="only score the finished cases in --out again")
+    p.add_argument("--withhold", choices=CANDIDATES, default=None,
+                   help="leave-one-effect-out: the diagnosis's candidate list lacks this effect (the cases may hold "
+                        "it; the right verdict on those is `unexplained` with no effect named in its place)")
+    p.add_argument("--withheld-only", action="store_true",
+                   help="with --withhold: only case types that hold the withheld effect (default: every case type)")
     from ..sweep import add_sweep_arguments, sweep_options
 
     add_sweep_arguments(p)
@@ -293,7 +373,14 @@ def main(argv=None) -> int:
         summary, cases = rescore(ns.out)
         print(table(summary, cases))
         return 0
-    summary, cases = run_benchmark(ns.cases, ns.seed, ns.out, start=ns.start, **sweep_options(ns))
+    if ns.withheld_only and not ns.withhold:
+        p.error("--withheld-only needs --withhold EFFECT")
+    summary, cases = run_benchmark(ns.cases, ns.seed, ns.out, start=ns.start, withhold=ns.withhold,
+                                   withheld_only=ns.withheld_only, **sweep_options(ns))
+    w = summary.get("withheld")
+    if w:
+        print(f"withheld {ns.withhold}: {w['unexplained']} of {w['n']} cases holding it called unexplained "
+              f"({w['unexplained_rate']:.2f}); right (no effect named in its place) {w['right']} of {w['n']}")
     print(table(summary, cases))
     print(f"wrote {Path(ns.out) / 'benchmark.json'} and benchmark.md")
     return 0
