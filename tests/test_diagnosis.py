@@ -3,8 +3,8 @@
 The folders come from the virtual rig at settings that differ from the diagnosis model (Reynolds mesh
 48 x 8 for equilibria/coefficients, a time-domain orbit on 24 x 4; the diagnosis fits on 16 x 3 with a
 64 x 12 correction and a linearised orbit). To keep the suite short the folders are small: five speeds,
-and an orbit only where the orbit is the point (the third harmonic, the paper's pair, the no-effect case
-whose candidate list must include the third harmonic). They are generated and diagnosed ONCE per test
+and an orbit only where the orbit is the point (the paper's pair with the third harmonic, the no-effect
+case whose candidate list must include the third harmonic). They are generated and diagnosed ONCE per test
 session in two worker processes. truth.json is read here only to score, after the diagnosis.
 """
 from __future__ import annotations
@@ -31,16 +31,16 @@ CASES = {
     # the tilt's effect on equilibria and coefficients grows as tilt^2; 1.49 mrad is well above the
     # detection limit at these speeds and the rig's noise (baseline gap ~8 sigma in x at 3-15 rev/s)
     "angular_misalignment": ({"angular_misalignment": {"tilt_x_rad": 1.4e-3, "tilt_y_rad": 0.5e-3}}, False),
-    "third_harmonic_excitation": ({"third_harmonic_excitation": {"backward_amplitude_N": 8.0, "backward_phase_rad": 0.6,
-                                                                 "forward_amplitude_N": 1.5, "forward_phase_rad": -1.0}},
-                                  True),
     # 1.3: with five speeds the factor's 95 % interval is ~+-0.05, a quarter of a 1.2 effect
     "viscosity_change": ({"viscosity_change": {"factor": 1.3}}, False),
     # above ~0.5 bar the baseline's misalignment collapses towards zero and the groove fit needs the
     # rescue start (decide._rescue_fit): this one case checks the groove pressure and the rescue
     "groove_pressure": ({"groove_pressure": {"pressure_Pa": 6e4}}, False),
+    # the paper's pair; it also carries the third harmonic's checks (amplitude, phase, misalignment), so the
+    # third harmonic needs no case of its own (its orbit runs make it the most expensive single case)
     "paper": ({"angular_misalignment": {"tilt_x_rad": 0.9e-3, "tilt_y_rad": 0.2e-3},
-               "third_harmonic_excitation": {"backward_amplitude_N": 8.0, "backward_phase_rad": 0.3}}, True),
+               "third_harmonic_excitation": {"backward_amplitude_N": 8.0, "backward_phase_rad": 0.3,
+                                             "forward_amplitude_N": 1.5, "forward_phase_rad": -1.0}}, True),
 }
 #: the no-effect case: a folder written as another simulator would (see _foreign_folder)
 NONE_CASE = "foreign_none"
@@ -96,8 +96,7 @@ def diagnosed(tmp_path_factory):
     root = tmp_path_factory.mktemp("diagnosis")
     with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
         # the slowest first (the groove pressure's rescue, the paper's pair), so that the two workers finish together
-        order = ["groove_pressure", "paper", NONE_CASE, "third_harmonic_excitation", "angular_misalignment",
-                 "viscosity_change"]
+        order = ["paper", "groove_pressure", NONE_CASE, "angular_misalignment", "viscosity_change"]
         seeds = {name: 11 + i for i, name in enumerate(CASES)} | {NONE_CASE: 31}
         futs = [pool.submit(_make_and_diagnose, str(root), name, seeds[name]) for name in order]
         results = dict(f.result() for f in futs)
@@ -114,8 +113,7 @@ def _rel_error(name, true, est):
     return _param_error(name, true, est)
 
 
-@pytest.mark.parametrize("case", ["angular_misalignment", "third_harmonic_excitation", "viscosity_change",
-                                  "groove_pressure"])
+@pytest.mark.parametrize("case", ["angular_misalignment", "viscosity_change", "groove_pressure"])
 def test_single_effect_identified(diagnosed, case):
     root, results = diagnosed
     (name,) = CASES[case][0]
@@ -125,12 +123,15 @@ def test_single_effect_identified(diagnosed, case):
     true = _truth(root, case)[name]
     est = v["effect_parameters"][name]
     assert _rel_error(name, true, est) < 0.25, (true, est)
-    if name == "third_harmonic_excitation":
-        d = math.remainder(est["backward_phase_rad"] - true["backward_phase_rad"], 2 * math.pi)
-        assert abs(d) < 0.3, (true, est)
-    # the parallel misalignment stays right (within 3 um) when the effect is modelled
-    a = np.array(results[case]["final_misalignment_m"])
-    assert np.hypot(*(a - np.array(A))) < 3e-6, a
+    _misalignment_right(results[case])
+
+
+def _misalignment_right(res):
+    """The parallel misalignment stays right when the effects are modelled: within 1.5 times its stated 95 %
+    half-width per component (five speeds: ~2-3 um; the effects' parameters and a are correlated) and 4 um."""
+    a = np.array(res["final_misalignment_m"])
+    ci = np.array(res["final_misalignment_ci95_m"])
+    assert np.all(np.abs(a - np.array(A)) < 1.5 * ci) and np.hypot(*(a - np.array(A))) < 4e-6, (a, ci)
 
 
 def test_foreign_simulator_no_effect_gives_none(diagnosed):
@@ -152,9 +153,15 @@ def test_paper_effects_both_found(diagnosed):
     root, results = diagnosed
     v = results["paper"]["verdict"]
     assert set(v["effects"]) == {"angular_misalignment", "third_harmonic_excitation"}, v["summary"]
+    assert v["status"] == "explained", v["summary"]
     true = _truth(root, "paper")
     for name in v["effects"]:
         assert _rel_error(name, true[name], v["effect_parameters"][name]) < 0.25
+    # the third harmonic's backward phase, and the path: both added, neither dropped
+    est, tr = v["effect_parameters"]["third_harmonic_excitation"], true["third_harmonic_excitation"]
+    assert abs(math.remainder(est["backward_phase_rad"] - tr["backward_phase_rad"], 2 * math.pi)) < 0.3, (tr, est)
+    assert [s["action"] for s in v["selection_path"]] == ["added", "added"]
+    _misalignment_right(results["paper"])
 
 
 def test_report_files(diagnosed):
@@ -215,7 +222,7 @@ def test_truth_json_never_opened(small_folder, tmp_path, monkeypatch):
     monkeypatch.setattr(builtins, "open", fake_open)
     monkeypatch.setattr(io, "open", fake_io_open)
     monkeypatch.setattr(pathlib.Path, "open", fake_path_open)
-    res = diagnose(folder, tmp_path / "out", plots=False, candidates=())
+    res = diagnose(folder, tmp_path / "out", plots=False, candidates=(), fine_mesh=None)  # about the file, not the physics
     assert seen == []
     assert res["verdict"]["status"] in ("none", "unexplained")
     assert "orbit.csv" in " ".join(res["notes"])  # missing orbit is said, not fatal

@@ -9,8 +9,8 @@
 
 Pipeline (:mod:`.decide`): calibrate the baseline (parallel misalignment a, unbalance magnitude/phase as a
 nuisance), map the gap (:mod:`.gap`), try each candidate effect implemented in the model
-(:mod:`.effects`, :mod:`.fit`), greedy forward selection by BIC with a held-out check, report
-(:mod:`.report`). The folder's truth.json is never opened.
+(:mod:`.effects`, :mod:`.fit`), stepwise selection with backward elimination (:mod:`.selection`), a
+description of what remains (:mod:`.remaining`), report (:mod:`.report`). The folder's truth.json is never opened.
 """
 from __future__ import annotations
 

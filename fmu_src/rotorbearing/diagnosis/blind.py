@@ -153,6 +153,7 @@ def run_case(out_root, seed: int, index: int, generate_kwargs=None, withhold=Non
                 effects=[] if res is None else res["verdict"]["effects"], withheld=withhold,
                 final_gap_significant=None if res is None else bool(res["gap_final"]["significant"]),
                 remaining_gap=None if res is None else res["verdict"]["remaining_gap"],
+                possible_stand_ins=[] if res is None else [e["name"] for e in res["verdict"].get("possible_stand_ins", [])],
                 parameters={} if res is None else res["verdict"]["effect_parameters"],
                 misalignment_m=None if res is None else res["final_misalignment_m"],
                 candidates=[] if res is None else [
@@ -274,7 +275,10 @@ def table(summary, cases):
     for c in cases:
         errs = ", ".join(f"{n} {_param_error(n, t, c['parameters'][n]):.2f}" for n, t in c["truth"].items() if n in c["effects"])
         truth = "+".join((f"{n} (withheld)" if n == c.get("withheld") else n) for n in c["truth"]) or "none"
-        L.append(f"| {c['index']} | {truth} | {'+'.join(c['effects']) or '-'} ({c['status']}) "
+        shown = "+".join(c["effects"]) or "-"
+        if c.get("possible_stand_ins"):
+            shown += f" (not named: {'+'.join(c['possible_stand_ins'])})"
+        L.append(f"| {c['index']} | {truth} | {shown} ({c['status']}) "
                  f"| {errs} | {c.get('remaining_gap') or ''} | {c['diagnose_s']:.1f} |")
     return "\n".join(L)
 

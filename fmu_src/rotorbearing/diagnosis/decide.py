@@ -1,22 +1,24 @@
-"""Calibrate the baseline, map the gap, try every candidate effect, decide (greedy forward selection).
+"""Calibrate the baseline, map the gap, try every candidate effect, decide (stepwise selection).
 
-Decision rule (documented in the report):
+Decision rule (:mod:`.selection`, documented in the report and in docs/diagnosis.md):
 
 * a candidate qualifies when, refitted together with the baseline parameters (and the effects already
-  accepted), it lowers BIC = chi^2 + p ln n by more than :data:`BIC_THRESHOLD` (10: "very strong" evidence)
-  AND its held-out improvement is significant: fitted on one fold (alternate speeds and one half of the
-  orbit's revolutions) and predicting the other, both ways, chi^2_before - chi^2_after on the held-out
-  folds exceeds the chi^2(p_added) quantile at 1 - :data:`HELD_OUT_ALPHA`;
+  accepted), it pays by :func:`.selection.pays`: BIC = chi^2 + p ln n lower by more than
+  :data:`BIC_THRESHOLD`, a significant held-out improvement (fitted on one fold -- alternate speeds and one
+  half of the orbit's revolutions -- and predicting the other, both ways, above the chi^2(p_added)
+  quantile at 1 - :data:`HELD_OUT_ALPHA`), a parameter beyond 2 SE of neutral, no collinearity;
 * every candidate is refitted after a refresh of its own fine-mesh/nonlinear corrections at its own fit,
-  so candidates are compared at fine-mesh accuracy; the qualifying candidate with the best BIC is accepted;
-  selection stops when no candidate qualifies (not merely when the gap map is quiet: a fitted effect has
-  more power than the omnibus cell test, e.g. the paper's tilt under a large 3X);
+  so candidates are compared at fine-mesh accuracy; the qualifying candidate with the best BIC is added;
+* backward elimination: after every addition each earlier accepted effect is refitted out
+  (:func:`_backward_test`) and tested by the same rule given the others; the least paying one is dropped
+  while any does not pay; no set of effects is visited twice. Selection stops when no candidate
+  qualifies (not merely when the gap map is quiet: a fitted effect has more power than the omnibus cell
+  test, e.g. the paper's tilt under a large 3X);
 * rescue: when no candidate of a round comes near the data (best chi2/n > :data:`RESCUE_CHI2_PER_OBS`),
   the groove pressure is fitted again from a start that does not lean on the (collapsed) baseline
   (:func:`_rescue_fit`); the rescued fit replaces the first one only if its chi^2 is lower;
-* status: ``none`` (no effect accepted, baseline gap not significant), ``explained`` (effects accepted,
-  remaining gap not significant), ``unexplained`` (a significant gap remains; the effects accepted so far,
-  if any, are still listed).
+* status (:func:`.selection.verdict_status`): ``none``, ``explained`` (no significant cell left) or
+  ``unexplained`` (a significant cell remains, whatever was accepted; then :mod:`.remaining` describes it);
 * confounding: two qualifying candidates within :data:`CONFOUND_BIC` of each other, or whose fitted
   changes of the prediction are nearly parallel (|cos| > 0.9), are reported as confounded, with the
   observable/speed cell where their predictions differ most (the measurement that separates them).
@@ -33,7 +35,7 @@ from .fit import DEFAULT_MESH, FINE_MESH, Problem, _fmt_theta
 from .gap import MODEL_FLOOR, build_observations, gap_map
 from .remaining import characterised_prediction, describe_remaining, shrinkage
 from .selection import (BIC_THRESHOLD, COLLINEAR, HELD_OUT_ALPHA, NEUTRAL_SE, Comparison, least_paying, pays,
-                        verdict_status)
+                        stand_ins, verdict_status)
 from .selection import held_out_threshold as _held_out_thr
 
 __all__ = ["run_diagnosis", "BIC_THRESHOLD", "HELD_OUT_ALPHA", "CONFOUND_BIC", "ALPHA"]
@@ -586,19 +588,29 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             for j, nj in enumerate(final.names):
                 if j > i and abs(R[i, j]) > 0.9:
                     correlations.append(dict(parameters=[ni, nj], correlation=float(R[i, j])))
-    effects_out = []
+    standing_in = {}
+    if status == "unexplained" and current:
+        remaining_set = {(c["observable"], c["range"]) for c in gap_final.cells if c["significant"]}
+        standing_in = stand_ins({e: _signature(problem, final, current, e, alpha) for e in current}, remaining_set)
+    effects_out, stand_in_out = [], []
     for e in current:
         params, ci = _parameters_with_ci(e, final)
-        effects_out.append(dict(name=e, parameters=params, parameters_ci95=ci))
-    verdict = dict(status=status, effects=list(current), effect_parameters={e["name"]: e["parameters"] for e in effects_out},
-                   details=effects_out, remaining_gap=gap_final.words if gap_final.significant else "",
+        (stand_in_out if e in standing_in else effects_out).append(dict(name=e, parameters=params, parameters_ci95=ci))
+        if e in standing_in:
+            stand_in_out[-1]["gap_left_where_it_acts"] = [f"{o} at {r}" for o, r in standing_in[e]]
+            say(f"{e} not named: the gap left lies where it acts ({', '.join(stand_in_out[-1]['gap_left_where_it_acts'])})")
+    verdict = dict(status=status, effects=[e["name"] for e in effects_out],
+                   effect_parameters={e["name"]: e["parameters"] for e in effects_out},
+                   details=effects_out, possible_stand_ins=stand_in_out,
+                   remaining_gap=gap_final.words if gap_final.significant else "",
                    remaining_cells=remaining_cells, gap_shrinks=shrink, selection_path=path,
                    confounded=confounded, parameter_correlations=correlations)
-    words = _verdict_words(status, effects_out, gap0, gap_final, confounded, remaining_cells, shrink)
+    words = _verdict_words(status, effects_out, gap0, gap_final, confounded, remaining_cells, shrink, stand_in_out)
     verdict["summary"] = words
     result = dict(
         folder=str(folder.path), verdict=verdict, baseline=_baseline_summary(base, rig),
         final_misalignment_m=[final.theta["a_x"], final.theta["a_y"]],
+        final_misalignment_ci95_m=[1.96 * final.stderr()["a_x"], 1.96 * final.stderr()["a_y"]],
         gap_baseline=gap0.to_dict(), gap_final=gap_final.to_dict(), candidates=candidates_out, rounds=rounds,
         model=dict(rotor="Laval (model A), two JournalBearings at their axial positions", mesh=list(mesh),
                    correction_mesh=list(fine_mesh) if fine_mesh else None,
@@ -622,7 +634,26 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     return result, internals
 
 
-def _verdict_words(status, effects, gap0, gap_final, confounded, remaining_cells, shrink):
+def _signature(problem, final, current, e, alpha):
+    """The cells where effect ``e`` acts in the final model: those where setting its parameters to neutral
+    (nothing refitted) changes the prediction significantly by the gap map's test. Empty if the model
+    without it cannot be evaluated (then it cannot be called a stand-in)."""
+    others = tuple(x for x in current if x != e)
+    theta = dict(final.theta)
+    for name, neutral, *_ in NONLINEAR.get(e, ()):
+        theta[name] = neutral
+    lin = {k: (0.0 if e == "third_harmonic_excitation" and k[:2] in ("ff", "fb") else v) for k, v in final.lin.items()}
+    try:
+        without = problem.evaluate(theta, others if e != "third_harmonic_excitation" else current, lin_fixed=lin,
+                                   solve_lin=False)
+    except Exception:  # noqa: BLE001 - no equilibrium without it
+        return set()
+    dz = (final.pred - without.pred) / problem.obs.sigma
+    dz = np.where(np.isfinite(dz), dz, 0.0)
+    return {(c["observable"], c["range"]) for c in gap_map(problem.obs, dz, alpha).cells if c["significant"]}
+
+
+def _verdict_words(status, effects, gap0, gap_final, confounded, remaining_cells, shrink, stand_in=()):
     if status == "none":
         return "No unmodelled effect: the calibrated baseline fits every observable within noise (" + gap0.words + ")."
     parts = []
@@ -631,8 +662,13 @@ def _verdict_words(status, effects, gap0, gap_final, confounded, remaining_cells
             f"{e['name']} (" + ", ".join(f"{k} = {v:.4g} +- {e['parameters_ci95'].get(k, float('nan')):.2g}"
                                          for k, v in e["parameters"].items()) + ")" for e in effects) + ".")
     parts.append("Baseline " + gap0.words + ".")
-    if effects:
+    if effects or stand_in:
         parts.append(shrink["words"])
+    for e in stand_in:
+        parts.append(f"Not named although the selection rule accepted it: {e['name']} ("
+                     + ", ".join(f"{k} = {v:.4g}" for k, v in e["parameters"].items())
+                     + f"); the gap left lies where it acts ({', '.join(e['gap_left_where_it_acts'])}), so it may "
+                     "stand in for physics the candidates lack.")
     if status == "unexplained":
         parts.append("Remaining " + gap_final.words + ": no candidate explains it. What remains, and the shape of "
                      "the missing physics: " + " | ".join(c["words"] for c in remaining_cells) + ".")

@@ -195,13 +195,19 @@ def _markdown(result, plots):
                      f"cosine of their prediction changes {c['prediction_change_cosine']:.2f}; separating measurement: "
                      f"{c['separating_measurement']}")
     L += ["", "## After the selected effects", "", result["gap_final"]["summary"], ""]
-    if v["effects"]:
+    if v["selection_path"]:
         L += ["### How far the gap shrinks", "", v["gap_shrinks"]["words"], "",
               "| observable | speeds | sigma before | sigma after |", "|---|---|---|---|"]
         for c in v["gap_shrinks"]["cells"]:
             L.append(f"| {c['observable']} | {c['range']} | {c['sigma_before']:.1f}{'*' if c['significant_before'] else ''} | "
                      f"{c['sigma_after']:.1f}{'*' if c['significant_after'] else ''} |")
         L += ["", "(* significant, Holm at the family-wise alpha)", ""]
+    if v.get("possible_stand_ins"):
+        L += ["### Accepted by the selection rule, not named", ""]
+        L += [f"- {e['name']} (" + ", ".join(f"{k} = {val:.4g}" for k, val in e["parameters"].items())
+              + f"): the gap left lies where it acts ({', '.join(e['gap_left_where_it_acts'])}); it may stand in for "
+              "physics the candidates lack" for e in v["possible_stand_ins"]]
+        L.append("")
     if v["remaining_cells"]:
         L += ["### What remains (no candidate explains it)", "",
               "Each significant cell, in physical units, with a generic characterisation fitted to the residual "

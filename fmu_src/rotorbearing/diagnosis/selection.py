@@ -14,6 +14,13 @@ The selection (:func:`rotorbearing.diagnosis.decide.run_diagnosis`) adds the qua
 lowest BIC, then tests every earlier accepted effect again given the others by the same rule and drops
 the one that pays least while any does not pay; a set of effects is never visited twice.
 
+When a significant cell remains, the model lacks something, and the selection rule can accept an effect
+that only stands in for it (a viscosity change takes up part of a tilt's signature when the tilt is not a
+candidate). So an unexplained verdict names an accepted effect only if none of the remaining significant
+cells lies in its own signature: the cells where removing it from the final model (its parameters at
+neutral, nothing refitted) makes a significant difference by the gap map's own test. The others are
+reported apart as possible stand-ins (:func:`stand_ins`).
+
 The status (:func:`verdict_status`) is ``none`` when nothing was accepted and the baseline's gap map has
 no significant cell, ``explained`` when effects were accepted and the final gap map has no significant
 cell, and ``unexplained`` whenever a significant cell remains -- never ``explained`` with one.
@@ -25,7 +32,7 @@ from dataclasses import dataclass
 import scipy.stats
 
 __all__ = ["BIC_THRESHOLD", "HELD_OUT_ALPHA", "NEUTRAL_SE", "COLLINEAR", "Comparison", "held_out_threshold",
-           "pays", "least_paying", "verdict_status"]
+           "pays", "least_paying", "stand_ins", "verdict_status"]
 
 BIC_THRESHOLD = 10.0
 HELD_OUT_ALPHA = 0.01
@@ -84,3 +91,9 @@ def verdict_status(accepted, baseline_gap_significant: bool, final_gap_significa
     if not accepted:
         return "unexplained" if baseline_gap_significant else "none"
     return "explained"
+
+
+def stand_ins(signatures: dict, remaining: set) -> dict:
+    """Accepted effects that may stand in for missing physics: ``{effect: sorted overlapping cells}`` for every
+    effect whose signature (a set of cells, see the module docstring) holds a remaining significant cell."""
+    return {e: sorted(cells & remaining) for e, cells in signatures.items() if cells & remaining}
