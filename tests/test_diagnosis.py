@@ -406,6 +406,19 @@ def test_status_is_never_explained_with_a_significant_cell():
     assert verdict_status([], False, False) == "none"
 
 
+def test_stand_ins_are_the_effects_whose_signature_holds_a_remaining_cell():
+    """A tilt withheld: viscosity (acting on K, D and the low-speed positions) took up part of the tilt's gap
+    and leaves x at low speed significant, so it is a possible stand-in; the third harmonic acts on the
+    orbit's 3X cells only, which are clean, so it stays named."""
+    from rotorbearing.diagnosis.selection import stand_ins
+
+    signatures = {"viscosity_change": {("K", "3-20 rev/s"), ("D", "20-50 rev/s"), ("x", "3-20 rev/s")},
+                  "third_harmonic_excitation": {("3X bwd", "orbit 21 rev/s"), ("3X fwd", "orbit 21 rev/s")}}
+    remaining = {("x", "3-20 rev/s"), ("k", "50-100 rev/s")}
+    assert stand_ins(signatures, remaining) == {"viscosity_change": [("x", "3-20 rev/s")]}
+    assert stand_ins(signatures, set()) == {}
+
+
 class _FakeProblem:
     """Stands in for fit.Problem with fabricated fits per effect set (no bearing solve): chi2 and held-out
     chi2 per set, the parameters and their covariance of the full fit."""

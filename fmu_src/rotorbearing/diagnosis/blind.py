@@ -109,9 +109,12 @@ def accepted_held_out(result) -> list:
     excess over the noise's expectation (chi2 - n: the part of the gap that is not noise)."""
     out = []
     effects = result["verdict"]["effects"]
+    # the set each effect was added on top of: from the stepwise path (the last time it was added), else the
+    # effects before it (a plain forward path)
+    added_on = {s["effect"]: s["on_top_of"] for s in result["verdict"].get("selection_path", []) if s["action"] == "added"}
     for k, name in enumerate(effects):
         for rnd in result.get("rounds", []):
-            if rnd["on_top_of"] != effects[:k]:
+            if rnd["on_top_of"] != added_on.get(name, effects[:k]):
                 continue
             for t in rnd["tried"]:
                 if t.get("name") == name and "held_out_chi2_before" in t:

@@ -34,8 +34,8 @@ from .effects import CANDIDATES, NONLINEAR, EquilibriumFailure, contract_paramet
 from .fit import DEFAULT_MESH, FINE_MESH, Problem, _fmt_theta
 from .gap import MODEL_FLOOR, build_observations, gap_map
 from .remaining import characterised_prediction, describe_remaining, shrinkage
-from .selection import (BIC_THRESHOLD, COLLINEAR, HELD_OUT_ALPHA, NEUTRAL_SE, Comparison, least_paying, pays,
-                        stand_ins, verdict_status)
+from .selection import (BIC_THRESHOLD, COLLINEAR, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z, Comparison,
+                        least_paying, pays, stand_ins, verdict_status)
 from .selection import held_out_threshold as _held_out_thr
 
 __all__ = ["run_diagnosis", "BIC_THRESHOLD", "HELD_OUT_ALPHA", "CONFOUND_BIC", "ALPHA"]
@@ -591,7 +591,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     standing_in = {}
     if status == "unexplained" and current:
         remaining_set = {(c["observable"], c["range"]) for c in gap_final.cells if c["significant"]}
-        standing_in = stand_ins({e: _signature(problem, final, current, e, alpha) for e in current}, remaining_set)
+        standing_in = stand_ins({e: _signature(problem, final, current, e) for e in current}, remaining_set)
     effects_out, stand_in_out = [], []
     for e in current:
         params, ci = _parameters_with_ci(e, final)
@@ -634,10 +634,10 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     return result, internals
 
 
-def _signature(problem, final, current, e, alpha):
+def _signature(problem, final, current, e):
     """The cells where effect ``e`` acts in the final model: those where setting its parameters to neutral
-    (nothing refitted) changes the prediction significantly by the gap map's test. Empty if the model
-    without it cannot be evaluated (then it cannot be called a stand-in)."""
+    (nothing refitted) moves the prediction by more than SIGNATURE_RMS_Z sigma, rms over the cell. Empty if
+    the model without it cannot be evaluated (then it cannot be called a stand-in)."""
     others = tuple(x for x in current if x != e)
     theta = dict(final.theta)
     for name, neutral, *_ in NONLINEAR.get(e, ()):
@@ -648,9 +648,13 @@ def _signature(problem, final, current, e, alpha):
                                    solve_lin=False)
     except Exception:  # noqa: BLE001 - no equilibrium without it
         return set()
-    dz = (final.pred - without.pred) / problem.obs.sigma
+    obs = problem.obs
+    dz = (final.pred - without.pred) / obs.sigma
     dz = np.where(np.isfinite(dz), dz, 0.0)
-    return {(c["observable"], c["range"]) for c in gap_map(problem.obs, dz, alpha).cells if c["significant"]}
+    cells = {}
+    for i, key in enumerate(obs.cell):
+        cells.setdefault(key, []).append(dz[i])
+    return {key for key, v in cells.items() if math.sqrt(np.mean(np.square(v))) > SIGNATURE_RMS_Z}
 
 
 def _verdict_words(status, effects, gap0, gap_final, confounded, remaining_cells, shrink, stand_in=()):

@@ -17,9 +17,10 @@ the one that pays least while any does not pay; a set of effects is never visite
 When a significant cell remains, the model lacks something, and the selection rule can accept an effect
 that only stands in for it (a viscosity change takes up part of a tilt's signature when the tilt is not a
 candidate). So an unexplained verdict names an accepted effect only if none of the remaining significant
-cells lies in its own signature: the cells where removing it from the final model (its parameters at
-neutral, nothing refitted) makes a significant difference by the gap map's own test. The others are
-reported apart as possible stand-ins (:func:`stand_ins`).
+cells lies in its own signature. The signature is the cells where removing it from the final model (its
+parameters at neutral, nothing refitted) moves the prediction by more than :data:`SIGNATURE_RMS_Z`
+standard uncertainties, rms over the cell: where it acts visibly. A gap left there is one that effect has
+had its chance to explain. The others are reported apart as possible stand-ins (:func:`stand_ins`).
 
 The status (:func:`verdict_status`) is ``none`` when nothing was accepted and the baseline's gap map has
 no significant cell, ``explained`` when effects were accepted and the final gap map has no significant
@@ -31,13 +32,15 @@ from dataclasses import dataclass
 
 import scipy.stats
 
-__all__ = ["BIC_THRESHOLD", "HELD_OUT_ALPHA", "NEUTRAL_SE", "COLLINEAR", "Comparison", "held_out_threshold",
+__all__ = ["BIC_THRESHOLD", "HELD_OUT_ALPHA", "NEUTRAL_SE", "COLLINEAR", "SIGNATURE_RMS_Z", "Comparison", "held_out_threshold",
            "pays", "least_paying", "stand_ins", "verdict_status"]
 
 BIC_THRESHOLD = 10.0
 HELD_OUT_ALPHA = 0.01
 NEUTRAL_SE = 2.0
 COLLINEAR = 0.9
+#: an effect acts on a cell when it moves the cell's predictions by more than this, rms in units of sigma
+SIGNATURE_RMS_Z = 1.0
 
 
 def held_out_threshold(p_added: int) -> float:
