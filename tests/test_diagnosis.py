@@ -546,10 +546,11 @@ def test_withheld_effect_scoring():
              case(["groove_pressure"], ["viscosity_change"], "unexplained", True),
              case(["groove_pressure"], ["viscosity_change"], "explained", False),
              case(["groove_pressure"], [], "none", False),
+             case(["groove_pressure", "third_harmonic_excitation"], ["third_harmonic_excitation"], "explained", False),
              case(["viscosity_change"], ["viscosity_change"], "explained", False)]  # not holding the withheld one
     w = score(cases)["withheld"]
-    assert (w["n"], w["unexplained"], w["right"], w["substitute_within_noise"], w["substitute_named"], w["missed"]) == \
-        (5, 3, 2, 1, 1, 1)
+    assert (w["n"], w["unexplained"], w["right"], w["substitute_within_noise"], w["substitute_named"],
+            w["others_within_noise"], w["missed"]) == (6, 3, 2, 1, 1, 1, 1)
     assert score(cases[-1:])["withheld"] is None
     assert score([case(["viscosity_change"], ["viscosity_change"], "explained", True)])["explained_with_significant_cell"] == 1
 

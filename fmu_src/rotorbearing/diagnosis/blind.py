@@ -221,11 +221,13 @@ def score_withheld(cases):
     substitute_within_noise: another effect named and no significant cell left (it explains the data
     within noise: scored apart, neither right nor a false explanation with a gap left);
     substitute_named: an effect outside the truth named although a significant cell is left or status none;
-    missed: ``none`` (the withheld effect within noise of the baseline)."""
+    others_within_noise: ``explained`` by the other true effects alone (the withheld one absorbed within
+    noise); missed: ``none`` (the withheld effect within noise of the baseline)."""
     held = [c for c in cases if c.get("withheld") and c["withheld"] in c["truth"]]
     if not held:
         return None
-    out = dict(n=len(held), unexplained=0, right=0, substitute_within_noise=0, substitute_named=0, missed=0)
+    out = dict(n=len(held), unexplained=0, right=0, substitute_within_noise=0, substitute_named=0,
+               others_within_noise=0, missed=0)
     for c in held:
         foreign = set(c["effects"]) - set(c["truth"])
         if c["status"] == "unexplained":
@@ -236,6 +238,8 @@ def score_withheld(cases):
             out["substitute_within_noise"] += 1
         elif foreign:
             out["substitute_named"] += 1
+        elif c["status"] == "explained":
+            out["others_within_noise"] += 1
         elif c["status"] == "none":
             out["missed"] += 1
     out["unexplained_rate"] = out["unexplained"] / out["n"]
@@ -268,6 +272,7 @@ def table(summary, cases):
               f"| right (`unexplained`, no effect named in its place) | {w['right']} ({w['right_rate']:.2f}) |",
               f"| another effect explains the data within noise (scored apart) | {w['substitute_within_noise']} |",
               f"| another effect named, a significant cell left or status none | {w['substitute_named']} |",
+              f"| `explained` by the other true effects alone (withheld one absorbed within noise) | {w['others_within_noise']} |",
               f"| `none` (within noise of the baseline) | {w['missed']} |", ""]
     L += [
          "| effect | cases | found | median parameter error |", "|---|---|---|---|"]
