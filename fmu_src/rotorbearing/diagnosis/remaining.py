@@ -198,4 +198,4 @@ def shrinkage(obs, base, final, gap0, gap_final):
         parts.append("cells " + ", ".join(f"{c['observable']} at {c['range']} {c['sigma_before']:.1f} -> "
                                           f"{c['sigma_after']:.1f} sigma" for c in moved))
     return dict(chi2_before=gap0.chi2_total, chi2_after=gap_final.chi2_total, n_obs=n, before=before, after=after,
-                cells=cells, words="The gap shrinks: " + "; ".join(parts) + ".")
+                cells=cells, words="How far the gap shrinks, baseline -> final model: " + "; ".join(parts) + ".")

@@ -177,7 +177,8 @@ def _markdown(result, plots):
     if not v["selection_path"]:
         L.append("- no effect added")
     for k, step in enumerate(v["selection_path"], 1):
-        L.append(f"{k}. {step['action']} {step['effect']} ({'on top of ' + '+'.join(step['on_top_of']) if step['action'] == 'added' else 'given ' + ('+'.join(step['on_top_of']) or 'the baseline')}): "
+        base_set = "+".join(step["on_top_of"]) or "the baseline"
+        L.append(f"{k}. {step['action']} {step['effect']} ({'on top of' if step['action'] == 'added' else 'leaving'} {base_set}): "
                  f"dBIC {step['delta_bic']:+.1f}, held-out gain {step['held_out_gain']:.1f}"
                  + (f" -- {step['reason']}" if step["action"] == "dropped" else ""))
     for r in result["rounds"]:
