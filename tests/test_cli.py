@@ -140,13 +140,22 @@ def test_help_of_every_command(command, capsys):
     assert text.startswith("usage: rotorbearing" + (f" {command[0]}" if command else ""))
 
 
-@pytest.mark.parametrize("command", [["build"], ["reproduce"], ["bench"], ["mesh-study"], ["virtual-rig"]])
+@pytest.mark.parametrize("command", [["build"], ["reproduce"], ["bench"], ["cosim"], ["mesh-study"], ["virtual-rig"],
+                                     ["diagnose"], ["blind-benchmark"]])
 def test_every_option_has_help_and_shows_its_default(command):
     parser = cli._parser()
     if command[0] == "virtual-rig":
         from rotorbearing.virtual_rig import _parser as virtual_rig_parser
 
         sub = virtual_rig_parser()
+    elif command[0] == "diagnose":
+        from rotorbearing.diagnosis import diagnose_parser
+
+        sub = diagnose_parser()
+    elif command[0] == "blind-benchmark":
+        from rotorbearing.diagnosis.blind import parser as blind_parser
+
+        sub = blind_parser()
     else:
         sub = parser._subparsers._group_actions[0].choices[command[0]]
     for action in sub._actions:

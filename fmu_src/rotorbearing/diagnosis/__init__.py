@@ -55,18 +55,25 @@ def diagnose(data_dir, out_dir=None, *, plots=True, log=None, **options) -> dict
     return result
 
 
+def diagnose_parser() -> argparse.ArgumentParser:
+    """The parser of `rotorbearing diagnose`."""
+    p = argparse.ArgumentParser(prog="rotorbearing diagnose", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                                description="Diagnose a rig measurement folder: baseline calibration, gap map, "
+                                            "candidate effects, verdict (writes diagnosis.json, diagnosis.md, plots).")
+    p.add_argument("data_dir", help="measurement folder (docs/rig-data-format.md); its truth.json is never read")
+    p.add_argument("--out", required=True, help="output folder (created; an existing one gets its files replaced)")
+    p.add_argument("--mesh", default="16x3", help="fit mesh NCxNA: circumferential x axial 8-node elements, "
+                                                  "with a frozen correction to the fine mesh")
+    p.add_argument("--fine-mesh", default="64x12", help="correction mesh NCxNA, or 'none' (no correction)")
+    p.add_argument("--no-plots", action="store_true", help="write diagnosis.json and diagnosis.md only")
+    p.add_argument("--quiet", action="store_true", help="no progress line per step")
+    return p
+
+
 def main_diagnose(argv=None) -> int:
     from ..datafolder import DataFolderError
 
-    p = argparse.ArgumentParser(prog="rotorbearing diagnose",
-                                description="Diagnose a rig measurement folder: baseline calibration, gap map, "
-                                            "candidate effects, verdict (writes diagnosis.json, diagnosis.md, plots).")
-    p.add_argument("data_dir")
-    p.add_argument("--out", required=True)
-    p.add_argument("--mesh", default="16x3", help="fit mesh NCxNA (default 16x3, with a frozen fine-mesh correction)")
-    p.add_argument("--fine-mesh", default="64x12", help="correction mesh NCxNA, or 'none'")
-    p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--quiet", action="store_true")
+    p = diagnose_parser()
     ns = p.parse_args(argv)
 
     def mesh(text):

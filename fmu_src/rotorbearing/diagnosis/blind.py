@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..sweep import add_sweep_arguments, sweep_options
 from .effects import CANDIDATES
 
 __all__ = ["CASE_TYPES", "case_types", "draw_case", "run_case", "run_benchmark", "score", "main"]
@@ -365,12 +366,15 @@ def rescore(out_dir):
     return summary, sorted(cases, key=lambda c: c["index"])
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="rotorbearing blind-benchmark",
+def parser() -> argparse.ArgumentParser:
+    """The parser of `rotorbearing blind-benchmark`."""
+    p = argparse.ArgumentParser(prog="rotorbearing blind-benchmark", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
                                 description="Random hidden effects through the virtual rig, diagnosed blind, scored.")
-    p.add_argument("--cases", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True)
+    p.add_argument("--cases", type=int, default=10, help="number of generated folders (each one diagnosis)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="benchmark seed (effects, sizes, noise); seeds 0 and 9100 were used for tuning "
+                        "(docs/diagnosis.md): report a seed no development step has seen beside them")
+    p.add_argument("--out", required=True, help="output folder: the cases, cases.jsonl (resumable), the table")
     p.add_argument("--start", type=int, default=0, help="first case index (to split a benchmark over runs)")
     p.add_argument("--rescore", action="store_true", help="only score the finished cases in --out again")
     p.add_argument("--withhold", choices=CANDIDATES, default=None,
@@ -378,9 +382,12 @@ def main(argv=None) -> int:
                         "it; the right verdict on those is `unexplained` with no effect named in its place)")
     p.add_argument("--withheld-only", action="store_true",
                    help="with --withhold: only case types that hold the withheld effect (default: every case type)")
-    from ..sweep import add_sweep_arguments, sweep_options
-
     add_sweep_arguments(p)
+    return p
+
+
+def main(argv=None) -> int:
+    p = parser()
     ns = p.parse_args(argv)
     if ns.rescore:
         summary, cases = rescore(ns.out)

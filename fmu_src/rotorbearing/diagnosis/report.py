@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..outputs import staged_output
+
 __all__ = ["write_report"]
 
 
@@ -87,14 +89,17 @@ def _plots(out: Path, result, internals):
         if free:  # the free characterisation of a remaining significant cell: the shape of the missing physics
             ax.plot(s[free], characterised[np.array(idx)[free]] * scale, "s", mfc="none", color="tab:green",
                     label="+ free correction (remaining gap)")
-            ax.legend(fontsize=7)
         ax.set_xscale("log")
         ax.set_xlabel("speed, rev/s")
         ax.set_ylabel({"x": "x rel, um", "y": "y rel, um", "K": "K, N/m", "k": "k, N/m", "D": "D, N s/m",
                        "d": "d, N s/m"}[name])
         ax.grid(alpha=0.3)
-    axes.ravel()[0].legend(fontsize=8)
-    fig.tight_layout()
+    legend = {}  # one legend for all panels, below them, so that it covers no data
+    for ax in axes.ravel():
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(label, handle)
+    fig.legend(legend.values(), legend.keys(), loc="lower center", ncol=len(legend), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(out / "curves.png", dpi=110)
     plt.close(fig)
     files.append("curves.png")
@@ -123,7 +128,7 @@ def _plots(out: Path, result, internals):
         ax.set_aspect("equal")
         ax.set_xlabel("x - mean, um")
         ax.set_ylabel("y - mean, um")
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, frameon=False)
         ax.set_title(f"orbit at {obs.orbit_speed:g} rev/s", fontsize=9)
         fig.tight_layout()
         fig.savefig(out / "orbit.png", dpi=110)
@@ -241,12 +246,13 @@ def _markdown(result, plots):
 
 
 def write_report(out_dir, result, internals, plots=True):
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    """Write diagnosis.json, diagnosis.md and the plots to ``out_dir``, through a staging folder: an
+    interrupted run leaves ``out_dir`` as it was, never a half report (the plots are moved in first)."""
     files = []
-    if plots:
-        files = _plots(out, result, internals)
-        result["plots"] = files
-    (out / "diagnosis.json").write_text(json.dumps(_jsonable(result), indent=2) + "\n")
-    (out / "diagnosis.md").write_text(_markdown(result, files))
-    return out
+    with staged_output(out_dir, last=("diagnosis.md", "diagnosis.json")) as stage:
+        if plots:
+            files = _plots(stage, result, internals)
+            result["plots"] = files
+        (stage / "diagnosis.json").write_text(json.dumps(_jsonable(result), indent=2) + "\n")
+        (stage / "diagnosis.md").write_text(_markdown(result, files))
+    return Path(out_dir)

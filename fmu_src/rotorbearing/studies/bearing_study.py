@@ -158,27 +158,33 @@ def equilibrium_job(rig=TABLE_1, speeds_rps=ROSS_SPEEDS_RPS, load_N=ROSS_LOAD_N,
 
 
 _ROSS_SCRIPT = """
-import json, sys, time
+import json, sys, time, warnings
 try:
+    import numpy as np
     import ross
+    from ross.bearings.lubricants import lubricants_dict
     from ross.bearings.plain_journal import PlainJournal
 except Exception as exc:
     print(json.dumps(dict(error=f"cannot import ross.PlainJournal: {type(exc).__name__}: {exc}")))
     sys.exit(0)
+warnings.filterwarnings("ignore")
 p = json.loads(sys.argv[1])
-import numpy as np
-t0 = time.perf_counter()
-try:
-    b = PlainJournal(n=0, axial_length=p["length"], journal_radius=p["journal_radius"],
-                     radial_clearance=p["clearance"], elements_circumferential=p["n_circumferential"],
-                     elements_axial=p["n_axial"], n_pad=1, pad_arc_length=360, preload=0, geometry="circular",
-                     reference_temperature=p["temperature_C"], frequency=np.array(p["omegas"]),
-                     fxs_load=0, fys_load=-p["load_N"], groove_factor=[0.5], lubricant=p["lubricant"],
-                     method="perturbation", operating_type="flooded")
-except Exception as exc:
-    print(json.dumps(dict(error=f"PlainJournal failed: {type(exc).__name__}: {exc}", version=ross.__version__)))
-    sys.exit(0)
-print(json.dumps(dict(seconds=time.perf_counter() - t0, version=ross.__version__, kxx=list(map(float, b.kxx)))))
+lubricant = dict(lubricants_dict["ISOVG32"], **p["lubricant"])
+seconds = []
+for _ in range(2):  # the first call includes ROSS's own JIT/cache loading; the second is warm
+    t0 = time.perf_counter()
+    try:
+        b = PlainJournal(n=0, pad_axial_length=p["length"], journal_diameter=2 * p["journal_radius"],
+                         radial_clearance=p["clearance"], n_pads=1, pad_arc=np.deg2rad(p["pad_arc_deg"]), preload=0,
+                         oil_supply_temperature=p["temperature_K"], speed=np.array(p["omegas"]), fxs_load=0,
+                         fys_load=-p["load_N"], lubricant=lubricant, thermal_type=None,
+                         total_ex_film=p["n_circumferential"], total_ez_film=p["n_axial"])
+    except Exception as exc:
+        print(json.dumps(dict(error=f"PlainJournal failed: {type(exc).__name__}: {exc}", version=ross.__version__)))
+        sys.exit(0)
+    seconds.append(time.perf_counter() - t0)
+print(json.dumps(dict(seconds=seconds[1], first_call_s=seconds[0], version=ross.__version__,
+                      kxx=list(map(float, b.kxx)))))
 """
 
 
@@ -191,12 +197,13 @@ def run_ross(ross_python, rig=TABLE_1, speeds_rps=ROSS_SPEEDS_RPS, load_N=ROSS_L
     if not Path(exe).is_file():
         return dict(error=f"--ross-python {ross_python!r}: no such interpreter")
     jb = JournalBearing.from_rig(rig)
+    # ROSS 3.1's PlainJournal: isothermal (thermal_type=None), one land of 358 deg (its film needs an
+    # axial groove), our viscosity at both reference temperatures, its axial element count even
     params = dict(length=jb.length, journal_radius=jb.journal_radius, clearance=jb.clearance,
-                  n_circumferential=jb.mesh.n_circumferential, n_axial=jb.mesh.n_axial, load_N=load_N,
-                  omegas=[2 * np.pi * s for s in speeds_rps], temperature_C=40.0,
-                  lubricant=dict(temperature1=313.15, temperature2=373.15, liquid_viscosity1=jb.viscosity,
-                                 liquid_viscosity2=jb.viscosity * 0.999, liquid_density=jb.density,
-                                 liquid_specific_heat=1950.0, liquid_thermal_conductivity=0.13))
+                  n_circumferential=jb.mesh.n_circumferential, n_axial=jb.mesh.n_axial + jb.mesh.n_axial % 2,
+                  load_N=load_N, omegas=[2 * np.pi * s for s in speeds_rps], temperature_K=313.15, pad_arc_deg=358.0,
+                  lubricant=dict(liquid_viscosity1=jb.viscosity, liquid_viscosity2=jb.viscosity * 0.999,
+                                 liquid_density=jb.density))
     try:
         proc = subprocess.run([exe, "-c", _ROSS_SCRIPT, json.dumps(params)], capture_output=True, text=True,
                               timeout=timeout)
@@ -246,7 +253,8 @@ def bench_bearing(rig=TABLE_1, n=200, rounds=5, ross_python=None, out=sys.stdout
         if "error" in ross:
             print(f"  ROSS: {ross['error']}", file=out)
         else:
-            print(f"  ROSS {ross.get('version')} PlainJournal, same job: {ross['seconds']:.2f} s "
+            print(f"  ROSS {ross.get('version')} PlainJournal, same job: {ross['seconds']:.2f} s warm "
+                  f"(first call in its process {ross.get('first_call_s', float('nan')):.2f} s) "
                   f"({ross['seconds'] / t_ours:.0f}x our compiled, {ross['seconds'] / job['numpy']:.0f}x our numpy time)",
                   file=out)
     return report
