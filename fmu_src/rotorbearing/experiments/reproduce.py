@@ -554,12 +554,19 @@ def _report(out, summary):
                   f"`rotorbearing diagnose` on the same folder (details: [diagnosis/diagnosis.md](diagnosis/diagnosis.md)). "
                   f"Verdict: **{diag['status']}**, effects: **{', '.join(diag['effects']) or 'none'}**.", "",
                   f"Where the baseline gap lies: {diag['baseline_gap']}", "",
-                  "How far each accepted effect shrinks it (chi-square of all observables, held-out part):", "",
-                  "| step | effect | parameters | held-out chi2 before -> after | held-out reduction |", "|---|---|---|---|---|"]
-        for i, c in enumerate(diag["accepted"], 1):
+                  "Selection path (each step tested on the fit so far; an effect that stops paying is dropped):", "",
+                  "| step | action | effect | on top of | delta BIC | held-out chi2 gain |", "|---|---|---|---|---|---|"]
+        for i, s in enumerate(diag["path"], 1):
+            lines.append(f"| {i} | {s['action']} | {s['effect']} | {'+'.join(s['on_top_of']) or 'baseline'} "
+                         f"| {s['delta_bic']:.1f} | {s['held_out_gain']:.1f} |")
+        for c in diag["named"]:
             params = ", ".join(f"{k} = {v:.4g}" for k, v in c["parameters"].items())
-            lines.append(f"| {i} | {c['name']} | {params} | {c['held_out_chi2_before']:.1f} -> {c['held_out_chi2_after']:.1f} "
-                         f"| {100 * c['held_out_reduction']:.1f} % |")
+            lines.append("")
+            lines.append(f"- {c['name']}: {params}")
+        if diag["stand_ins"]:
+            lines += ["", f"Kept in the fit but not named (the gap left lies where they act): {', '.join(diag['stand_ins'])}."]
+        if diag["shrinks"]:
+            lines += ["", diag["shrinks"]]
         lines += ["", f"Remaining gap: {diag['remaining_gap'] or 'none (within noise)'}", "",
                   "![gap map](diagnosis/gap_map.png)", ""]
     if summary.get("experiment1_again"):
@@ -577,16 +584,13 @@ def run_diagnosis(data_dir, out_dir):
     result = diagnose_folder(data_dir, out_dir, plots=True, log=lambda message: _progress(f"diagnosis: {message}"))
     _progress(f"diagnosis: done ({time.perf_counter() - t0:.0f} s)")
     verdict = result["verdict"]
-    # the accepted effects in the order they were added: round i tried every candidate on top of the first i
-    accepted = []
-    for i, name in enumerate(verdict["effects"]):
-        tried = result["rounds"][i]["tried"] if i < len(result["rounds"]) else []
-        for c in tried:
-            if c["name"] == name:
-                accepted.append(dict(name=name, parameters=c["parameters"], held_out_reduction=c["held_out_reduction"],
-                                     held_out_chi2_before=c["held_out_chi2_before"],
-                                     held_out_chi2_after=c["held_out_chi2_after"]))
-    summary = dict(status=verdict["status"], effects=verdict["effects"], accepted=accepted,
+    # from the verdict's own record: the named effects' final parameters, the selection path (added and
+    # dropped, in order), effects kept in the fit but not named (stand-ins), how far the gap shrinks
+    summary = dict(status=verdict["status"], effects=verdict["effects"],
+                   named=[dict(name=d["name"], parameters=d["parameters"]) for d in verdict.get("details", [])],
+                   path=verdict.get("selection_path", []),
+                   stand_ins=[d["name"] for d in verdict.get("possible_stand_ins", [])],
+                   shrinks=verdict.get("gap_shrinks", {}).get("words", ""),
                    baseline_gap=result["gap_baseline"]["summary"],
                    remaining_gap=verdict.get("remaining_gap", ""), summary=verdict.get("summary", ""),
                    files=["diagnosis/diagnosis.json", "diagnosis/diagnosis.md", "diagnosis/gap_map.png"])
