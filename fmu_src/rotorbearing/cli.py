@@ -50,6 +50,11 @@ def cmd_bench(args):
         from .experiments.bench import bench_experiments
 
         bench_experiments(args.data)
+    elif args.what == "diagnosis":
+        from .diagnosis.bench import bench_diagnosis
+        from .experiments.reproduce import SHIPPED_FOLDER
+
+        bench_diagnosis([args.data or SHIPPED_FOLDER])
     elif args.what == "sweep":
         from .experiments.sweeps import bench_sweep
 
@@ -164,8 +169,8 @@ def _parser() -> argparse.ArgumentParser:
                                                                "(about half of the run time)")
     p.set_defaults(func=cmd_reproduce)
     p = sub.add_parser("bench", help="benchmarks (print, never assert)", formatter_class=FORMATTER)
-    p.add_argument("what", choices=["bearing", "experiments", "sweep"], help="what to time")
-    p.add_argument("--data", default=None, help="measurement folder for `bench experiments` "
+    p.add_argument("what", choices=["bearing", "experiments", "diagnosis", "sweep"], help="what to time")
+    p.add_argument("--data", default=None, help="measurement folder for `bench experiments` and `bench diagnosis` "
                                                 "(None: the shipped synthetic folder)")
     p.add_argument("--blind-cases", type=int, default=0, metavar="N",
                    help="`bench sweep`: also time the blind benchmark on N cases with 2 and 1 workers (0: skip)")
