@@ -15,7 +15,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "fmu_src" / "rotorbearing"
 #: unit -> layer (docs/architecture.md, "layers and the import rule")
 LAYERS = {
     "rig": 0, "harmonics": 0, "_blas": 0, "outputs": 0,
-    "reynolds": 1, "kinematics": 1, "rotors": 1, "datafolder": 1,
+    "reynolds": 1, "kinematics": 1, "rotors": 1, "datafolder": 1, "effects": 1,
     "bearing": 2, "__init__": 2.5,  # re-exports layers 0-2
     "models": 3, "virtual_rig": 3, "studies": 3, "sweep": 3,
     "fmus": 4,

@@ -22,15 +22,10 @@ so a folder can serve as a blind benchmark), equilibrium.csv and coefficients.cs
 :data:`DEFAULT_SPEEDS`, orbit.csv at ``rig.orbit_speed_rps`` computed in the time domain
 (Radau, from the equilibrium, transient run out), and truth.json.
 
-Effects (the contract's vocabulary, :data:`EFFECTS` with their neutral defaults):
-
-* ``angular_misalignment`` (tilt_x_rad, tilt_y_rad): e(z) = e + tilt z over both bearings,
-  z measured from the disk centre (JournalBearing tilt_x/tilt_y, z_offset = bearing position);
-* ``third_harmonic_excitation`` (forward_/backward_amplitude_N, forward_/backward_phase_rad):
-  F_x + i F_y = Ff e^{i(3 Omega t + phi_f)} + Fb e^{-i(3 Omega t + phi_b)} on the disk;
-* ``viscosity_change`` (factor): true / nominal viscosity;
-* ``groove_pressure`` (pressure_Pa): pressure at the groove-side film edge of both bearings
-  (the edge facing the disk centre: p_end_2 for a bearing at negative z, p_end_1 at positive z).
+Effects: the registry :mod:`rotorbearing.effects` (the contract's vocabulary -- angular_misalignment,
+third_harmonic_excitation, viscosity_change, groove_pressure -- and any effect registered there);
+:data:`EFFECTS` lists each with its neutral parameters. Each enters the truth model as its entry
+says: as JournalBearing options (tilt, viscosity, groove pressure) or as a force on the disk (3X).
 
 Several effects at once: pass a list of names or a dict ``{name: {param: value}}``.
 """
@@ -40,12 +35,14 @@ import argparse
 import math
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from . import effects as effect_registry
 from .bearing import BearingInputError, JournalBearing
 from .datafolder import mean_coefficients, write_folder
 from .rig import TABLE_1, RigParameters
@@ -64,19 +61,25 @@ __all__ = [
     "main_virtual_rig",
 ]
 
-#: effect name -> parameter names with their neutral (no-effect) defaults
-EFFECTS: dict[str, dict[str, float]] = {
-    "none": {},
-    "angular_misalignment": {"tilt_x_rad": 0.0, "tilt_y_rad": 0.0},
-    "third_harmonic_excitation": {
-        "forward_amplitude_N": 0.0,
-        "forward_phase_rad": 0.0,
-        "backward_amplitude_N": 0.0,
-        "backward_phase_rad": 0.0,
-    },
-    "viscosity_change": {"factor": 1.0},
-    "groove_pressure": {"pressure_Pa": 0.0},
-}
+class _NeutralParameters(Mapping):
+    """Live view of the registry: effect name -> {parameter: neutral value}, ``"none"`` first."""
+
+    def __getitem__(self, name):
+        if name == "none":
+            return {}
+        if name not in effect_registry.REGISTRY:
+            raise KeyError(name)
+        return effect_registry.REGISTRY[name].neutral
+
+    def __iter__(self):
+        return iter(("none", *effect_registry.names()))
+
+    def __len__(self):
+        return 1 + len(effect_registry.REGISTRY)
+
+
+#: effect name -> parameter names with their neutral (no-effect) defaults (read from the registry)
+EFFECTS: Mapping[str, dict[str, float]] = _NeutralParameters()
 
 #: speeds of equilibrium.csv and coefficients.csv (rev/s), 3 .. 100 as in the paper's Figs. 6 and 7
 DEFAULT_SPEEDS = (3, 4, 5, 6, 8, 10, 12, 15, 20, 25, 30, 40, 50, 60, 70, 80, 90, 100)
@@ -92,7 +95,7 @@ ORBIT_MESH = (64, 12)
 PAPER_MISALIGNMENT_M = (-0.15e-3, 0.07e-3)
 
 
-class VirtualRigError(ValueError):
+class VirtualRigError(effect_registry.EffectError):
     """Bad generator input (unknown effect or parameter, ...); the message lists the valid ones."""
 
 
@@ -100,28 +103,14 @@ class VirtualRigError(ValueError):
 # effects
 # ---------------------------------------------------------------------------------------------
 def _valid_effects_text() -> str:
-    return "; ".join(f"{name}({', '.join(p) if p else '-'})" for name, p in EFFECTS.items())
+    return effect_registry.valid_text()
 
 
 def _check_params(name: str, params: dict) -> dict:
-    valid = EFFECTS[name]
-    out = dict(valid)
-    for key, value in (params or {}).items():
-        if key not in valid:
-            raise VirtualRigError(
-                f"effect '{name}' has no parameter '{key}'; valid: {list(valid) if valid else 'none'}"
-            )
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise VirtualRigError(f"effect '{name}': parameter '{key}' must be a number, got {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise VirtualRigError(f"effect '{name}': parameter '{key}' must be finite, got {value}")
-        out[key] = value
-    if name == "viscosity_change" and out["factor"] <= 0:
-        raise VirtualRigError(f"effect 'viscosity_change': factor must be > 0, got {out['factor']}")
-    if name == "groove_pressure" and out["pressure_Pa"] < 0:
-        raise VirtualRigError(f"effect 'groove_pressure': pressure_Pa must be >= 0, got {out['pressure_Pa']}")
-    return out
+    try:
+        return effect_registry.check_parameters(name, params)
+    except effect_registry.EffectError as exc:
+        raise VirtualRigError(str(exc)) from None
 
 
 def normalize_effects(effect="none", params=None) -> dict[str, dict[str, float]]:
@@ -181,24 +170,13 @@ class TruthModel:
         self.mesh = (int(mesh[0]), int(mesh[1]))
         self.m = rig.rotor_mass_kg
         self.c = rig.shaft_stiffness_N_per_m
-        tilt = self.effects.get("angular_misalignment", EFFECTS["angular_misalignment"])
-        factor = self.effects.get("viscosity_change", {"factor": 1.0})["factor"]
-        p_groove = self.effects.get("groove_pressure", {"pressure_Pa": 0.0})["pressure_Pa"]
-        self.tilt = np.array([tilt["tilt_x_rad"], tilt["tilt_y_rad"]])
-        kw = rig.bearing_kwargs()
-        kw["viscosity"] = kw["viscosity"] * factor
-        self.bearings = []
-        for z in rig.bearing_axial_positions_m:
-            # groove side = the film edge facing the disk centre (z = 0)
-            ends = {"p_end_2": p_groove} if z < 0 else {"p_end_1": p_groove}
-            self.bearings.append(JournalBearing(**kw, n_circumferential=self.mesh[0], n_axial=self.mesh[1],
-                                                tilt_x=float(self.tilt[0]), tilt_y=float(self.tilt[1]),
-                                                z_offset=float(z), **ends))
-        # without tilt the two bearings are mirror images in z: same force, evaluate one
+        base = dict(rig.bearing_kwargs(), n_circumferential=self.mesh[0], n_axial=self.mesh[1])
+        self.bearings = [JournalBearing(**effect_registry.bearing_options(self.effects, base, z))
+                         for z in rig.bearing_axial_positions_m]
+        # mirror images in z (no tilt, symmetric positions): same force, evaluate one
         pos = rig.bearing_axial_positions_m
-        self._mirror = bool(np.all(self.tilt == 0) and abs(pos[0] + pos[1]) < 1e-15)
-        third = self.effects.get("third_harmonic_excitation", EFFECTS["third_harmonic_excitation"])
-        self.third = third
+        self._mirror = bool(abs(pos[0] + pos[1]) < 1e-15 and all(
+            effect_registry.get(n).mirror_symmetric(p) for n, p in self.effects.items()))
         self.n_force_evaluations = 0
 
     # fluid forces of both bearings
@@ -214,12 +192,9 @@ class TruthModel:
         return F, n * sum(x.stiffness for x in res), n * sum(x.damping for x in res)
 
     def external_force(self, t, omega):
-        """Unbalance m_u e_u Omega^2 (cos Omega t, sin Omega t) plus the 3X excitation, on the disk."""
+        """Unbalance m_u e_u Omega^2 (cos Omega t, sin Omega t) plus the effects' forces (3X), on the disk."""
         f = self.rig.unbalance_kg_m * omega**2 * np.exp(1j * omega * t)
-        th = self.third
-        if th["forward_amplitude_N"] or th["backward_amplitude_N"]:
-            f = f + th["forward_amplitude_N"] * np.exp(1j * (3 * omega * t + th["forward_phase_rad"]))
-            f = f + th["backward_amplitude_N"] * np.exp(-1j * (3 * omega * t + th["backward_phase_rad"]))
+        f = effect_registry.external_force(self.effects, t, omega, f)
         return np.array([np.real(f), np.imag(f)])
 
     def equilibrium(self, speed_rps, r0=None, tol=1e-13, max_iter=60):

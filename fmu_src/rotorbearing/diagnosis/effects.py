@@ -1,14 +1,10 @@
 """The diagnosis model: Laval rotor (model A) on the rig's two bearings, with every candidate effect
 implemented in the physics (not as a curve fit).
 
-Parameters (``theta``, a dict) of the nonlinear part:
-
-* ``a_x``, ``a_y`` -- parallel misalignment (m), always fitted (experiment 1);
-* ``tilt_x``, ``tilt_y`` -- angular misalignment (rad): JournalBearing tilt with z_offset = the bearing's
-  axial position, so that e(z) = e + tilt z over both bearings;
-* ``factor`` -- viscosity_change, true / nominal viscosity (multiplies JournalBearing.viscosity);
-* ``pressure`` -- groove_pressure (Pa) at the groove-side film edge: p_end_2 for the bearing at negative
-  axial position, p_end_1 for the positive one.
+Parameters (``theta``, a dict) of the nonlinear part: ``a_x``, ``a_y`` -- the parallel misalignment (m),
+always fitted (experiment 1) -- and the ``model_name`` of every nonlinear parameter of the effect registry
+(:mod:`rotorbearing.effects`: ``tilt_x``, ``tilt_y`` of angular_misalignment, ``factor`` of viscosity_change,
+``pressure`` of groove_pressure, ...). Each effect enters the two bearings as its registry entry says.
 
 Linear parameters (solved by weighted linear least squares inside every evaluation, "variable
 projection"): the complex unbalance ``u`` (kg m, nuisance: magnitude and phase of the 1X forcing) and,
@@ -25,33 +21,49 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
+from collections.abc import Mapping
 
 import numpy as np
 
+from .. import effects as effect_registry
 from ..bearing import BearingInputError, JournalBearing
 from ..rig import RigParameters
 
 __all__ = ["CANDIDATES", "EFFECT_PARAMETERS", "NONLINEAR", "DiagnosisModel", "ModelState", "harmonic_basis",
            "contract_parameters", "EquilibriumFailure"]
 
-#: contract parameter names of each candidate effect
-EFFECT_PARAMETERS = {
-    "angular_misalignment": ("tilt_x_rad", "tilt_y_rad"),
-    "third_harmonic_excitation": ("forward_amplitude_N", "forward_phase_rad", "backward_amplitude_N",
-                                  "backward_phase_rad"),
-    "viscosity_change": ("factor",),
-    "groove_pressure": ("pressure_Pa",),
-}
+#: contract parameter names of each candidate effect (the registry's vocabulary at import time)
+EFFECT_PARAMETERS = {e.name: tuple(p.name for p in e.parameters) for e in effect_registry.REGISTRY.values()}
 CANDIDATES = tuple(EFFECT_PARAMETERS)
 
+#: the fitted misalignment, the one nonlinear parameter set every model has (m)
+BASELINE = (("a_x", None, 0.4e-6, None, None), ("a_y", None, 0.4e-6, None, None))
+
+
+def nonlinear_spec(effect: str) -> tuple:
+    """(model name, neutral value, finite-difference step, lower, upper) of an effect's nonlinear parameters."""
+    if effect == "baseline":
+        return BASELINE
+    return tuple((p.model_name, p.neutral, p.fd_step, *p.search_bounds) for p in effect_registry.get(effect).nonlinear)
+
+
+class _NonlinearView(Mapping):
+    """Live view ``{"baseline": ..., effect: nonlinear_spec(effect)}`` of the registry."""
+
+    def __getitem__(self, name):
+        if name != "baseline" and name not in effect_registry.REGISTRY:
+            raise KeyError(name)
+        return nonlinear_spec(name)
+
+    def __iter__(self):
+        return iter(("baseline", *effect_registry.names()))
+
+    def __len__(self):
+        return 1 + len(effect_registry.REGISTRY)
+
+
 #: nonlinear model parameters per effect: (name, neutral value, finite-difference step, lower, upper)
-NONLINEAR = {
-    "baseline": (("a_x", None, 0.4e-6, None, None), ("a_y", None, 0.4e-6, None, None)),
-    "angular_misalignment": (("tilt_x", 0.0, 5e-5, -5e-3, 5e-3), ("tilt_y", 0.0, 5e-5, -5e-3, 5e-3)),
-    "viscosity_change": (("factor", 1.0, 1e-3, 0.3, 3.0),),
-    "groove_pressure": (("pressure", 0.0, 1e3, 0.0, 1e6),),
-    "third_harmonic_excitation": (),  # linear only
-}
+NONLINEAR: Mapping[str, tuple] = _NonlinearView()
 
 
 class EquilibriumFailure(RuntimeError):
@@ -103,22 +115,26 @@ class DiagnosisModel:
         self.n_force_evaluations = 0
 
     # -- bearings ------------------------------------------------------------------------------
+    def effect_parameters(self, theta) -> dict:
+        """{effect: contract parameters} of every registered effect with a nonlinear parameter, from ``theta``
+        (neutral where ``theta`` has none, moved into the parameter's closed physical bounds)."""
+        out = {}
+        for effect in effect_registry.REGISTRY.values():
+            if effect.nonlinear:
+                out[effect.name] = {**effect.neutral, **{
+                    p.name: p.clip(float(theta.get(p.model_name, p.neutral))) for p in effect.nonlinear}}
+        return out
+
     def bearings(self, theta):
-        tilt = (float(theta.get("tilt_x", 0.0)), float(theta.get("tilt_y", 0.0)))
-        factor = float(theta.get("factor", 1.0))
-        p = max(0.0, float(theta.get("pressure", 0.0)))
-        key = (tilt, factor, p)
+        effects = self.effect_parameters(theta)
+        key = tuple((name, tuple(p.values())) for name, p in effects.items())
         if key in self._bearings:
             self._bearings.move_to_end(key)
             return self._bearings[key]
-        kw = self.rig.bearing_kwargs()
-        kw["viscosity"] *= factor
-        pair = []
-        for z in self.positions:
-            ends = {"p_end_2": p} if z < 0 else {"p_end_1": p}
-            pair.append(JournalBearing(**kw, n_circumferential=self.mesh[0], n_axial=self.mesh[1], tilt_x=tilt[0],
-                                       tilt_y=tilt[1], z_offset=z, **ends))
-        mirror = tilt == (0.0, 0.0) and abs(self.positions[0] + self.positions[1]) < 1e-15
+        base = dict(self.rig.bearing_kwargs(), n_circumferential=self.mesh[0], n_axial=self.mesh[1])
+        pair = [JournalBearing(**effect_registry.bearing_options(effects, base, z)) for z in self.positions]
+        mirror = abs(self.positions[0] + self.positions[1]) < 1e-15 and all(
+            effect_registry.get(n).mirror_symmetric(p) for n, p in effects.items())
         self._bearings[key] = (pair, mirror)
         while len(self._bearings) > 12:
             self._bearings.popitem(last=False)
@@ -244,16 +260,7 @@ def harmonic_basis(Z, F_hat):
 
 
 def contract_parameters(effect: str, theta: dict, lin: dict, cov_theta: dict | None = None) -> dict:
-    """The data contract's parameters of ``effect`` from the model parameters."""
-    if effect == "angular_misalignment":
-        return {"tilt_x_rad": float(theta["tilt_x"]), "tilt_y_rad": float(theta["tilt_y"])}
-    if effect == "viscosity_change":
-        return {"factor": float(theta["factor"])}
-    if effect == "groove_pressure":
-        return {"pressure_Pa": float(theta["pressure"])}
-    if effect == "third_harmonic_excitation":
-        ff = complex(lin["ff_re"], lin["ff_im"])
-        fb = complex(lin["fb_re"], lin["fb_im"])
-        return {"forward_amplitude_N": abs(ff), "forward_phase_rad": float(np.angle(ff)),
-                "backward_amplitude_N": abs(fb), "backward_phase_rad": float(-np.angle(fb))}
-    raise KeyError(effect)
+    """The data contract's parameters of ``effect`` from the model parameters (the registry's conversion)."""
+    if effect not in effect_registry.REGISTRY:
+        raise KeyError(effect)
+    return effect_registry.get(effect).from_model(theta, lin)

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import effects as effect_registry
 from ..datafolder import mean_coefficients
 from ..harmonics import orbit_harmonics
 from ..models import RotorBearingSystem, simulate_orbit
@@ -106,8 +107,8 @@ def lin_names(effects, has_orbit):
     if not has_orbit:
         return []
     names = ["u_re", "u_im"]
-    if "third_harmonic_excitation" in effects:
-        names += ["ff_re", "ff_im", "fb_re", "fb_im"]
+    for e in effects:
+        names += list(effect_registry.get(e).linear_names)
     return names
 
 
@@ -386,14 +387,15 @@ def _theta_key(theta):
 
 
 def _fmt_theta(theta):
+    units = {p.model_name: p.unit for e in effect_registry.REGISTRY.values() for p in e.nonlinear}
     parts = []
     for k, v in theta.items():
         if k.startswith("a_"):
             parts.append(f"{k}={v * 1e6:.2f}um")
-        elif k.startswith("tilt"):
+        elif units.get(k) == "rad":
             parts.append(f"{k}={v * 1e3:.3f}mrad")
-        elif k == "pressure":
-            parts.append(f"p={v / 1e5:.3f}bar")
+        elif units.get(k) == "Pa":
+            parts.append(f"{k}={v / 1e5:.3f}bar")
         else:
             parts.append(f"{k}={v:.4g}")
     return ", ".join(parts)

@@ -1,0 +1,321 @@
+"""The effect registry: one :class:`Effect` entry per effect of the data contract's vocabulary.
+
+An effect is something the rig may do that the paper's model A does not (``docs/rig-data-format.md``,
+"truth.json"). Its entry says everything the package needs to know about it:
+
+* its name and its parameters (:class:`Parameter`: unit, neutral value, physical bounds, and for the
+  diagnosis the model parameter, its finite-difference step, its search bounds and typical starts);
+* how it enters the physics: ``bearing_options(params, z_m, options)`` changes the keyword
+  arguments of the :class:`~rotorbearing.bearing.JournalBearing` at axial position ``z_m``
+  (tilt, viscosity, groove pressure, ...), ``add_external_force(params, t_s, omega, force)``
+  returns ``force`` plus the effect's force on the disk (N, complex ``F_x + i F_y``);
+* which observables it acts on (:data:`OBSERVABLES`);
+* for effects the diagnosis fits as linear amplitudes (the 3X force): the names of those linear
+  parameters and ``from_linear(lin)``, their conversion to the contract's parameters.
+
+The virtual rig (truth model, ``--effect``), the diagnosis model and its fits read this registry;
+``docs/adding_an_effect.md`` shows how an effect is added (one :func:`register` call plus its tests).
+This module imports nothing of the package (numpy only): it describes effects, the layers above apply them.
+"""
+from __future__ import annotations
+
+import cmath
+import math
+import numbers
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Callable, Iterator
+
+import numpy as np
+
+__all__ = [
+    "OBSERVABLES",
+    "Parameter",
+    "Effect",
+    "EffectError",
+    "REGISTRY",
+    "register",
+    "unregister",
+    "registered",
+    "get",
+    "names",
+    "check_parameters",
+    "bearing_options",
+    "external_force",
+]
+
+#: observables an effect can act on (the files and harmonics of a measurement folder)
+OBSERVABLES = ("equilibrium", "coefficients", "orbit_1x", "orbit_3x")
+
+
+class EffectError(ValueError):
+    """Unknown effect or parameter, or a parameter outside its bounds; the message lists the valid ones."""
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One parameter of an effect, under its data-contract name (the unit is in the name).
+
+    ``lower``/``upper``: physical bounds (None: unbounded); ``lower_open``: the lower bound itself is
+    invalid (a viscosity factor of 0). The diagnosis fits the parameter as ``model_name`` (None: not
+    a nonlinear model parameter, e.g. the 3X amplitudes, fitted as linear ones) with a forward
+    finite-difference step ``fd_step`` inside ``search_bounds``.
+    """
+
+    name: str
+    unit: str
+    neutral: float
+    lower: float | None = None
+    upper: float | None = None
+    lower_open: bool = False
+    model_name: str | None = None
+    fd_step: float | None = None
+    search_bounds: tuple[float | None, float | None] = (None, None)
+    description: str = ""
+
+    def check(self, effect: str, value) -> float:
+        """``value`` as a float, or :class:`EffectError` naming the value and the bound."""
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise EffectError(f"effect '{effect}': parameter '{self.name}' must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise EffectError(f"effect '{effect}': parameter '{self.name}' must be finite, got {value}")
+        if self.lower is not None and (value <= self.lower if self.lower_open else value < self.lower):
+            op = ">" if self.lower_open else ">="
+            raise EffectError(f"effect '{effect}': {self.name} must be {op} {self.lower:g}, got {value:g}")
+        if self.upper is not None and value > self.upper:
+            raise EffectError(f"effect '{effect}': {self.name} must be <= {self.upper:g}, got {value:g}")
+        return value
+
+    def clip(self, value: float) -> float:
+        """``value`` moved into the closed physical bounds (an open bound is left to the physics to reject)."""
+        if self.lower is not None and not self.lower_open:
+            value = max(self.lower, value)
+        if self.upper is not None:
+            value = min(self.upper, value)
+        return value
+
+
+def _no_bearing_change(params: dict, z_m: float, options: dict) -> None:
+    return None
+
+
+@dataclass(frozen=True)
+class Effect:
+    """One effect of the vocabulary (see the module docstring)."""
+
+    name: str
+    parameters: tuple[Parameter, ...]
+    observables: tuple[str, ...]
+    description: str
+    bearing_options: Callable[[dict, float, dict], None] = _no_bearing_change
+    add_external_force: Callable[[dict, float, float, complex], complex] | None = None
+    starts: tuple[dict, ...] = ()
+    linear_names: tuple[str, ...] = ()
+    from_linear: Callable[[dict], dict] | None = None
+    mirror_symmetric: Callable[[dict], bool] = field(default=lambda params: True)
+
+    def __post_init__(self):
+        unknown = set(self.observables) - set(OBSERVABLES)
+        if unknown:
+            raise EffectError(f"effect '{self.name}': unknown observables {sorted(unknown)}; valid: {OBSERVABLES}")
+        if bool(self.linear_names) != (self.from_linear is not None):
+            raise EffectError(f"effect '{self.name}': linear_names and from_linear go together")
+
+    @property
+    def neutral(self) -> dict[str, float]:
+        """The contract parameters at their no-effect values."""
+        return {p.name: p.neutral for p in self.parameters}
+
+    @property
+    def nonlinear(self) -> tuple[Parameter, ...]:
+        """The parameters the diagnosis fits as nonlinear model parameters."""
+        return tuple(p for p in self.parameters if p.model_name is not None)
+
+    def needs_orbit(self) -> bool:
+        """True if the effect acts on the orbit only (a folder without orbit.csv cannot show it)."""
+        return all(o.startswith("orbit") for o in self.observables)
+
+    def from_model(self, theta: dict, lin: dict | None = None) -> dict[str, float]:
+        """The contract parameters from the diagnosis model's ``theta`` (nonlinear) and ``lin`` (linear)."""
+        out = {p.name: float(theta[p.model_name]) for p in self.nonlinear}
+        if self.from_linear is not None:
+            out.update(self.from_linear(lin or {}))
+        return out
+
+    def to_model(self, params: dict) -> dict[str, float]:
+        """The diagnosis model's nonlinear parameters from contract ``params`` (neutral where missing)."""
+        full = {**self.neutral, **params}
+        return {p.model_name: float(full[p.name]) for p in self.nonlinear}
+
+
+# ---------------------------------------------------------------------------------------------
+# the vocabulary of the data contract
+# ---------------------------------------------------------------------------------------------
+def _tilt(params, z_m, options):
+    options["tilt_x"] = float(params["tilt_x_rad"])
+    options["tilt_y"] = float(params["tilt_y_rad"])
+
+
+def _viscosity(params, z_m, options):
+    options["viscosity"] = options["viscosity"] * params["factor"]
+
+
+def _groove(params, z_m, options):
+    # the groove side is the film edge facing the disk centre (z = 0)
+    options["p_end_2" if z_m < 0 else "p_end_1"] = params["pressure_Pa"]
+
+
+def _third_force(params, t_s, omega, f):
+    if params["forward_amplitude_N"] or params["backward_amplitude_N"]:
+        f = f + params["forward_amplitude_N"] * np.exp(1j * (3 * omega * t_s + params["forward_phase_rad"]))
+        f = f + params["backward_amplitude_N"] * np.exp(-1j * (3 * omega * t_s + params["backward_phase_rad"]))
+    return f
+
+
+def _third_from_linear(lin):
+    ff = complex(lin["ff_re"], lin["ff_im"])
+    fb = complex(lin["fb_re"], lin["fb_im"])
+    return {"forward_amplitude_N": abs(ff), "forward_phase_rad": float(cmath.phase(ff)),
+            "backward_amplitude_N": abs(fb), "backward_phase_rad": float(-cmath.phase(fb))}
+
+
+VOCABULARY = (
+    Effect(
+        name="angular_misalignment",
+        parameters=(
+            Parameter("tilt_x_rad", "rad", 0.0, model_name="tilt_x", fd_step=5e-5, search_bounds=(-5e-3, 5e-3),
+                      description="journal tilt about y: e_x(z) = e_x + tilt_x z"),
+            Parameter("tilt_y_rad", "rad", 0.0, model_name="tilt_y", fd_step=5e-5, search_bounds=(-5e-3, 5e-3),
+                      description="journal tilt about x: e_y(z) = e_y + tilt_y z"),
+        ),
+        # tilt and -tilt act alike on the symmetric pair and the gradient vanishes at 0: start off it
+        starts=tuple({"tilt_x": 5e-4 * math.cos(a), "tilt_y": 5e-4 * math.sin(a)}
+                     for a in (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4)),
+        observables=("equilibrium", "coefficients", "orbit_1x"),
+        description="e(z) = e + tilt z over both bearings, z from the disk centre (JournalBearing tilt_x, "
+                    "tilt_y with z_offset = the bearing's axial position)",
+        bearing_options=_tilt,
+        mirror_symmetric=lambda params: params["tilt_x_rad"] == 0 and params["tilt_y_rad"] == 0,
+    ),
+    Effect(
+        name="third_harmonic_excitation",
+        parameters=(
+            Parameter("forward_amplitude_N", "N", 0.0, lower=0.0),
+            Parameter("forward_phase_rad", "rad", 0.0),
+            Parameter("backward_amplitude_N", "N", 0.0, lower=0.0),
+            Parameter("backward_phase_rad", "rad", 0.0),
+        ),
+        observables=("orbit_3x",),
+        description="F_x + i F_y = Ff e^{i(3 Omega t + phi_f)} + Fb e^{-i(3 Omega t + phi_b)} on the disk",
+        add_external_force=_third_force,
+        linear_names=("ff_re", "ff_im", "fb_re", "fb_im"),
+        from_linear=_third_from_linear,
+    ),
+    Effect(
+        name="viscosity_change",
+        parameters=(
+            Parameter("factor", "1", 1.0, lower=0.0, lower_open=True, model_name="factor", fd_step=1e-3,
+                      search_bounds=(0.3, 3.0), description="true / nominal viscosity"),
+        ),
+        starts=tuple({"factor": f} for f in (0.75, 0.9, 1.1, 1.3)),
+        observables=("equilibrium", "coefficients", "orbit_1x"),
+        description="the film's viscosity is factor times the nominal one (JournalBearing viscosity)",
+        bearing_options=_viscosity,
+    ),
+    Effect(
+        name="groove_pressure",
+        parameters=(
+            Parameter("pressure_Pa", "Pa", 0.0, lower=0.0, model_name="pressure", fd_step=1e3,
+                      search_bounds=(0.0, 1e6), description="gauge pressure at the groove-side film edge"),
+        ),
+        starts=tuple({"pressure": p} for p in (1e4, 3e4, 6e4, 1.2e5)),
+        observables=("equilibrium", "coefficients", "orbit_1x"),
+        description="pressure at the groove-side film edge of both bearings (the edge facing the disk "
+                    "centre: p_end_2 for a bearing at negative z, p_end_1 at positive z)",
+        bearing_options=_groove,
+    ),
+)
+
+#: name -> :class:`Effect`, in registration order (the vocabulary first)
+REGISTRY: dict[str, Effect] = {e.name: e for e in VOCABULARY}
+
+
+def register(effect: Effect) -> Effect:
+    """Add ``effect`` to the registry (its name must be new, and its model parameter names too)."""
+    if effect.name in REGISTRY or effect.name == "none":
+        raise EffectError(f"effect '{effect.name}' is already registered")
+    taken = {p.model_name for e in REGISTRY.values() for p in e.nonlinear} | {"a_x", "a_y"}
+    clash = taken & {p.model_name for p in effect.nonlinear}
+    if clash:
+        raise EffectError(f"effect '{effect.name}': model parameter names {sorted(clash)} are already used")
+    REGISTRY[effect.name] = effect
+    return effect
+
+
+def unregister(name: str) -> Effect:
+    """Remove a registered effect (the contract's vocabulary stays)."""
+    if name in {e.name for e in VOCABULARY}:
+        raise EffectError(f"effect '{name}' belongs to the data contract's vocabulary and cannot be removed")
+    if name not in REGISTRY:
+        raise EffectError(f"effect '{name}' is not registered; registered: {names()}")
+    return REGISTRY.pop(name)
+
+
+@contextmanager
+def registered(effect: Effect) -> Iterator[Effect]:
+    """``with registered(e): ...`` -- ``e`` is in the registry inside the block only (for tests)."""
+    register(effect)
+    try:
+        yield effect
+    finally:
+        REGISTRY.pop(effect.name, None)
+
+
+def get(name: str) -> Effect:
+    """The registered effect ``name``, or :class:`EffectError` listing the valid ones."""
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise EffectError(f"unknown effect '{name}'; valid: {valid_text()}") from None
+
+
+def names() -> tuple[str, ...]:
+    """Registered effect names, the vocabulary first."""
+    return tuple(REGISTRY)
+
+
+def valid_text() -> str:
+    """``none(-); angular_misalignment(tilt_x_rad, tilt_y_rad); ...`` for error and help texts."""
+    items = ["none(-)"] + [f"{e.name}({', '.join(p.name for p in e.parameters)})" for e in REGISTRY.values()]
+    return "; ".join(items)
+
+
+def check_parameters(name: str, params: dict | None) -> dict[str, float]:
+    """All parameters of effect ``name``: the given ones checked against their bounds, the rest neutral."""
+    effect = get(name)
+    valid = {p.name: p for p in effect.parameters}
+    out = effect.neutral
+    for key, value in (params or {}).items():
+        if key not in valid:
+            raise EffectError(f"effect '{name}' has no parameter '{key}'; valid: {list(valid) if valid else 'none'}")
+        out[key] = valid[key].check(name, value)
+    return out
+
+
+def bearing_options(effects: dict, base: dict, z_m: float) -> dict:
+    """JournalBearing keyword arguments at axial position ``z_m``: ``base`` (the rig's, with
+    ``z_offset = z_m``) changed by every effect of ``effects`` ({name: full contract parameters})."""
+    options = dict(base, z_offset=float(z_m))
+    for name, params in effects.items():
+        get(name).bearing_options(params, float(z_m), options)
+    return options
+
+
+def external_force(effects: dict, t_s: float, omega: float, force: complex = 0j) -> complex:
+    """``force`` plus the effects' external forces on the disk at time ``t_s`` (N, ``F_x + i F_y``)."""
+    for name, params in effects.items():
+        add = get(name).add_external_force
+        if add is not None:
+            force = add(params, t_s, omega, force)
+    return force
