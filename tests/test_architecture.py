@@ -17,8 +17,8 @@ LAYERS = {
     "rig": 0, "harmonics": 0, "_blas": 0, "outputs": 0,
     "reynolds": 1, "kinematics": 1, "rotors": 1, "datafolder": 1, "effects": 1,
     "bearing": 2, "__init__": 2.5,  # re-exports layers 0-2
-    "models": 3, "virtual_rig": 3, "studies": 3, "sweep": 3,
-    "fmus": 4,
+    "models": 3, "studies": 3, "sweep": 3,
+    "fmus": 4, "virtual_rig": 4,  # the truth model is the models' system
     "cosim": 5,
     "diagnosis": 6,
     "experiments": 7,

@@ -100,15 +100,18 @@ def test_mirror_shortcut_equals_both_bearings():
     # a groove pressure on opposite edges and a viscosity change included
     model = TruthModel(TABLE_1, {"groove_pressure": {"pressure_Pa": 3e4}, "viscosity_change": {"factor": 1.2}},
                        mesh=MESH)
-    assert model._mirror
+    omega = 2 * math.pi * 10
+    assert model.system(omega).force_sources == (0, 0)
     r = np.array([-0.1e-3, -0.02e-3])
-    F, K, D = model.fluid(r, np.zeros(2), 2 * math.pi * 10)
-    model._mirror = False
-    F2, K2, D2 = model.fluid(r, np.zeros(2), 2 * math.pi * 10)
-    np.testing.assert_allclose(F, F2, rtol=1e-9)
+    F, K, D = model.fluid(r, np.zeros(2), omega)
+    both = [b.evaluate(r, np.zeros(2), omega, model.a) for b in model.bearings]
+    np.testing.assert_allclose(F, sum(x.force for x in both), rtol=1e-9)
+    K2, D2 = sum(x.stiffness for x in both), sum(x.damping for x in both)
     np.testing.assert_allclose(K, K2, rtol=1e-9, atol=1e-9 * np.abs(K2).max())
     np.testing.assert_allclose(D, D2, rtol=1e-9, atol=1e-9 * np.abs(D2).max())
-    assert not TruthModel(TABLE_1, {"angular_misalignment": {"tilt_x_rad": 1e-3}}, mesh=MESH)._mirror
+    assert model.bearings[0].p_end[1] == 3e4 and model.bearings[1].p_end[0] == 3e4
+    tilted = TruthModel(TABLE_1, {"angular_misalignment": {"tilt_x_rad": 1e-3}}, mesh=MESH)
+    assert tilted.system(omega).force_sources == (0, 1)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -40,9 +40,12 @@ Measured (Table 1, a = [-0.15, 0.07] mm, 21 rev/s, default tolerances, one core)
     B2 0.018 s; the Jacobian is evaluated twice per run, so jac=None (finite differences) costs the same.
     With BDF: A1 0.06 s but B1 9.4 s (157 x A1) and B2 0.9 s -- the pattern of the paper's Table 2.
 
-Performance note: when two bearings are identical (same parameters, no tilt) and sit on the same
-port (the LAVAL rotor: both ports are the identity), their forces are equal and are computed once
-(the paper's ``2 F_f``); the elastic rotor's two journals move differently and cost two evaluations.
+The mirror shortcut: when two bearings are identical or mirror images in z (same parameters up to
+z_offset -> -z_offset with the film edges' pressures swapped, no tilt) and sit on the same port
+(the LAVAL rotor: both ports are the identity), their forces are equal and are computed once (the
+paper's ``2 F_f``); the elastic rotor's two journals move differently and cost two evaluations.
+:func:`build_bearings` builds the rig's bearings with the effects of the registry
+(:mod:`.effects`) for every model of the package: A, B, the virtual rig's truth and the diagnosis.
 """
 from __future__ import annotations
 
@@ -55,6 +58,7 @@ import numpy as np
 import scipy.integrate
 import scipy.linalg
 
+from . import effects as effect_registry
 from .bearing import BearingInputError, BearingResult, JournalBearing
 from .harmonics import orbit_metrics
 from .rig import TABLE_1, RigParameters
@@ -67,6 +71,7 @@ __all__ = [
     "EquilibriumError",
     "equilibrium",
     "make_system",
+    "build_bearings",
     "unbalance_force",
     "OrbitODE",
     "harmonic_response",
@@ -123,14 +128,25 @@ class RotorBearingSystem:
         self.n_force_evaluations = 0  # bearing evaluations actually computed (diagnostics)
 
     def _same(self, j, k) -> bool:
+        """Bearing k's force equals bearing j's: the same port and, without tilt, the same bearing or its
+        mirror image in z (the bearing at -z with the two film edges' pressures swapped)."""
         bj, bk = self.bearings[j], self.bearings[k]
         if not np.array_equal(self.rotor.bearing_ports[j], self.rotor.bearing_ports[k]):
             return False
-        if np.any(bj.tilt != 0) or np.any(bk.tilt != 0):
+        if np.any(bj.tilt != 0) or np.any(bk.tilt != 0) or bj.film_start_angle != bk.film_start_angle:
             return False
         pj, pk = dict(bj.parameters), dict(bk.parameters)
-        pj.pop("z_offset"), pk.pop("z_offset")
-        return pj == pk and bj.film_start_angle == bk.film_start_angle
+        zj, zk = pj.pop("z_offset"), pk.pop("z_offset")
+        if pj == pk:
+            return True
+        mirrored = dict(pk, p_end_1=pk["p_end_2"], p_end_2=pk["p_end_1"])
+        return zj == -zk and pj == mirrored
+
+    @property
+    def force_sources(self) -> tuple[int, ...]:
+        """Per bearing, the index of the bearing whose evaluation gives its force (itself, or an
+        identical or mirrored bearing on the same port: the mirror shortcut)."""
+        return tuple(self._source)
 
     @property
     def n_q(self) -> int:
@@ -192,6 +208,19 @@ class RotorBearingSystem:
                 f"a={self.a.tolist()} m, {self.speed_rps:.6g} rev/s)")
 
 
+def build_bearings(rig: RigParameters = TABLE_1, effects: dict | None = None, mesh=None,
+                   **bearing_options) -> list[JournalBearing]:
+    """The rig's bearings, one :class:`JournalBearing` per ``rig.bearing_axial_positions_m`` (its
+    ``z_offset``), with ``effects`` ({name: full contract parameters}, the registry
+    :mod:`.effects`) applied, on ``mesh`` = (n_circumferential, n_axial) elements if given;
+    ``bearing_options`` override the rig's bearing keyword arguments for every bearing."""
+    base = {**rig.bearing_kwargs(), **bearing_options}
+    if mesh is not None:
+        base.update(n_circumferential=int(mesh[0]), n_axial=int(mesh[1]))
+    return [JournalBearing(**effect_registry.bearing_options(effects or {}, base, z))
+            for z in rig.bearing_axial_positions_m]
+
+
 def make_system(rig: RigParameters = TABLE_1, model: str = "A", misalignment_m=(0.0, 0.0), speed_rps: float | None = None,
                 *, tilt_rad=(0.0, 0.0), rotor: StructuralModel | None = None, n_modes: int = 12,
                 **bearing_options) -> RotorBearingSystem:
@@ -210,9 +239,8 @@ def make_system(rig: RigParameters = TABLE_1, model: str = "A", misalignment_m=(
         rotor = LavalRotor(rig) if letter == "A" else ElasticRotor(rig, n_modes=n_modes)
     speed = rig.orbit_speed_rps if speed_rps is None else float(speed_rps)
     tilt = np.asarray(tilt_rad, dtype=float).reshape(2)
-    kwargs = {**rig.bearing_kwargs(), **bearing_options}
-    bearings = [JournalBearing(**kwargs, tilt_x=float(tilt[0]), tilt_y=float(tilt[1]), z_offset=float(z))
-                for z in rig.bearing_axial_positions_m]
+    tilted = {"angular_misalignment": {"tilt_x_rad": float(tilt[0]), "tilt_y_rad": float(tilt[1])}}
+    bearings = build_bearings(rig, tilted, **bearing_options)
     return RotorBearingSystem(rotor, bearings, misalignment_m, 2 * math.pi * speed)
 
 
@@ -246,12 +274,16 @@ class EquilibriumResult:
 
 
 def equilibrium(system: RotorBearingSystem, q0=None, *, tol: float = 1e-12, max_iter: int = 60,
-                max_step: float = 0.25, max_eccentricity: float = 0.995) -> EquilibriumResult:
+                max_step: float = 0.25, max_eccentricity: float = 0.995,
+                residual_rtol: float = 1e-9) -> EquilibriumResult:
     """Solve ``C q = sum_k T_k^T F_k(T_k q, 0, Omega, a)`` by Newton with the analytic Jacobian.
 
-    q0: starting guess (e.g. the previous speed's solution -- continuation); default: the journals
-    at the bearing centre. Converged when the journal update is below ``tol`` clearances and the
-    residual below ``1e-9`` of the force scale. Raises :class:`EquilibriumError` on failure.
+    The package's one equilibrium Newton (the virtual rig's truth model, the diagnosis model and
+    models A and B all call it). q0: starting guess (e.g. the previous speed's solution --
+    continuation); default: the journals at the bearing centre. Converged when the journal update
+    (the one just taken, or the next Newton step) is below ``tol`` clearances and the residual below
+    ``residual_rtol`` of the force scale. Raises :class:`EquilibriumError` with the residual when
+    it does not converge: never a result that is not an equilibrium.
     """
     rotor = system.rotor
     C = rotor.stiffness_matrix
@@ -283,6 +315,8 @@ def equilibrium(system: RotorBearingSystem, q0=None, *, tol: float = 1e-12, max_
             raise EquilibriumError(f"singular equilibrium Jacobian at iteration {it}: {exc}") from exc
         # step limiting: journal moves of at most max_step clearances ...
         moves = [float(np.hypot(*(T @ dq))) for T in ports]
+        if max(moves) / c_ref <= tol and float(np.linalg.norm(R)) <= residual_rtol * max(scale, 1e-300):
+            break  # converged at q: the next step would move no journal by more than tol
         alpha = min(1.0, max_step * c_ref / max(max(moves), 1e-300))
         # ... and journals stay inside max_eccentricity of the clearance
         for T, b in zip(ports, system.bearings):
@@ -304,7 +338,7 @@ def equilibrium(system: RotorBearingSystem, q0=None, *, tol: float = 1e-12, max_
                 last_msg = str(exc)
                 alpha *= 0.5
                 continue
-            if np.linalg.norm(R_t) <= (1 - 1e-4 * alpha) * R_norm or R_norm <= 1e-9 * scale:
+            if np.linalg.norm(R_t) <= (1 - 1e-4 * alpha) * R_norm or R_norm <= residual_rtol * scale:
                 step_ok = True
                 break
             alpha *= 0.5
@@ -313,7 +347,7 @@ def equilibrium(system: RotorBearingSystem, q0=None, *, tol: float = 1e-12, max_
                                    f"scale {scale:.3e} N) for {system!r}. {last_msg}")
         q, res, R, scale = q_try, res_t, R_t, scale_t
         journal_step = alpha * max(moves) / c_ref
-        if journal_step <= tol and float(np.linalg.norm(R)) <= 1e-9 * max(scale, 1e-300):
+        if journal_step <= tol and float(np.linalg.norm(R)) <= residual_rtol * max(scale, 1e-300):
             break
         if alpha == 1.0 and journal_step <= 1e-3 * tol:
             break

@@ -43,9 +43,11 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from . import effects as effect_registry
-from .bearing import BearingInputError, JournalBearing
+from .bearing import JournalBearing
 from .datafolder import mean_coefficients, write_folder
+from .models import RotorBearingSystem, build_bearings, equilibrium
 from .rig import TABLE_1, RigParameters
+from .rotors import LavalRotor
 
 __all__ = [
     "EFFECTS",
@@ -170,26 +172,34 @@ class TruthModel:
         self.mesh = (int(mesh[0]), int(mesh[1]))
         self.m = rig.rotor_mass_kg
         self.c = rig.shaft_stiffness_N_per_m
-        base = dict(rig.bearing_kwargs(), n_circumferential=self.mesh[0], n_axial=self.mesh[1])
-        self.bearings = [JournalBearing(**effect_registry.bearing_options(self.effects, base, z))
-                         for z in rig.bearing_axial_positions_m]
-        # mirror images in z (no tilt, symmetric positions): same force, evaluate one
-        pos = rig.bearing_axial_positions_m
-        self._mirror = bool(abs(pos[0] + pos[1]) < 1e-15 and all(
-            effect_registry.get(n).mirror_symmetric(p) for n, p in self.effects.items()))
+        self.rotor = LavalRotor(rig)
+        self.bearings = build_bearings(rig, self.effects, self.mesh)
+        self._systems: dict = {}
         self.n_force_evaluations = 0
+        self._counted = 0  # force evaluations of the systems already in n_force_evaluations
+
+    def system(self, omega) -> RotorBearingSystem:
+        """The Laval rotor on the two bearings at speed ``omega`` (rad/s): the models' system, with its
+        mirror shortcut (one bearing evaluated when the two are mirror images)."""
+        omega = float(omega)
+        if omega not in self._systems:
+            self._systems[omega] = RotorBearingSystem(self.rotor, self.bearings, self.a, omega)
+        return self._systems[omega]
+
+    def _count(self):
+        total = sum(s.n_force_evaluations for s in self._systems.values())
+        self.n_force_evaluations += total - self._counted
+        self._counted = total
 
     # fluid forces of both bearings
     def fluid(self, r, v, omega, linearize=True):
         """Sum over both bearings: force (2,), stiffness (2, 2), damping (2, 2) (None if not linearize)."""
-        bearings = self.bearings[:1] if self._mirror else self.bearings
-        res = [b.evaluate(r, v, omega, self.a, linearize=linearize) for b in bearings]
-        self.n_force_evaluations += len(res)
-        n = 2.0 if self._mirror else 1.0
-        F = n * sum(x.force for x in res)
+        res = self.system(omega).bearing_results(r, v, linearize=linearize)
+        self._count()
+        F = sum(x.force for x in res)
         if not linearize:
             return F, None, None
-        return F, n * sum(x.stiffness for x in res), n * sum(x.damping for x in res)
+        return F, sum(x.stiffness for x in res), sum(x.damping for x in res)
 
     def external_force(self, t, omega):
         """Unbalance m_u e_u Omega^2 (cos Omega t, sin Omega t) plus the effects' forces (3X), on the disk."""
@@ -198,34 +208,18 @@ class TruthModel:
         return np.array([np.real(f), np.imag(f)])
 
     def equilibrium(self, speed_rps, r0=None, tol=1e-13, max_iter=60):
-        """Static equilibrium c r = F_1 + F_2 (eq. 15), Newton with the bearings' stiffness as Jacobian.
+        """Static equilibrium c r = F_1 + F_2 (eq. 15) by the models' Newton (:func:`.models.equilibrium`),
+        converged to a step below ``tol`` (m); :class:`.models.EquilibriumError` if it does not converge.
 
         Returns r (2,), and the PAIR's stiffness and damping there (2, 2 each).
         """
-        omega = 2 * np.pi * float(speed_rps)
-        r = self.a.copy() if r0 is None else np.array(r0, dtype=float)
-        F, K, D = self.fluid(r, np.zeros(2), omega)
-        R = self.c * r - F
-        for _ in range(max_iter):
-            step = -np.linalg.solve(self.c * np.eye(2) + K, R)
-            lam = 1.0
-            while True:
-                trial = r + lam * step
-                try:
-                    Ft, Kt, Dt = self.fluid(trial, np.zeros(2), omega)
-                    Rt = self.c * trial - Ft
-                    if np.linalg.norm(Rt) <= np.linalg.norm(R) or lam < 1e-3:
-                        break
-                except BearingInputError:
-                    if lam < 1e-3:
-                        raise
-                lam *= 0.5
-            r, R, K, D = trial, Rt, Kt, Dt
-            if np.linalg.norm(lam * step) < tol:
-                break
-        else:
-            raise RuntimeError(f"equilibrium at {speed_rps} rev/s did not converge (|R| = {np.linalg.norm(R):.3g} N)")
-        return r, K, D
+        system = self.system(2 * np.pi * float(speed_rps))
+        try:
+            eq = equilibrium(system, None if r0 is None else np.array(r0, dtype=float),
+                             tol=tol / system.clearance, max_iter=max_iter)
+        finally:
+            self._count()
+        return eq.q, eq.stiffness_q, eq.damping_q
 
     def orbit(self, speed_rps, t_eval, r_start, transient_revolutions=3, rtol=1e-6, method="BDF", progress=None):
         """Time-domain orbit (nonlinear fluid forces; implicit BDF or Radau with the bearings'
