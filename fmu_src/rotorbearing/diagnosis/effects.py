@@ -26,7 +26,9 @@ from collections.abc import Mapping
 import numpy as np
 
 from .. import effects as effect_registry
-from ..bearing import BearingInputError, JournalBearing
+from ..bearing import BearingInputError
+from ..models import EquilibriumError, RotorBearingSystem, build_bearings, equilibrium
+from ..rotors import LavalRotor
 from ..rig import RigParameters
 
 __all__ = ["CANDIDATES", "EFFECT_PARAMETERS", "NONLINEAR", "DiagnosisModel", "ModelState", "harmonic_basis",
@@ -66,8 +68,14 @@ class _NonlinearView(Mapping):
 NONLINEAR: Mapping[str, tuple] = _NonlinearView()
 
 
-class EquilibriumFailure(RuntimeError):
-    pass
+#: the diagnosis's equilibrium is no failure of the model's: the one Newton's error
+EquilibriumFailure = EquilibriumError
+
+#: Newton step tolerance of the diagnosis's equilibria, m (6e-7 of the clearance: far below the 1 um
+#: position noise and the 0.4 um fit steps), and the residual it allows, relative to the force scale
+#: (what is left after a step of that size: ~ step / |r|)
+NEWTON_TOL_M = 1e-10
+NEWTON_RESIDUAL_RTOL = 1e-5
 
 
 class ModelState:
@@ -110,6 +118,7 @@ class DiagnosisModel:
         self.m = rig.rotor_mass_kg
         self.c = rig.shaft_stiffness_N_per_m
         self.positions = tuple(float(z) for z in rig.bearing_axial_positions_m)
+        self.rotor = LavalRotor(rig)
         self._bearings: OrderedDict = OrderedDict()
         self._guess: dict = {}
         self.n_force_evaluations = 0
@@ -126,37 +135,37 @@ class DiagnosisModel:
         return out
 
     def bearings(self, theta):
+        """(the pair of JournalBearings of ``theta``'s effects, True if they are mirror images), cached."""
         effects = self.effect_parameters(theta)
         key = tuple((name, tuple(p.values())) for name, p in effects.items())
         if key in self._bearings:
             self._bearings.move_to_end(key)
             return self._bearings[key]
-        base = dict(self.rig.bearing_kwargs(), n_circumferential=self.mesh[0], n_axial=self.mesh[1])
-        pair = [JournalBearing(**effect_registry.bearing_options(effects, base, z)) for z in self.positions]
-        mirror = abs(self.positions[0] + self.positions[1]) < 1e-15 and all(
-            effect_registry.get(n).mirror_symmetric(p) for n, p in effects.items())
+        pair = build_bearings(self.rig, effects, self.mesh)
+        mirror = RotorBearingSystem(self.rotor, pair, (0.0, 0.0), 0.0).force_sources == (0, 0)
         self._bearings[key] = (pair, mirror)
         while len(self._bearings) > 12:
             self._bearings.popitem(last=False)
         return pair, mirror
 
+    def system(self, theta, omega) -> RotorBearingSystem:
+        """The Laval rotor on ``theta``'s bearings at misalignment (a_x, a_y), speed ``omega`` (rad/s)."""
+        pair, _ = self.bearings(theta)
+        return RotorBearingSystem(self.rotor, pair, (theta["a_x"], theta["a_y"]), omega)
+
     def fluid(self, theta, r, omega, linearize=True):
-        pair, mirror = self.bearings(theta)
-        a = np.array([theta["a_x"], theta["a_y"]])
-        use = pair[:1] if mirror else pair
-        res = [b.evaluate(r, np.zeros(2), omega, a, linearize=linearize) for b in use]
-        self.n_force_evaluations += len(res)
-        n = 2.0 if mirror else 1.0
-        F = n * sum(x.force for x in res)
+        """Pair force (2,), stiffness and damping (2, 2 each; None if not ``linearize``) at r, at rest."""
+        system = self.system(theta, omega)
+        res = system.bearing_results(r, None, linearize=linearize)
+        self.n_force_evaluations += system.n_force_evaluations
+        F = sum(x.force for x in res)
         if not linearize:
             return F, None, None
-        return F, n * sum(x.stiffness for x in res), n * sum(x.damping for x in res)
+        return F, sum(x.stiffness for x in res), sum(x.damping for x in res)
 
     def secant_coefficients(self, theta, r, omega):
         """Pair K, D by central differences of the force (see the class docstring): 8 force solves per bearing."""
-        pair, mirror = self.bearings(theta)
-        a = np.array([theta["a_x"], theta["a_y"]])
-        use = pair[:1] if mirror else pair
+        system = self.system(theta, omega)
         h_r = self.secant_step * self.rig.radial_clearance_m
         h_v = h_r * max(abs(omega), 1.0)
         K = np.zeros((2, 2))
@@ -166,40 +175,21 @@ class DiagnosisModel:
             e = np.zeros(2)
             e[j] = 1.0
             for M, dr, dv, h in ((K, e * h_r, zero, h_r), (D, zero, e * h_v, h_v)):
-                Fp = sum(b.evaluate(r + dr, dv, omega, a, linearize=False).force for b in use)
-                Fm = sum(b.evaluate(r - dr, -dv, omega, a, linearize=False).force for b in use)
+                Fp = sum(system.fluid_forces(r + dr, dv))
+                Fm = sum(system.fluid_forces(r - dr, -dv))
                 M[:, j] = -(Fp - Fm) / (2 * h)
-        self.n_force_evaluations += 8 * len(use)
-        n = 2.0 if mirror else 1.0
-        return n * K, n * D
+        self.n_force_evaluations += system.n_force_evaluations
+        return K, D
 
     # -- equilibria ----------------------------------------------------------------------------
-    def _newton(self, theta, omega, r0, tol=1e-10, max_iter=40):
-        # tol 1e-10 m = 6e-7 c: far below the 1 um position noise and the 0.4 um fit steps
-        c = self.c
-        r = np.array(r0, dtype=float)
-        F, K, D = self.fluid(theta, r, omega)
-        R = c * r - F
-        for _ in range(max_iter):
-            step = -np.linalg.solve(c * np.eye(2) + K, R)
-            if np.linalg.norm(step) < tol:  # converged: no force solve to confirm a sub-1e-10 m step
-                return r + step, K, D
-            lam = 1.0
-            while True:
-                trial = r + lam * step
-                try:
-                    Ft, Kt, Dt = self.fluid(theta, trial, omega)
-                    Rt = c * trial - Ft
-                    if np.linalg.norm(Rt) <= np.linalg.norm(R) or lam < 1e-3:
-                        break
-                except BearingInputError:
-                    if lam < 1e-3:
-                        raise EquilibriumFailure(f"film closes near r = {trial.tolist()} m") from None
-                lam *= 0.5
-            r, R, K, D = trial, Rt, Kt, Dt
-            if np.linalg.norm(lam * step) < tol:
-                return r, K, D
-        raise EquilibriumFailure(f"no equilibrium at {omega / 2 / math.pi:.4g} rev/s (|R| = {np.linalg.norm(R):.3g} N)")
+    def _newton(self, theta, omega, r0):
+        """The models' Newton (:func:`rotorbearing.models.equilibrium`) to a step below :data:`NEWTON_TOL_M`."""
+        system = self.system(theta, omega)
+        try:
+            eq = equilibrium(system, r0, tol=NEWTON_TOL_M / system.clearance, residual_rtol=NEWTON_RESIDUAL_RTOL)
+        finally:
+            self.n_force_evaluations += system.n_force_evaluations
+        return eq.q, eq.stiffness_q, eq.damping_q
 
     def solve(self, theta, speeds, coefficient_speeds=None) -> ModelState:
         """Equilibria at ``speeds`` (rev/s), continuation from the highest speed, warm-started.
