@@ -13,7 +13,8 @@ import pytest
 from rotorbearing.bearing import JournalBearing
 from rotorbearing.experiments import (equilibrium_curve, identify_misalignment, mean_coefficients, orbit_deviation,
                                       orbit_harmonics, orbit_metrics)
-from rotorbearing.models import (OrbitODE, equilibrium, make_system, simulate_orbit, transient_revolutions)
+from rotorbearing.models import (EquilibriumError, OrbitODE, RotorBearingSystem, build_bearings, equilibrium,
+                                 make_system, simulate_orbit, transient_revolutions)
 from rotorbearing.rig import TABLE_1
 from rotorbearing.rotors import ElasticRotor, LavalRotor
 
@@ -244,3 +245,29 @@ def test_bad_inputs():
         equilibrium_curve(RIG, A_PAPER, [-1.0])
     with pytest.raises(ValueError):
         identify_misalignment(RIG, [3.0, 100.0], np.zeros((3, 2)))
+
+
+# ------------------------------------------------------------------ the one builder and Newton
+def test_newton_reports_non_convergence_with_the_residual():
+    system = make_system(RIG, "A", A_PAPER, 21.0)
+    with pytest.raises(EquilibriumError, match=r"did not converge in 1 iterations \(\|R\| = [0-9.e+-]+ N"):
+        equilibrium(system, max_iter=1)
+    eq = equilibrium(system)  # the same system converges with the default budget
+    assert eq.residual_norm <= 1e-9 * eq.force_scale
+
+
+def test_mirror_shortcut_for_mirrored_bearings_keeps_the_force_balance():
+    # groove pressure on the edges facing the disk: the bearings at +-z are mirror images, one is
+    # evaluated for both; the force balance holds with two fresh bearings evaluated separately
+    groove = {"groove_pressure": {"pressure_Pa": 5e4}}
+    bearings = build_bearings(RIG, groove, mesh=(16, 3))
+    system = RotorBearingSystem(LavalRotor(RIG), bearings, A_PAPER, W21)
+    assert system.force_sources == (0, 0)
+    eq = equilibrium(system)
+    z = RIG.bearing_axial_positions_m
+    fresh = [JournalBearing.from_rig(RIG, z_offset=z[0], p_end_2=5e4), JournalBearing.from_rig(RIG, z_offset=z[1], p_end_1=5e4)]
+    F = sum(b.evaluate(eq.q, np.zeros(2), W21, A_PAPER, linearize=False).force for b in fresh)
+    c = RIG.shaft_stiffness_N_per_m
+    np.testing.assert_allclose(c * eq.q, F, rtol=1e-8, atol=1e-9 * np.linalg.norm(F))
+    tilted = build_bearings(RIG, {"angular_misalignment": {"tilt_x_rad": 1e-3, "tilt_y_rad": 0.0}}, mesh=(16, 3))
+    assert RotorBearingSystem(LavalRotor(RIG), tilted, A_PAPER, W21).force_sources == (0, 1)
