@@ -1,14 +1,10 @@
 """The diagnosis model: Laval rotor (model A) on the rig's two bearings, with every candidate effect
 implemented in the physics (not as a curve fit).
 
-Parameters (``theta``, a dict) of the nonlinear part:
-
-* ``a_x``, ``a_y`` -- parallel misalignment (m), always fitted (experiment 1);
-* ``tilt_x``, ``tilt_y`` -- angular misalignment (rad): JournalBearing tilt with z_offset = the bearing's
-  axial position, so that e(z) = e + tilt z over both bearings;
-* ``factor`` -- viscosity_change, true / nominal viscosity (multiplies JournalBearing.viscosity);
-* ``pressure`` -- groove_pressure (Pa) at the groove-side film edge: p_end_2 for the bearing at negative
-  axial position, p_end_1 for the positive one.
+Parameters (``theta``, a dict) of the nonlinear part: ``a_x``, ``a_y`` -- the parallel misalignment (m),
+always fitted (experiment 1) -- and the ``model_name`` of every nonlinear parameter of the effect registry
+(:mod:`rotorbearing.effects`: ``tilt_x``, ``tilt_y`` of angular_misalignment, ``factor`` of viscosity_change,
+``pressure`` of groove_pressure, ...). Each effect enters the two bearings as its registry entry says.
 
 Linear parameters (solved by weighted linear least squares inside every evaluation, "variable
 projection"): the complex unbalance ``u`` (kg m, nuisance: magnitude and phase of the 1X forcing) and,
@@ -25,37 +21,61 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
+from collections.abc import Mapping
 
 import numpy as np
 
-from ..bearing import BearingInputError, JournalBearing
+from .. import effects as effect_registry
+from ..bearing import BearingInputError
+from ..models import EquilibriumError, RotorBearingSystem, build_bearings, equilibrium
+from ..rotors import LavalRotor
 from ..rig import RigParameters
 
 __all__ = ["CANDIDATES", "EFFECT_PARAMETERS", "NONLINEAR", "DiagnosisModel", "ModelState", "harmonic_basis",
            "contract_parameters", "EquilibriumFailure"]
 
-#: contract parameter names of each candidate effect
-EFFECT_PARAMETERS = {
-    "angular_misalignment": ("tilt_x_rad", "tilt_y_rad"),
-    "third_harmonic_excitation": ("forward_amplitude_N", "forward_phase_rad", "backward_amplitude_N",
-                                  "backward_phase_rad"),
-    "viscosity_change": ("factor",),
-    "groove_pressure": ("pressure_Pa",),
-}
+#: contract parameter names of each candidate effect (the registry's vocabulary at import time)
+EFFECT_PARAMETERS = {e.name: tuple(p.name for p in e.parameters) for e in effect_registry.REGISTRY.values()}
 CANDIDATES = tuple(EFFECT_PARAMETERS)
 
+#: the fitted misalignment, the one nonlinear parameter set every model has (m)
+BASELINE = (("a_x", None, 0.4e-6, None, None), ("a_y", None, 0.4e-6, None, None))
+
+
+def nonlinear_spec(effect: str) -> tuple:
+    """(model name, neutral value, finite-difference step, lower, upper) of an effect's nonlinear parameters."""
+    if effect == "baseline":
+        return BASELINE
+    return tuple((p.model_name, p.neutral, p.fd_step, *p.search_bounds) for p in effect_registry.get(effect).nonlinear)
+
+
+class _NonlinearView(Mapping):
+    """Live view ``{"baseline": ..., effect: nonlinear_spec(effect)}`` of the registry."""
+
+    def __getitem__(self, name):
+        if name != "baseline" and name not in effect_registry.REGISTRY:
+            raise KeyError(name)
+        return nonlinear_spec(name)
+
+    def __iter__(self):
+        return iter(("baseline", *effect_registry.names()))
+
+    def __len__(self):
+        return 1 + len(effect_registry.REGISTRY)
+
+
 #: nonlinear model parameters per effect: (name, neutral value, finite-difference step, lower, upper)
-NONLINEAR = {
-    "baseline": (("a_x", None, 0.4e-6, None, None), ("a_y", None, 0.4e-6, None, None)),
-    "angular_misalignment": (("tilt_x", 0.0, 5e-5, -5e-3, 5e-3), ("tilt_y", 0.0, 5e-5, -5e-3, 5e-3)),
-    "viscosity_change": (("factor", 1.0, 1e-3, 0.3, 3.0),),
-    "groove_pressure": (("pressure", 0.0, 1e3, 0.0, 1e6),),
-    "third_harmonic_excitation": (),  # linear only
-}
+NONLINEAR: Mapping[str, tuple] = _NonlinearView()
 
 
-class EquilibriumFailure(RuntimeError):
-    pass
+#: the diagnosis's equilibrium is no failure of the model's: the one Newton's error
+EquilibriumFailure = EquilibriumError
+
+#: Newton step tolerance of the diagnosis's equilibria, m (6e-7 of the clearance: far below the 1 um
+#: position noise and the 0.4 um fit steps), and the residual it allows, relative to the force scale
+#: (what is left after a step of that size: ~ step / |r|)
+NEWTON_TOL_M = 1e-10
+NEWTON_RESIDUAL_RTOL = 1e-5
 
 
 class ModelState:
@@ -98,49 +118,54 @@ class DiagnosisModel:
         self.m = rig.rotor_mass_kg
         self.c = rig.shaft_stiffness_N_per_m
         self.positions = tuple(float(z) for z in rig.bearing_axial_positions_m)
+        self.rotor = LavalRotor(rig)
         self._bearings: OrderedDict = OrderedDict()
         self._guess: dict = {}
         self.n_force_evaluations = 0
 
     # -- bearings ------------------------------------------------------------------------------
+    def effect_parameters(self, theta) -> dict:
+        """{effect: contract parameters} of every registered effect with a nonlinear parameter, from ``theta``
+        (neutral where ``theta`` has none, moved into the parameter's closed physical bounds)."""
+        out = {}
+        for effect in effect_registry.REGISTRY.values():
+            if effect.nonlinear:
+                out[effect.name] = {**effect.neutral, **{
+                    p.name: p.clip(float(theta.get(p.model_name, p.neutral))) for p in effect.nonlinear}}
+        return out
+
     def bearings(self, theta):
-        tilt = (float(theta.get("tilt_x", 0.0)), float(theta.get("tilt_y", 0.0)))
-        factor = float(theta.get("factor", 1.0))
-        p = max(0.0, float(theta.get("pressure", 0.0)))
-        key = (tilt, factor, p)
+        """(the pair of JournalBearings of ``theta``'s effects, True if they are mirror images), cached."""
+        effects = self.effect_parameters(theta)
+        key = tuple((name, tuple(p.values())) for name, p in effects.items())
         if key in self._bearings:
             self._bearings.move_to_end(key)
             return self._bearings[key]
-        kw = self.rig.bearing_kwargs()
-        kw["viscosity"] *= factor
-        pair = []
-        for z in self.positions:
-            ends = {"p_end_2": p} if z < 0 else {"p_end_1": p}
-            pair.append(JournalBearing(**kw, n_circumferential=self.mesh[0], n_axial=self.mesh[1], tilt_x=tilt[0],
-                                       tilt_y=tilt[1], z_offset=z, **ends))
-        mirror = tilt == (0.0, 0.0) and abs(self.positions[0] + self.positions[1]) < 1e-15
+        pair = build_bearings(self.rig, effects, self.mesh)
+        mirror = RotorBearingSystem(self.rotor, pair, (0.0, 0.0), 0.0).force_sources == (0, 0)
         self._bearings[key] = (pair, mirror)
         while len(self._bearings) > 12:
             self._bearings.popitem(last=False)
         return pair, mirror
 
+    def system(self, theta, omega) -> RotorBearingSystem:
+        """The Laval rotor on ``theta``'s bearings at misalignment (a_x, a_y), speed ``omega`` (rad/s)."""
+        pair, _ = self.bearings(theta)
+        return RotorBearingSystem(self.rotor, pair, (theta["a_x"], theta["a_y"]), omega)
+
     def fluid(self, theta, r, omega, linearize=True):
-        pair, mirror = self.bearings(theta)
-        a = np.array([theta["a_x"], theta["a_y"]])
-        use = pair[:1] if mirror else pair
-        res = [b.evaluate(r, np.zeros(2), omega, a, linearize=linearize) for b in use]
-        self.n_force_evaluations += len(res)
-        n = 2.0 if mirror else 1.0
-        F = n * sum(x.force for x in res)
+        """Pair force (2,), stiffness and damping (2, 2 each; None if not ``linearize``) at r, at rest."""
+        system = self.system(theta, omega)
+        res = system.bearing_results(r, None, linearize=linearize)
+        self.n_force_evaluations += system.n_force_evaluations
+        F = sum(x.force for x in res)
         if not linearize:
             return F, None, None
-        return F, n * sum(x.stiffness for x in res), n * sum(x.damping for x in res)
+        return F, sum(x.stiffness for x in res), sum(x.damping for x in res)
 
     def secant_coefficients(self, theta, r, omega):
         """Pair K, D by central differences of the force (see the class docstring): 8 force solves per bearing."""
-        pair, mirror = self.bearings(theta)
-        a = np.array([theta["a_x"], theta["a_y"]])
-        use = pair[:1] if mirror else pair
+        system = self.system(theta, omega)
         h_r = self.secant_step * self.rig.radial_clearance_m
         h_v = h_r * max(abs(omega), 1.0)
         K = np.zeros((2, 2))
@@ -150,40 +175,21 @@ class DiagnosisModel:
             e = np.zeros(2)
             e[j] = 1.0
             for M, dr, dv, h in ((K, e * h_r, zero, h_r), (D, zero, e * h_v, h_v)):
-                Fp = sum(b.evaluate(r + dr, dv, omega, a, linearize=False).force for b in use)
-                Fm = sum(b.evaluate(r - dr, -dv, omega, a, linearize=False).force for b in use)
+                Fp = sum(system.fluid_forces(r + dr, dv))
+                Fm = sum(system.fluid_forces(r - dr, -dv))
                 M[:, j] = -(Fp - Fm) / (2 * h)
-        self.n_force_evaluations += 8 * len(use)
-        n = 2.0 if mirror else 1.0
-        return n * K, n * D
+        self.n_force_evaluations += system.n_force_evaluations
+        return K, D
 
     # -- equilibria ----------------------------------------------------------------------------
-    def _newton(self, theta, omega, r0, tol=1e-10, max_iter=40):
-        # tol 1e-10 m = 6e-7 c: far below the 1 um position noise and the 0.4 um fit steps
-        c = self.c
-        r = np.array(r0, dtype=float)
-        F, K, D = self.fluid(theta, r, omega)
-        R = c * r - F
-        for _ in range(max_iter):
-            step = -np.linalg.solve(c * np.eye(2) + K, R)
-            if np.linalg.norm(step) < tol:  # converged: no force solve to confirm a sub-1e-10 m step
-                return r + step, K, D
-            lam = 1.0
-            while True:
-                trial = r + lam * step
-                try:
-                    Ft, Kt, Dt = self.fluid(theta, trial, omega)
-                    Rt = c * trial - Ft
-                    if np.linalg.norm(Rt) <= np.linalg.norm(R) or lam < 1e-3:
-                        break
-                except BearingInputError:
-                    if lam < 1e-3:
-                        raise EquilibriumFailure(f"film closes near r = {trial.tolist()} m") from None
-                lam *= 0.5
-            r, R, K, D = trial, Rt, Kt, Dt
-            if np.linalg.norm(lam * step) < tol:
-                return r, K, D
-        raise EquilibriumFailure(f"no equilibrium at {omega / 2 / math.pi:.4g} rev/s (|R| = {np.linalg.norm(R):.3g} N)")
+    def _newton(self, theta, omega, r0):
+        """The models' Newton (:func:`rotorbearing.models.equilibrium`) to a step below :data:`NEWTON_TOL_M`."""
+        system = self.system(theta, omega)
+        try:
+            eq = equilibrium(system, r0, tol=NEWTON_TOL_M / system.clearance, residual_rtol=NEWTON_RESIDUAL_RTOL)
+        finally:
+            self.n_force_evaluations += system.n_force_evaluations
+        return eq.q, eq.stiffness_q, eq.damping_q
 
     def solve(self, theta, speeds, coefficient_speeds=None) -> ModelState:
         """Equilibria at ``speeds`` (rev/s), continuation from the highest speed, warm-started.
@@ -244,16 +250,7 @@ def harmonic_basis(Z, F_hat):
 
 
 def contract_parameters(effect: str, theta: dict, lin: dict, cov_theta: dict | None = None) -> dict:
-    """The data contract's parameters of ``effect`` from the model parameters."""
-    if effect == "angular_misalignment":
-        return {"tilt_x_rad": float(theta["tilt_x"]), "tilt_y_rad": float(theta["tilt_y"])}
-    if effect == "viscosity_change":
-        return {"factor": float(theta["factor"])}
-    if effect == "groove_pressure":
-        return {"pressure_Pa": float(theta["pressure"])}
-    if effect == "third_harmonic_excitation":
-        ff = complex(lin["ff_re"], lin["ff_im"])
-        fb = complex(lin["fb_re"], lin["fb_im"])
-        return {"forward_amplitude_N": abs(ff), "forward_phase_rad": float(np.angle(ff)),
-                "backward_amplitude_N": abs(fb), "backward_phase_rad": float(-np.angle(fb))}
-    raise KeyError(effect)
+    """The data contract's parameters of ``effect`` from the model parameters (the registry's conversion)."""
+    if effect not in effect_registry.REGISTRY:
+        raise KeyError(effect)
+    return effect_registry.get(effect).from_model(theta, lin)
