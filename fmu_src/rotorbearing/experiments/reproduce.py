@@ -575,7 +575,7 @@ def _report(out, summary):
     (out / "report.md").write_text("\n".join(lines))
 
 
-def run_diagnosis(data_dir, out_dir):
+def diagnose_for_report(data_dir, out_dir):
     """The diagnosis (issue 5) of the same folder, summarised for the report."""
     from ..diagnosis import diagnose as diagnose_folder
 
@@ -648,7 +648,7 @@ def reproduce(data_dir=None, out_dir="results", identification_mesh=IDENTIFICATI
                                   coefficient_rel=folder.rig.noise_coefficient_rel),
                        data_warnings=list(folder.warnings), experiment1=e1, experiment2=e2)
         if diagnose:
-            summary["diagnosis"], diagnosis_result = run_diagnosis(folder.path, out / "diagnosis")
+            summary["diagnosis"], diagnosis_result = diagnose_for_report(folder.path, out / "diagnosis")
             summary["experiment1_again"] = experiment_1_again(folder, out, e1, diagnosis_result, identification_mesh)
         summary["run_time_s"] = time.perf_counter() - start
         _report(out, summary)
