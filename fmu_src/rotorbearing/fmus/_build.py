@@ -284,6 +284,12 @@ def _use_build_environment():
         if os.path.isdir(d):
             site.addsitedir(d)
     added = [p for p in sys.path if p not in before]
+    if not getattr(sys, "orig_argv", None):
+        # An interpreter this FMU started (a host that is not Python): numba's compiled bearing kernel
+        # corrupts the heap at that interpreter's finalisation (a double free inside Py_FinalizeEx at
+        # host exit, seen in the C host once a second FMU is instantiated after the kernel was loaded),
+        # so the bearing uses the numpy kernel there unless ROTORBEARING_KERNEL says otherwise.
+        os.environ.setdefault("ROTORBEARING_KERNEL", "numpy")
     if added and not getattr(sys, "orig_argv", None):
         rest = [p for p in sys.path if p not in added]
         own = set(site.getsitepackages())
