@@ -1,0 +1,310 @@
+"""Global multi-start search of a candidate effect's parameters (issue 13, item 2).
+
+Local fits (:meth:`.fit.Problem.fit`, Levenberg-Marquardt) end in the basin of their start; the tilt's
+objective has several (its direction enters through the cavitation pattern of both films), and a large
+groove pressure pulls the baseline's misalignment far from the truth. Instead of case-tuned starts,
+:func:`global_search` covers the parameter space:
+
+1. **starts** (:class:`Space`): a size is log-spaced over its bounds; a direction parameter (the tilt,
+   a polar pair) takes an odd number of directions around the full circle -- with the tilt's symmetry
+   (tilt and -tilt act alike) N odd directions over 2 pi give N distinct ones, pi / N apart -- at each
+   of its log-spaced magnitudes;
+2. **brief fits** from every start on the coarse model with the corrections frozen where the search
+   starts (a few LM iterations each), run as independent tasks through the sweep layer
+   (:func:`rotorbearing.sweep.run_sweep`, ``workers=1`` by default: a plain loop, so it also works
+   inside a sweep worker);
+3. **basins**: the end points clustered by :meth:`Space.distance` (sizes on a log scale, directions
+   modulo the symmetry period), best first;
+4. **refinement** of the best ``n_refine`` basins on the fine model: each gets its own fine-mesh and
+   nonlinear-orbit corrections at its own point and a refit (independent tasks again), so basins are
+   compared at fine-mesh accuracy; the best refined one is the result.
+
+The generic part (:func:`global_search`) knows no bearing: it takes two task functions
+``fit_task(task, rng)`` and ``refine_task(task, rng)`` that return plain data ``{"x": {...}, "fun": f,
+"evaluations": n, "bearing_solves": n}``; :func:`search_candidate` supplies the diagnosis's ones
+(:func:`coarse_fit_task`, :func:`refine_fit_task`), which rebuild the problem from plain data (the
+folder's path, the observations' sigmas, the frozen corrections) as the sweep contract requires.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..sweep import run_sweep
+
+__all__ = ["Size", "Polar", "Space", "Basin", "SearchResult", "global_search", "cluster", "SPACES",
+           "search_candidate", "coarse_fit_task", "refine_fit_task", "problem_spec"]
+
+
+@dataclass(frozen=True)
+class Size:
+    """A positive size parameter, log-spaced starts over [lo, hi]; ``neutral`` the no-effect value (the
+    log distance is taken of ``|value - neutral|`` when ``relative`` is False, of ``value`` else)."""
+    name: str
+    lo: float
+    hi: float
+    n: int
+    scale: float = math.log(1.3)  # basin radius on ln(value): 30 %
+
+    def starts(self):
+        return [{self.name: float(v)} for v in np.geomspace(self.lo, self.hi, self.n)]
+
+    def coordinates(self, x):
+        return [math.log(max(float(x[self.name]), 1e-300)) / self.scale]
+
+    def distance(self, p, q):
+        return abs(self.coordinates(p)[0] - self.coordinates(q)[0])
+
+
+@dataclass(frozen=True)
+class Polar:
+    """A direction parameter as the pair (``x_name``, ``y_name``) = m (cos phi, sin phi): magnitudes
+    log-spaced over [lo, hi] (``n_magnitudes``), ``n_directions`` directions around the full circle
+    (2 pi k / n); ``period`` is the direction's symmetry (pi: the pair and its negative act alike)."""
+    x_name: str
+    y_name: str
+    lo: float
+    hi: float
+    n_magnitudes: int
+    n_directions: int
+    period: float = 2 * math.pi
+    scale: float = math.log(1.3)  # basin radius on ln(magnitude): 30 % ...
+    direction_scale: float = math.radians(20.0)  # ... and on the direction: 20 degrees
+
+    def starts(self):
+        out = []
+        for m in np.geomspace(self.lo, self.hi, self.n_magnitudes):
+            for k in range(self.n_directions):
+                phi = 2 * math.pi * k / self.n_directions
+                out.append({self.x_name: float(m * math.cos(phi)), self.y_name: float(m * math.sin(phi))})
+        return out
+
+    def polar(self, x):
+        tx, ty = float(x[self.x_name]), float(x[self.y_name])
+        return math.hypot(tx, ty), math.atan2(ty, tx) % self.period
+
+    def distance(self, p, q):
+        mp_, ap = self.polar(p)
+        mq, aq = self.polar(q)
+        da = abs(ap - aq) % self.period
+        da = min(da, self.period - da)
+        dm = math.log(max(mp_, 1e-300) / max(mq, 1e-300)) / self.scale
+        return math.hypot(dm, da / self.direction_scale)
+
+
+@dataclass(frozen=True)
+class Space:
+    """The searched parameters of one candidate: independent axes (a start is one point of their grid)."""
+    axes: tuple
+
+    def starts(self):
+        pts = [{}]
+        for ax in self.axes:
+            pts = [{**p, **s} for p in pts for s in ax.starts()]
+        return pts
+
+    def distance(self, p, q):
+        return math.sqrt(sum(ax.distance(p, q) ** 2 for ax in self.axes))
+
+    @property
+    def names(self):
+        out = []
+        for ax in self.axes:
+            out += [ax.name] if isinstance(ax, Size) else [ax.x_name, ax.y_name]
+        return out
+
+
+#: the candidates' search spaces. Bounds are the physical range the fit allows (effects.NONLINEAR) cut to
+#: where the rig has an equilibrium at every speed: a tilt of 3 mrad over the bearings' axial positions
+#: takes most of the clearance; the viscosity ratio 0.5-2 (an oil 20-30 K warmer or colder); groove
+#: pressures 0.05-2 bar. A start without an equilibrium is skipped and counted. The third harmonic is
+#: linear (solved exactly in every evaluation): it needs no search.
+SPACES = {
+    "angular_misalignment": Space((Polar("tilt_x", "tilt_y", 4e-4, 3e-3, n_magnitudes=2, n_directions=7,
+                                         period=math.pi),)),
+    "viscosity_change": Space((Size("factor", 0.5, 2.0, n=5, scale=math.log(1.05)),)),
+    "groove_pressure": Space((Size("pressure", 5e3, 2e5, n=5),)),
+}
+
+
+@dataclass
+class Basin:
+    """End points of the brief fits that lie within one radius of the best of them."""
+    x: dict  # the best end point's parameters (all of them: searched and nuisance)
+    fun: float  # its objective on the coarse model
+    members: list  # indices of the starts that ended here
+    refined_x: dict | None = None
+    refined_fun: float | None = None
+    refined: dict | None = None  # the refine task's whole result (e.g. the corrections at the basin)
+
+    @property
+    def n_members(self):
+        return len(self.members)
+
+
+@dataclass
+class SearchResult:
+    """scipy-like: ``x``, ``fun`` of the best refined basin; every basin found, best first."""
+    x: dict | None
+    fun: float
+    basins: list
+    best: Basin | None
+    n_starts: int
+    n_fits: int  # brief fits that ended (starts without an equilibrium are not counted)
+    n_refined: int
+    bearing_solves: int
+    evaluations: int
+    success: bool
+    message: str
+    runtime_s: float
+    failures: list = field(default_factory=list)
+
+    def summary(self):
+        lines = [f"{self.message}: {len(self.basins)} basin(s) from {self.n_fits}/{self.n_starts} starts, "
+                 f"{self.n_refined} refined, {self.bearing_solves} bearing solves, {self.runtime_s:.1f} s"]
+        for b in self.basins:
+            ref = f", refined {b.refined_fun:.1f}" if b.refined_fun is not None else ""
+            lines.append(f"  basin of {b.n_members} start(s): coarse {b.fun:.1f}{ref}")
+        return "\n".join(lines)
+
+
+def cluster(points, values, distance, radius=1.0):
+    """Greedy clustering, best value first: a point joins the first basin whose representative (its best
+    point) is within ``radius``; else it opens a new basin. Returns [(representative index, [members])]."""
+    order = sorted(range(len(points)), key=lambda i: values[i])
+    basins = []
+    for i in order:
+        for rep, members in basins:
+            if distance(points[rep], points[i]) <= radius:
+                members.append(i)
+                break
+        else:
+            basins.append((i, [i]))
+    return basins
+
+
+def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, radius=1.0, workers=1, progress=False,
+                  extra_starts=()):
+    """Multi-start search (module docstring). ``base_task``: plain data common to every task; a task is
+    ``{**base_task, "start": point}``. ``extra_starts``: further points (e.g. the current fit's) added to
+    the grid of ``space``. Returns a :class:`SearchResult`."""
+    t0 = time.perf_counter()
+    starts = list(space.starts()) + [dict(s) for s in extra_starts]
+    tasks = [{**base_task, "id": i, "start": s} for i, s in enumerate(starts)]
+    sw = run_sweep(fit_task, tasks, workers=workers, progress=progress, desc="search starts")
+    ends, values, idx = [], [], []
+    solves = evals = 0
+    for i in sw.ids:
+        r = sw.results[i]
+        solves += int(r.get("bearing_solves", 0))
+        evals += int(r.get("evaluations", 0))
+        if r.get("x") is None or not np.isfinite(r.get("fun", np.inf)):
+            continue
+        ends.append(r["x"])
+        values.append(float(r["fun"]))
+        idx.append(i)
+    failures = [f"start {f.task_id}: {f.error}" for f in sw.failures]
+    basins = [Basin(x=ends[rep], fun=values[rep], members=[idx[m] for m in members])
+              for rep, members in cluster(ends, values, space.distance, radius)]
+    if not basins:
+        return SearchResult(x=None, fun=math.inf, basins=[], best=None, n_starts=len(starts), n_fits=0, n_refined=0,
+                            bearing_solves=solves, evaluations=evals, success=False,
+                            message="no start had a solution", runtime_s=time.perf_counter() - t0, failures=failures)
+    top = basins[:max(1, n_refine)]
+    rt = [{**base_task, "id": k, "start": b.x} for k, b in enumerate(top)]
+    sr = run_sweep(refine_task, rt, workers=workers, progress=progress, desc="search refine")
+    for k in sr.ids:
+        r = sr.results[k]
+        solves += int(r.get("bearing_solves", 0))
+        evals += int(r.get("evaluations", 0))
+        if r.get("x") is not None and np.isfinite(r.get("fun", np.inf)):
+            top[k].refined_x, top[k].refined_fun, top[k].refined = r["x"], float(r["fun"]), r
+    failures += [f"refine {f.task_id}: {f.error}" for f in sr.failures]
+    done = [b for b in top if b.refined_fun is not None]
+    best = min(done, key=lambda b: b.refined_fun) if done else None
+    msg = (f"best of {len(done)} refined basin(s)" if best is not None else "no basin could be refined")
+    return SearchResult(x=best.refined_x if best else None, fun=best.refined_fun if best else math.inf,
+                        basins=basins, best=best, n_starts=len(starts), n_fits=len(ends), n_refined=len(done),
+                        bearing_solves=solves, evaluations=evals, success=best is not None, message=msg,
+                        runtime_s=time.perf_counter() - t0, failures=failures)
+
+
+# ---------------------------------------------------------------------------------------------- diagnosis
+def problem_spec(problem, folder_path):
+    """Plain data from which a task rebuilds ``problem`` (sweep contract: no heavy objects in a task):
+    the folder, the meshes, the observations' current sigmas and the frozen corrections."""
+    corr, dB1, dB3 = problem.get_corrections()
+    return dict(folder=str(folder_path), mesh=list(problem.model.mesh),
+                fine_mesh=list(problem.fine.mesh) if problem.fine is not None else None,
+                nonlinear_orbit=bool(problem.nonlinear_orbit), linearization=problem.model.linearization,
+                sigma_noise=problem.obs.sigma_noise.copy(), sigma_model=problem.obs.sigma_model.copy(),
+                corr=corr, dB1=dB1, dB3=dB3)
+
+
+def _rebuild(spec, fine):
+    from ..datafolder import read_folder
+    from .fit import Problem
+    from .gap import build_observations
+
+    folder = read_folder(spec["folder"])
+    obs = build_observations(folder)
+    obs.sigma_noise = np.asarray(spec["sigma_noise"], float)
+    obs.sigma_model = np.asarray(spec["sigma_model"], float)
+    problem = Problem(obs, folder.rig, mesh=tuple(spec["mesh"]),
+                      fine_mesh=tuple(spec["fine_mesh"]) if fine and spec["fine_mesh"] else None,
+                      nonlinear_orbit=spec["nonlinear_orbit"], linearization=spec["linearization"], check_mesh=None)
+    problem.set_corrections((np.asarray(spec["corr"], float), np.asarray(spec["dB1"], float),
+                             np.asarray(spec["dB3"], float)))
+    return problem
+
+
+def _solves(problem):
+    return problem.model.n_force_evaluations + (problem.fine.n_force_evaluations if problem.fine else 0)
+
+
+def coarse_fit_task(task, rng):
+    """Sweep task: a brief LM fit of ``task["effects"]`` from ``task["theta"]`` updated by ``task["start"]``
+    on the coarse model with the frozen corrections of ``task["problem"]``."""
+    problem = _rebuild(task["problem"], fine=False)
+    theta = {**task["theta"], **task["start"]}
+    try:
+        f = problem.fit(tuple(task["effects"]), theta, max_iter=task.get("max_iter", 3), covariance=False)
+    except Exception as exc:  # noqa: BLE001 - e.g. the film closes at this start: no end point, counted
+        return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
+                    bearing_solves=_solves(problem))
+    return dict(x=f.theta, fun=f.chi2, evaluations=problem.nfev, bearing_solves=_solves(problem))
+
+
+def refine_fit_task(task, rng):
+    """Sweep task: the basin at ``task["start"]`` on the fine model -- ``cycles`` times: corrections
+    refreshed at the point, refit. Returns the point, chi2 and the corrections there."""
+    problem = _rebuild(task["problem"], fine=True)
+    effects = tuple(task["effects"])
+    theta = dict(task["start"])
+    f = problem.fit(effects, theta, max_iter=1, covariance=False)  # the linear parameters at the start
+    for _ in range(task.get("cycles", 2)):
+        problem.refresh_corrections(f.theta, f.lin, effects)
+        f = problem.fit(effects, f.theta, max_iter=task.get("max_iter", 3), covariance=False)
+    corr, dB1, dB3 = problem.get_corrections()
+    return dict(x=f.theta, fun=f.chi2, lin=f.lin, corr=corr, dB1=dB1, dB3=dB3, evaluations=problem.nfev,
+                bearing_solves=_solves(problem))
+
+
+def search_candidate(problem, folder_path, effects, candidate, theta, *, space=None, n_refine=2, workers=1,
+                     max_iter=3, cycles=2, include_current=True, progress=False):
+    """Global search of ``candidate``'s parameters on top of ``effects`` (the accepted ones; ``candidate``
+    is appended) from the current fit's parameters ``theta`` (their misalignment and accepted effects
+    start every brief fit). ``problem``'s current corrections are the frozen ones of the coarse phase.
+    ``include_current``: also start from ``theta``'s own values of the candidate's parameters, if any."""
+    space = space or SPACES[candidate]
+    eff = tuple(effects) + (candidate,) if candidate not in effects else tuple(effects)
+    base = dict(problem=problem_spec(problem, folder_path), effects=list(eff), theta=dict(theta),
+                max_iter=max_iter, cycles=cycles)
+    extra = []
+    if include_current and all(n in theta for n in space.names):
+        extra.append({n: theta[n] for n in space.names})
+    return global_search(coarse_fit_task, refine_fit_task, base, space, n_refine=n_refine, workers=workers,
+                         progress=progress, extra_starts=extra)

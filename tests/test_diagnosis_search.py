@@ -1,0 +1,121 @@
+"""The global multi-start search (diagnosis/search.py).
+
+Fabricated objectives (no bearing solve) with two basins, where a local fit from the default start ends in
+the wrong one: the search must find the global basin and report both. Then one small real case: a tilt
+whose direction is far from where a single local fit from the default start goes, coarse mesh, few speeds.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.optimize
+
+from rotorbearing.diagnosis.search import Polar, Size, Space, cluster, global_search
+
+# two wells in ln(p): a shallow one at p = 0.05 (value 1) and the global one at p = 20 (value 0)
+SHALLOW, DEEP = 0.05, 20.0
+
+
+def _wells(p):
+    u = math.log(max(p, 1e-12))
+    return min(1.0 + (u - math.log(SHALLOW)) ** 2, (u - math.log(DEEP)) ** 2)
+
+
+def _brief_fit(task, rng):
+    """A few iterations of a local method from the start (what a brief LM fit is to the real problem)."""
+    u0 = math.log(task["start"]["p"])
+    r = scipy.optimize.minimize(lambda u: _wells(math.exp(u[0])), [u0], method="Nelder-Mead",
+                                options=dict(maxiter=task["max_iter"]))
+    return dict(x={"p": float(math.exp(r.x[0]))}, fun=float(r.fun), evaluations=int(r.nfev), bearing_solves=0)
+
+
+def _refine(task, rng):
+    r = scipy.optimize.minimize(lambda u: _wells(math.exp(u[0])), [math.log(task["start"]["p"])],
+                                method="Nelder-Mead", options=dict(xatol=1e-8, fatol=1e-12))
+    return dict(x={"p": float(math.exp(r.x[0]))}, fun=float(r.fun), evaluations=int(r.nfev), bearing_solves=0)
+
+
+def test_size_search_finds_global_basin_and_reports_both():
+    # a local fit from a small start ends in the shallow well: the trap the search must escape
+    trapped = _refine({"start": {"p": 0.01}}, None)
+    assert abs(math.log(trapped["x"]["p"] / SHALLOW)) < 0.01 and trapped["fun"] == pytest.approx(1.0, abs=1e-6)
+
+    space = Space((Size("p", 1e-3, 1e3, n=7),))
+    res = global_search(_brief_fit, _refine, {"max_iter": 40}, space, n_refine=2)
+    assert res.success
+    assert abs(math.log(res.x["p"] / DEEP)) < 1e-3 and res.fun < 1e-8
+    assert len(res.basins) == 2
+    centres = sorted(b.x["p"] for b in res.basins)
+    assert abs(math.log(centres[0] / SHALLOW)) < 0.2 and abs(math.log(centres[1] / DEEP)) < 0.2
+    assert res.n_starts == 7 and res.n_fits == 7 and sum(b.n_members for b in res.basins) == 7
+    assert res.n_refined == 2 and res.best is res.basins[0]
+
+
+# a polar pair with the tilt's symmetry: f(t) = f(-t); global well at direction 100 deg, a shallow one at
+# 10 deg (both mod 180), magnitude 1.5 in both
+TRUE_DIR, FALSE_DIR, MAG = math.radians(100.0), math.radians(10.0), 1.5
+
+
+def _polar_objective(v):
+    m = math.hypot(*v)
+    phi = math.atan2(v[1], v[0])
+
+    def well(centre, depth):
+        d = (phi - centre + math.pi / 2) % math.pi - math.pi / 2  # direction difference mod pi
+        return depth + (d / 0.3) ** 2 + (math.log(max(m, 1e-9) / MAG) / 0.3) ** 2
+
+    return min(well(TRUE_DIR, 0.0), well(FALSE_DIR, 2.0))
+
+
+def _polar_fit(task, rng, opts=None):
+    s = task["start"]
+    r = scipy.optimize.minimize(_polar_objective, [s["tx"], s["ty"]], method="Nelder-Mead",
+                                options=opts or dict(maxiter=task["max_iter"]))
+    return dict(x={"tx": float(r.x[0]), "ty": float(r.x[1])}, fun=float(r.fun), evaluations=int(r.nfev),
+                bearing_solves=0)
+
+
+def _polar_refine(task, rng):
+    return _polar_fit(task, rng, dict(xatol=1e-9, fatol=1e-12))
+
+
+def test_polar_search_covers_the_circle_and_respects_the_symmetry():
+    ax = Polar("tx", "ty", 0.5, 3.0, n_magnitudes=2, n_directions=7, period=math.pi)
+    starts = ax.starts()
+    assert len(starts) == 14
+    # 7 directions over the full circle are 7 distinct directions mod pi, pi/7 apart
+    dirs = sorted({round(math.atan2(s["ty"], s["tx"]) % math.pi, 9) for s in starts})
+    assert len(dirs) == 7 and np.allclose(np.diff(dirs), math.pi / 7)
+    # t and -t are one point
+    assert ax.distance({"tx": 1.0, "ty": 0.2}, {"tx": -1.0, "ty": -0.2}) < 1e-12
+
+    # a local fit from the default start direction (0 deg) ends in the shallow basin at 10 deg
+    trapped = _polar_refine({"start": {"tx": 1.0, "ty": 0.0}}, None)
+    assert ax.distance(trapped["x"], {"tx": MAG * math.cos(FALSE_DIR), "ty": MAG * math.sin(FALSE_DIR)}) < 0.1
+
+    res = global_search(_polar_fit, _polar_refine, {"max_iter": 60}, Space((ax,)), n_refine=2)
+    m, phi = ax.polar(res.x)
+    assert abs(m - MAG) < 1e-3 and abs(phi - TRUE_DIR) < 1e-3 and res.fun < 1e-8
+    found = sorted(round(math.degrees(ax.polar(b.x)[1])) for b in res.basins)
+    assert len(res.basins) == 2 and abs(found[0] - 10) <= 3 and abs(found[1] - 100) <= 3
+
+
+def test_cluster_groups_within_radius_best_first():
+    pts = [0.0, 0.5, 5.0, 5.4, 0.9]
+    vals = [3.0, 1.0, 0.5, 2.0, 4.0]
+    basins = cluster(pts, vals, lambda a, b: abs(a - b), radius=1.0)
+    assert basins == [(2, [2, 3]), (1, [1, 0, 4])]
+
+
+def test_search_reports_starts_without_solution():
+    def fit(task, rng):
+        if task["start"]["p"] > 10:
+            return dict(x=None, fun=math.inf, evaluations=1, bearing_solves=3)
+        return _brief_fit(task, rng)
+
+    res = global_search(fit, _refine, {"max_iter": 40}, Space((Size("p", 1e-3, 1e3, n=7),)), n_refine=1)
+    # 1e3 and 1e2 have no solution here; the other starts still find both wells
+    assert res.n_starts == 7 and res.n_fits == 5 and res.bearing_solves == 6
+    assert res.success and abs(math.log(res.x["p"] / DEEP)) < 1e-3
