@@ -119,3 +119,33 @@ def test_search_reports_starts_without_solution():
     # 1e3 and 1e2 have no solution here; the other starts still find both wells
     assert res.n_starts == 7 and res.n_fits == 5 and res.bearing_solves == 6
     assert res.success and abs(math.log(res.x["p"] / DEEP)) < 1e-3
+
+
+def test_real_tilt_far_from_the_default_start_lands_in_the_truths_basin(tmp_path):
+    """A 1.6 mrad tilt at 125 degrees (the default starts of a local fit lie at 0-90 degrees): equilibria and
+    coefficients only (no orbit), 6 speeds, data on a 24 x 4 mesh, search on 16 x 3 with a 24 x 4
+    correction (so the refined basins are compared on the data's own model)."""
+    from rotorbearing.datafolder import read_folder
+    from rotorbearing.diagnosis.decide import _initial_theta
+    from rotorbearing.diagnosis.fit import Problem
+    from rotorbearing.diagnosis.gap import build_observations
+    from rotorbearing.diagnosis.search import SPACES, search_candidate
+    from rotorbearing.virtual_rig import generate
+
+    m, phi = 1.6e-3, math.radians(125.0)
+    truth = {"tilt_x": m * math.cos(phi), "tilt_y": m * math.sin(phi)}
+    generate(tmp_path, effect={"angular_misalignment": {"tilt_x_rad": truth["tilt_x"], "tilt_y_rad": truth["tilt_y"]}},
+             misalignment_m=(-0.15e-3, 0.07e-3), seed=11, speeds=(3, 6, 10, 20, 40, 100), orbit=False, mesh=(24, 4))
+    folder = read_folder(tmp_path)
+    obs = build_observations(folder)
+    problem = Problem(obs, folder.rig, mesh=(16, 3), fine_mesh=(24, 4), check_mesh=None)
+    base = problem.fit((), _initial_theta(obs, folder.rig), max_iter=15, covariance=False)
+    problem.refresh_corrections(base.theta, base.lin, ())
+    base = problem.fit((), base.theta, max_iter=6, covariance=False)
+
+    res = search_candidate(problem, tmp_path, (), "angular_misalignment", base.theta)
+    space = SPACES["angular_misalignment"]
+    assert res.success, res.message
+    assert space.distance(res.x, truth) <= 1.0, (space.polar(res.x), res.summary())
+    assert res.fun < base.chi2 / 5
+    assert res.n_starts == len(space.starts()) and res.bearing_solves > 0
