@@ -308,3 +308,24 @@ def search_candidate(problem, folder_path, effects, candidate, theta, *, space=N
         extra.append({n: theta[n] for n in space.names})
     return global_search(coarse_fit_task, refine_fit_task, base, space, n_refine=n_refine, workers=workers,
                          progress=progress, extra_starts=extra)
+
+
+def fit_candidate(problem, folder_path, effects, candidate, theta, *, workers=1, covariance=True, **options):
+    """The candidate's fit for the selection: its global search (:func:`search_candidate`), then, with the
+    problem's corrections set to those of the best basin, one LM pass with the covariance.
+    Returns ``(FitResult, SearchResult)``; a candidate without a searched parameter (the third harmonic,
+    linear) is fitted directly from ``theta`` (``SearchResult`` None). Raises ``EquilibriumFailure`` when
+    no basin could be refined."""
+    from .effects import EquilibriumFailure
+
+    eff = tuple(effects) + (candidate,) if candidate not in effects else tuple(effects)
+    if candidate not in SPACES:
+        f = problem.fit(eff, theta, max_iter=6, covariance=False)
+        problem.refresh_corrections(f.theta, f.lin, eff)
+        return problem.fit(eff, f.theta, max_iter=3, covariance=covariance), None
+    res = search_candidate(problem, folder_path, effects, candidate, theta, workers=workers, **options)
+    if not res.success:
+        raise EquilibriumFailure(f"global search of {candidate}: {res.message}")
+    r = res.best.refined
+    problem.set_corrections((np.asarray(r["corr"], float), np.asarray(r["dB1"], float), np.asarray(r["dB3"], float)))
+    return problem.fit(eff, res.x, max_iter=2, covariance=covariance), res
