@@ -41,7 +41,11 @@ def cmd_bench(args):
     if args.what == "bearing":
         from .studies.bearing_study import bench_bearing
 
-        bench_bearing()
+        bench_bearing(ross_python=args.ross_python)
+        if not args.no_fmu:
+            from .fmus.overhead import bench_fmu_overhead, print_fmu_overhead
+
+            print_fmu_overhead(bench_fmu_overhead())
     elif args.what == "experiments":
         from .experiments.bench import bench_experiments
 
@@ -165,6 +169,9 @@ def _parser() -> argparse.ArgumentParser:
                                                 "(None: the shipped synthetic folder)")
     p.add_argument("--blind-cases", type=int, default=0, metavar="N",
                    help="`bench sweep`: also time the blind benchmark on N cases with 2 and 1 workers (0: skip)")
+    p.add_argument("--ross-python", default=None,
+                   help="`bench bearing`: interpreter with ROSS 3.1 to compare with (None: skip ROSS)")
+    p.add_argument("--no-fmu", action="store_true", help="`bench bearing`: skip the FMU cycle and instantiation")
     p.set_defaults(func=cmd_bench)
     p = sub.add_parser("cosim", help="run any FMUs connected in an SSP (generic master; CSV of every output)",
                        formatter_class=FORMATTER)
