@@ -6,7 +6,13 @@ LM, tilt polish near + far, own correction, rescue start for the groove pressure
 (b) by diagnosis.search.search_candidate. A result is in the truth's basin when its distance to the truth
 (search.SPACES' metric: 30 % of size, 20 degrees of direction up to sign) is <= 1.
 
-    python examples/search_failure_rate.py FOLDERS_ROOT [CASE ...]
+    python examples/search_failure_rate.py FOLDERS_ROOT [CASE ...] [--data-start]
+
+--data-start: the search also starts every grid point from the misalignment read from the data
+(decide._initial_theta) on the coarse model without the frozen corrections.
+
+The safeguards (a) were removed from decide.py when run_diagnosis switched to the search; (a) runs only
+at a commit that still has them (cd8fa32, where docs/diagnosis_search.md was measured), else (b) alone.
 """
 import json
 import math
@@ -59,7 +65,7 @@ def today(problem, base, c):
     return f.theta, f.chi2
 
 
-def main(root, names):
+def main(root, names, data_start=False):
     limit_blas_threads()
     rows = []
     for d in sorted(Path(root).glob("case_*")):
@@ -73,13 +79,14 @@ def main(root, names):
         problem, base = baseline(folder)
         t_base = time.process_time() - t0
         row = dict(case=d.name, effect=c, truth=truth, baseline_chi2=base.chi2, n_obs=base.n_obs, baseline_cpu_s=t_base)
-        for method in ("today", "search"):
+        for method in ("today", "search") if hasattr(decide, "_prescan") else ("search",):
             s0, t0 = solves(problem), time.process_time()
             if method == "today":
                 theta, chi2 = today(problem, base, c)
                 extra = {}
             else:
-                res = search_candidate(problem, d, (), c, base.theta)
+                nz = [decide._initial_theta(problem.obs, folder.rig)] if data_start else []
+                res = search_candidate(problem, d, (), c, base.theta, nuisance_starts=nz)
                 theta, chi2 = res.x, res.fun
                 extra = dict(bearing_solves=res.bearing_solves, n_starts=res.n_starts, n_fits=res.n_fits, n_basins=len(res.basins),
                              truth_basin_found=any(space.distance(b.x, truth) <= 1 or (
@@ -97,4 +104,5 @@ def main(root, names):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2:])
+    args = sys.argv[1:]
+    main(args[0], [a for a in args[1:] if not a.startswith("--")], data_start="--data-start" in args)

@@ -20,14 +20,16 @@ def main(paths):
           "search: result (chi2) | in basin | basins (truth's found) | CPU s | solves |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        e, t, s = r["effect"], r["today"], r["search"]
+        e, s = r["effect"], r["search"]
+        t = r.get("today") or dict(theta=s["theta"], chi2=math.nan, in_truth_basin=False, cpu_s=math.nan,
+                                   bearing_solves=0)
         print(f"| {r['case']} | {describe(e, r['truth'])} | {r['baseline_chi2']:.0f} / {r['n_obs']} | "
               f"{describe(e, t['theta'])} ({t['chi2']:.1f}) | {'yes' if t['in_truth_basin'] else 'NO'} | "
               f"{t['cpu_s']:.0f} | {t['bearing_solves']} | {describe(e, s['theta'])} ({s['chi2']:.1f}) | "
               f"{'yes' if s['in_truth_basin'] else 'NO'} | {s['n_basins']} ({'yes' if s['truth_basin_found'] else 'no'}) | "
               f"{s['cpu_s']:.0f} | {s['bearing_solves']} |")
     n = len(rows)
-    for m in ("today", "search"):
+    for m in [m for m in ("today", "search") if all(m in r for r in rows)]:
         fail = sum(not r[m]["in_truth_basin"] for r in rows)
         cpu = sorted(r[m]["cpu_s"] for r in rows)
         sol = sorted(r[m]["bearing_solves"] for r in rows)

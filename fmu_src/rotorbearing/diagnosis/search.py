@@ -269,7 +269,10 @@ def coarse_fit_task(task, rng):
     """Sweep task: a brief LM fit of ``task["effects"]`` from ``task["theta"]`` updated by ``task["start"]``
     on the coarse model with the frozen corrections of ``task["problem"]``."""
     problem = _rebuild(task["problem"], fine=False)
-    theta = {**task["theta"], **task["start"]}
+    start = dict(task["start"])
+    if not start.pop("_frozen_corrections", True):  # a start far from where the corrections were computed
+        problem.set_corrections(tuple(np.zeros_like(c) for c in problem.get_corrections()))
+    theta = {**task["theta"], **start}
     try:
         f = problem.fit(tuple(task["effects"]), theta, max_iter=task.get("max_iter", 3), covariance=False)
     except Exception as exc:  # noqa: BLE001 - e.g. the film closes at this start: no end point, counted
@@ -294,11 +297,14 @@ def refine_fit_task(task, rng):
 
 
 def search_candidate(problem, folder_path, effects, candidate, theta, *, space=None, n_refine=2, workers=1,
-                     max_iter=3, cycles=2, include_current=True, progress=False):
+                     max_iter=3, cycles=2, include_current=True, progress=False, nuisance_starts=()):
     """Global search of ``candidate``'s parameters on top of ``effects`` (the accepted ones; ``candidate``
     is appended) from the current fit's parameters ``theta`` (their misalignment and accepted effects
     start every brief fit). ``problem``'s current corrections are the frozen ones of the coarse phase.
-    ``include_current``: also start from ``theta``'s own values of the candidate's parameters, if any."""
+    ``include_current``: also start from ``theta``'s own values of the candidate's parameters, if any.
+    ``nuisance_starts``: further values of the other parameters (e.g. the misalignment read from the data
+    instead of the current fit); every grid point is started from each of them too, on the coarse model
+    without the frozen corrections (those hold only near the fit they were computed at)."""
     space = space or SPACES[candidate]
     eff = tuple(effects) + (candidate,) if candidate not in effects else tuple(effects)
     base = dict(problem=problem_spec(problem, folder_path), effects=list(eff), theta=dict(theta),
@@ -306,6 +312,8 @@ def search_candidate(problem, folder_path, effects, candidate, theta, *, space=N
     extra = []
     if include_current and all(n in theta for n in space.names):
         extra.append({n: theta[n] for n in space.names})
+    for nz in nuisance_starts:
+        extra += [{**nz, **g, "_frozen_corrections": False} for g in space.starts()]
     return global_search(coarse_fit_task, refine_fit_task, base, space, n_refine=n_refine, workers=workers,
                          progress=progress, extra_starts=extra)
 
