@@ -9,7 +9,8 @@ LM, tilt polish near + far, own correction, rescue start for the groove pressure
     python examples/search_failure_rate.py FOLDERS_ROOT [CASE ...] [--data-start]
 
 --data-start: the search also starts every grid point from the misalignment read from the data
-(decide._initial_theta) on the coarse model without the frozen corrections.
+(decide._initial_theta) on the coarse model without the frozen corrections; --profile-first: each brief
+fit first fits the misalignment at the start's value of the candidate's parameters.
 
 The safeguards (a) were removed from decide.py when run_diagnosis switched to the search; (a) runs only
 at a commit that still has them (cd8fa32, where docs/diagnosis_search.md was measured), else (b) alone.
@@ -65,7 +66,7 @@ def today(problem, base, c):
     return f.theta, f.chi2
 
 
-def main(root, names, data_start=False):
+def main(root, names, data_start=False, profile_first=False, search_only=False, cycles=2):
     limit_blas_threads()
     rows = []
     for d in sorted(Path(root).glob("case_*")):
@@ -79,14 +80,15 @@ def main(root, names, data_start=False):
         problem, base = baseline(folder)
         t_base = time.process_time() - t0
         row = dict(case=d.name, effect=c, truth=truth, baseline_chi2=base.chi2, n_obs=base.n_obs, baseline_cpu_s=t_base)
-        for method in ("today", "search") if hasattr(decide, "_prescan") else ("search",):
+        for method in ("today", "search") if hasattr(decide, "_prescan") and not search_only else ("search",):
             s0, t0 = solves(problem), time.process_time()
             if method == "today":
                 theta, chi2 = today(problem, base, c)
                 extra = {}
             else:
                 nz = [decide._initial_theta(problem.obs, folder.rig)] if data_start else []
-                res = search_candidate(problem, d, (), c, base.theta, nuisance_starts=nz)
+                res = search_candidate(problem, d, (), c, base.theta, nuisance_starts=nz,
+                                       profile_first=profile_first, cycles=cycles)
                 theta, chi2 = res.x, res.fun
                 extra = dict(bearing_solves=res.bearing_solves, n_starts=res.n_starts, n_fits=res.n_fits, n_basins=len(res.basins),
                              truth_basin_found=any(space.distance(b.x, truth) <= 1 or (
@@ -105,4 +107,6 @@ def main(root, names, data_start=False):
 
 if __name__ == "__main__":
     args = sys.argv[1:]
-    main(args[0], [a for a in args[1:] if not a.startswith("--")], data_start="--data-start" in args)
+    main(args[0], [a for a in args[1:] if not a.startswith("--")], data_start="--data-start" in args,
+         profile_first="--profile-first" in args, search_only="--search-only" in args,
+         cycles=int(next((a.split("=")[1] for a in args if a.startswith("--cycles=")), 2)))

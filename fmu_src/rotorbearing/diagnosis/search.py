@@ -273,8 +273,11 @@ def coarse_fit_task(task, rng):
     if not start.pop("_frozen_corrections", True):  # a start far from where the corrections were computed
         problem.set_corrections(tuple(np.zeros_like(c) for c in problem.get_corrections()))
     theta = {**task["theta"], **start}
+    effects = tuple(task["effects"])
     try:
-        f = problem.fit(tuple(task["effects"]), theta, max_iter=task.get("max_iter", 3), covariance=False)
+        if task.get("profile_first"):  # the other parameters first, at the start's values of the candidate's
+            theta = problem.fit(effects[:-1], theta, max_iter=task.get("max_iter", 3), covariance=False).theta
+        f = problem.fit(effects, theta, max_iter=task.get("max_iter", 3), covariance=False)
     except Exception as exc:  # noqa: BLE001 - e.g. the film closes at this start: no end point, counted
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=_solves(problem))
@@ -297,18 +300,21 @@ def refine_fit_task(task, rng):
 
 
 def search_candidate(problem, folder_path, effects, candidate, theta, *, space=None, n_refine=2, workers=1,
-                     max_iter=3, cycles=2, include_current=True, progress=False, nuisance_starts=()):
+                     max_iter=3, cycles=2, include_current=True, progress=False, nuisance_starts=(),
+                     profile_first=False):
     """Global search of ``candidate``'s parameters on top of ``effects`` (the accepted ones; ``candidate``
     is appended) from the current fit's parameters ``theta`` (their misalignment and accepted effects
     start every brief fit). ``problem``'s current corrections are the frozen ones of the coarse phase.
     ``include_current``: also start from ``theta``'s own values of the candidate's parameters, if any.
     ``nuisance_starts``: further values of the other parameters (e.g. the misalignment read from the data
     instead of the current fit); every grid point is started from each of them too, on the coarse model
-    without the frozen corrections (those hold only near the fit they were computed at)."""
+    without the frozen corrections (those hold only near the fit they were computed at).
+    ``profile_first``: each brief fit first fits the other parameters at the start's values of the
+    candidate's (a profile), then all of them."""
     space = space or SPACES[candidate]
     eff = tuple(effects) + (candidate,) if candidate not in effects else tuple(effects)
     base = dict(problem=problem_spec(problem, folder_path), effects=list(eff), theta=dict(theta),
-                max_iter=max_iter, cycles=cycles)
+                max_iter=max_iter, cycles=cycles, profile_first=bool(profile_first))
     extra = []
     if include_current and all(n in theta for n in space.names):
         extra.append({n: theta[n] for n in space.names})
