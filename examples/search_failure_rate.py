@@ -66,7 +66,7 @@ def today(problem, base, c):
     return f.theta, f.chi2
 
 
-def main(root, names, data_start=False, profile_first=False, search_only=False, cycles=2):
+def main(root, names, data_start=False, profile_first=False, search_only=False, cycles=2, today_only=False):
     limit_blas_threads()
     rows = []
     for d in sorted(Path(root).glob("case_*")):
@@ -80,7 +80,8 @@ def main(root, names, data_start=False, profile_first=False, search_only=False, 
         problem, base = baseline(folder)
         t_base = time.process_time() - t0
         row = dict(case=d.name, effect=c, truth=truth, baseline_chi2=base.chi2, n_obs=base.n_obs, baseline_cpu_s=t_base)
-        for method in ("today", "search") if hasattr(decide, "_prescan") and not search_only else ("search",):
+        methods = ("today", "search") if hasattr(decide, "_prescan") and not search_only else ("search",)
+        for method in [m for m in methods if not (today_only and m == "search")]:
             s0, t0 = solves(problem), time.process_time()
             if method == "today":
                 theta, chi2 = today(problem, base, c)
@@ -108,5 +109,5 @@ def main(root, names, data_start=False, profile_first=False, search_only=False, 
 if __name__ == "__main__":
     args = sys.argv[1:]
     main(args[0], [a for a in args[1:] if not a.startswith("--")], data_start="--data-start" in args,
-         profile_first="--profile-first" in args, search_only="--search-only" in args,
+         profile_first="--profile-first" in args, search_only="--search-only" in args, today_only="--today-only" in args,
          cycles=int(next((a.split("=")[1] for a in args if a.startswith("--cycles=")), 2)))

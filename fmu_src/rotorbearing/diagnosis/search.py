@@ -10,7 +10,9 @@ groove pressure pulls the baseline's misalignment far from the truth. Instead of
    (tilt and -tilt act alike) N odd directions over 2 pi give N distinct ones, pi / N apart -- at each
    of its log-spaced magnitudes;
 2. **brief fits** from every start on the coarse model with the corrections frozen where the search
-   starts (a few LM iterations each), run as independent tasks through the sweep layer
+   starts (a few LM iterations each; first the other parameters -- the misalignment, the accepted
+   effects -- at the start's values of the candidate's, a profile, then all), run as independent
+   tasks through the sweep layer
    (:func:`rotorbearing.sweep.run_sweep`, ``workers=1`` by default: a plain loop, so it also works
    inside a sweep worker);
 3. **basins**: the end points clustered by :meth:`Space.distance` (sizes on a log scale, directions
@@ -300,8 +302,8 @@ def refine_fit_task(task, rng):
 
 
 def search_candidate(problem, folder_path, effects, candidate, theta, *, space=None, n_refine=2, workers=1,
-                     max_iter=3, cycles=2, include_current=True, progress=False, nuisance_starts=(),
-                     profile_first=False):
+                     max_iter=3, cycles=3, include_current=True, progress=False, nuisance_starts=(),
+                     profile_first=True):
     """Global search of ``candidate``'s parameters on top of ``effects`` (the accepted ones; ``candidate``
     is appended) from the current fit's parameters ``theta`` (their misalignment and accepted effects
     start every brief fit). ``problem``'s current corrections are the frozen ones of the coarse phase.
