@@ -33,8 +33,8 @@ CASES = {
     "angular_misalignment": ({"angular_misalignment": {"tilt_x_rad": 1.4e-3, "tilt_y_rad": 0.5e-3}}, False),
     # 1.3: with five speeds the factor's 95 % interval is ~+-0.05, a quarter of a 1.2 effect
     "viscosity_change": ({"viscosity_change": {"factor": 1.3}}, False),
-    # above ~0.5 bar the baseline's misalignment collapses towards zero and the groove fit needs the
-    # rescue start (decide._rescue_fit): this one case checks the groove pressure and the rescue
+    # above ~0.5 bar the baseline's misalignment collapses towards zero and the groove fit must find the
+    # truth's basin far from the baseline (diagnosis/search.py): this one case checks the groove pressure
     "groove_pressure": ({"groove_pressure": {"pressure_Pa": 6e4}}, False),
     # the paper's pair; it also carries the third harmonic's checks (amplitude, phase, misalignment), so the
     # third harmonic needs no case of its own (its orbit runs make it the most expensive single case)
@@ -95,7 +95,7 @@ def _make_and_diagnose(root, name, seed):
 def diagnosed(tmp_path_factory):
     root = tmp_path_factory.mktemp("diagnosis")
     with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
-        # the slowest first (the groove pressure's rescue, the paper's pair), so that the two workers finish together
+        # the slowest first (the large groove pressure, the paper's pair), so that the two workers finish together
         order = ["paper", "groove_pressure", NONE_CASE, "angular_misalignment", "viscosity_change"]
         seeds = {name: 11 + i for i, name in enumerate(CASES)} | {NONE_CASE: 31}
         futs = [pool.submit(_make_and_diagnose, str(root), name, seeds[name]) for name in order]

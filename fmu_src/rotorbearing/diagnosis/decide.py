@@ -7,16 +7,16 @@ Decision rule (:mod:`.selection`, documented in the report and in docs/diagnosis
   :data:`BIC_THRESHOLD`, a significant held-out improvement (fitted on one fold -- alternate speeds and one
   half of the orbit's revolutions -- and predicting the other, both ways, above the chi^2(p_added)
   quantile at 1 - :data:`HELD_OUT_ALPHA`), a parameter beyond 2 SE of neutral, no collinearity;
-* every candidate is refitted after a refresh of its own fine-mesh/nonlinear corrections at its own fit,
-  so candidates are compared at fine-mesh accuracy; the qualifying candidate with the best BIC is added;
+* every candidate's parameters are searched globally (:func:`.search.fit_candidate`: many starts on the
+  coarse model, directions around the full circle, sizes log-spaced over their bounds, the end points
+  clustered into basins, the best basins refined with their own fine-mesh/nonlinear corrections), so
+  candidates are compared at fine-mesh accuracy in their best basin; the qualifying candidate with the
+  best BIC is added;
 * backward elimination: after every addition each earlier accepted effect is refitted out
   (:func:`_backward_test`) and tested by the same rule given the others; the least paying one is dropped
   while any does not pay; no set of effects is visited twice. Selection stops when no candidate
   qualifies (not merely when the gap map is quiet: a fitted effect has more power than the omnibus cell
   test, e.g. the paper's tilt under a large 3X);
-* rescue: when no candidate of a round comes near the data (best chi2/n > :data:`RESCUE_CHI2_PER_OBS`),
-  the groove pressure is fitted again from a start that does not lean on the (collapsed) baseline
-  (:func:`_rescue_fit`); the rescued fit replaces the first one only if its chi^2 is lower;
 * status (:func:`.selection.verdict_status`): ``none``, ``explained`` (no significant cell left) or
   ``unexplained`` (a significant cell remains, whatever was accepted; then :mod:`.remaining` describes it);
 * confounding: two qualifying candidates within :data:`CONFOUND_BIC` of each other, or whose fitted
@@ -31,8 +31,9 @@ import time
 import numpy as np
 
 from .effects import CANDIDATES, NONLINEAR, EquilibriumFailure, contract_parameters
-from .fit import DEFAULT_MESH, FINE_MESH, Problem, _fmt_theta
+from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, gap_map
+from .search import fit_candidate
 from .remaining import characterised_prediction, describe_remaining, shrinkage
 from .selection import (BIC_THRESHOLD, COLLINEAR, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z, Comparison,
                         least_paying, pays, stand_ins, verdict_status)
@@ -138,90 +139,6 @@ def _baseline_summary(fit, rig):
     return out
 
 
-#: starting grid of each candidate's nonlinear parameters (the tilt enters evenly -- the two bearings sit
-#: symmetric about the disk, so the Laval model's force sum is the same for tilt and -tilt -- and its
-#: gradient vanishes at zero tilt: a fit must not start there). Viscosity and groove pressure move the
-#: whole equilibrium curve, so at each of their grid points the misalignment is refitted first.
-PRESCAN = {
-    "angular_misalignment": [dict(tilt_x=5e-4 * math.cos(a), tilt_y=5e-4 * math.sin(a))
-                             for a in (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4)],
-    "viscosity_change": [dict(factor=f) for f in (0.75, 0.9, 1.1, 1.3)],
-    "groove_pressure": [dict(pressure=p) for p in (1e4, 3e4, 6e4, 1.2e5)],
-}
-_PRESCAN_REFIT_A = {"viscosity_change", "groove_pressure"}
-
-
-def _prescan(problem, effects, c, cur):
-    """Best starting point of candidate ``c`` on its grid (other parameters at the current fit)."""
-    grid = PRESCAN.get(c)
-    theta = dict(cur.theta)
-    if not grid:
-        return theta
-    best, best_chi2 = None, math.inf
-    others = tuple(e for e in effects if e != c)
-    for g in grid:
-        th = {**theta, **g}
-        try:
-            # a short fit from every grid point (the tilt's objective is rough on the coarse mesh: a single
-            # start can stall), the misalignment only for viscosity/groove pressure
-            r = problem.fit(others if c in _PRESCAN_REFIT_A else effects, th, max_iter=1, covariance=False)
-            th, chi2 = r.theta, r.chi2
-        except Exception:  # noqa: BLE001 - e.g. the film closes at a large tilt: skip that start
-            continue
-        if chi2 < best_chi2:
-            best, best_chi2 = th, chi2
-    if best is None:  # no grid point beats the current fit: start just off the neutral value
-        best = {**theta, **grid[0]}
-    return best
-
-
-#: rescue (see :func:`_rescue_fit`): tried when the best candidate of a round leaves chi2/n above this
-#: (the 50-case benchmark: every case whose effects the library holds reaches < 11 in round one, the
-#: three groove cases > 0.5 bar stayed at 55-490)
-RESCUE_CHI2_PER_OBS = 20.0
-RESCUE_MESH = (24, 6)
-#: the groove pressure only: a viscosity change scales the film forces without moving the curve's shape,
-#: and its rescue start was measured to gain nothing on benchmark cases 4 and 14 (~50 s each)
-RESCUE_EFFECTS = ("groove_pressure",)
-
-
-def _rescue_fit(problem, effects, c, cur, say, cycles=3):
-    """Fit candidate ``c`` (:data:`RESCUE_EFFECTS`) again from a start that does not lean on the baseline.
-
-    When the data hold an effect that moves the whole equilibrium curve (a groove pressure above ~0.5
-    bar), the baseline can only follow them by moving its misalignment far from the truth (to ~0), and
-    the fine-mesh correction frozen there distorts the objective around the truth (benchmark case 4:
-    chi2 at the truth 18115 with it, 3463 with none, 138 with the correction at the truth). So: grid
-    start of ``c`` on a :data:`RESCUE_MESH` model with NO frozen correction (16 x 3 alone is 21 % off
-    in K at 3 rev/s with 0.58 bar; 24 x 6 3.5 %), the misalignment started from the lowest-speed
-    equilibrium (as the baseline) and refitted at every grid point; then ``cycles`` refreshes of the
-    correction at the fit and refits on the diagnosis model.
-    """
-    obs, rig = problem.obs, problem.rig
-    rp = Problem(obs, rig, mesh=RESCUE_MESH, fine_mesh=None, nonlinear_orbit=False)
-    others = tuple(e for e in effects if e != c)
-    best = None
-    for g in PRESCAN[c]:
-        th = {**cur.theta, **_initial_theta(obs, rig), **g}
-        try:
-            r = rp.fit(others, th, max_iter=3, covariance=False)
-            r = rp.fit(effects, r.theta, max_iter=4, covariance=False)
-        except Exception:  # noqa: BLE001 - no equilibrium from this start: skip it
-            continue
-        if best is None or r.chi2 < best.chi2:
-            best = r
-    problem.nfev += rp.nfev
-    if best is None:
-        raise EquilibriumFailure("no rescue start has an equilibrium")
-    shown = {k: best.theta[k] for k in ("a_x", "a_y", *(s_[0] for s_ in NONLINEAR.get(c, ())))}
-    say(f"  {c}: rescue start {_fmt_theta(shown)} (chi2 {best.chi2:.1f} on {RESCUE_MESH[0]}x{RESCUE_MESH[1]}, "
-        "no correction)")
-    f = best
-    for k in range(cycles):
-        f = _refit_corrected(problem, effects, f, max_iter=4, covariance=k == cycles - 1)
-    return f
-
-
 def _significant_parameters(fit, c, k=NEUTRAL_SE):
     """True if at least one of candidate ``c``'s parameters differs from its neutral value by > k standard errors."""
     if c == "third_harmonic_excitation":
@@ -260,63 +177,10 @@ def _collinear(fit, current, c, limit=COLLINEAR):
     return None
 
 
-#: direction offsets of the tilt polish (tilt and -tilt act alike, so a half circle covers all): the near
-#: ones are compared on the coarse model; the far ones only count after a comparison at fine-mesh
-#: accuracy, since the correction frozen at the current model misjudges points that far away (benchmark
-#: case 9: a far direction that looked better on the coarse model was worse after its own correction,
-#: chi2 132 against 70; case 26: without the far ones the fit ended 63 deg off, a 9 sigma K gap left)
-NEAR_TILT_DIRECTIONS = (-math.pi / 4, -math.pi / 8, math.pi / 8, math.pi / 4)
-FAR_TILT_DIRECTIONS = (3 * math.pi / 8, math.pi / 2, 5 * math.pi / 8)
-
-
-def _polish_tilt(problem, effects, fit, rounds=1, directions=NEAR_TILT_DIRECTIONS, magnitudes=(0.6, 0.8, 1.25, 1.6)):
-    """Pattern search on the tilt (magnitude x ``magnitudes``, direction + ``directions``), then LM again: on
-    the coarse mesh the cavitation set of a tilted film changes in steps, and LM can stall on the kinks."""
-    best = fit
-    for _ in range(rounds):
-        tx, ty = best.theta["tilt_x"], best.theta["tilt_y"]
-        m, phi = math.hypot(tx, ty), math.atan2(ty, tx)
-        if m < 1e-5:
-            m = 3e-4
-        trial = [(m * f, phi) for f in magnitudes] + [(m, phi + d) for d in directions]
-        cand, cand_chi2 = None, best.chi2
-        for mm, pp in trial:
-            th = {**best.theta, "tilt_x": mm * math.cos(pp), "tilt_y": mm * math.sin(pp)}
-            try:
-                chi2 = problem.evaluate(th, effects).chi2
-            except Exception:  # noqa: BLE001 - film closes: skip
-                continue
-            if chi2 < cand_chi2:
-                cand, cand_chi2 = th, chi2
-        if cand is None:
-            break
-        new = problem.fit(effects, cand, max_iter=4, covariance=False)
-        if new.chi2 >= best.chi2:
-            break
-        best = new
-    return best
-
-
 def _refit_corrected(problem, effects, fit, max_iter=3, covariance=True):
     """Refresh the corrections at ``fit`` and refit: the candidate at fine-mesh accuracy."""
     problem.refresh_corrections(fit.theta, fit.lin, effects)
     return problem.fit(effects, fit.theta, max_iter=max_iter, covariance=covariance)
-
-
-def _far_tilt_check(problem, effects, fit, polished, saved):
-    """Search the far tilt directions from ``polished`` (the polished coarse fit) on the same objective as
-    the near ones (corrections ``saved``); a far point replaces ``fit`` (``polished`` after its own
-    correction) only if it is better after ITS own correction. The problem's corrections are left at the
-    returned fit."""
-    kept = problem.get_corrections()
-    problem.set_corrections(saved)
-    far = _polish_tilt(problem, effects, polished, directions=FAR_TILT_DIRECTIONS, magnitudes=())
-    if far is not polished:
-        other = _refit_corrected(problem, effects, far)
-        if other.chi2 < fit.chi2:
-            return other
-    problem.set_corrections(kept)
-    return fit
 
 
 def _accept(problem, current, fits, corrs, held_out_of, say):
@@ -425,6 +289,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     corrs = {(): problem.get_corrections()}
     held_out_of = {(): cur_ho}
     visited = {frozenset()}
+    searched = []  # one record per global search (candidate, round, starts, basins, cost)
     while True:
         remaining = [c for c in cands if c not in current]
         if not remaining:
@@ -432,39 +297,28 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         say(f"round {len(rounds) + 1}: trying {', '.join(remaining)} on top of {'+'.join(current) or 'the baseline'}")
         tried = []
         saved = problem.get_corrections()
-        def attempt(c, rescue=False):
-            """Fit candidate ``c`` on top of ``current``; its entry in ``tried`` (replaced when rescued)."""
+        def attempt(c):
+            """Fit candidate ``c`` on top of ``current`` by its global search; its entry in ``tried``."""
             eff = current + (c,)
             problem.set_corrections(saved)
             try:
-                if rescue:
-                    f = _rescue_fit(problem, eff, c, cur, say)
-                else:
-                    earlier = [f_ for e_, f_ in fits.items() if e_ and e_[-1] == c]
-                    if earlier:  # tried in an earlier round: warm start from that fit, no new grid scan
-                        start = dict(cur.theta)
-                        for k in (s_[0] for s_ in NONLINEAR.get(c, ())):
-                            start[k] = earlier[-1].theta[k]
-                    else:
-                        start = _prescan(problem, eff, c, cur)
-                    f = problem.fit(eff, start, max_iter=6, covariance=False)
-                    tilted = "angular_misalignment" in eff
-                    if tilted:
-                        f = _polish_tilt(problem, eff, f)
-                    polished = f
-                    # each candidate is compared at fine-mesh accuracy: its own corrections at its own fit
-                    f = _refit_corrected(problem, eff, f)
-                    if tilted:
-                        f = _far_tilt_check(problem, eff, f, polished, saved)
-                if rescue and eff in fits and fits[eff].chi2 <= f.chi2:
-                    say(f"  {c}: rescue start no better (chi2 {f.chi2:.1f} vs {fits[eff].chi2:.1f}), kept the first fit")
-                    return
+                start = dict(cur.theta)
+                earlier = [f_ for e_, f_ in fits.items() if e_ and e_[-1] == c]
+                if earlier:  # tried in an earlier round: that fit's parameters are one more start
+                    for k in (s_[0] for s_ in NONLINEAR.get(c, ())):
+                        start[k] = earlier[-1].theta[k]
+                f, sres = fit_candidate(problem, folder.path, current, c, start)
+                if sres is not None:
+                    searched.append(dict(candidate=c, on_top_of=list(current), n_starts=sres.n_starts,
+                                         n_fits=sres.n_fits, basins=len(sres.basins), refined=sres.n_refined,
+                                         bearing_solves=sres.bearing_solves, runtime_s=sres.runtime_s))
+                    say(f"  {c}: {len(sres.basins)} basin(s) from {sres.n_fits}/{sres.n_starts} starts "
+                        f"({sres.runtime_s:.0f} s)")
                 corr_eff = problem.get_corrections()
                 ho = _held_out(problem, eff, f, say)
             except Exception as exc:  # noqa: BLE001 - a candidate that cannot be evaluated is reported, not fatal
-                if not rescue:
-                    tried.append(dict(name=c, error=f"{type(exc).__name__}: {exc}"))
-                say(f"  {c}: failed{' (rescue)' if rescue else ''} ({exc})")
+                tried.append(dict(name=c, error=f"{type(exc).__name__}: {exc}"))
+                say(f"  {c}: failed ({exc})")
                 return
             corrs[eff] = corr_eff
             held_out_of[eff] = ho
@@ -492,7 +346,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                          information_criterion=dict(chi2=f.chi2, aic=f.aic(), bic=f.bic(), delta_aic=f.aic() - cur.aic(),
                                                     delta_bic=d_bic, n_params=f.n_params, n_obs=f.n_obs),
                          qualifies=bool(ok), why_not=why, on_top_of=list(current),
-                         misalignment_m=[f.theta["a_x"], f.theta["a_y"]], rescued=rescue)
+                         misalignment_m=[f.theta["a_x"], f.theta["a_y"]])
             tried[:] = [t for t in tried if t.get("name") != c] + [entry]
             fits[eff] = f
             say(f"  {'+'.join(eff)}: dBIC {d_bic:+.1f}, held-out chi2 {cur_ho:.1f} -> {ho:.1f} (reduction {red:+.3f}) "
@@ -500,17 +354,6 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
 
         for c in remaining:
             attempt(c)
-        # rescue: when no candidate comes near the data (chi2/n > RESCUE_CHI2_PER_OBS), the baseline's
-        # misalignment may have collapsed to fit an effect it lacks, and the frozen correction there spoils
-        # the landscape for the effects that move the whole curve; start those again without it
-        best_chi2_per_obs = min((t["information_criterion"]["chi2"] / t["information_criterion"]["n_obs"]
-                                 for t in tried if "information_criterion" in t), default=math.inf)
-        if best_chi2_per_obs > RESCUE_CHI2_PER_OBS and any(c in RESCUE_EFFECTS for c in remaining):
-            say(f"  no candidate fits (best chi2/n {best_chi2_per_obs:.0f} > {RESCUE_CHI2_PER_OBS:.0f}): "
-                f"rescue starts on the {RESCUE_MESH[0]}x{RESCUE_MESH[1]} mesh for {', '.join(RESCUE_EFFECTS)}")
-            for c in remaining:
-                if c in RESCUE_EFFECTS:
-                    attempt(c, rescue=True)
         problem.set_corrections(saved)
         rounds.append(dict(on_top_of=list(current), tried=tried, backward=[]))
         if not current:
@@ -619,15 +462,14 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                    model_form_floor=MODEL_FLOOR, decision=dict(selection="stepwise (forward, backward elimination)", alpha_familywise=alpha,
                                                               bic_threshold=BIC_THRESHOLD, neutral_se=NEUTRAL_SE,
                                                               held_out_alpha=HELD_OUT_ALPHA, confound_bic=CONFOUND_BIC,
-                                                              rescue_chi2_per_obs=RESCUE_CHI2_PER_OBS,
-                                                              rescue_mesh=list(RESCUE_MESH),
-                                                              rescue_effects=list(RESCUE_EFFECTS)),
+                                                              search="global multi-start (diagnosis.search)"),
                    corrections=problem.correction_log),
         noise=dict(noise_position_m=folder.rig.noise_position_m, noise_coefficient_rel=folder.rig.noise_coefficient_rel,
                    estimated=obs.estimated),
         baseline_held_out_chi2=baseline_ho, notes=notes, runtime_s=time.perf_counter() - t0,
         model_evaluations=problem.nfev, bearing_solves=problem.model.n_force_evaluations
-        + (problem.fine.n_force_evaluations if problem.fine else 0),
+        + (problem.fine.n_force_evaluations if problem.fine else 0) + sum(x["bearing_solves"] for x in searched),
+        search=searched,
     )
     internals = dict(obs=obs, problem=problem, base=base, final=final, gap0=gap0, gap_final=gap_final, fits=fits,
                      characterised=characterised_prediction(obs, final.pred, gap_final))

@@ -157,13 +157,9 @@ def _markdown(result, plots):
             continue
         ps = ", ".join(f"{k} = {val:.4g} +- {c['parameters_ci95'].get(k, float('nan')):.2g}" for k, val in c["parameters"].items())
         ic = c["information_criterion"]
-        name = c["name"] + (" (rescue start)" if c.get("rescued") else "")
+        name = c["name"]
         L.append(f"| {name} | {ps} | {ic['delta_bic']:+.1f} | {ic['delta_aic']:+.1f} | {c['held_out_reduction']:+.3f} | "
                  f"{'yes' if c['qualifies'] else 'no'} |")
-    if any(c.get("rescued") for r in result["rounds"] for c in r["tried"]):
-        L += ["", "(rescue start): no candidate of that round came near the data (chi2/n > "
-              f"{result['model']['decision'].get('rescue_chi2_per_obs', 20):g}), so this candidate was started again "
-              "on a finer model without the baseline's frozen correction (see the decision rule below)."]
     if len(result["rounds"]) > 1:
         L += ["", "Later selection rounds:", ""]
         for r in result["rounds"][1:]:
@@ -227,10 +223,11 @@ def _markdown(result, plots):
           "beyond 2 SE of neutral and none is collinear with an accepted effect's; after every addition each "
           "earlier effect is tested again by the same rule given the others and dropped if it no longer pays; "
           "`explained` only when no significant cell remains",
-          f"- rescue: when no candidate of a round reaches chi2/n <= {m['decision'].get('rescue_chi2_per_obs', 20):g}, "
-          f"{', '.join(m['decision'].get('rescue_effects', []))} is started again from a grid on a "
-          f"{'x'.join(map(str, m['decision'].get('rescue_mesh', [])))} model without the frozen correction "
-          "(the baseline's misalignment may have collapsed to mimic the effect)",
+          "- search: every candidate's parameters from many starts (directions around the full circle, sizes "
+          "log-spaced over their bounds), brief fits on the coarse model, end points clustered into basins, the best "
+          "basins refined with their own fine-mesh correction"
+          + "".join(f"; {x['candidate']} on top of {'+'.join(x['on_top_of']) or 'the baseline'}: {x['basins']} basin(s) "
+                    f"from {x['n_fits']}/{x['n_starts']} starts" for x in result.get("search", [])),
           "- angular misalignment is identified up to its sign: the two bearings sit symmetric about the disk, so the "
           "Laval rotor's force sum is the same for tilt and -tilt",
           "", "## Notes", ""]
