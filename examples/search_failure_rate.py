@@ -13,7 +13,7 @@ LM, tilt polish near + far, own correction, rescue start for the groove pressure
 fit first fits the misalignment at the start's value of the candidate's parameters.
 
 The safeguards (a) were removed from decide.py when run_diagnosis switched to the search; (a) runs only
-at a commit that still has them (cd8fa32, where docs/diagnosis_search.md was measured), else (b) alone.
+at a commit that still has them (c1c8ac0, where docs/diagnosis_search.md was measured), else (b) alone.
 """
 import json
 import math
