@@ -3,7 +3,7 @@
 Seed 4242 (no development step was tuned on it): four tilts whose directions are spread over the circle
 and two large groove pressures (0.5-0.6 bar), generated as the blind benchmark does (its meshes and speeds).
 
-    python examples/search_folders.py OUT_DIR
+    python examples/search_folders.py OUT_DIR [SEED]
 """
 import json
 import math
@@ -30,17 +30,17 @@ def cases(seed=SEED):
     return out
 
 
-def main(root):
+def main(root, seed=SEED):
     root = Path(root)
-    for i, eff in enumerate(cases()):
+    for i, eff in enumerate(cases(seed)):
         folder = root / f"case_{i}"
         if (folder / "rig.json").exists():
             continue
         a = (PAPER_A[0] + 8e-6 * math.sin(3.1 * i), PAPER_A[1] + 8e-6 * math.cos(2.3 * i))
-        generate(folder, effect=eff, misalignment_m=a, seed=SEED + i, mesh=GEN_MESH, orbit_mesh=GEN_ORBIT_MESH,
+        generate(folder, effect=eff, misalignment_m=a, seed=seed + i, mesh=GEN_MESH, orbit_mesh=GEN_ORBIT_MESH,
                  speeds=GEN_SPEEDS)
         print(i, json.dumps(eff), flush=True)
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    main(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else SEED)
