@@ -58,7 +58,7 @@ def _physics(result):
 def assert_same_results(a, b):
     assert list(a.results) == list(b.results)
     for tid in a.results:
-        assert sweep._same(_physics(a.results[tid]), _physics(b.results[tid])), tid
+        assert sweep.same_results(_physics(a.results[tid]), _physics(b.results[tid])), tid
 
 
 # ----------------------------------------------------------------------------- an external cluster on loopback
@@ -235,7 +235,7 @@ def test_resume_after_kill(tmp_path):
     fresh = run_sweep(slow_task, quick, workers=1, progress=False, seed=11)
     assert list(resumed.results) == list(fresh.results) == list(range(12))
     for tid in range(12):
-        assert sweep._same(resumed.results[tid], fresh.results[tid])
+        assert sweep.same_results(resumed.results[tid], fresh.results[tid])
     lines = out.read_text().splitlines()
     assert lines[n_done] == partial and len(lines) == 13  # the cut record stays on its own line
     assert sorted(json.loads(line)["id"] for i, line in enumerate(lines) if i != n_done) == list(range(12))
@@ -250,7 +250,7 @@ def test_plain_data_encoding_roundtrip():
     assert back["ai"].dtype == data["ai"].dtype and back["ac"].tobytes() == data["ac"].tobytes()
     assert back["t"] == [1, 2.5] and back["i"] == 3 and type(back["i"]) is int and back["b"] is True
     assert back["c"] == 1 + 2j and back["nested"]["x"][0] == 1 / 7 and np.isnan(back["nan"])
-    assert sweep._same(back, sweep._roundtrip(back))
+    assert sweep.same_results(back, sweep._roundtrip(back))
     with pytest.raises(TypeError):
         sweep._encode({1: 2})
 

@@ -78,6 +78,7 @@ __all__ = [
     "task_rng",
     "add_sweep_arguments",
     "sweep_options",
+    "same_results",
 ]
 
 SCHEDULER_ENV = "ROTORBEARING_DASK_SCHEDULER"
@@ -141,15 +142,15 @@ def _roundtrip(obj):
     return _decode(json.loads(json.dumps(_encode(obj))))
 
 
-def _same(a, b) -> bool:
+def same_results(a, b) -> bool:
     """Exact equality of decoded plain data (arrays by dtype, shape and bits; NaN equals NaN)."""
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return (isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype == b.dtype
                 and a.shape == b.shape and a.tobytes() == b.tobytes())
     if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+        return a.keys() == b.keys() and all(same_results(a[k], b[k]) for k in a)
     if isinstance(a, list) and isinstance(b, list):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+        return len(a) == len(b) and all(same_results(x, y) for x, y in zip(a, b))
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
         return True
     return type(a) is type(b) and a == b
@@ -304,7 +305,7 @@ def _read_out(path: Path, tasks: dict, seed: int) -> dict:
         tid = rec.get("id")
         if tid not in tasks or rec.get("status") != "ok":
             continue
-        if not _same(_decode(rec.get("task")), tasks[tid]) or rec.get("seed") != seed:
+        if not same_results(_decode(rec.get("task")), tasks[tid]) or rec.get("seed") != seed:
             raise SweepFileError(f"{path}:{n}: task {tid!r} was stored with other inputs or seed "
                                  f"(stored {rec.get('task')!r}, seed {rec.get('seed')!r}; now {tasks[tid]!r}, "
                                  f"seed {seed}); use a new out file")

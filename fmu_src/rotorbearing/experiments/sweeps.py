@@ -19,7 +19,7 @@ import numpy as np
 
 from ..models import equilibrium, make_system, simulate_orbit
 from ..rig import TABLE_1, load_rig, rig_from_dict
-from ..sweep import SweepResult, _same, add_sweep_arguments, run_sweep, sweep_options
+from ..sweep import SweepResult, add_sweep_arguments, run_sweep, same_results, sweep_options
 from .equilibrium import mean_coefficients
 
 
@@ -121,7 +121,7 @@ def bench_sweep(speeds: int = 16, orbits: int = 8, orbit_model: str = "A1", tiny
     per2 = (r2.wall_s - r2.startup_s) / len(tiny)
     print(f"tiny tasks  {len(tiny)}: plain loop {per1 * 1e6:8.1f} us/task; Dask 2 workers {per2 * 1e3:6.2f} ms/task "
           f"after a {r2.startup_s:.2f} s cluster start-up (overhead ~{(per2 - per1) * 1e3:.2f} ms/task)", flush=True)
-    same = all(_same(r1.results[i], r2.results[i]) for i in r1.results)
+    same = all(same_results(r1.results[i], r2.results[i]) for i in r1.results)
     print(f"tiny-task results identical with 1 and 2 workers: {same}; load average now {os.getloadavg()[0]:.2f}")
 
 
