@@ -299,6 +299,42 @@ class JournalBearing:
         """Only the fluid force F_f (eq. 13), N."""
         return self.evaluate(r, v, omega, a, linearize=False).force
 
+    #: names of :meth:`evaluate_outputs`' values, in its order (the JournalBearing FMU's outputs)
+    OUTPUT_NAMES = ("F_x", "F_y", "K_xx", "K_xy", "K_yx", "K_yy", "D_xx", "D_xy", "D_yx", "D_yy",
+                    "eccentricity_ratio", "h_min", "p_max")
+
+    def evaluate_outputs(self, r_x, r_y, v_x, v_y, omega, a_x=0.0, a_y=0.0) -> tuple:
+        """:meth:`evaluate`'s force, K_f, D_f (eqs. 13, 17), eccentricity ratio, h_min and p_max as 13
+        floats in :data:`OUTPUT_NAMES` order, the same numbers bit for bit.
+
+        For callers whose per-call cost matters (the bearing FMU): with the compiled kernel it builds
+        no result objects and copies nothing but the warm-start set, which is a tenth of a call.
+        """
+        if self.kernel != "compiled":
+            res = self.evaluate((r_x, r_y), (v_x, v_y), omega, (a_x, a_y))
+            return (*res.force.tolist(), *res.stiffness.ravel().tolist(), *res.damping.ravel().tolist(),
+                    res.eccentricity_ratio, res.h_min, res.p_max)
+        r, v, omega, a = self._validated((r_x, r_y), (v_x, v_y), omega, (a_x, a_y))
+        h_min, e0 = self._check_film(r, a)
+        n_free = self.ops.n_free
+        if self.warm_start is None:
+            active = np.zeros(n_free, dtype=bool)
+        elif self.warm_start.shape != (n_free,):
+            raise ValueError(f"warm-start active set has shape {self.warm_start.shape}, expected ({n_free},)")
+        else:
+            active = self.warm_start.copy()  # the kernel pivots in place; a failed solve keeps the old set
+        kernel = compiled.load_kernel()
+        status, iterations, _, P, _, _, force, dF = kernel.evaluate(
+            e0[0], e0[1], float(self.tilt[0]), float(self.tilt[1]), v[0], v[1], omega, self.journal_radius,
+            self.radius, self.density, self.viscosity, *self._kernel_arrays, active, True)
+        if status != kernel.STATUS_OK:
+            raise RuntimeError(f"cavitation LCP failed: no convergence in {iterations} pivoting steps")
+        self.warm_start = active
+        (fx_rx, fy_rx), (fx_ry, fy_ry), (fx_vx, fy_vx), (fx_vy, fy_vy) = dF.tolist()  # rows d/d(r_x, r_y, v_x, v_y)
+        f_x, f_y = force.tolist()
+        return (f_x, f_y, -fx_rx, -fx_ry, -fy_rx, -fy_ry, -fx_vx, -fx_vy, -fy_vx, -fy_vy,
+                math.hypot(e0[0], e0[1]) / self.clearance, h_min, float(P.max()))
+
     def _linearize(self, e_x, e_y, v, omega, P, p_q, kin, lcp, A_ff):
         """K_f, D_f (eq. 17): exact derivatives with the cavitation set frozen.
 

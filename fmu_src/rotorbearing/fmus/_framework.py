@@ -8,8 +8,9 @@ A wrapper declares its interface as a tuple of :class:`Variable` (made with
     ``ValueError`` for invalid parameters).  Called lazily, again whenever a
     parameter changed.
 ``compute_outputs(model, u, t)``
-    return a dict of output values for the input dict ``u`` (raise
-    ``ValueError`` for bad inputs).  Outputs are computed lazily on the first
+    return the output values for the input dict ``u``: a dict by name, or a
+    tuple of all outputs in their declared order (cheaper per call); raise
+    ``ValueError`` for bad inputs.  Outputs are computed lazily on the first
     read after any input/parameter change, so a read after ``fmi2SetReal``
     returns values for those inputs, with or without a ``fmi2DoStep``.
 
@@ -165,7 +166,8 @@ class FmuSlave(Fmi2Slave):
         # per-call bookkeeping precomputed (a cycle's Python layers otherwise cost as much as a bearing solve)
         self._parameter_names = frozenset(v.name for v in cls.variables if v.causality == "parameter")
         self._input_names = tuple(v.name for v in cls.variables if v.causality == "input")
-        self._output_names = frozenset(v.name for v in cls.variables if v.causality == "output")
+        self._output_order = tuple(v.name for v in cls.variables if v.causality == "output")
+        self._output_names = frozenset(self._output_order)
         self._params_dirty = True  # a parameter may differ from _model_params
         self._dynamic = type(self).advance is not FmuSlave.advance
         self._outputs_valid = False
@@ -312,12 +314,19 @@ class FmuSlave(Fmi2Slave):
                 self._outputs_valid = True
                 return False
             else:
+                if isinstance(out, tuple):  # all outputs in declared order
+                    if len(out) != len(self._output_order):
+                        raise RuntimeError(f"compute_outputs returned {len(out)} values for "
+                                           f"{len(self._output_order)} outputs {list(self._output_order)}")
+                    pairs = zip(self._output_order, out)
+                else:
+                    pairs = out.items()
                 values = self._values
                 if self._outputs_all_real:  # get_real converts with float() on the way out
-                    values.update(out)
+                    values.update(pairs)
                 else:
                     types = self._output_types
-                    for name, value in out.items():
+                    for name, value in pairs:
                         values[name] = types[name](value)
                 self._outputs_valid = True
                 return True

@@ -70,11 +70,5 @@ class JournalBearingSlave(FmuSlave):
         if all(old.parameters[k] == new.parameters[k] for k in _GEOMETRY):
             new.set_state(old.get_state())
 
-    def compute_outputs(self, jb, u, t):
-        res = jb.evaluate((u["r_x"], u["r_y"]), (u["v_x"], u["v_y"]), u["omega"], (u["a_x"], u["a_y"]))
-        f_x, f_y = res.force.tolist()  # plain floats: cheaper to unpack than numpy scalars
-        kxx, kxy, kyx, kyy = res.stiffness.ravel().tolist()
-        dxx, dxy, dyx, dyy = res.damping.ravel().tolist()
-        return dict(F_x=f_x, F_y=f_y, K_xx=kxx, K_xy=kxy, K_yx=kyx, K_yy=kyy,
-                    D_xx=dxx, D_xy=dxy, D_yx=dyx, D_yy=dyy, eccentricity_ratio=res.eccentricity_ratio,
-                    h_min=res.h_min, p_max=res.p_max)
+    def compute_outputs(self, jb, u, t):  # a tuple in the declared output order (JournalBearing.OUTPUT_NAMES)
+        return jb.evaluate_outputs(u["r_x"], u["r_y"], u["v_x"], u["v_y"], u["omega"], u["a_x"], u["a_y"])
