@@ -11,6 +11,7 @@ against a direct evaluate, and the FMU's instantiation with a cold and a warm ke
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -82,6 +83,12 @@ def _orbit(clearance, n=400, speed_rps=21.0):
     return r.T, v.T, omega
 
 
+def _seconds(fn):
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
 def _time_per_call(fn, n):
     start = time.perf_counter()
     for i in range(n):
@@ -123,24 +130,58 @@ def bench_kernels(rig=TABLE_1, n=200, rounds=5) -> dict:
     return dict(free_unknowns=int(jb.ops.n_free), times_s=t, mean_lcp_iterations=iterations)
 
 
-def equilibrium_job(rig=TABLE_1, speeds_rps=ROSS_SPEEDS_RPS, load_N=ROSS_LOAD_N, kernel=None):
+def _short_bearing_start(jb, omega, load_N):
+    """Journal position of Ocvirk's short bearing under a vertical load (closed form; Newton's first guess).
+
+    W = (mu omega R L^3 / (4 c^2)) eps / (1 - eps^2)^2 sqrt(pi^2 (1 - eps^2) + 16 eps^2), solved for eps
+    by bisection; the journal sits at attitude psi = atan(pi sqrt(1 - eps^2) / (4 eps)) from the load line,
+    ahead in the sense of rotation (+x to +y)."""
+    scale = jb.viscosity * omega * jb.journal_radius * jb.length ** 3 / (4 * jb.clearance ** 2)
+    lo, hi = 0.0, 0.95
+    for _ in range(30):  # eps to 1e-9
+        eps = 0.5 * (lo + hi)
+        load = scale * eps / (1 - eps ** 2) ** 2 * math.sqrt(math.pi ** 2 * (1 - eps ** 2) + 16 * eps ** 2)
+        lo, hi = (eps, hi) if load < load_N else (lo, eps)
+    psi = math.atan2(math.pi * math.sqrt(1 - eps ** 2), 4 * eps)
+    angle = -0.5 * math.pi + psi  # load line: straight down from the centre
+    return eps * jb.clearance * np.array([math.cos(angle), math.sin(angle)])
+
+
+def _predict(history, omega):
+    """Next equilibrium from the last ones on the branch, in u = log(omega).
+
+    At v = 0 the force is omega f(r), so along the branch F(r, omega) = W gives dr/du = K^-1 W: with two
+    equilibria (r, dr/du) known, the cubic Hermite extrapolation; with one, the tangent."""
+    u = math.log(omega)
+    u1, r1, s1 = history[-1]
+    if len(history) == 1:
+        return r1 + s1 * (u - u1)
+    u0, r0, s0 = history[-2]
+    h = u1 - u0
+    t = (u - u0) / h
+    h00, h10, h01, h11 = 2 * t ** 3 - 3 * t ** 2 + 1, t ** 3 - 2 * t ** 2 + t, -2 * t ** 3 + 3 * t ** 2, t ** 3 - t ** 2
+    return h00 * r0 + h10 * h * s0 + h01 * r1 + h11 * h * s1
+
+
+def equilibrium_job(rig=TABLE_1, speeds_rps=ROSS_SPEEDS_RPS, load_N=ROSS_LOAD_N, kernel=None, counts=None):
     """ROSS PlainJournal's job on our model: equilibrium under a vertical load and the 8 coefficients at
-    each speed (Newton on F(r) = (0, load) with the tangent K, from the previous equilibrium moved along
-    the branch's tangent)."""
+    each speed.
+
+    Newton on F(r) = (0, load) with the frozen-set tangent K as Jacobian, to |F - load| <= 1e-9 load;
+    the coefficients are those of the converged evaluation.  The first speed starts from Ocvirk's short
+    bearing, the next ones from the branch's extrapolation (:func:`_predict`); one bearing carries its
+    LCP active set from evaluation to evaluation and speed to speed.  ``counts`` (a list) receives the
+    evaluations per speed."""
     jb = JournalBearing.from_rig(rig, kernel=kernel)
     target = np.array([0.0, load_N])
-    r = np.array([0.0, -0.3 * jb.clearance])
-    rows = []
-    previous = None  # (omega, K) at the last equilibrium
+    rows, history = [], []  # history: (log omega, r, dr/dlog omega) at the equilibria
     for speed in speeds_rps:
         omega = 2 * np.pi * speed
-        if previous is not None:
-            # at rest F = omega f(r): along the equilibrium branch dr/domega = K^-1 F / omega
-            r = r + np.linalg.solve(previous[1], target) * (omega - previous[0]) / previous[0]
-            limit = 0.9 * jb.clearance
-            if np.hypot(*r) > limit:
-                r *= limit / np.hypot(*r)
-        for _ in range(50):
+        r = _predict(history, omega) if history else _short_bearing_start(jb, omega, load_N)
+        limit = 0.9 * jb.clearance
+        if np.hypot(*r) > limit:
+            r *= limit / np.hypot(*r)
+        for evaluations in range(1, 51):
             res = jb.evaluate(r, (0.0, 0.0), omega)
             residual = res.force - target
             if np.abs(residual).max() <= 1e-9 * load_N:
@@ -151,8 +192,11 @@ def equilibrium_job(rig=TABLE_1, speeds_rps=ROSS_SPEEDS_RPS, load_N=ROSS_LOAD_N,
             r = r + scale * step
         else:
             raise RuntimeError(f"equilibrium under {load_N} N at {speed} rev/s not found in 50 Newton steps")
-        previous = (omega, res.stiffness)
-        rows.append(dict(speed_rps=speed, eccentricity_ratio=res.eccentricity_ratio, K=res.stiffness.tolist(),
+        if counts is not None:
+            counts.append(evaluations)
+        history.append((math.log(omega), r, np.linalg.solve(res.stiffness, target)))
+        rows.append(dict(speed_rps=speed, position_m=r.tolist(), eccentricity_ratio=res.eccentricity_ratio,
+                         K=res.stiffness.tolist(),
                          D=res.damping.tolist()))
     return rows
 
@@ -171,7 +215,7 @@ warnings.filterwarnings("ignore")
 p = json.loads(sys.argv[1])
 lubricant = dict(lubricants_dict["ISOVG32"], **p["lubricant"])
 seconds = []
-for _ in range(2):  # the first call includes ROSS's own JIT/cache loading; the second is warm
+for _ in range(4):  # the first call includes ROSS's own JIT/cache loading; the best of the others is warm
     t0 = time.perf_counter()
     try:
         b = PlainJournal(n=0, pad_axial_length=p["length"], journal_diameter=2 * p["journal_radius"],
@@ -183,7 +227,7 @@ for _ in range(2):  # the first call includes ROSS's own JIT/cache loading; the 
         print(json.dumps(dict(error=f"PlainJournal failed: {type(exc).__name__}: {exc}", version=ross.__version__)))
         sys.exit(0)
     seconds.append(time.perf_counter() - t0)
-print(json.dumps(dict(seconds=seconds[1], first_call_s=seconds[0], version=ross.__version__,
+print(json.dumps(dict(seconds=min(seconds[1:]), warm_calls=len(seconds) - 1, first_call_s=seconds[0], version=ross.__version__,
                       kxx=list(map(float, b.kxx)))))
 """
 
@@ -235,16 +279,21 @@ def bench_bearing(rig=TABLE_1, n=200, rounds=5, ross_python=None, out=sys.stdout
         print(f"  {what + ' per evaluation':24s} {cells[0]:>18s} {cells[1]:>18s}", file=out)
     print(f"  {'dense LU factor+solve':24s} {lu * 1e6:8.1f} us (the floor)", file=out)
     print(f"  mean LCP pivoting steps  {kernels['mean_lcp_iterations']:.2f}", file=out)
-    job = {}
+    job, counts = {}, {}
     for kernel in ("numpy", "compiled"):
-        t0 = time.perf_counter()
-        ours = equilibrium_job(rig, kernel=kernel)
-        job[kernel] = time.perf_counter() - t0
+        counts[kernel] = []
+        ours = equilibrium_job(rig, kernel=kernel, counts=counts[kernel])
+        job[kernel] = min(_seconds(lambda: equilibrium_job(rig, kernel=kernel)) for _ in range(5))
     t_ours = job["compiled"]
-    report["equilibrium_job_s"] = job
+    build = min(_seconds(lambda: JournalBearing.from_rig(rig, kernel="compiled")) for _ in range(5))
+    floor = build + len(ROSS_SPEEDS_RPS) * t["compiled F+K+D"]  # one converged evaluation per speed
+    report.update(equilibrium_job_s=job, equilibrium_evaluations=counts, bearing_build_s=build,
+                  equilibrium_floor_s=floor)
     print(f"  equilibrium under {ROSS_LOAD_N} N + 8 coefficients at {len(ROSS_SPEEDS_RPS)} speeds "
-          f"(eps {ours[0]['eccentricity_ratio']:.3f} .. {ours[-1]['eccentricity_ratio']:.3f}): numpy "
-          f"{job['numpy'] * 1e3:.1f} ms, compiled {t_ours * 1e3:.1f} ms ({job['numpy'] / t_ours:.1f}x)", file=out)
+          f"(eps {ours[0]['eccentricity_ratio']:.3f} .. {ours[-1]['eccentricity_ratio']:.3f}), best of 5: numpy "
+          f"{job['numpy'] * 1e3:.1f} ms, compiled {t_ours * 1e3:.2f} ms ({job['numpy'] / t_ours:.1f}x); "
+          f"{sum(counts['compiled'])} evaluations {counts['compiled']}, building the bearing {build * 1e3:.2f} ms; "
+          f"floor (build + one F+K+D per speed) {floor * 1e3:.2f} ms", file=out)
     if ross_python is None:
         print("  ROSS: not run (--ross-python PATH: an interpreter with ROSS 3.1, Python >= 3.13)", file=out)
     else:
@@ -253,10 +302,10 @@ def bench_bearing(rig=TABLE_1, n=200, rounds=5, ross_python=None, out=sys.stdout
         if "error" in ross:
             print(f"  ROSS: {ross['error']}", file=out)
         else:
-            print(f"  ROSS {ross.get('version')} PlainJournal, same job: {ross['seconds']:.2f} s warm "
-                  f"(first call in its process {ross.get('first_call_s', float('nan')):.2f} s) "
-                  f"({ross['seconds'] / t_ours:.0f}x our compiled, {ross['seconds'] / job['numpy']:.0f}x our numpy time)",
-                  file=out)
+            print(f"  ROSS {ross.get('version')} PlainJournal, same job: {ross['seconds']:.3f} s warm, best of "
+                  f"{ross.get('warm_calls', 1)} (first call in its process {ross.get('first_call_s', float('nan')):.2f} s): "
+                  f"{ross['seconds'] / t_ours:.0f}x our compiled, {ross['seconds'] / job['numpy']:.0f}x our numpy "
+                  f"time; {ross['seconds'] / floor:.0f}x the floor", file=out)
     return report
 
 
