@@ -14,6 +14,7 @@ import argparse
 import os
 import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -92,16 +93,31 @@ def _orbit_task(task: dict, rng) -> dict:
             "y_amplitude_m": float(np.ptp(pos[:, 1]) / 2)}
 
 
+def _autogroup() -> str | None:
+    """This process's CFS autogroup (Linux with sched_autogroup_enabled), e.g. "/autogroup-55 nice 0"."""
+    try:
+        if Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() != "1":
+            return None
+        return Path("/proc/self/autogroup").read_text().strip()
+    except OSError:
+        return None
+
+
 def bench_sweep(speeds: int = 16, orbits: int = 8, orbit_model: str = "A1", tiny: int = 400) -> None:
     """Wall time of representative sweeps with 1 and 2 workers, side by side in one run (prints)."""
     a = (-0.15e-3, 0.07e-3)
     print(f"# sweep benchmark on {os.cpu_count()} cores (load average now {os.getloadavg()[0]:.2f}); "
           "wall times include the LocalCluster start-up", flush=True)
+    group = _autogroup()
+    if group is not None:
+        print(f"# CFS autogroups are on: this session ({group}) and its Dask workers share one session's CPU "
+              "share, so while other sessions keep the cores busy 2 workers get no more CPU than 1 "
+              "(compare the task CPU sums with the walls; docs/performance.md)", flush=True)
     speed_grid = np.linspace(3.0, 100.0, speeds)
     for w in (1, 2):
         r = equilibrium_sweep(TABLE_1, a, speed_grid, workers=w, progress=False).sweep
         print(f"equilibria  {len(speed_grid):3d} speeds, workers={w}: wall {r.wall_s:7.3f} s (start-up {r.startup_s:.3f} s, "
-              f"sum of task times {sum(r.timings.values()):.3f} s)", flush=True)
+              f"sum of task times {sum(r.timings.values()):.3f} s, of which CPU {sum(r.cpu_s.values()):.3f} s)", flush=True)
     orbit_speeds = np.linspace(10.0, 30.0, orbits)
     tasks = [{"id": i, "speed_rps": float(s), "misalignment_m": list(a), "model": orbit_model,
               "rig": TABLE_1.to_dict()} for i, s in enumerate(orbit_speeds)]
