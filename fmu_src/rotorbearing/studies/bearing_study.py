@@ -83,10 +83,24 @@ def _orbit(clearance, n=400, speed_rps=21.0):
     return r.T, v.T, omega
 
 
-def _seconds(fn):
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
+def _best_of(fn, n=5):
+    """Best wall and best CPU seconds of ``n`` calls of ``fn()``.  On a loaded machine a job of a few ms
+    often runs in one time slice while a job of 0.1 s never does: compare jobs of different lengths by
+    their CPU time."""
+    walls, cpus = [], []
+    for _ in range(n):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return min(walls), min(cpus)
+
+
+def _equilibrium_floor(rig, rows):
+    """The least work of the job: build the bearing and evaluate F, K, D once at each equilibrium."""
+    jb = JournalBearing.from_rig(rig, kernel="compiled")
+    for row in rows:
+        jb.evaluate(row["position_m"], (0.0, 0.0), 2 * np.pi * row["speed_rps"])
 
 
 def _time_per_call(fn, n):
@@ -214,9 +228,9 @@ except Exception as exc:
 warnings.filterwarnings("ignore")
 p = json.loads(sys.argv[1])
 lubricant = dict(lubricants_dict["ISOVG32"], **p["lubricant"])
-seconds = []
+seconds, cpu = [], []
 for _ in range(4):  # the first call includes ROSS's own JIT/cache loading; the best of the others is warm
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         b = PlainJournal(n=0, pad_axial_length=p["length"], journal_diameter=2 * p["journal_radius"],
                          radial_clearance=p["clearance"], n_pads=1, pad_arc=np.deg2rad(p["pad_arc_deg"]), preload=0,
@@ -227,7 +241,8 @@ for _ in range(4):  # the first call includes ROSS's own JIT/cache loading; the 
         print(json.dumps(dict(error=f"PlainJournal failed: {type(exc).__name__}: {exc}", version=ross.__version__)))
         sys.exit(0)
     seconds.append(time.perf_counter() - t0)
-print(json.dumps(dict(seconds=min(seconds[1:]), warm_calls=len(seconds) - 1, first_call_s=seconds[0], version=ross.__version__,
+    cpu.append(time.process_time() - c0)
+print(json.dumps(dict(seconds=min(seconds[1:]), cpu_s=min(cpu[1:]), warm_calls=len(seconds) - 1, first_call_s=seconds[0], version=ross.__version__,
                       kxx=list(map(float, b.kxx)))))
 """
 
@@ -279,21 +294,22 @@ def bench_bearing(rig=TABLE_1, n=200, rounds=5, ross_python=None, out=sys.stdout
         print(f"  {what + ' per evaluation':24s} {cells[0]:>18s} {cells[1]:>18s}", file=out)
     print(f"  {'dense LU factor+solve':24s} {lu * 1e6:8.1f} us (the floor)", file=out)
     print(f"  mean LCP pivoting steps  {kernels['mean_lcp_iterations']:.2f}", file=out)
-    job, counts = {}, {}
+    job, cpu, counts = {}, {}, {}
     for kernel in ("numpy", "compiled"):
         counts[kernel] = []
         ours = equilibrium_job(rig, kernel=kernel, counts=counts[kernel])
-        job[kernel] = min(_seconds(lambda: equilibrium_job(rig, kernel=kernel)) for _ in range(5))
+        job[kernel], cpu[kernel] = _best_of(lambda: equilibrium_job(rig, kernel=kernel))
     t_ours = job["compiled"]
-    build = min(_seconds(lambda: JournalBearing.from_rig(rig, kernel="compiled")) for _ in range(5))
-    floor = build + len(ROSS_SPEEDS_RPS) * t["compiled F+K+D"]  # one converged evaluation per speed
-    report.update(equilibrium_job_s=job, equilibrium_evaluations=counts, bearing_build_s=build,
-                  equilibrium_floor_s=floor)
+    build, build_cpu = _best_of(lambda: JournalBearing.from_rig(rig, kernel="compiled"))
+    floor, floor_cpu = _best_of(lambda: _equilibrium_floor(rig, ours))
+    report.update(equilibrium_job_s=job, equilibrium_job_cpu_s=cpu, equilibrium_evaluations=counts,
+                  bearing_build_s=build, equilibrium_floor_s=floor, equilibrium_floor_cpu_s=floor_cpu)
     print(f"  equilibrium under {ROSS_LOAD_N} N + 8 coefficients at {len(ROSS_SPEEDS_RPS)} speeds "
-          f"(eps {ours[0]['eccentricity_ratio']:.3f} .. {ours[-1]['eccentricity_ratio']:.3f}), best of 5: numpy "
-          f"{job['numpy'] * 1e3:.1f} ms, compiled {t_ours * 1e3:.2f} ms ({job['numpy'] / t_ours:.1f}x); "
-          f"{sum(counts['compiled'])} evaluations {counts['compiled']}, building the bearing {build * 1e3:.2f} ms; "
-          f"floor (build + one F+K+D per speed) {floor * 1e3:.2f} ms", file=out)
+          f"(eps {ours[0]['eccentricity_ratio']:.3f} .. {ours[-1]['eccentricity_ratio']:.3f}), best of 5, wall (CPU): "
+          f"numpy {job['numpy'] * 1e3:.1f} ms ({cpu['numpy'] * 1e3:.1f} ms), compiled {t_ours * 1e3:.2f} ms "
+          f"({cpu['compiled'] * 1e3:.2f} ms); {sum(counts['compiled'])} evaluations {counts['compiled']}; "
+          f"building the bearing {build * 1e3:.2f} ms; floor (build + one F+K+D per speed) {floor * 1e3:.2f} ms "
+          f"({floor_cpu * 1e3:.2f} ms)", file=out)
     if ross_python is None:
         print("  ROSS: not run (--ross-python PATH: an interpreter with ROSS 3.1, Python >= 3.13)", file=out)
     else:
@@ -302,10 +318,13 @@ def bench_bearing(rig=TABLE_1, n=200, rounds=5, ross_python=None, out=sys.stdout
         if "error" in ross:
             print(f"  ROSS: {ross['error']}", file=out)
         else:
-            print(f"  ROSS {ross.get('version')} PlainJournal, same job: {ross['seconds']:.3f} s warm, best of "
-                  f"{ross.get('warm_calls', 1)} (first call in its process {ross.get('first_call_s', float('nan')):.2f} s): "
-                  f"{ross['seconds'] / t_ours:.0f}x our compiled, {ross['seconds'] / job['numpy']:.0f}x our numpy "
-                  f"time; {ross['seconds'] / floor:.0f}x the floor", file=out)
+            r_cpu = ross.get("cpu_s", float("nan"))
+            print(f"  ROSS {ross.get('version')} PlainJournal, same job: {ross['seconds']:.3f} s warm ({r_cpu:.3f} s CPU), "
+                  f"best of {ross.get('warm_calls', 1)} (first call in its process {ross.get('first_call_s', float('nan')):.2f} s)",
+                  file=out)
+            print(f"  ROSS / ours, CPU (wall): compiled {r_cpu / cpu['compiled']:.0f}x ({ross['seconds'] / t_ours:.0f}x), "
+                  f"numpy {r_cpu / cpu['numpy']:.0f}x ({ross['seconds'] / job['numpy']:.0f}x), the floor "
+                  f"{r_cpu / floor_cpu:.0f}x ({ross['seconds'] / floor:.0f}x)", file=out)
     return report
 
 
