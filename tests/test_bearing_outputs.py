@@ -61,3 +61,42 @@ def test_fmu_outputs_are_declared_in_evaluate_outputs_order():
     """The FMU zips the tuple onto its outputs by position: the declarations must be in the same order."""
     declared = tuple(v.name for v in JournalBearingSlave.variables if v.causality == "output")
     assert declared == JournalBearing.OUTPUT_NAMES
+
+
+def _slave(cls):
+    """A slave instance in this process, without an FMU build (its log messages stay in log_queue)."""
+    slave = cls(instance_name="test", resources=".")
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    return slave
+
+
+def _real_refs(slave, names):
+    by_name = {var.name: vr for vr, var in slave.vars.items()}
+    return [by_name[name] for name in names]
+
+
+def test_slave_maps_the_tuple_onto_its_outputs():
+    """set_real / do_step / get_real of the bearing slave give evaluate's numbers for the same state."""
+    slave = _slave(JournalBearingSlave)
+    inputs = _real_refs(slave, ("r_x", "r_y", "v_x", "v_y", "omega", "a_x", "a_y"))
+    outputs = _real_refs(slave, JournalBearing.OUTPUT_NAMES)
+    reference = JournalBearing()
+    for state in path(reference.clearance, n=5):
+        slave.set_real(inputs, list(state))
+        assert slave.do_step(0.0, 1e-3) is True
+        r_x, r_y, v_x, v_y, omega, a_x, a_y = state
+        assert slave.get_real(outputs) == list(flat(reference.evaluate((r_x, r_y), (v_x, v_y), omega, (a_x, a_y))))
+
+
+def test_a_tuple_of_the_wrong_length_is_an_error_not_a_crash():
+    class Short(JournalBearingSlave):
+        def compute_outputs(self, jb, u, t):
+            return super().compute_outputs(jb, u, t)[:-1]
+
+    slave = _slave(Short)
+    slave.set_real(_real_refs(slave, ("r_y",)), [-0.3 * JournalBearing().clearance])
+    assert slave.do_step(0.0, 1e-3) is False
+    messages = [m.msg for m in slave.log_queue]
+    assert any("returned 12 values for 13 outputs" in m for m in messages), messages
