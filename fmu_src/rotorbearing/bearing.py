@@ -308,7 +308,7 @@ class JournalBearing:
         floats in :data:`OUTPUT_NAMES` order, the same numbers bit for bit.
 
         For callers whose per-call cost matters (the bearing FMU): with the compiled kernel it builds
-        no result objects and copies nothing but the warm-start set, which is a tenth of a call.
+        no result objects and copies nothing but the warm-start set.
         """
         if self.kernel != "compiled":
             res = self.evaluate((r_x, r_y), (v_x, v_y), omega, (a_x, a_y))

@@ -479,8 +479,8 @@ def _connect(kind: str, n_workers: int | None, address: str | None):
     if getattr(multiprocessing.current_process(), "_inheriting", False):
         raise RuntimeError("run_sweep with local workers was called while a spawned worker process imported the "
                            "main module: put the script's sweep under `if __name__ == \"__main__\":`")
-    # the workers' statistical profiler samples the task thread every 10 ms: ~7 % of a task's CPU
-    # (docs/performance.md, Dask); the nannies hand the config to their workers
+    # the workers' statistical profiler samples the task thread every 10 ms, at a cost in every task's
+    # CPU (docs/performance.md, Dask); the nannies hand the config to their workers
     with dask.config.set({"distributed.worker.profile.enabled": False}):
         cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                                scheduler_port=0, dashboard_address=":0", env=dict(BLAS_ENV),

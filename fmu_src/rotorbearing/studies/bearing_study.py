@@ -84,9 +84,9 @@ def _orbit(clearance, n=400, speed_rps=21.0):
 
 
 def _best_of(fn, n=5):
-    """Best wall and best CPU seconds of ``n`` calls of ``fn()``.  On a loaded machine a job of a few ms
-    often runs in one time slice while a job of 0.1 s never does: compare jobs of different lengths by
-    their CPU time."""
+    """Best wall and best CPU seconds of ``n`` calls of ``fn()``.  On a loaded machine a short job often
+    runs within one time slice while a long one never does: compare jobs of different lengths by their
+    CPU time."""
     walls, cpus = [], []
     for _ in range(n):
         t0, c0 = time.perf_counter(), time.process_time()
