@@ -8,7 +8,6 @@ import shutil
 import subprocess
 import sys
 import sysconfig
-import warnings
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -105,19 +104,9 @@ def parse_gets(stdout, fmu, names):
     return times, rows
 
 
-#: KNOWN DEFECT (issue 11 note, session 4): since the rotor FMUs gained the Boolean input `settle` and the
-#: Integer `fluid_model`, a C host that ran a rotor FMU segfaults in about 1 of 10 runs AFTER every FMI call
-#: returned and every instance was freed: inside Py_FinalizeEx (a double free in the final GC of module
-#: dicts) that the shim's exit handler runs at process exit. Results are complete and correct; the exit
-#: status is not. Until it is fixed, such a crash (and only after the host printed "done") is a warning.
-EXIT_CRASH = -11
-
-
 def assert_clean_run(proc):
-    if proc.returncode == EXIT_CRASH and proc.stdout.rstrip().endswith("done"):
-        warnings.warn("C host segfaulted at process exit, after all FMI calls (known defect, see EXIT_CRASH)")
-    else:
-        assert proc.returncode == 0 and proc.stdout.rstrip().endswith("done"), (proc.returncode, proc.stdout, proc.stderr)
+    """The host ran every command, freed every instance and exited with 0 (a crash at exit is a failure)."""
+    assert proc.returncode == 0 and proc.stdout.rstrip().endswith("done"), (proc.returncode, proc.stdout, proc.stderr)
     assert "status " not in proc.stdout and "log " not in proc.stdout, proc.stdout
 
 
@@ -412,3 +401,75 @@ def test_python_host_keeps_its_own_packages_first(built_fmus, tmp_path):
     before, after = res
     assert str(extra) in after and str(extra) not in before
     assert after.index(str(extra)) > max(after.index(p) for p in before if p in after), after
+
+
+# --------------------------------------------------------------------------- the order at process exit
+PROBE_SOURCE = Path(__file__).parent / "c_host" / "exit_probe.c"
+
+PROBE_SLAVE = '''
+import ctypes
+import os
+
+from ._framework import FmuSlave, input_, output
+
+
+class ExitProbe(FmuSlave):
+    """y = u; building the model loads the library named by RB_EXIT_PROBE (a test's exit probe)."""
+    model_name = "ExitProbe"
+    model_description = "y = u, loads an exit probe"
+    variables = (input_("u", 1.0, "m", "input"), output("y", "m", "u"))
+
+    def build_model(self, p):
+        return ctypes.CDLL(os.environ["RB_EXIT_PROBE"])
+
+    def compute_outputs(self, probe, u, t):
+        return {"y": u["u"]}
+'''
+
+BUILD_PROBE = '''
+import shutil, sys, json
+from pathlib import Path
+from rotorbearing.fmus._build import build_fmu
+src, out, slave = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3]
+pkg = out / "pkg" / "rotorbearing"
+shutil.copytree(src, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+(pkg / "fmus" / "_exit_probe.py").write_text(slave)
+print(json.dumps(str(build_fmu("ExitProbe", out / "fmu", module="_exit_probe", cls_name="ExitProbe", package_dir=pkg)[0])))
+'''
+
+
+@pytest.fixture(scope="module")
+def exit_probe(tmp_path_factory):
+    """(the probe library, the ExitProbe FMU extracted)."""
+    root = tmp_path_factory.mktemp("exit_probe")
+    lib = root / "exit_probe.so"
+    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", "-Wall", "-Werror", "-o", str(lib), str(PROBE_SOURCE), "-ldl"],
+                   check=True)
+    package = Path(__file__).resolve().parents[1] / "fmu_src" / "rotorbearing"
+    fmu_path = run_py(BUILD_PROBE, package, root / "build", PROBE_SLAVE)
+    return lib, Fmu(Path(fmu_path), root / "ExitProbe")
+
+
+def test_python_process_finalises_before_the_exit_handlers_of_its_libraries(exit_probe):
+    """The reference order: a library loaded in a Python process finds the interpreter finalised when
+    exit() runs its exit handler (Py_FinalizeEx runs before exit())."""
+    lib, _ = exit_probe
+    proc = subprocess.run([sys.executable, "-c", f"import ctypes; ctypes.CDLL({str(lib)!r})"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.splitlines() == ["exit_probe: Python finalized"], proc
+
+
+@pytest.mark.parametrize("ending", ["free", "exit"])
+def test_fmu_finalises_python_before_the_exit_handlers_of_libraries_the_model_loaded(host, exit_probe, elsewhere,
+                                                                                      ending):
+    """The same order in a C host: the FMU started the interpreter, the model loaded the probe during
+    an FMI call after instantiation; at exit the interpreter is already finalised when the probe's
+    handler runs (scipy's _uarray released a type twice in the other order, see fmus/_shim.py,
+    point 4). 'free': the host terminates and frees the instance; 'exit': it quits with it alive."""
+    lib, fmu = exit_probe
+    cmds = fmu.load() + fmu.set(u=2.5) + ["init"] + fmu.get(["y"])
+    proc = run_host(host, cmds + (["exit"] if ending == "exit" else []), elsewhere, extra_env=[f"RB_EXIT_PROBE={lib}"])
+    assert proc.returncode == 0, (proc.returncode, proc.stdout, proc.stderr)
+    assert parse_gets(proc.stdout, fmu, ["y"])[1] == [{"y": 2.5}], proc.stdout
+    after = [line for line in proc.stdout.splitlines() if not line.startswith("get ")]
+    assert after == ["done" if ending == "free" else "exit", "exit_probe: Python finalized"], proc.stdout

@@ -13,6 +13,8 @@
  *   init             fmi2SetupExperiment(start 0), fmi2EnterInitializationMode, fmi2ExitInitializationMode
  *   step H           fmi2DoStep(t, H), then t += H (each instance has its own t)
  *   get VR...        fmi2GetReal, printed as "get <n> t=<t> <vr>=<value> ..." with %.17g (exact round trip)
+ *   exit             print "exit" and call exit(0) at once: no fmi2Terminate, no fmi2FreeInstance (a host
+ *                    that quits with live instances)
  *
  * Every log message is printed as "log <instance> <status> <category>: <message>".  A call that
  * returns a status other than fmi2OK prints "status <function> <status>"; fmi2Error or fmi2Fatal
@@ -214,6 +216,10 @@ int main(int argc, char **argv)
                 printf(" %u=%.17g", vr, value);
             }
             putchar('\n');
+        } else if (strcmp(cmd, "exit") == 0) {
+            printf("exit\n");
+            fflush(stdout);
+            exit(0);
         } else {
             fprintf(stderr, "unknown command %s\n", cmd);
             return 2;

@@ -43,6 +43,28 @@ it, ``RTLD_LOCAL``) and forwards every ``fmi2*`` call, fixing:
    the handler runs at exit and not when the host unloads the FMU binary (in a
    host that is not Python, that would finalize the interpreter pythonfmu
    started, and numpy cannot be imported again after a re-initialisation).
+
+   That handler is where ``Py_FinalizeEx`` runs in a host that is not Python, so it
+   must also run before the exit-time destructors of every library the
+   interpreter loaded *after* it was registered: extension modules (numpy,
+   scipy, llvmlite) are ``dlopen``-ed during ``fmi2Instantiate`` and later calls,
+   and the C++ ones register the destructors of their static objects with
+   ``__cxa_atexit`` when they load.  Some of those statics own Python
+   references, e.g. scipy's ``_uarray`` module keeps ``BackendNotImplementedError``
+   in a static ``py_ref`` and releases it again in its module's ``m_free``.  In a
+   Python process ``Py_FinalizeEx`` runs before ``exit()`` (the module frees it,
+   the static destructor finds NULL); with the handler registered first, the
+   static destructor ran first (decref, pointer kept), then the final GC of
+   ``Py_FinalizeEx`` released it a second time: the type object was freed while
+   module dicts still held it, and their decrefs wrote into freed memory (in
+   every run; it crashed the host at exit when the heap layout made it matter;
+   the evidence is in docs/fmu_outside_python.md).
+   So the shim registers the handler again whenever the process has loaded a
+   library since its last registration (``dl_iterate_phdr``'s ``dlpi_adds``,
+   checked after every call forwarded to pythonfmu), and once more in every
+   ``fmi2FreeInstance``: the last registration runs first, ``Py_FinalizeEx``
+   then precedes those destructors as in a Python process, and the earlier
+   registrations find the interpreter already finalised (no-ops).
 5. **The Python runtime in a host that is not Python**: ``pythonfmu-export.so`` is
    not linked against libpython; it expects the host process to provide the
    Python C API (a Python host does).  Before loading it, ``fmi2Instantiate``
@@ -68,6 +90,7 @@ it, ``RTLD_LOCAL``) and forwards every ``fmi2*`` call, fixing:
 SHIM_C = r"""
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <link.h>
 #include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -127,13 +150,28 @@ R(fmi2GetStatus) R(fmi2GetRealStatus) R(fmi2GetIntegerStatus) R(fmi2GetBooleanSt
 
 static void (*r_finalizePythonInterpreter)(void) = NULL;
 
-/* Exit handler, see point 4 of the module docstring. */
+/* Exit handler, see point 4 of the module docstring (idempotent: pythonfmu resets a shared_ptr). */
 static void finalizeAtExit(void) {
     if (r_finalizePythonInterpreter) r_finalizePythonInterpreter();
 }
 
+static int loadCount(struct dl_phdr_info* info, size_t size, void* data) {
+    *(unsigned long long*)data = size >= offsetof(struct dl_phdr_info, dlpi_adds) + sizeof info->dlpi_adds ? info->dlpi_adds : 0;
+    return 1;  /* the counter is the same for every object: stop at the first */
+}
+
+/* Register the exit handler again if a library was loaded since its last registration (or if
+   `always`), so that it runs before that library's exit-time destructors (point 4). */
+static void finalizeBeforeLaterLibraries(int always) {
+    static unsigned long long registeredAt = 0;
+    if (!r_finalizePythonInterpreter) return;
+    unsigned long long adds = 0;
+    dl_iterate_phdr(loadCount, &adds);
+    if ((always || adds != __atomic_load_n(&registeredAt, __ATOMIC_RELAXED)) && atexit(finalizeAtExit) == 0)
+        __atomic_store_n(&registeredAt, adds, __ATOMIC_RELAXED);
+}
+
 static int loadLibrary(void) {
-    static int exitHandler = 0;
     if (lib) return 1;
     Dl_info info;
     if (!dladdr((void*)&loadLibrary, &info) || !info.dli_fname) {
@@ -154,7 +192,7 @@ static int loadLibrary(void) {
     dlopen(info.dli_fname, RTLD_LAZY | RTLD_NOLOAD | RTLD_NODELETE);
     /* registered after the dlopen: runs before pythonfmu's static destructors */
     r_finalizePythonInterpreter = (void (*)(void)) dlsym(lib, "finalizePythonInterpreter");
-    if (r_finalizePythonInterpreter && !exitHandler && atexit(finalizeAtExit) == 0) exitHandler = 1;
+    finalizeBeforeLaterLibraries(1);
 #define L(name) r_##name = dlsym(lib, #name); if (!r_##name) { snprintf(libError, sizeof libError, "missing " #name); lib = NULL; return 0; }
     L(fmi2Instantiate) L(fmi2FreeInstance) L(fmi2SetupExperiment) L(fmi2EnterInitializationMode)
     L(fmi2ExitInitializationMode) L(fmi2Terminate) L(fmi2Reset) L(fmi2GetReal) L(fmi2GetInteger)
@@ -388,7 +426,9 @@ static void shimLogger(fmi2ComponentEnvironment env, fmi2String instanceName, fm
     forward(s, instanceName, status, category, message ? message : "");
 }
 
+/* every call forwarded to pythonfmu returns through here: Python may have imported a module */
 static fmi2Status merge(Shim* s, fmi2Status st) {
+    finalizeBeforeLaterLibraries(0);
     if (st == fmi2Fatal) { s->dead = 1; return st; }
     if (s->worst > (int)st) return (fmi2Status)s->worst;
     return st;
@@ -418,6 +458,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     s->userLogging = loggingOn ? 1 : 0;
     typedef void* (*inst_t)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions*, fmi2Boolean, fmi2Boolean);
     s->real = ((inst_t)r_fmi2Instantiate)(instanceName, fmuType, guid, resources, &s->inner, visible, 1);
+    finalizeBeforeLaterLibraries(0);  /* the model's imports (numpy, scipy) happen here */
     if (!s->real) { free(s); return NULL; }
     return s;
 }
@@ -432,6 +473,8 @@ static void freeCategories(Shim* s) {
 EXPORT void fmi2FreeInstance(fmi2Component c) {
     if (!c) return;
     if (!S->dead) ((void (*)(void*)) r_fmi2FreeInstance)(S->real);
+    /* also after statics that registered their destructors without loading a library */
+    finalizeBeforeLaterLibraries(1);
     freeCategories(S);
     free(S);
 }
