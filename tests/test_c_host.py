@@ -2,6 +2,7 @@
 clean environment (``env -i PATH=/usr/bin:/bin``, no LD_PRELOAD, no PYTHONPATH) from another directory.
 The FMUs load the Python runtime themselves (see rotorbearing/fmus/_shim.py, point 5); their outputs
 must equal the core models' bit for bit (printed with %.17g, an exact round trip of a double)."""
+import json
 import math
 import re
 import shutil
@@ -473,3 +474,66 @@ def test_fmu_finalises_python_before_the_exit_handlers_of_libraries_the_model_lo
     assert parse_gets(proc.stdout, fmu, ["y"])[1] == [{"y": 2.5}], proc.stdout
     after = [line for line in proc.stdout.splitlines() if not line.startswith("get ")]
     assert after == ["done" if ending == "free" else "exit", "exit_probe: Python finalized"], proc.stdout
+
+
+# --------------------------------------------------------------------------- a Python host's sys.path and the build
+PYTHON_HOST_SPAWNS = """
+import json, multiprocessing, os, sys
+from concurrent.futures import ProcessPoolExecutor
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+
+
+def pythonfmu_in_child():
+    import pythonfmu
+    from pythonfmu.builder import FmuBuilder
+    return pythonfmu.__file__, FmuBuilder.has_binary()
+
+
+if __name__ == "__main__":
+    fmu = sys.argv[1]
+    folder, md = extract(fmu), read_model_description(fmu)
+    for name in ("a", "b"):  # one insertion per instance
+        FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=name).instantiate()
+    resources = os.path.join(folder, "resources")
+    assert os.path.isdir(os.path.join(resources, "pythonfmu"))
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        child = pool.submit(pythonfmu_in_child).result(timeout=120)
+    print(json.dumps([resources, sys.path, child]))
+"""
+
+
+def test_fmu_leaves_no_folder_on_a_python_hosts_sys_path(built_fmus, tmp_path):
+    """pythonfmu's C++ layer puts the FMU's resources/ (which holds a copy of pythonfmu without its
+    binaries) at sys.path[0] of the host for every instance; the slave script takes it off again. A
+    process spawned from the host (it inherits sys.path) then imports the installed pythonfmu."""
+    script = tmp_path / "python_host.py"
+    script.write_text(PYTHON_HOST_SPAWNS)
+    proc = subprocess.run([sys.executable, str(script), str(built_fmus / "JournalBearing.fmu")],
+                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    resources, path, (child_pythonfmu, child_has_binary) = json.loads(proc.stdout.splitlines()[-1])
+    assert resources not in path, path
+    assert not child_pythonfmu.startswith(resources) and child_has_binary, child_pythonfmu
+
+
+def test_build_with_a_pythonfmu_without_binaries_is_refused(built_fmus, tmp_path):
+    """An extracted FMU's resources/ first on sys.path: pythonfmu would build an FMU without a binary
+    (silently); build_fmu refuses, naming the pythonfmu it found."""
+    extracted = tmp_path / "jb"
+    with zipfile.ZipFile(built_fmus / "JournalBearing.fmu") as z:
+        z.extractall(extracted)
+    res = run_py("""
+        import json, sys
+        sys.path.insert(0, sys.argv[1])
+        from rotorbearing.fmus._build import BuildError, build_fmu
+        try:
+            build_fmu("JournalBearing", sys.argv[2])
+            print(json.dumps(None))
+        except BuildError as e:
+            print(json.dumps(str(e)))
+        """, extracted / "resources", tmp_path / "out")
+    assert res is not None and not (tmp_path / "out" / "JournalBearing.fmu").exists()
+    for needed in (str(extracted / "resources" / "pythonfmu"), "no FMI binary for linux64", "sys.path"):
+        assert needed in res, (needed, res)
