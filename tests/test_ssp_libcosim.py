@@ -1,8 +1,11 @@
 """SSP export (models/RotorBearingSystem.ssp) and the coupled system in libcosim (OSP) and in FMPy's
 own ``simulate_ssp`` vs the generic master (Gauss-Seidel).
 
-FMUs run in subprocesses (pythonfmu FMUs share one interpreter per process).  The two long runs
-(libcosim and the generic master, 0.3 s each) run concurrently.
+Each FMU scenario is a module-level function ``scenario_*`` next to the tests that assert on its
+result, run in a spawned interpreter of its own (conftest's ``in_fresh_process``): the FMUs stay
+loaded in their host process, and libcosim, FMPy's ``simulate_ssp``, the container FMU and our
+master are separate FMU hosts that must not share one.  The two long runs (libcosim and the
+generic master, 0.3 s each) run concurrently, in two such interpreters.
 
 Tolerance of libcosim vs fmpy-GS: libcosim's fixed-step master is Jacobi-type, so the rotor
 gets the bearing's F, K, D evaluated at the journal state one step older than with the fmpy
@@ -11,15 +14,15 @@ Gauss-Seidel master; the rotor treats them as belonging to its current state, a 
 max journal-position difference 2.1 % of the orbit's semi-major axis at h = 2e-4 s and 1.05 %
 at h = 1e-4 s.  The test runs at h = 2e-4 s and allows 3.5 %.
 """
-import json
-import subprocess
+import multiprocessing
 import sys
-import textwrap
 import zipfile
+from concurrent.futures import ProcessPoolExecutor
 from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
+from conftest import in_fresh_process
 
 pytest.importorskip("libcosimpy.CosimExecution", reason="libcosimpy (OSP libcosim) is not installed")
 
@@ -32,26 +35,19 @@ T_END = 0.3       # s (6.3 revolutions at 21 rev/s)
 REL_TOL = 0.035   # of the orbit's semi-major axis (see module docstring)
 
 
-def _code(src):
-    return [sys.executable, "-c", textwrap.dedent(src)]
+def scenario_build(models):
+    """The FMUs and the rig's SSP (A1, the paper's misalignment) in ``models``."""
+    from rotorbearing.experiments.rig_system import write_system_ssp
+    from rotorbearing.fmus import build_all
 
-
-def run_py(code, *args, timeout=300):
-    proc = subprocess.run(_code(code) + [str(a) for a in args], capture_output=True, text=True, timeout=timeout)
-    assert proc.returncode == 0, f"subprocess failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    build_all(models, verbose=False)
+    return write_system_ssp(models, verbose=False)
 
 
 @pytest.fixture(scope="module")
 def models(tmp_path_factory):
     out = tmp_path_factory.mktemp("models")
-    run_py("""
-        import sys, json
-        from rotorbearing.fmus import build_all
-        from rotorbearing.experiments.rig_system import write_system_ssp
-        build_all(sys.argv[1], verbose=False)
-        print(json.dumps(str(write_system_ssp(sys.argv[1], verbose=False))))
-        """, out)
+    in_fresh_process(scenario_build, out)
     return out
 
 
@@ -128,53 +124,40 @@ def test_ssp_components_connections_parameters(models):
 
 
 # ----------------------------------------------------------------------------- running it
-LIBCOSIM = """
-    import sys, json
-    import numpy as np
-    from rotorbearing.experiments.rig_system import PAPER_MISALIGNMENT_M, RigSystem
+def scenario_libcosim(models, h, t_end, t_short):
+    """libcosim on the rig (programmatic set-up at step h over t_end), and the SSP against the same
+    programmatic set-up at the SSP's own step (its OSP annotation: 1e-4 s) over t_short."""
     from rotorbearing.cosim.libcosim_run import run_libcosim, run_libcosim_ssp
-    models, h, t_end, t_short = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
+
     rs = RigSystem(misalignment_m=PAPER_MISALIGNMENT_M, models_dir=models)
     spec = rs.spec(step_size=h, stop_time=t_end)
     long = run_libcosim(spec)
-    # programmatic vs SSP, at the SSP's own step (its OSP annotation: 1e-4 s)
     prog = run_libcosim(rs.spec(step_size=1e-4, stop_time=t_short))
-    ssp = run_libcosim_ssp(models + "/RotorBearingSystem.ssp", stop_time=t_short)
+    ssp = run_libcosim_ssp(str(models / "RotorBearingSystem.ssp"), stop_time=t_short)
     q0 = [spec.parameters["rotor"]["r_init_x"], spec.parameters["rotor"]["r_init_y"]]
-    print(json.dumps(dict(q0=q0, t=long.time.tolist(), j1=long.journal(1).tolist(),
-                          j2=long.journal(2).tolist(), disk=long.disk().tolist(),
-                          prog=prog.journal(1).tolist(), ssp=ssp.journal(1).tolist(),
-                          ssp_disk=ssp.disk().tolist(), prog_disk=prog.disk().tolist())))
-"""
+    return dict(q0=q0, t=long.time, j1=long.journal(1), j2=long.journal(2), disk=long.disk(),
+                prog=prog.journal(1), ssp=ssp.journal(1), ssp_disk=ssp.disk(), prog_disk=prog.disk())
 
-FMPY_GS = """
-    import sys, json
-    import numpy as np
-    from rotorbearing.experiments.rig_system import PAPER_MISALIGNMENT_M, RigSystem
+
+def scenario_master_gs(models, h, t_end):
+    """The generic master, Gauss-Seidel, from the same equilibrium start as libcosim's."""
     from rotorbearing.cosim import run_system
-    models, h, t_end = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+
     spec = RigSystem(misalignment_m=PAPER_MISALIGNMENT_M, models_dir=models).spec(step_size=h, stop_time=t_end)
-    res = run_system(spec, method="gs", progress=False)   # the same equilibrium start as libcosim's
+    res = run_system(spec, method="gs", progress=False)
     assert res.success, res.message
-    print(json.dumps(dict(t=res.time.tolist(), j1=res.xy("rotor", "r1_x", "r1_y").tolist(),
-                          j2=res.xy("rotor", "r2_x", "r2_y").tolist(), disk=res.xy("rotor", "disk_x", "disk_y").tolist())))
-"""
+    return dict(t=res.time, j1=res.xy("rotor", "r1_x", "r1_y"), j2=res.xy("rotor", "r2_x", "r2_y"),
+                disk=res.xy("rotor", "disk_x", "disk_y"))
 
 
 @pytest.fixture(scope="module")
 def runs(models):
-    procs = {
-        "libcosim": subprocess.Popen(_code(LIBCOSIM) + [str(models), str(H), str(T_END), "0.02"],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True),
-        "gs": subprocess.Popen(_code(FMPY_GS) + [str(models), str(H), str(T_END)],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True),
-    }
-    out = {}
-    for name, p in procs.items():
-        stdout, stderr = p.communicate(timeout=300)
-        assert p.returncode == 0, f"{name} failed ({p.returncode}):\n{stdout}\n{stderr}"
-        out[name] = json.loads(stdout.strip().splitlines()[-1])
-    return out
+    """libcosim and the master concurrently, each in a spawned interpreter of its own."""
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as a, ProcessPoolExecutor(max_workers=1, mp_context=spawn) as b:
+        lc = a.submit(scenario_libcosim, models, H, T_END, 0.02)
+        gs = b.submit(scenario_master_gs, models, H, T_END)
+        return {"libcosim": lc.result(timeout=300), "gs": gs.result(timeout=300)}
 
 
 def _semi_major(xy, n):
@@ -212,20 +195,21 @@ def test_ssp_in_libcosim_equals_programmatic_setup(runs):
     assert np.abs(ssp[-1] - ssp[0]).max() > 1e-7  # it moved (unbalance switched on)
 
 
-FMPY_SSP = """
-    import sys, json
+def scenario_fmpy_simulate_ssp(ssp, t_end):
+    """FMPy's own two calls, no helper of ours; then our master on the same archive."""
     from fmpy.ssp.simulation import simulate_ssp
     from fmpy.ssp.ssd import read_ssv
-    ssp, t_end = sys.argv[1], float(sys.argv[2])
-    # FMPy's own two calls, no helper of ours
-    res = simulate_ssp(ssp, stop_time=t_end, step_size=1e-5,
-                       parameter_set=read_ssv(ssp, resource="resources/RotorBearingSystem.ssv"))
+
     from rotorbearing.cosim import run_system
+
+    res = simulate_ssp(str(ssp), stop_time=t_end, step_size=1e-5,
+                       parameter_set=read_ssv(str(ssp), resource="resources/RotorBearingSystem.ssv"))
     ours = run_system(ssp, stop_time=t_end, step=1e-5, progress=False)
     assert ours.success, ours.message
-    print(json.dumps(dict(t=res["time"].tolist(), x=res["rotor.disk_x"].tolist(), y=res["rotor.disk_y"].tolist(),
-                          t_ours=ours.time.tolist(), ours=ours.xy("rotor", "disk_x", "disk_y").tolist())))
-"""
+    return dict(t=res["time"], x=res["rotor.disk_x"], y=res["rotor.disk_y"], t_ours=ours.time,
+                ours=ours.xy("rotor", "disk_x", "disk_y"))
+
+
 FMPY_T_END = 0.05  # s: FMPy starts every connector at 0 (a kick, decayed below 0.5 % after 0.035 s)
 
 
@@ -234,7 +218,7 @@ def test_fmpy_simulate_ssp_with_its_own_read_ssv_matches_the_master(models):
     of the generic master within 2 % of the orbit's size once FMPy's start kick (every connector 0 at
     the first step: the bearings see r = 0, i.e. a journal at 0.97 of the clearance for the paper's
     misalignment) has decayed: compared over the last quarter of a 0.05 s run."""
-    out = run_py(FMPY_SSP, models / "RotorBearingSystem.ssp", FMPY_T_END, timeout=300)
+    out = in_fresh_process(scenario_fmpy_simulate_ssp, models / "RotorBearingSystem.ssp", FMPY_T_END, timeout=300)
     ours, t_ours = np.array(out["ours"]), np.array(out["t_ours"])
     n = len(t_ours) - 1
     # FMPy's row i holds the outputs after its step from time[i], i.e. at time[i] + h
@@ -251,22 +235,24 @@ def test_fmpy_simulate_ssp_with_its_own_read_ssv_matches_the_master(models):
     assert np.hypot(*(fmpy_xy[0] - start)) < 0.05 * np.hypot(*start)
 
 
-CONTAINER = """
-    import json, subprocess, sys
+def scenario_container(models, t_end):
+    """fmucontainer builds one FMU from our JSON description; fmpy runs it; then our master."""
+    import subprocess
     from pathlib import Path
-    models, t_end = Path(sys.argv[1]), float(sys.argv[2])
+
+    from fmpy import simulate_fmu
+
+    from rotorbearing.cosim import run_system
+
     exe = Path(sys.executable).parent / "fmucontainer"
     p = subprocess.run([str(exe), "-container", str(models / "RotorBearingSystem.json"), "-fmu-directory", str(models)],
                        capture_output=True, text=True)
     assert p.returncode == 0 and (models / "RotorBearingSystem.fmu").exists(), p.stdout + p.stderr
-    from fmpy import simulate_fmu
     r = simulate_fmu(str(models / "RotorBearingSystem.fmu"), stop_time=t_end, step_size=1e-4, output_interval=1e-4,
                      output=["rotor.disk_x", "rotor.disk_y"])
-    from rotorbearing.cosim import run_system
     o = run_system(models / "RotorBearingSystem.ssp", stop_time=t_end, step=1e-4, progress=False)
-    print(json.dumps(dict(t=r["time"].tolist(), x=r["rotor.disk_x"].tolist(), y=r["rotor.disk_y"].tolist(),
-                          t_ours=o.time.tolist(), ours=o.xy("rotor", "disk_x", "disk_y").tolist())))
-"""
+    return dict(t=r["time"], x=r["rotor.disk_x"], y=r["rotor.disk_y"], t_ours=o.time,
+                ours=o.xy("rotor", "disk_x", "disk_y"))
 
 
 def test_fmucontainer_from_our_json_runs_in_fmpy_like_the_master(models):
@@ -278,7 +264,7 @@ def test_fmucontainer_from_our_json_runs_in_fmpy_like_the_master(models):
 
     if shutil.which("fmucontainer", path=str(Path(sys.executable).parent)) is None:
         pytest.skip("fmu-manipulation-toolbox (fmucontainer) is not installed")
-    out = run_py(CONTAINER, models, 0.02, timeout=300)
+    out = in_fresh_process(scenario_container, models, 0.02, timeout=300)
     ours, t = np.array(out["ours"]), np.array(out["t_ours"])
     n = min(len(t), len(out["t"]))
     np.testing.assert_allclose(np.array(out["t"])[:n], t[:n], rtol=0, atol=1e-9)
