@@ -19,8 +19,8 @@ from conftest import run_py
 
 from rotorbearing.bearing import JournalBearing
 
-#: in an interpreter the FMU starts itself, the bearing runs the numpy kernel (fmus/_build.py, RUNTIME_PREAMBLE:
-#: numba's compiled code corrupts that interpreter's finalisation at host exit)
+#: in an interpreter the FMU starts itself, the bearing runs the numpy kernel by default (fmus/_build.py,
+#: RUNTIME_PREAMBLE)
 C_HOST_KERNEL = "numpy"
 from rotorbearing.fmus._rotor import RotorDynamics
 from rotorbearing.fmus.elastic_rotor import elastic_core, static_shape

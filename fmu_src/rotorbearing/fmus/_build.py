@@ -289,10 +289,11 @@ def _use_build_environment():
             site.addsitedir(d)
     added = [p for p in sys.path if p not in before]
     if not getattr(sys, "orig_argv", None):
-        # An interpreter this FMU started (a host that is not Python): numba's compiled bearing kernel
-        # corrupts the heap at that interpreter's finalisation (a double free inside Py_FinalizeEx at
-        # host exit, seen in the C host once a second FMU is instantiated after the kernel was loaded),
-        # so the bearing uses the numpy kernel there unless ROTORBEARING_KERNEL says otherwise.
+        # An interpreter this FMU started (a host that is not Python): the bearing uses the numpy kernel
+        # there unless ROTORBEARING_KERNEL says otherwise. numba's compiled kernel crashed such hosts at
+        # exit while Py_FinalizeEx ran after the exit-time destructors of the libraries the model loaded
+        # (fixed in the shim, fmus/_shim.py point 4); this default stays until the C host tests cover
+        # the compiled kernel.
         os.environ.setdefault("ROTORBEARING_KERNEL", "numpy")
     if added and not getattr(sys, "orig_argv", None):
         rest = [p for p in sys.path if p not in added]
