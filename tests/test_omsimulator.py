@@ -20,9 +20,7 @@ import csv
 import json
 import os
 import shutil
-import signal
 import subprocess
-import warnings
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -49,9 +47,6 @@ T_END = 0.02      # s, 200 steps
 #: OMSimulator writes %.12g: the disk positions (~1.2e-4 m) agree to ~1e-16 m; the tolerance is
 #: far above that round-off and far below the Jacobi lag (see the module docstring)
 GS_TOL_M = 1e-12
-#: a C host that ran a rotor FMU segfaults at process exit now and then (docs/fmu_outside_python.md,
-#: "Known defects"); the result file is complete by then
-EXIT_CRASH = -signal.SIGSEGV
 ROOT = "RotorBearingSystem.RotorBearingSystem."   # OMSimulator's names: model.system.component.variable
 COMPARED = ("rotor.disk_x", "rotor.disk_y", "rotor.r1_x", "rotor.r2_y", "bearing_1.F_x", "bearing_2.F_y")
 
@@ -113,11 +108,9 @@ def test_omsimulator_runs_the_ssp_in_a_clean_environment(omsimulator_run):
     proc, result = omsimulator_run
     log = proc.stdout + proc.stderr
     assert "error" not in log.lower() and "warning" not in log.lower(), log
-    if proc.returncode == EXIT_CRASH and result.is_file():
-        warnings.warn("OMSimulator segfaulted at process exit after the run (known defect of C hosts "
-                      "that ran a rotor FMU, docs/fmu_outside_python.md)")
-    else:
-        assert proc.returncode == 0, (proc.returncode, log)
+    # a crash at exit is a failure (the shim finalises Python before the libraries' exit handlers:
+    # docs/fmu_outside_python.md, "Python's finalisation at host exit")
+    assert proc.returncode == 0, (proc.returncode, log)
     oms = read_oms_csv(result)
     # every communication point of the SSP's step, to the stop time given on the command line
     np.testing.assert_allclose(oms["time"], np.linspace(0, T_END, round(T_END / H) + 1), rtol=0, atol=1e-12)
