@@ -140,7 +140,7 @@ def scenario_equilibrium(models):
 def test_equilibrium_through_fmus_satisfies_eq15(fmu_process, built_fmus):
     """Found through FMI calls alone (settle steps of the rotor FMU): c r = 2 F_f (eq. 15) to 1e-9
     relative, and the same point as the core models' Newton."""
-    from rotorbearing.models import equilibrium, make_system
+    from rotorbearing.models import build_model, equilibrium
 
     eqs = in_fmu_process(fmu_process, scenario_equilibrium, built_fmus)
     eq = eqs["21"]
@@ -150,7 +150,7 @@ def test_equilibrium_through_fmus_satisfies_eq15(fmu_process, built_fmus):
     assert np.linalg.norm(c * r - F.sum(axis=0)) <= 1e-9 * np.linalg.norm(c * r)
     np.testing.assert_array_equal(F[0], F[1])  # identical bearings at the same journal position
     assert np.hypot(*(r - A)) > 0.1 * TABLE_1.radial_clearance_m  # not a trivial (centred) solution
-    ref = equilibrium(make_system(TABLE_1, "A1", A, TABLE_1.orbit_speed_rps))
+    ref = equilibrium(build_model(TABLE_1, "laval", A).system())
     np.testing.assert_allclose(r, ref.q, rtol=0, atol=1e-9 * TABLE_1.radial_clearance_m)
     # at 50 rev/s the journal sits closer to the bearing centre (Guembel curve)
     r50 = np.array([eqs["50"]["rotor.r1_x"], eqs["50"]["rotor.r1_y"]])

@@ -165,7 +165,7 @@ def test_ocvirk_bearing_swapped_in_matches_its_monolithic_twin(fmu_process, syst
 
 
 def test_elastic_rotor_swapped_in_matches_model_b1(systems, tmp_path):
-    from rotorbearing.models import OrbitODE, equilibrium, make_system, unbalance_force
+    from rotorbearing.models import OrbitODE, build_model, equilibrium, unbalance_force
 
     # only the Laval rotor's shaft stiffness is not a variable of ElasticRotor.fmu (its defaults are Table 1)
     assert systems["removed_rotor"] == ["rotor.shaft_stiffness_N_per_m"]
@@ -179,7 +179,7 @@ def test_elastic_rotor_swapped_in_matches_model_b1(systems, tmp_path):
     assert header[0] == "time" and "rotor.disk_x" in header and "bearing_2.D_yy" in header
     data = np.array(rows[1:], dtype=float)
     t, disk = data[:, 0], data[:, [header.index("rotor.disk_x"), header.index("rotor.disk_y")]]
-    system = make_system(TABLE_1, "B", PAPER_MISALIGNMENT_M)
+    system = build_model(TABLE_1, "elastic", PAPER_MISALIGNMENT_M).system()
     eq = equilibrium(system)
     # the FMI-only equilibrium is the core model's
     np.testing.assert_allclose(disk[0], system.rotor.disk_port @ eq.q, rtol=0, atol=1e-9 * TABLE_1.radial_clearance_m)

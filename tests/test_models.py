@@ -14,7 +14,7 @@ from rotorbearing.bearing import JournalBearing
 from rotorbearing.experiments import (equilibrium_curve, identify_misalignment, mean_coefficients, orbit_deviation,
                                       orbit_harmonics, orbit_metrics)
 from rotorbearing.models import (EquilibriumError, OrbitODE, RotorBearingSystem, build_bearings, equilibrium,
-                                 make_system, simulate_orbit, transient_revolutions)
+                                 build_model, simulate_orbit, transient_revolutions)
 from rotorbearing.rig import TABLE_1
 from rotorbearing.rotors import ElasticRotor, LavalRotor
 
@@ -34,7 +34,7 @@ def elastic_rotor():
 
 # ------------------------------------------------------------------ equilibrium (eq. 15)
 def test_laval_equilibrium_satisfies_eq15_to_round_off():
-    system = make_system(RIG, "A", A_PAPER, 21.0)
+    system = build_model(RIG, "laval", A_PAPER, speed_rps=21.0).system()
     eq = equilibrium(system)
     r = eq.disk_position
     F = fresh_bearing().force(r, [0.0, 0.0], W21, A_PAPER)
@@ -56,18 +56,18 @@ def test_laval_equilibrium_approaches_bearing_centre_with_speed():
 
 
 def test_equilibrium_continuation_and_guess_agree():
-    system = make_system(RIG, "A", A_PAPER, 10.0)
+    system = build_model(RIG, "laval", A_PAPER, speed_rps=10.0).system()
     cold = equilibrium(system)
     system.omega = 2 * math.pi * 11.0
     warm_guess = cold.q
     e11 = equilibrium(system, warm_guess)
-    e11_cold = equilibrium(make_system(RIG, "A", A_PAPER, 11.0))
+    e11_cold = equilibrium(build_model(RIG, "laval", A_PAPER, speed_rps=11.0).system())
     assert np.allclose(e11.q, e11_cold.q, rtol=0, atol=1e-12 * RIG.radial_clearance_m)
     assert e11.iterations <= cold.iterations
 
 
 def test_elastic_equilibrium_force_balance(elastic_rotor):
-    system = make_system(RIG, "B", A_PAPER, 21.0, rotor=elastic_rotor)
+    system = build_model(RIG, elastic_rotor, A_PAPER, speed_rps=21.0).system()
     eq = equilibrium(system)
     forces = [fresh_bearing(k).force(r, [0.0, 0.0], W21, A_PAPER) for k, r in enumerate(eq.journal_positions)]
     C = elastic_rotor.stiffness_matrix
@@ -94,7 +94,7 @@ def test_misalignment_sensitivity_matches_finite_differences():
 
 
 def test_mean_coefficients_follow_the_data_contract():
-    system = make_system(RIG, "A", A_PAPER, 30.0)
+    system = build_model(RIG, "laval", A_PAPER, speed_rps=30.0).system()
     eq = equilibrium(system)
     res = fresh_bearing().evaluate(eq.disk_position, [0, 0], 2 * math.pi * 30, A_PAPER)
     Kf, Df = res.stiffness, res.damping
@@ -129,7 +129,7 @@ def test_identify_misalignment_interval_covers_truth_with_noise():
 
 # ------------------------------------------------------------------ dynamics
 def test_nonlinear_jacobian_matches_finite_differences():
-    system = make_system(RIG, "A", A_PAPER, 21.0)
+    system = build_model(RIG, "laval", A_PAPER, speed_rps=21.0).system()
     eq = equilibrium(system)
     ode = OrbitODE(system, eq, None, linear=False)
     y = np.array([2e-6, -3e-6, 1e-4, 2e-4])
@@ -192,7 +192,7 @@ def test_nonlinear_minus_linear_orbit_scales_with_amplitude_squared():
     clean O(U) scaling holds up to U ~ 4e-5 kg m (semi-major axis ~1.2 um) and breaks by 8e-5.
     """
     rel = []
-    system = make_system(RIG, "A", A_PAPER, 21.0)
+    system = build_model(RIG, "laval", A_PAPER, speed_rps=21.0).system()
     eq = equilibrium(system)
     for U in (5e-6, 2e-5):
         rig = RIG.replace(unbalance_kg_m=U)
@@ -206,7 +206,7 @@ def test_nonlinear_minus_linear_orbit_scales_with_amplitude_squared():
 
 
 def test_transient_estimate_and_orbit_time_base():
-    system = make_system(RIG, "A", A_PAPER, 21.0)
+    system = build_model(RIG, "laval", A_PAPER, speed_rps=21.0).system()
     eq = equilibrium(system)
     n = transient_revolutions(system, eq)
     assert 1 < n < 20
@@ -249,7 +249,7 @@ def test_bad_inputs():
 
 # ------------------------------------------------------------------ the one builder and Newton
 def test_newton_reports_non_convergence_with_the_residual():
-    system = make_system(RIG, "A", A_PAPER, 21.0)
+    system = build_model(RIG, "laval", A_PAPER, speed_rps=21.0).system()
     with pytest.raises(EquilibriumError, match=r"did not converge in 1 iterations \(\|R\| = [0-9.e+-]+ N"):
         equilibrium(system, max_iter=1)
     eq = equilibrium(system)  # the same system converges with the default budget

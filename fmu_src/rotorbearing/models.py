@@ -44,8 +44,12 @@ The mirror shortcut: when two bearings are identical or mirror images in z (same
 z_offset -> -z_offset with the film edges' pressures swapped, no tilt) and sit on the same port
 (the LAVAL rotor: both ports are the identity), their forces are equal and are computed once (the
 paper's ``2 F_f``); the elastic rotor's two journals move differently and cost two evaluations.
-:func:`build_bearings` builds the rig's bearings with the effects of the registry
-(:mod:`.effects`) for every model of the package: A, B, the virtual rig's truth and the diagnosis.
+The one model builder, :func:`build_model` (rotor, misalignment, effects of the registry
+:mod:`.effects`, mesh, speed, fluid model), makes every model of the package: A1, A2, B1, B2, the
+virtual rig's truth model, the diagnosis model and the start equilibrium of the FMU system; its
+bearings come from :func:`build_bearings`, its disk forces (unbalance and the effects' external
+forces) from :func:`unbalance_force`, and all of them solve with the one Newton (:func:`equilibrium`)
+and integrate the one ODE (:class:`OrbitODE`, :func:`integrate_orbit`).
 """
 from __future__ import annotations
 
@@ -70,7 +74,12 @@ __all__ = [
     "EquilibriumResult",
     "EquilibriumError",
     "equilibrium",
-    "make_system",
+    "ROTORS",
+    "FLUID_MODELS",
+    "MODEL_SPECS",
+    "model_spec",
+    "RotorBearingModel",
+    "build_model",
     "build_bearings",
     "unbalance_force",
     "OrbitODE",
@@ -78,10 +87,16 @@ __all__ = [
     "linear_modes",
     "transient_revolutions",
     "OrbitResult",
+    "integrate_orbit",
     "simulate_orbit",
 ]
 
 MODEL_NAMES = ("A1", "A2", "B1", "B2")
+ROTORS = ("laval", "elastic")
+FLUID_MODELS = ("nonlinear", "linearized")
+#: paper model name -> (rotor, fluid model)
+MODEL_SPECS = {"A1": ("laval", "nonlinear"), "A2": ("laval", "linearized"), "B1": ("elastic", "nonlinear"),
+               "B2": ("elastic", "linearized")}
 
 
 class EquilibriumError(RuntimeError):
@@ -221,27 +236,96 @@ def build_bearings(rig: RigParameters = TABLE_1, effects: dict | None = None, me
             for z in rig.bearing_axial_positions_m]
 
 
-def make_system(rig: RigParameters = TABLE_1, model: str = "A", misalignment_m=(0.0, 0.0), speed_rps: float | None = None,
-                *, tilt_rad=(0.0, 0.0), rotor: StructuralModel | None = None, n_modes: int = 12,
-                **bearing_options) -> RotorBearingSystem:
-    """Build the rig's system: model "A" (LAVAL, eq. 14) or "B" (elastic, 12 Ritz modes, eq. 19).
-
-    ``model`` may also be a model name ("A1", "B2", ...): its letter decides the rotor.
-    Bearing k gets ``z_offset = rig.bearing_axial_positions_m[k]`` and the angular misalignment
-    ``tilt_rad`` (journal axis slope relative to the bearing axis); ``bearing_options`` go to
-    every :class:`JournalBearing` (e.g. ``viscosity=...``, ``p_end_1=...``, mesh size).
-    ``rotor`` reuses an already built rotor (the elastic one takes ~0.1 s to build).
-    """
-    letter = str(model).upper()[:1]
-    if letter not in ("A", "B"):
+def model_spec(model: str) -> tuple[str, str]:
+    """(rotor, fluid) of a paper model name: "A1" -> ("laval", "nonlinear"), ..., "B2" -> ("elastic",
+    "linearized"); a bare letter "A" or "B" means its nonlinear model."""
+    name = str(model).upper()
+    if name in ("A", "B"):
+        name += "1"
+    if name not in MODEL_SPECS:
         raise ValueError(f"model must be 'A' (LAVAL) or 'B' (elastic) or one of {MODEL_NAMES}, got {model!r}")
-    if rotor is None:
-        rotor = LavalRotor(rig) if letter == "A" else ElasticRotor(rig, n_modes=n_modes)
+    return MODEL_SPECS[name]
+
+
+class RotorBearingModel:
+    """One model of the rig, as :func:`build_model` makes it: the rotor, its bearings with the effects,
+    the misalignment, the fluid model and the forces on the disk.
+
+    ``system(omega, misalignment_m)`` puts the rotor on the bearings at a speed (the same bearing
+    instances every time, so their warm starts carry over from speed to speed); :func:`equilibrium`
+    solves it; ``orbit_ode(system, eq)`` is its equation of motion (eq. 14 / 18 / 19 / 20) with the
+    unbalance and the effects' external forces on the disk (:func:`unbalance_force`).
+    """
+
+    def __init__(self, rig: RigParameters, rotor: StructuralModel, bearings: Sequence[JournalBearing],
+                 misalignment_m, effects: dict, fluid: str, speed_rps: float):
+        self.rig = rig
+        self.rotor = rotor
+        self.bearings = list(bearings)
+        self.misalignment_m = np.asarray(misalignment_m, dtype=float).reshape(2)
+        self.effects = effects
+        self.fluid = fluid
+        self.speed_rps = float(speed_rps)
+
+    @property
+    def name(self) -> str:
+        """The paper's name: A1, A2 (Laval rotor), B1, B2 (any other structural model)."""
+        return ("A" if isinstance(self.rotor, LavalRotor) else "B") + ("2" if self.linear else "1")
+
+    @property
+    def linear(self) -> bool:
+        """True for the linearised fluid model (A2, B2)."""
+        return self.fluid == "linearized"
+
+    def system(self, omega: float | None = None, misalignment_m=None) -> RotorBearingSystem:
+        """The rotor on the model's bearings at ``omega`` (rad/s; default the model's speed) and
+        ``misalignment_m`` (default the model's)."""
+        omega = 2 * math.pi * self.speed_rps if omega is None else float(omega)
+        a = self.misalignment_m if misalignment_m is None else misalignment_m
+        return RotorBearingSystem(self.rotor, self.bearings, a, omega)
+
+    def disk_force(self, omega: float, extra: Callable | None = None) -> Callable:
+        """F_ext(t) on the disk at ``omega``: the unbalance plus the effects' external forces (plus ``extra(t)``)."""
+        return unbalance_force(self.rig, omega, extra, self.effects)
+
+    def orbit_ode(self, system: RotorBearingSystem, eq: "EquilibriumResult", origin=None,
+                  extra: Callable | None = None) -> "OrbitODE":
+        """The model's :class:`OrbitODE` about ``eq`` with the disk forces of :meth:`disk_force`."""
+        return OrbitODE(system, eq, self.disk_force(system.omega, extra), linear=self.linear, origin=origin)
+
+    def __repr__(self) -> str:
+        return (f"RotorBearingModel({self.name}, {type(self.rotor).__name__}, effects {sorted(self.effects)}, "
+                f"a={self.misalignment_m.tolist()} m, {self.speed_rps:.6g} rev/s)")
+
+
+def build_model(rig: RigParameters = TABLE_1, rotor: str | StructuralModel = "laval", misalignment_m=(0.0, 0.0),
+                effects: dict | None = None, mesh=None, speed_rps: float | None = None, fluid: str = "nonlinear",
+                *, n_modes: int = 12, **bearing_options) -> RotorBearingModel:
+    """The package's one model builder: models A1, A2, B1, B2, the virtual rig's truth model and the
+    diagnosis model are all this.
+
+    rotor: ``"laval"`` (model A, eq. 14), ``"elastic"`` (model B, ``n_modes`` Ritz modes, eq. 19) or a
+    built :class:`~.rotors.StructuralModel` (reused; the elastic one takes ~0.1 s to build).
+    effects: ``{name: parameters}`` of the registry :mod:`.effects` (parameters not given are neutral;
+    checked against their bounds). mesh: (n_circumferential, n_axial) elements per bearing.
+    speed_rps: the default speed of ``system()`` (default ``rig.orbit_speed_rps``). fluid:
+    ``"nonlinear"`` (A1, B1) or ``"linearized"`` (A2, B2: forces linearised at the equilibrium).
+    ``bearing_options`` override the rig's JournalBearing keyword arguments for every bearing.
+    """
+    if fluid not in FLUID_MODELS:
+        raise ValueError(f"fluid must be one of {FLUID_MODELS}, got {fluid!r}")
+    if isinstance(rotor, str):
+        if rotor not in ROTORS:
+            raise ValueError(f"rotor must be one of {ROTORS} or a StructuralModel, got {rotor!r}")
+        rotor = LavalRotor(rig) if rotor == "laval" else ElasticRotor(rig, n_modes=n_modes)
+    elif not isinstance(rotor, StructuralModel):
+        raise ValueError(f"rotor must be one of {ROTORS} or a StructuralModel, got {rotor!r}")
+    effects = {name: effect_registry.check_parameters(name, params) for name, params in (effects or {}).items()}
     speed = rig.orbit_speed_rps if speed_rps is None else float(speed_rps)
-    tilt = np.asarray(tilt_rad, dtype=float).reshape(2)
-    tilted = {"angular_misalignment": {"tilt_x_rad": float(tilt[0]), "tilt_y_rad": float(tilt[1])}}
-    bearings = build_bearings(rig, tilted, **bearing_options)
-    return RotorBearingSystem(rotor, bearings, misalignment_m, 2 * math.pi * speed)
+    if not math.isfinite(speed):
+        raise ValueError(f"speed_rps must be finite, got {speed_rps!r}")
+    bearings = build_bearings(rig, effects, mesh, **bearing_options)
+    return RotorBearingModel(rig, rotor, bearings, misalignment_m, effects, fluid, speed)
 
 
 # ----------------------------------------------------------------------------- equilibrium
@@ -364,12 +448,19 @@ def equilibrium(system: RotorBearingSystem, q0=None, *, tol: float = 1e-12, max_
 
 
 # ----------------------------------------------------------------------------- dynamics
-def unbalance_force(rig: RigParameters, omega: float, extra: Callable | None = None) -> Callable:
-    """F_ext(t) on the disk: ``m_u e_u Omega^2 (cos Omega t, sin Omega t)`` (+ ``extra(t)`` if given)."""
+def unbalance_force(rig: RigParameters, omega: float, extra: Callable | None = None,
+                    effects: dict | None = None) -> Callable:
+    """F_ext(t) on the disk: the unbalance ``m_u e_u Omega^2 (cos Omega t, sin Omega t)``, plus the
+    external forces of ``effects`` (the registry's ``add_external_force``, e.g. the 3X force), plus
+    ``extra(t)`` if given."""
     amp = rig.unbalance_kg_m * omega**2
+    effects = effects or {}
 
     def F(t):
-        f = np.array([amp * math.cos(omega * t), amp * math.sin(omega * t)])
+        f = amp * np.exp(1j * omega * t)
+        if effects:
+            f = effect_registry.external_force(effects, t, omega, f)
+        f = np.array([np.real(f), np.imag(f)])
         if extra is not None:
             f = f + np.asarray(extra(t), dtype=float)
         return f
@@ -385,9 +476,12 @@ class OrbitODE:
     equilibrium offset, and round-off does not eat the small orbit.
     ``linear=False`` (A1, B1): the bearings' nonlinear force at every right-hand-side call;
     ``linear=True`` (A2, B2): ``F_k = F0_k - K_k (r_k - r0_k) - D_k r_k'`` around ``eq`` (eqs. 16, 18, 20).
+    ``origin``: measure the state from this q instead (``y = (q - origin, q')``; ``origin = 0`` is the
+    absolute state, whose relative tolerance then also covers the equilibrium offset).
     """
 
-    def __init__(self, system: RotorBearingSystem, eq: EquilibriumResult, F_ext: Callable | None, linear: bool):
+    def __init__(self, system: RotorBearingSystem, eq: EquilibriumResult, F_ext: Callable | None, linear: bool,
+                 origin=None):
         self.system, self.eq, self.F_ext, self.linear = system, eq, F_ext, linear
         rotor = system.rotor
         n = rotor.n_q
@@ -397,8 +491,13 @@ class OrbitODE:
         self.Td = rotor.disk_port
         self.nfev_rhs = 0
         self.njev = 0
-        self.q0 = eq.q.copy()
-        self.f0 = system.rotor.generalized_force(eq.forces)  # = C q_bar at the equilibrium
+        if origin is None:
+            self.q0 = eq.q.copy()
+            self.f0 = system.rotor.generalized_force(eq.forces)  # = C q_bar at the equilibrium
+        else:
+            self.q0 = np.array(origin, dtype=float).reshape(n)
+            self.f0 = self.C @ self.q0
+        self.y_bar = np.concatenate([eq.q - self.q0, np.zeros(n)])  # the equilibrium in the state
         if linear:
             A = np.zeros((2 * n, 2 * n))
             A[:n, n:] = np.eye(n)
@@ -411,13 +510,13 @@ class OrbitODE:
         n = self.n
         dq, qd = y[:n], y[n:]
         if self.linear:
-            dy = self.A @ y
+            dy = self.A @ (y - self.y_bar)
         else:
             res = self.system.bearing_results(self.q0 + dq, qd, linearize=False)
             f = self.system.generalized_fluid_force(res)
             dy = np.empty(2 * n)
             dy[:n] = qd
-            # C q_bar = f0 exactly up to the equilibrium residual; subtracting it keeps the small terms exact
+            # f0 = C q0 (about the equilibrium: up to its residual); subtracting it keeps the small terms exact
             dy[n:] = self.Minv @ ((f - self.f0) - self.C @ dq)
         if self.F_ext is not None:
             dy[n:] += self.Minv @ (self.Td.T @ self.F_ext(t))
@@ -486,6 +585,28 @@ def transient_revolutions(system: RotorBearingSystem, eq: EquilibriumResult, dec
     return float(math.log(1 / decay) / sigma.min() * W / (2 * math.pi))
 
 
+def integrate_orbit(ode: OrbitODE, t_span, t_eval, y0=None, *, method: str = "Radau", rtol: float = 1e-6,
+                    atol_rel: float = 1e-6, analytic_jacobian: bool = True, first_step: float | None = None,
+                    progress: Callable | None = None):
+    """Integrate ``ode`` over ``t_span`` with ``scipy.integrate.solve_ivp`` (implicit ``method``, the
+    absolute tolerance :meth:`OrbitODE.atol` of ``atol_rel``), output at ``t_eval``; ``y0`` default:
+    at rest at the equilibrium. ``progress(t)``, if given, is called at every right-hand side.
+    Returns solve_ivp's solution; RuntimeError if it fails."""
+    y0 = ode.y_bar.copy() if y0 is None else np.asarray(y0, dtype=float)
+    rhs = ode.rhs
+    if progress is not None:
+        def rhs(t, y):
+            progress(t)
+            return ode.rhs(t, y)
+    options = {} if first_step is None else {"first_step": float(first_step)}
+    sol = scipy.integrate.solve_ivp(rhs, tuple(t_span), y0, method=method, t_eval=t_eval, rtol=rtol,
+                                    atol=ode.atol(atol_rel), jac=ode.jac if analytic_jacobian else None, **options)
+    if not sol.success:
+        raise RuntimeError(f"orbit integration ({method}) failed at t = {sol.t[-1]:.6g} s for {ode.system!r}: "
+                           f"{sol.message}")
+    return sol
+
+
 @dataclass
 class OrbitResult:
     """Steady unbalance orbit of one model over whole revolutions (t = 0: unbalance along +x)."""
@@ -532,7 +653,7 @@ def simulate_orbit(model_name: str, rig: RigParameters = TABLE_1, misalignment_m
                    rtol: float = 1e-6, atol_rel: float = 1e-6, analytic_jacobian: bool = True,
                    extra_force: Callable | None = None, system: RotorBearingSystem | None = None,
                    rotor: StructuralModel | None = None, eq: EquilibriumResult | None = None,
-                   transient_decay: float = 1e-6, **bearing_options) -> OrbitResult:
+                   transient_decay: float = 1e-6, effects: dict | None = None, **bearing_options) -> OrbitResult:
     """Steady unbalance orbit of model A1, A2, B1 or B2.
 
     The state starts at the static equilibrium (``start="equilibrium"``: the unbalance switches on at
@@ -543,7 +664,8 @@ def simulate_orbit(model_name: str, rig: RigParameters = TABLE_1, misalignment_m
     of ``transient_decay``, rounded up to whole revolutions) and records ``n_revolutions_record``
     whole revolutions after that, sampled uniformly, with times shifted so that t = 0 is an instant at
     which the unbalance points along +x. ``periodicity_error`` compares the last two recorded
-    revolutions.
+    revolutions. The model is :func:`build_model`'s (``effects``, ``rotor``, ``bearing_options``), or
+    ``system`` if given (then ``effects`` only add their external forces).
     """
     name = str(model_name).upper()
     if name not in MODEL_NAMES:
@@ -554,13 +676,17 @@ def simulate_orbit(model_name: str, rig: RigParameters = TABLE_1, misalignment_m
         raise ValueError("n_revolutions_record must be >= 1")
     n_rec = int(n_revolutions_record)
     t_setup = time.perf_counter()
+    rotor_kind, fluid = model_spec(name)
     if system is None:
-        system = make_system(rig, name, misalignment_m, speed_rps, rotor=rotor, **bearing_options)
+        system = build_model(rig, rotor_kind if rotor is None else rotor, misalignment_m, effects,
+                             speed_rps=speed_rps, fluid=fluid, **bearing_options).system()
+    elif effects:
+        effects = {n: effect_registry.check_parameters(n, p) for n, p in effects.items()}
     if eq is None:
         eq = equilibrium(system)
-    linear = name.endswith("2")
+    linear = fluid == "linearized"
     W = system.omega
-    F_ext = unbalance_force(rig, W, extra_force)
+    F_ext = unbalance_force(rig, W, extra_force, effects)
     ode = OrbitODE(system, eq, F_ext, linear=linear)
     try:
         estimate = transient_revolutions(system, eq, transient_decay)
@@ -585,13 +711,10 @@ def simulate_orbit(model_name: str, rig: RigParameters = TABLE_1, misalignment_m
     t_end = t0_rec + n_rec * period
     setup_time = time.perf_counter() - t_setup
     n_eval_before = system.n_force_evaluations
-    jac = ode.jac if analytic_jacobian else None
     t_run = time.perf_counter()
-    sol = scipy.integrate.solve_ivp(ode.rhs, (0.0, t_end), y0, method=method, t_eval=t_eval, rtol=rtol,
-                                    atol=ode.atol(atol_rel), jac=jac)
+    sol = integrate_orbit(ode, (0.0, t_end), t_eval, y0, method=method, rtol=rtol, atol_rel=atol_rel,
+                          analytic_jacobian=analytic_jacobian)
     run_time = time.perf_counter() - t_run
-    if not sol.success:
-        raise RuntimeError(f"{name}: solve_ivp failed: {sol.message}")
     qs = eq.q + sol.y[:n].T
     rotor_ = system.rotor
     disk = qs @ rotor_.disk_port.T

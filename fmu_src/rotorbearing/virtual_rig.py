@@ -9,10 +9,11 @@
     rotorbearing virtual-rig --out DIR --effect angular_misalignment \
         --param tilt_x_rad=2e-3 --effect third_harmonic_excitation --param backward_amplitude_N=4 --seed 1
 
-Truth model: the Laval rotor (eq. 14, ``m r'' + c r = F_f,1 + F_f,2 + F_ext``, the preload
-cancelling gravity) on two journal bearings, each a :class:`~.bearing.JournalBearing` at its
-own axial position (so that an angular misalignment makes them differ), with nonlinear
-fluid forces on a Reynolds mesh of :data:`TRUTH_MESH` elements (see :func:`mesh_study`:
+Truth model: the models' builder (:func:`.models.build_model`): the Laval rotor (eq. 14,
+``m r'' + c r = F_f,1 + F_f,2 + F_ext``, the preload cancelling gravity) or, with ``rotor="elastic"``
+(``--rotor elastic``), model B's modal elastic rotor (eq. 19), on two journal bearings, each a
+:class:`~.bearing.JournalBearing` at its own axial position (so that an angular misalignment makes
+them differ), with nonlinear fluid forces on a Reynolds mesh of :data:`TRUTH_MESH` elements (see :func:`mesh_study`:
 its discretisation error in the coefficients is ~0.3 % or less at 3 rev/s, well below the
 default 3 % coefficient noise, while the paper's 16 x 3 mesh is off by up to ~9 %).
 
@@ -40,14 +41,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.integrate import solve_ivp
-
 from . import effects as effect_registry
 from .bearing import JournalBearing
 from .datafolder import mean_coefficients, write_folder
-from .models import RotorBearingSystem, build_bearings, equilibrium
+from .models import EquilibriumResult, RotorBearingSystem, build_model, equilibrium, integrate_orbit
 from .rig import TABLE_1, RigParameters
-from .rotors import LavalRotor
 
 __all__ = [
     "EFFECTS",
@@ -162,28 +160,34 @@ def _truth_dict(effects: dict, misalignment) -> dict:
 # truth model
 # ---------------------------------------------------------------------------------------------
 class TruthModel:
-    """Laval rotor on the rig's two bearings, each at its axial position, with the effects applied."""
+    """The rig's rotor on its two bearings, each at its axial position, with the effects applied: the
+    models' builder (:func:`.models.build_model`), its Newton and its orbit ODE.
+
+    rotor: ``"laval"`` (model A, the default), ``"elastic"`` (model B's modal rotor) or a built
+    :class:`~.rotors.StructuralModel`. Positions are
+    the disk centre's (for the Laval rotor the journal's); stiffness and damping are the PAIR's (the
+    sum over both bearings).
+    """
 
     def __init__(self, rig: RigParameters = TABLE_1, effects: dict | None = None,
-                 misalignment_m=PAPER_MISALIGNMENT_M, mesh=TRUTH_MESH):
+                 misalignment_m=PAPER_MISALIGNMENT_M, mesh=TRUTH_MESH, rotor="laval"):
         self.rig = rig
         self.effects = normalize_effects(effects if effects is not None else {})
-        self.a = np.array(misalignment_m, dtype=float).reshape(2)
         self.mesh = (int(mesh[0]), int(mesh[1]))
-        self.m = rig.rotor_mass_kg
-        self.c = rig.shaft_stiffness_N_per_m
-        self.rotor = LavalRotor(rig)
-        self.bearings = build_bearings(rig, self.effects, self.mesh)
+        self.model = build_model(rig, rotor, misalignment_m, self.effects, self.mesh)
+        self.rotor = self.model.rotor
+        self.bearings = self.model.bearings
+        self.a = self.model.misalignment_m
         self._systems: dict = {}
         self.n_force_evaluations = 0
         self._counted = 0  # force evaluations of the systems already in n_force_evaluations
 
     def system(self, omega) -> RotorBearingSystem:
-        """The Laval rotor on the two bearings at speed ``omega`` (rad/s): the models' system, with its
+        """The rotor on the two bearings at speed ``omega`` (rad/s): the models' system, with its
         mirror shortcut (one bearing evaluated when the two are mirror images)."""
         omega = float(omega)
         if omega not in self._systems:
-            self._systems[omega] = RotorBearingSystem(self.rotor, self.bearings, self.a, omega)
+            self._systems[omega] = self.model.system(omega)
         return self._systems[omega]
 
     def _count(self):
@@ -192,67 +196,44 @@ class TruthModel:
         self._counted = total
 
     # fluid forces of both bearings
-    def fluid(self, r, v, omega, linearize=True):
-        """Sum over both bearings: force (2,), stiffness (2, 2), damping (2, 2) (None if not linearize)."""
-        res = self.system(omega).bearing_results(r, v, linearize=linearize)
+    def fluid(self, q, v, omega, linearize=True):
+        """Sum over both bearings at the rotor state (q, q') (Laval rotor: q = r): force (2,), stiffness
+        (2, 2), damping (2, 2) (None if not linearize)."""
+        res = self.system(omega).bearing_results(q, v, linearize=linearize)
         self._count()
         F = sum(x.force for x in res)
         if not linearize:
             return F, None, None
         return F, sum(x.stiffness for x in res), sum(x.damping for x in res)
 
-    def external_force(self, t, omega):
-        """Unbalance m_u e_u Omega^2 (cos Omega t, sin Omega t) plus the effects' forces (3X), on the disk."""
-        f = self.rig.unbalance_kg_m * omega**2 * np.exp(1j * omega * t)
-        f = effect_registry.external_force(self.effects, t, omega, f)
-        return np.array([np.real(f), np.imag(f)])
-
-    def equilibrium(self, speed_rps, r0=None, tol=1e-13, max_iter=60):
-        """Static equilibrium c r = F_1 + F_2 (eq. 15) by the models' Newton (:func:`.models.equilibrium`),
-        converged to a step below ``tol`` (m); :class:`.models.EquilibriumError` if it does not converge.
-
-        Returns r (2,), and the PAIR's stiffness and damping there (2, 2 each).
-        """
+    def equilibrium(self, speed_rps, q0=None, tol=1e-13, max_iter=60) -> EquilibriumResult:
+        """Static equilibrium (eq. 15, or eq. 19 at rest) by the models' Newton (:func:`.models.equilibrium`),
+        converged to a step below ``tol`` (m), from ``q0`` (default: centred);
+        :class:`.models.EquilibriumError` if it does not converge."""
         system = self.system(2 * np.pi * float(speed_rps))
         try:
-            eq = equilibrium(system, None if r0 is None else np.array(r0, dtype=float),
-                             tol=tol / system.clearance, max_iter=max_iter)
+            return equilibrium(system, None if q0 is None else np.array(q0, dtype=float),
+                               tol=tol / system.clearance, max_iter=max_iter)
         finally:
             self._count()
-        return eq.q, eq.stiffness_q, eq.damping_q
 
-    def orbit(self, speed_rps, t_eval, r_start, transient_revolutions=3, rtol=1e-6, method="BDF", progress=None):
-        """Time-domain orbit (nonlinear fluid forces; implicit BDF or Radau with the bearings'
-        K, D as Jacobian) at t_eval, started at rest at r_start at t = -transient_revolutions /
-        speed. Returns positions (n, 2) and the solver result. ``progress(t)``, if given, is
-        called with the time of every right-hand-side evaluation."""
-        omega = 2 * np.pi * float(speed_rps)
-        m, c = self.m, self.c
+    def orbit(self, speed_rps, t_eval, eq: EquilibriumResult, transient_revolutions=3, rtol=1e-6, method="BDF",
+              progress=None):
+        """Time-domain orbit (nonlinear fluid forces: the models' :class:`.models.OrbitODE` with the
+        unbalance and the effects' external forces, :func:`.models.integrate_orbit`) at t_eval, started
+        at rest at the equilibrium ``eq`` at t = -transient_revolutions / speed. Returns the disk
+        positions (n, 2) and the solver result. ``progress(t)``, if given, is called with the time of
+        every right-hand-side evaluation."""
+        system = self.system(2 * np.pi * float(speed_rps))
+        # the state is the absolute q (origin 0), so rtol also covers the equilibrium offset
+        ode = self.model.orbit_ode(system, eq, origin=np.zeros(system.n_q))
         t0 = -transient_revolutions / float(speed_rps)
-
-        def rhs(t, y):
-            if progress is not None:
-                progress(t)
-            F, _, _ = self.fluid(y[:2], y[2:], omega, linearize=False)
-            acc = (F - c * y[:2] + self.external_force(t, omega)) / m
-            return np.concatenate([y[2:], acc])
-
-        def jac(t, y):
-            _, K, D = self.fluid(y[:2], y[2:], omega)
-            J = np.zeros((4, 4))
-            J[:2, 2:] = np.eye(2)
-            J[2:, :2] = -(c * np.eye(2) + K) / m
-            J[2:, 2:] = -D / m
-            return J
-
-        y0 = np.concatenate([np.asarray(r_start, float), np.zeros(2)])
-        scale = self.rig.radial_clearance_m
-        atol = rtol * scale * np.array([1.0, 1.0, omega, omega])
-        sol = solve_ivp(rhs, (t0, float(t_eval[-1])), y0, method=method, jac=jac, t_eval=t_eval,
-                        rtol=rtol, atol=atol, first_step=1e-3 / float(speed_rps))
-        if not sol.success:
-            raise RuntimeError(f"orbit integration failed: {sol.message}")
-        return sol.y[:2].T, sol
+        try:
+            sol = integrate_orbit(ode, (t0, float(t_eval[-1])), t_eval, method=method, rtol=rtol, atol_rel=rtol,
+                                  first_step=1e-3 / float(speed_rps), progress=progress)
+        finally:
+            self._count()
+        return (ode.q0 + sol.y[:system.n_q].T) @ system.rotor.disk_port.T, sol
 
 
 # ---------------------------------------------------------------------------------------------
@@ -278,10 +259,11 @@ class GenerationReport:
     timings: dict = field(default_factory=dict)
 
 
-def _description(rig, effects, mesh, seed, noise_pos, noise_rel, orbit_spec, extra=""):
+def _description(rig, effects, mesh, seed, noise_pos, noise_rel, orbit_spec, extra="", rotor="laval"):
+    rotor_text = "Laval rotor" if rotor == "laval" else "elastic rotor (beam FE, Ritz modes)"
     text = (
         "SYNTHETIC data (not measured): generated by rotorbearing.virtual_rig.generate "
-        f"(truth model: Laval rotor + two Reynolds-FE journal bearings with nonlinear fluid forces, "
+        f"(truth model: {rotor_text} + two Reynolds-FE journal bearings with nonlinear fluid forces, "
         f"{mesh[0]}x{mesh[1]} elements per bearing; orbit by time integration from the equilibrium, "
         f"{orbit_spec}; seed {seed}; Gaussian noise {noise_pos:g} m on positions and {noise_rel:g} "
         f"relative on coefficients). The unmodelled effect(s) and the misalignment are recorded in "
@@ -303,8 +285,8 @@ def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNM
              rig: RigParameters = TABLE_1, *, speeds=DEFAULT_SPEEDS, noise_position_m=1e-6,
              noise_coefficient_rel=0.03, orbit=True, orbit_revolutions=4, samples_per_revolution=64,
              transient_revolutions=3, mesh=TRUTH_MESH, orbit_mesh=ORBIT_MESH, orbit_rtol=1e-6,
-             orbit_method="BDF", description=None,
-             description_extra="", write_truth=True, verbose=False) -> GenerationReport:
+             orbit_method=None, description=None,
+             description_extra="", write_truth=True, verbose=False, rotor="laval") -> GenerationReport:
     """Write a synthetic measurement folder to ``out_dir``; returns a :class:`GenerationReport`.
 
     effect/params: see :func:`normalize_effects` (e.g. ``effect="groove_pressure",
@@ -317,6 +299,9 @@ def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNM
     Equilibria and coefficients use ``mesh``, the orbit ``orbit_mesh``. All positions are
     relative to the (noise-free) equilibrium at ``rig.reference_speed_rps``; noise is
     i.i.d. Gaussian (``seed``), written into rig.json as the contract defines.
+    rotor: the truth model's rotor, ``"laval"`` or ``"elastic"`` (positions are the disk centre's).
+    orbit_method: solve_ivp's method (default BDF for the Laval rotor, Radau for the elastic one, whose
+    lightly damped higher modes force BDF to small steps: :mod:`.models`).
     """
     t_start = time.perf_counter()
     effects = normalize_effects(effect, params)
@@ -325,7 +310,11 @@ def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNM
         raise VirtualRigError(f"speeds must be positive and strictly increasing, got {speeds.tolist()}")
     if noise_position_m < 0 or noise_coefficient_rel < 0:
         raise VirtualRigError("noise levels must be >= 0")
-    model = TruthModel(rig, effects, misalignment_m, mesh)
+    if rotor not in ("laval", "elastic"):
+        raise VirtualRigError(f"rotor must be 'laval' or 'elastic', got {rotor!r}")
+    if orbit_method is None:
+        orbit_method = "BDF" if rotor == "laval" else "Radau"
+    model = TruthModel(rig, effects, misalignment_m, mesh, rotor=rotor)
     rng = np.random.default_rng(seed)
     timings = {}
 
@@ -333,13 +322,14 @@ def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNM
     t1 = time.perf_counter()
     all_speeds = sorted(set(speeds.tolist()) | {float(rig.reference_speed_rps)}, reverse=True)
     sol = {}
-    r = None
+    q = None
     for s in _progress_bar(all_speeds, verbose, "virtual-rig: equilibria and coefficients", "speed"):
-        r, K, D = model.equilibrium(s, r0=r)
-        sol[s] = (r, K, D)
-    ref = sol[float(rig.reference_speed_rps)][0]
-    eq_abs = np.array([sol[s][0] for s in speeds])
-    coef = np.array([mean_coefficients(0.5 * sol[s][1], 0.5 * sol[s][2]) for s in speeds])
+        sol[s] = model.equilibrium(s, q0=q)
+        q = sol[s].q
+    ref = sol[float(rig.reference_speed_rps)].disk_position
+    eq_abs = np.array([sol[s].disk_position for s in speeds])
+    # the contract's coefficients are those of ONE bearing: half the pair's
+    coef = np.array([mean_coefficients(0.5 * sum(sol[s].stiffness), 0.5 * sum(sol[s].damping)) for s in speeds])
     timings["equilibria_s"] = time.perf_counter() - t1
 
     eq_rel = eq_abs - ref
@@ -362,9 +352,10 @@ def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNM
         t = np.arange(n) * (T / samples_per_revolution)
         # the last run-out revolution before t = 0 is sampled too, to check that the transient has died out
         t_pre = t[:samples_per_revolution] - T
-        omodel = model if tuple(orbit_mesh) == model.mesh else TruthModel(rig, effects, misalignment_m, orbit_mesh)
-        near = sol[f][0] if f in sol else eq_abs[np.argmin(np.abs(speeds - f))]
-        r_orbit_start = omodel.equilibrium(f, r0=near)[0]
+        omodel = model if tuple(orbit_mesh) == model.mesh else TruthModel(rig, effects, misalignment_m, orbit_mesh,
+                                                                          rotor=model.model.rotor)
+        near = sol[f].q if f in sol else sol[float(speeds[np.argmin(np.abs(speeds - f))])].q
+        orbit_start = omodel.equilibrium(f, q0=near)
         t0_orbit = -transient_revolutions * T
         with _progress_bar(None, verbose, f"virtual-rig: orbit at {f:g} rev/s (time integration)", "rev",
                            total=transient_revolutions + orbit_revolutions) as bar:
@@ -372,7 +363,7 @@ def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNM
                 done = round(min((t_now - t0_orbit) / T, bar.total), 1)
                 if done > bar.n:
                     bar.update(done - bar.n)
-            pos, _ = omodel.orbit(f, np.concatenate([t_pre, t]), r_orbit_start,
+            pos, _ = omodel.orbit(f, np.concatenate([t_pre, t]), orbit_start,
                                   transient_revolutions=transient_revolutions, rtol=orbit_rtol, method=orbit_method,
                                   progress=advance if verbose else None)
             bar.update(bar.total - bar.n)
@@ -391,7 +382,7 @@ def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNM
 
     if description is None:
         description = _description(rig, effects, model.mesh, seed, noise_position_m, noise_coefficient_rel,
-                                   orbit_spec, description_extra)
+                                   orbit_spec, description_extra, rotor)
     rig_out = rig.replace(noise_position_m=float(noise_position_m), noise_coefficient_rel=float(noise_coefficient_rel),
                           description=description)
     write_folder(out_dir, rig_out,
@@ -418,10 +409,10 @@ def mesh_study(speed_rps=3.0, meshes=((16, 3), (32, 6), (64, 12), TRUTH_MESH), r
     reference mesh; one bearing, no effect), so only the bearing's discretisation differs. Errors are relative to the direct coefficient,
     as the contract's noise is (K for K and k, D for D and d). Returns a list of dicts.
     """
-    r = TruthModel(rig, {}, misalignment_m, (32, 6)).equilibrium(speed_rps)[0]
+    r = TruthModel(rig, {}, misalignment_m, (32, 6)).equilibrium(speed_rps).q
     eq_mesh = reference_mesh if equilibrium_mesh is None else equilibrium_mesh
     if tuple(eq_mesh) != (32, 6):
-        r = TruthModel(rig, {}, misalignment_m, eq_mesh).equilibrium(speed_rps, r0=r)[0]
+        r = TruthModel(rig, {}, misalignment_m, eq_mesh).equilibrium(speed_rps, q0=r).q
     omega = 2 * np.pi * speed_rps
     rows = []
     ref = None
@@ -502,6 +493,8 @@ def _parser():
     p.add_argument("--speeds", default=None,
                    help="comma-separated speeds in rev/s (None: " + ",".join(f"{s:g}" for s in DEFAULT_SPEEDS) + ")")
     p.add_argument("--note", default="", help="text appended to rig.json's description")
+    p.add_argument("--rotor", choices=("laval", "elastic"), default="laval",
+                   help="rotor of the truth model: Laval (model A) or the modal elastic rotor (model B)")
     p.add_argument("--no-truth", action="store_true", help="do not write truth.json")
     p.add_argument("--no-orbit", action="store_true", help="do not write orbit.csv")
     p.add_argument("--orbit-revolutions", type=int, default=4, help="whole revolutions recorded in orbit.csv")
@@ -528,7 +521,7 @@ def main_virtual_rig(argv=None) -> int:
                           speeds=speeds, noise_position_m=ns.noise_position_m,
                           noise_coefficient_rel=ns.noise_coefficient_rel, mesh=meshes[0], orbit_mesh=meshes[1], write_truth=not ns.no_truth,
                           orbit=not ns.no_orbit, description_extra=ns.note, verbose=True, orbit_revolutions=ns.orbit_revolutions,
-                          samples_per_revolution=ns.samples_per_revolution)
+                          samples_per_revolution=ns.samples_per_revolution, rotor=ns.rotor)
     except VirtualRigError as exc:
         parser.error(str(exc))
     print(f"timings {report.timings}; orbit periodicity residual {report.orbit_periodicity_m} m")

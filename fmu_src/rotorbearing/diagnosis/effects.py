@@ -27,7 +27,7 @@ import numpy as np
 
 from .. import effects as effect_registry
 from ..bearing import BearingInputError
-from ..models import EquilibriumError, RotorBearingSystem, build_bearings, equilibrium
+from ..models import EquilibriumError, RotorBearingSystem, build_model, equilibrium
 from ..rotors import LavalRotor
 from ..rig import RigParameters
 
@@ -134,24 +134,29 @@ class DiagnosisModel:
                     p.name: p.clip(float(theta.get(p.model_name, p.neutral))) for p in effect.nonlinear}}
         return out
 
-    def bearings(self, theta):
-        """(the pair of JournalBearings of ``theta``'s effects, True if they are mirror images), cached."""
+    def _model(self, theta):
+        """(the models' builder's Laval model with ``theta``'s effects, True if its bearings are mirror
+        images), cached."""
         effects = self.effect_parameters(theta)
         key = tuple((name, tuple(p.values())) for name, p in effects.items())
         if key in self._bearings:
             self._bearings.move_to_end(key)
             return self._bearings[key]
-        pair = build_bearings(self.rig, effects, self.mesh)
-        mirror = RotorBearingSystem(self.rotor, pair, (0.0, 0.0), 0.0).force_sources == (0, 0)
-        self._bearings[key] = (pair, mirror)
+        model = build_model(self.rig, self.rotor, effects=effects, mesh=self.mesh)
+        mirror = model.system(0.0).force_sources == (0, 0)
+        self._bearings[key] = (model, mirror)
         while len(self._bearings) > 12:
             self._bearings.popitem(last=False)
-        return pair, mirror
+        return model, mirror
+
+    def bearings(self, theta):
+        """(the pair of JournalBearings of ``theta``'s effects, True if they are mirror images), cached."""
+        model, mirror = self._model(theta)
+        return model.bearings, mirror
 
     def system(self, theta, omega) -> RotorBearingSystem:
         """The Laval rotor on ``theta``'s bearings at misalignment (a_x, a_y), speed ``omega`` (rad/s)."""
-        pair, _ = self.bearings(theta)
-        return RotorBearingSystem(self.rotor, pair, (theta["a_x"], theta["a_y"]), omega)
+        return self._model(theta)[0].system(omega, (theta["a_x"], theta["a_y"]))
 
     def fluid(self, theta, r, omega, linearize=True):
         """Pair force (2,), stiffness and damping (2, 2 each; None if not ``linearize``) at r, at rest."""

@@ -46,10 +46,11 @@ def model_curve(rig, misalignment_m, effects, speeds_rps, coefficient_speeds_rps
     model = TruthModel(rig, effects or {}, misalignment_m, mesh)
     ref = float(rig.reference_speed_rps)
     wanted = sorted({float(s) for s in speeds_rps} | {float(s) for s in coefficient_speeds_rps} | {ref}, reverse=True)
-    solved, r = {}, None
+    solved, q = {}, None
     for s in wanted:  # continuation from the highest speed down (the journal is near the centre there)
-        r, K, D = model.equilibrium(s, r0=r)
-        solved[s] = (r, K, D)
+        eq = model.equilibrium(s, q0=q)
+        q = eq.q
+        solved[s] = (eq.disk_position, sum(eq.stiffness), sum(eq.damping))
     rel = np.array([solved[float(s)][0] - solved[ref][0] for s in speeds_rps])
     # the model holds the two bearings' total; the contract's coefficients are those of ONE bearing
     table = np.array([mean_coefficients(0.5 * solved[float(s)][1], 0.5 * solved[float(s)][2])

@@ -26,7 +26,7 @@ import scipy.optimize
 import scipy.stats
 
 from ..datafolder import mean_coefficients
-from ..models import EquilibriumError, EquilibriumResult, RotorBearingSystem, equilibrium, make_system
+from ..models import EquilibriumError, EquilibriumResult, RotorBearingSystem, build_model, equilibrium, model_spec
 from ..rig import TABLE_1, RigParameters
 
 __all__ = ["EquilibriumCurve", "MisalignmentFit", "equilibrium_curve", "identify_misalignment", "mean_coefficients"]
@@ -59,6 +59,15 @@ class EquilibriumCurve:
         return np.column_stack([self.speeds_rps, self.relative_positions])
 
 
+def _system(rig, model, misalignment_m, speed_rps, tilt_rad, bearing_options) -> RotorBearingSystem:
+    """The models' builder's system of ``model`` ("A" or "B") with the angular misalignment ``tilt_rad``."""
+    tilt = np.asarray(tilt_rad, dtype=float).reshape(2)
+    effects = ({"angular_misalignment": {"tilt_x_rad": float(tilt[0]), "tilt_y_rad": float(tilt[1])}}
+               if np.any(tilt != 0) else {})
+    return build_model(rig, model_spec(model)[0], misalignment_m, effects, speed_rps=speed_rps,
+                       **bearing_options).system()
+
+
 def _check_speeds(speeds_rps) -> np.ndarray:
     s = np.asarray(speeds_rps, dtype=float).reshape(-1)
     if s.size == 0 or not np.all(np.isfinite(s)) or np.any(s <= 0):
@@ -78,7 +87,7 @@ def equilibrium_curve(rig: RigParameters = TABLE_1, misalignment_m=(0.0, 0.0), s
     speeds = _check_speeds(speeds_rps)
     ref = float(rig.reference_speed_rps if reference_speed_rps is None else reference_speed_rps)
     if system is None:
-        system = make_system(rig, model, misalignment_m, ref, tilt_rad=tilt_rad, **bearing_options)
+        system = _system(rig, model, misalignment_m, ref, tilt_rad, bearing_options)
     else:
         system.a = np.asarray(misalignment_m, dtype=float).reshape(2).copy()
     unique = sorted(set(speeds.tolist()) | {ref}, reverse=True)  # continuation from the top
@@ -170,7 +179,7 @@ def identify_misalignment(rig: RigParameters = TABLE_1, speeds_rps=None, measure
             a0 = a0 * (0.8 * c / norm)
     a0 = np.asarray(a0, dtype=float).reshape(2)
     ref = float(rig.reference_speed_rps if reference_speed_rps is None else reference_speed_rps)
-    system = make_system(rig, model, a0, ref, tilt_rad=tilt_rad, **bearing_options)
+    system = _system(rig, model, a0, ref, tilt_rad, bearing_options)
     guesses: dict = {}
     cache: dict = {}
 

@@ -9,7 +9,7 @@
 from __future__ import annotations
 
 from ..harmonics import OrbitMetrics, orbit_deviation, orbit_harmonics, orbit_metrics, resample_revolution
-from ..models import MODEL_NAMES, equilibrium, make_system, simulate_orbit
+from ..models import MODEL_NAMES, build_model, equilibrium, model_spec, simulate_orbit
 from ..rig import TABLE_1, RigParameters
 
 __all__ = ["OrbitMetrics", "orbit_harmonics", "orbit_metrics", "orbit_deviation", "run_orbit_models",
@@ -32,7 +32,7 @@ def run_orbit_models(rig: RigParameters = TABLE_1, misalignment_m=(0.0, 0.0), sp
         name = str(name).upper()
         letter = name[0]
         if letter not in shared:
-            system = make_system(rig, letter, misalignment_m, speed, **bearing_options)
+            system = build_model(rig, model_spec(name)[0], misalignment_m, speed_rps=speed, **bearing_options).system()
             shared[letter] = (system, equilibrium(system))
         system, eq = shared[letter]
         results[name] = simulate_orbit(name, rig, misalignment_m, speed, system=system, eq=eq, **options)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..datafolder import DataFolderError, read_folder
-from ..models import make_system, equilibrium
+from ..models import build_model, equilibrium
 from ..outputs import check_output_folder, staged_output
 from .equilibrium import equilibrium_curve, identify_misalignment
 from .orbit import orbit_deviation, orbit_metrics, run_orbit_models, runtime_table
@@ -246,7 +246,7 @@ def experiment_2(folder, a, out, zoh_extra_steps_per_revolution=()):
         row["orbit_error"] = float(orbit_deviation(orbits[row["model"]], orbits["A1"], omega)) if row["model"] != "A1" else 0.0
         m = orbit_metrics(orbits[row["model"]].times, orbits[row["model"]].disk, omega)
         row["semi_major_m"], row["semi_minor_m"] = float(m.semi_major), float(m.semi_minor)
-    eq = equilibrium(make_system(rig, "A", a, rig.reference_speed_rps))
+    eq = equilibrium(build_model(rig, "laval", a, speed_rps=rig.reference_speed_rps).system())
     files = [_plot_orbits(out, orbits, folder.orbit, a, eq.disk_position)]
     o = orbits["A1"]
     files.append(_csv(out / "exp2_orbits.csv", ["t_s"] + [f"{n}_{c}_m" for n in orbits for c in "xy"],

@@ -34,6 +34,7 @@ from ..cosim.ssp import SystemSpec, write_container_description, write_ssp
 from ..fmus._rotor import FLUID_MODEL_CODES
 from ..fmus.elastic_rotor import elastic_core, elastic_parameters, static_shape
 from ..fmus.laval_rotor import laval_parameters
+from ..models import MODEL_SPECS, EquilibriumResult, RotorBearingModel, build_model, equilibrium
 from ..rig import TABLE_1, RigParameters
 from ..rotors import LavalRotor
 
@@ -46,8 +47,7 @@ ROTOR_FMUS = {"laval": "LavalRotor", "elastic": "ElasticRotor"}
 BEARING_FMU = "JournalBearing"
 SSP_NAME = "RotorBearingSystem"
 #: paper model name -> (rotor, fluid model)
-MODELS = {"A1": ("laval", "nonlinear"), "A2": ("laval", "linearized"), "B1": ("elastic", "nonlinear"),
-          "B2": ("elastic", "linearized")}
+MODELS = MODEL_SPECS
 #: rotor outputs recorded by importers that record connectors only (not connected)
 ROTOR_OBSERVED = ("disk_x", "disk_y", "disk_v_x", "disk_v_y")
 _FLUID_CODE = {name: code for code, name in FLUID_MODEL_CODES.items()}
@@ -162,13 +162,17 @@ class RigSystem:
                 self._core = elastic_core(p)
         return self._core
 
-    def core_equilibrium(self):
-        """Static equilibrium with the core models (same rotor and bearing parameters as the FMUs)."""
-        from ..bearing import JournalBearing
-        from ..models import RotorBearingSystem, equilibrium
+    def core_model(self) -> RotorBearingModel:
+        """The core model of this system (the models' builder: the same rotor and bearing parameters as
+        the FMUs, the tilt as the registry's angular misalignment)."""
+        tilt = {"tilt_x_rad": self.tilt_rad[0], "tilt_y_rad": self.tilt_rad[1]}
+        effects = {"angular_misalignment": tilt} if any(self.tilt_rad) else {}
+        return build_model(self.rig, self.core_rotor(), self.misalignment_m, effects,
+                           speed_rps=self.omega / (2 * math.pi), fluid=self.fluid_model, **self.bearing_options)
 
-        bearings = [JournalBearing(**self.bearing_parameters(k)) for k in range(len(self.bearing_names()))]
-        return equilibrium(RotorBearingSystem(self.core_rotor(), bearings, self.misalignment_m, self.omega))
+    def core_equilibrium(self) -> EquilibriumResult:
+        """Static equilibrium with the core models (same rotor and bearing parameters as the FMUs)."""
+        return equilibrium(self.core_model().system(self.omega))
 
     def centred_q(self) -> np.ndarray:
         """q with the disk at the bearing centre a."""

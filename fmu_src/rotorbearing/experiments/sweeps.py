@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..models import equilibrium, make_system, simulate_orbit
+from ..models import build_model, equilibrium, model_spec, simulate_orbit
 from ..rig import TABLE_1, load_rig, rig_from_dict
 from ..sweep import SweepResult, add_sweep_arguments, run_sweep, same_results, sweep_options
 from .equilibrium import mean_coefficients
@@ -26,8 +26,8 @@ from .equilibrium import mean_coefficients
 def _equilibrium_task(task: dict, rng) -> dict:
     """One Laval equilibrium (eq. 15): the task builds its own system (bearings included)."""
     rig = rig_from_dict(task["rig"], source="sweep task")
-    system = make_system(rig, task.get("model", "A"), task["misalignment_m"], task["speed_rps"],
-                         **task.get("bearing_options", {}))
+    system = build_model(rig, model_spec(task.get("model", "A"))[0], task["misalignment_m"],
+                         speed_rps=task["speed_rps"], **task.get("bearing_options", {})).system()
     eq = equilibrium(system)
     coeffs = [mean_coefficients(K, D) for K, D in zip(eq.stiffness, eq.damping)]
     K, k, D, d = np.mean(np.array(coeffs), axis=0)  # mean over the bearings, one bearing's value
