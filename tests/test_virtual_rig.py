@@ -234,3 +234,64 @@ def test_cli(tmp_path, capsys):
         with pytest.raises(SystemExit):
             main_virtual_rig(["--out", str(tmp_path / "x")] + argv)
         assert fragment in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------
+# the elastic rotor as the truth model (models.build_model with rotor="elastic")
+# ---------------------------------------------------------------------------------------------
+def test_elastic_truth_with_mirror_bearings_is_laval_with_its_disk_stiffness(tmp_path):
+    """Limit law: with mirror-image bearings (no tilt; here a viscosity change) the two journal forces are
+    equal, so they load the elastic rotor's symmetric modes only and the disk does not tilt: the journals
+    sit at the disk centre, and the static equilibrium (eq. 19 at rest) is the Laval one (eq. 15) with
+    c = the elastic rotor's static stiffness at the disk. Checked through ``generate`` on both rotors
+    (positions, coefficients) and on the journal positions of the elastic equilibria."""
+    effect = {"viscosity_change": {"factor": 1.2}}
+    elastic = generate(tmp_path / "elastic", effect=effect, rig=RIG_U, noise_position_m=0.0, noise_coefficient_rel=0.0,
+                       orbit=False, mesh=MESH, speeds=(10.0, 50.0), rotor="elastic")
+    model = TruthModel(RIG_U, effect, A, MESH, rotor="elastic")
+    k_disk = model.rotor.static_stiffness_at_disk_N_per_m
+    assert 0.5 * RIG_U.shaft_stiffness_N_per_m < k_disk < RIG_U.shaft_stiffness_N_per_m  # not the Laval c itself
+    laval = generate(tmp_path / "laval", effect=effect, rig=RIG_U.replace(shaft_stiffness_N_per_m=k_disk),
+                     noise_position_m=0.0, noise_coefficient_rel=0.0, orbit=False, mesh=MESH, speeds=(10.0, 50.0))
+    c = RIG_U.radial_clearance_m
+    np.testing.assert_allclose(elastic.equilibrium_abs, laval.equilibrium_abs, rtol=0, atol=1e-9 * c)
+    scale = np.abs(laval.coefficients).max(axis=0)  # per coefficient K, k, D, d
+    np.testing.assert_allclose(elastic.coefficients / scale, laval.coefficients / scale, rtol=0, atol=1e-9)
+    eq = model.equilibrium(10.0)
+    assert eq.q.shape == (12,)
+    for r in eq.journal_positions:
+        np.testing.assert_allclose(r, eq.disk_position, rtol=0, atol=1e-9 * c)
+    assert "elastic rotor" in read_folder(tmp_path / "elastic").rig.description
+
+
+def test_elastic_truth_orbit_matches_linear_response_at_small_unbalance(tmp_path):
+    """Second method: at a small unbalance (orbit ~0.5 um, 0.3 % of the clearance) the nonlinear time-domain
+    orbit of the elastic truth model (Radau from rest at the equilibrium) has the 1X forward and backward
+    harmonics of the linearised model's algebraic steady response (eq. 20 in the frequency domain)."""
+    from rotorbearing.models import harmonic_response
+
+    rig = TABLE_1.replace(unbalance_kg_m=2e-5)
+    rep = generate(tmp_path / "orbit", rig=rig, noise_position_m=0.0, noise_coefficient_rel=0.0, mesh=MESH,
+                   orbit_mesh=MESH, speeds=(10.0, 50.0), orbit_revolutions=1, samples_per_revolution=32,
+                   transient_revolutions=3, rotor="elastic")
+    w = 2 * np.pi * rig.orbit_speed_rps
+    z = rep.orbit_rel[:, 0] + 1j * rep.orbit_rel[:, 1]
+    forward, backward = np.mean(z * np.exp(-1j * w * rep.orbit_t)), np.mean(z * np.exp(1j * w * rep.orbit_t))
+    model = TruthModel(rig, {}, A, MESH, rotor="elastic")
+    eq = model.equilibrium(rig.orbit_speed_rps)
+    disk = model.rotor.disk_port @ harmonic_response(model.system(w), eq, rig.unbalance_kg_m * w**2 * np.array([1, -1j]))
+    forward_lin, backward_lin = (disk[0] + 1j * disk[1]) / 2, (np.conj(disk[0]) + 1j * np.conj(disk[1])) / 2
+    assert 1e-7 < abs(forward) < 2e-6
+    assert abs(forward - forward_lin) <= 1e-3 * abs(forward_lin)
+    assert abs(backward - backward_lin) <= 1e-3 * abs(forward_lin)
+
+
+def test_cli_rotor_option():
+    from rotorbearing.virtual_rig import _parser
+
+    assert _parser().parse_args(["--out", "x"]).rotor == "laval"
+    assert _parser().parse_args(["--out", "x", "--rotor", "elastic"]).rotor == "elastic"
+    with pytest.raises(SystemExit):
+        _parser().parse_args(["--out", "x", "--rotor", "flexible"])
+    with pytest.raises(VirtualRigError, match="rotor must be 'laval' or 'elastic', got 'flexible'"):
+        generate("unused", rotor="flexible")
