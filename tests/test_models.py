@@ -14,7 +14,7 @@ from rotorbearing.bearing import JournalBearing
 from rotorbearing.experiments import (equilibrium_curve, identify_misalignment, mean_coefficients, orbit_deviation,
                                       orbit_harmonics, orbit_metrics)
 from rotorbearing.models import (EquilibriumError, OrbitODE, RotorBearingSystem, build_bearings, equilibrium,
-                                 build_model, simulate_orbit, transient_revolutions)
+                                 build_model, harmonic_response, simulate_orbit, transient_revolutions)
 from rotorbearing.rig import TABLE_1
 from rotorbearing.rotors import ElasticRotor, LavalRotor
 
@@ -271,3 +271,54 @@ def test_mirror_shortcut_for_mirrored_bearings_keeps_the_force_balance():
     np.testing.assert_allclose(c * eq.q, F, rtol=1e-8, atol=1e-9 * np.linalg.norm(F))
     tilted = build_bearings(RIG, {"angular_misalignment": {"tilt_x_rad": 1e-3, "tilt_y_rad": 0.0}}, mesh=(16, 3))
     assert RotorBearingSystem(LavalRotor(RIG), tilted, A_PAPER, W21).force_sources == (0, 1)
+
+
+def test_builder_mirror_shortcut_agrees_with_every_effects_declaration():
+    """Two routes to the same fact: the registry's ``mirror_symmetric`` declaration of every registered effect
+    and the builder's structural check of the bearings it built (RotorBearingSystem.force_sources)."""
+    from rotorbearing import effects as registry
+
+    for effect in registry.REGISTRY.values():
+        for p in effect.parameters:
+            lo, hi = p.search_bounds
+            value = 0.25 * lo + 0.75 * hi if lo is not None and hi is not None else p.neutral + 1.0
+            model = build_model(RIG, "laval", A_PAPER, {effect.name: {p.name: value}}, mesh=(8, 2))
+            declared = effect.mirror_symmetric(model.effects[effect.name])
+            assert (model.system().force_sources == (0, 0)) == declared, (effect.name, p.name, value)
+
+
+def test_builder_rejects_bad_input_naming_the_value():
+    with pytest.raises(ValueError, match="rotor must be one of .*'flexible'"):
+        build_model(RIG, "flexible")
+    with pytest.raises(ValueError, match="fluid must be one of .*'quadratic'"):
+        build_model(RIG, fluid="quadratic")
+    with pytest.raises(ValueError, match="unknown effect 'wear'|'wear'"):
+        build_model(RIG, effects={"wear": {}})
+    with pytest.raises(ValueError, match="factor must be > 0, got -1"):
+        build_model(RIG, effects={"viscosity_change": {"factor": -1.0}})
+    with pytest.raises(ValueError, match="speed_rps must be finite"):
+        build_model(RIG, speed_rps=float("nan"))
+
+
+def test_builder_disk_force_carries_the_effects_force_into_model_a2():
+    """Model A2 (linear) with the registry's backward 3X force: the steady orbit is the 1X unbalance response
+    plus the algebraic 3X response of eq. 18, (c + K - (3 Omega)^2 m + 3 i Omega D) r3 = F3 (second method)."""
+    force = {"third_harmonic_excitation": {"backward_amplitude_N": 3.0, "backward_phase_rad": 0.4}}
+    model = build_model(RIG, "laval", A_PAPER, force, mesh=(16, 3), speed_rps=21.0, fluid="linearized")
+    system = model.system()
+    eq = equilibrium(system)
+    res = simulate_orbit("A2", RIG, A_PAPER, system=system, eq=eq, effects=force, samples_per_revolution=64)
+    W = system.omega
+    q1 = harmonic_response(system, eq, RIG.unbalance_kg_m * W**2 * np.array([1.0, -1.0j]))
+    rotor = system.rotor
+    Z3 = rotor.stiffness_matrix + eq.stiffness_q - (3 * W) ** 2 * rotor.mass_matrix + 3j * W * eq.damping_q
+    # x + i y = Fb e^{-i(3 W t + phi)}  <=>  (x, y) = Re(Fb e^{-i phi} (1, -i) e^{-3 i W t}) = Re(conj(..) e^{3 i W t})
+    F3 = np.conj(3.0 * np.exp(-0.4j) * np.array([1.0, -1.0j]))
+    q3 = np.linalg.solve(Z3, F3)
+    t = res.times
+    expected = eq.q + np.real(np.outer(np.exp(1j * W * t), q1) + np.outer(np.exp(3j * W * t), q3))
+    amp3 = np.abs(q3).max()
+    assert amp3 > 1e-8  # the 3X part is resolved (a fraction of a um) ...
+    np.testing.assert_allclose(res.disk, expected, rtol=0, atol=5e-4 * amp3)  # ... and it is the algebraic one
+    no_force = simulate_orbit("A2", RIG, A_PAPER, system=system, eq=eq, samples_per_revolution=64)
+    assert np.abs(res.disk - no_force.disk).max() > 0.5 * amp3  # without the effect the 3X part is missing
