@@ -432,9 +432,7 @@ def equilibrium(system: RotorBearingSystem, q0=None, *, tol: float = 1e-12, max_
         q, res, R, scale = q_try, res_t, R_t, scale_t
         journal_step = alpha * max(moves) / c_ref
         if journal_step <= tol and float(np.linalg.norm(R)) <= residual_rtol * max(scale, 1e-300):
-            break
-        if alpha == 1.0 and journal_step <= 1e-3 * tol:
-            break
+            break  # (every exit checks the residual: a tiny step alone is no equilibrium)
     else:
         raise EquilibriumError(f"Newton did not converge in {max_iter} iterations (|R| = {np.linalg.norm(R):.3e} N, "
                                f"last journal step {journal_step:.3e} clearances) for {system!r}")
