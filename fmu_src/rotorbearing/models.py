@@ -19,26 +19,19 @@ iteration nor leave ``max_eccentricity`` of the clearance) and backtracking on t
 
 Time integration: ``scipy.integrate.solve_ivp`` with an implicit method, ``rtol = 1e-6`` and an
 absolute tolerance per state component that means 1e-6 of the clearance at the rotor's ports
-(positions) and 1e-6 of clearance * Omega (velocities); the state is measured from the equilibrium.
+(positions) and 1e-6 of clearance * Omega (velocities); the state is measured from the equilibrium
+(or from another ``origin``: the virtual rig's truth orbit integrates the absolute state).
 Default method: Radau (implicit Runge-Kutta, order 5, A- and L-stable). BDF (the family of the
 paper's ode15s) works for the LAVAL rotor but not well for the elastic one: the higher bending and
-tilting modes (246 ... 2310 Hz) are only lightly damped by the bearings, their eigenvalues sit close
-to the imaginary axis, where BDF of order 3..5 is not stable, so BDF is forced to small steps and low
-orders (B2 at 21 rev/s: ~22000 right-hand sides and 650 Jacobians with BDF versus ~700 and 2 with
-Radau) -- very likely the reason for the paper's large B1/B2 times in Table 2.
+tilting modes are only lightly damped by the bearings, their eigenvalues sit close to the imaginary
+axis, where BDF of order 3..5 is not stable, so BDF is forced to small steps and low orders -- very
+likely the reason for the paper's large B1/B2 times in Table 2.
 The Jacobian is analytic: constant for A2/B2; for A1/B1 it is built from K_f, D_f of each bearing
 evaluated at the state the integrator asks for (BDF asks rarely: it reuses the Jacobian over
 many steps, so the cost is dominated by the force-only evaluations of the right-hand side).
-
-Measured (Table 1, a = [-0.15, 0.07] mm, 21 rev/s, default tolerances, one core)
-    slowest decay of the linearised free vibration: 98.8 1/s (LAVAL, the 13 Hz rotor mode), 72 1/s
-    (elastic: the 247 Hz disk-tilting mode, not excited by a central unbalance), so a decay of 1e-6
-    takes 2.9 (A) / 4.0 (B) revolutions: the default transient is 3 (A) / 5 (B) revolutions from the
-    equilibrium, and running 12 instead changes the orbit by 3e-5 (A1) / 2e-4 (B1) of its semi-major
-    axis, the integration tolerance level (also the revolution-to-revolution repeat error).
-    run time of the integration (Radau, analytic Jacobian): A1 0.12 s, A2 0.013 s, B1 0.28 s (2.4 x A1),
-    B2 0.018 s; the Jacobian is evaluated twice per run, so jac=None (finite differences) costs the same.
-    With BDF: A1 0.06 s but B1 9.4 s (157 x A1) and B2 0.9 s -- the pattern of the paper's Table 2.
+The default transient (:func:`transient_revolutions`) is the linearised free vibration's decay to
+1e-6. Measured costs, decay rates and the BDF/Radau comparison: ``docs/performance.md``
+("Monolithic models").
 
 The mirror shortcut: when two bearings are identical or mirror images in z (same parameters up to
 z_offset -> -z_offset with the film edges' pressures swapped, no tilt) and sit on the same port
