@@ -14,7 +14,8 @@ from rotorbearing.bearing import JournalBearing
 from rotorbearing.experiments import (equilibrium_curve, identify_misalignment, mean_coefficients, orbit_deviation,
                                       orbit_harmonics, orbit_metrics)
 from rotorbearing.models import (EquilibriumError, OrbitODE, RotorBearingSystem, build_bearings, equilibrium,
-                                 build_model, harmonic_response, simulate_orbit, transient_revolutions)
+                                 build_model, harmonic_response, integrate_orbit, simulate_orbit,
+                                 transient_revolutions)
 from rotorbearing.rig import TABLE_1
 from rotorbearing.rotors import ElasticRotor, LavalRotor
 
@@ -322,3 +323,22 @@ def test_builder_disk_force_carries_the_effects_force_into_model_a2():
     np.testing.assert_allclose(res.disk, expected, rtol=0, atol=5e-4 * amp3)  # ... and it is the algebraic one
     no_force = simulate_orbit("A2", RIG, A_PAPER, system=system, eq=eq, samples_per_revolution=64)
     assert np.abs(res.disk - no_force.disk).max() > 0.5 * amp3  # without the effect the 3X part is missing
+
+
+@pytest.mark.parametrize("fluid", ["nonlinear", "linearized"])
+def test_orbit_state_origin_does_not_change_the_orbit(fluid):
+    """The same ODE in two coordinates: state measured from the equilibrium (models A/B) or absolute
+    (origin 0, the virtual rig's truth orbit). Both orbits agree to the integration tolerance."""
+    model = build_model(RIG, "laval", A_PAPER, mesh=(16, 3), speed_rps=21.0, fluid=fluid)
+    system = model.system()
+    eq = equilibrium(system)
+    period = 1 / 21.0
+    t = 2 * period + period * np.arange(32) / 32
+    orbits = []
+    for origin in (None, np.zeros(2)):
+        ode = model.orbit_ode(system, eq, origin=origin)
+        sol = integrate_orbit(ode, (0.0, t[-1]), t)  # rtol 1e-6: measured 1e-6 .. 2e-6 of the orbit size apart
+        orbits.append(ode.q0 + sol.y[:2].T)
+    size = np.ptp(orbits[0], axis=0).max()
+    assert size > 1e-6  # a real orbit ...
+    np.testing.assert_allclose(orbits[1], orbits[0], rtol=0, atol=1e-4 * size)  # ... the same in both
