@@ -13,8 +13,8 @@ Truth model: the models' builder (:func:`.models.build_model`): the Laval rotor 
 ``m r'' + c r = F_f,1 + F_f,2 + F_ext``, the preload cancelling gravity) or, with ``rotor="elastic"``
 (``--rotor elastic``), model B's modal elastic rotor (eq. 19), on two journal bearings, each a
 :class:`~.bearing.JournalBearing` at its own axial position (so that an angular misalignment makes
-them differ), with nonlinear fluid forces on a Reynolds mesh of :data:`TRUTH_MESH` elements (see :func:`mesh_study`:
-its discretisation error in the coefficients is ~0.3 % or less at 3 rev/s, well below the
+them differ), with nonlinear fluid forces on a Reynolds mesh of :data:`TRUTH_MESH` elements
+(see :func:`mesh_study`: its discretisation error in the coefficients is ~0.3 % or less at 3 rev/s, well below the
 default 3 % coefficient noise, while the paper's 16 x 3 mesh is off by up to ~9 %).
 
 What a folder holds (``docs/rig-data-format.md``): rig.json (with the noise levels and a
@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
 from . import effects as effect_registry
 from .bearing import JournalBearing
 from .datafolder import mean_coefficients, write_folder
@@ -164,9 +165,8 @@ class TruthModel:
     models' builder (:func:`.models.build_model`), its Newton and its orbit ODE.
 
     rotor: ``"laval"`` (model A, the default), ``"elastic"`` (model B's modal rotor) or a built
-    :class:`~.rotors.StructuralModel`. Positions are
-    the disk centre's (for the Laval rotor the journal's); stiffness and damping are the PAIR's (the
-    sum over both bearings).
+    :class:`~.rotors.StructuralModel`. Positions are the disk centre's (for the Laval rotor the
+    journal's); stiffness and damping are the PAIR's (the sum over both bearings).
     """
 
     def __init__(self, rig: RigParameters = TABLE_1, effects: dict | None = None,
