@@ -323,6 +323,13 @@ def test_builder_disk_force_carries_the_effects_force_into_model_a2():
     np.testing.assert_allclose(res.disk, expected, rtol=0, atol=5e-4 * amp3)  # ... and it is the algebraic one
     no_force = simulate_orbit("A2", RIG, A_PAPER, system=system, eq=eq, samples_per_revolution=64)
     assert np.abs(res.disk - no_force.disk).max() > 0.5 * amp3  # without the effect the 3X part is missing
+    # the same effect given by its one non-neutral parameter, the model built by simulate_orbit itself
+    built = simulate_orbit("A2", RIG, A_PAPER, effects={"third_harmonic_excitation": {"backward_amplitude_N": 3.0}},
+                           mesh=(16, 3), samples_per_revolution=64)
+    built_expected = simulate_orbit("A2", RIG, A_PAPER, system=system, eq=eq, samples_per_revolution=64,
+                                    effects={"third_harmonic_excitation": {"backward_amplitude_N": 3.0,
+                                                                           "backward_phase_rad": 0.0}})
+    np.testing.assert_allclose(built.disk, built_expected.disk, rtol=0, atol=1e-3 * amp3)
 
 
 @pytest.mark.parametrize("fluid", ["nonlinear", "linearized"])

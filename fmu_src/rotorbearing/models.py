@@ -298,7 +298,7 @@ def build_model(rig: RigParameters = TABLE_1, rotor: str | StructuralModel = "la
     diagnosis model are all this.
 
     rotor: ``"laval"`` (model A, eq. 14), ``"elastic"`` (model B, ``n_modes`` Ritz modes, eq. 19) or a
-    built :class:`~.rotors.StructuralModel` (reused; the elastic one takes ~0.1 s to build).
+    built :class:`~.rotors.StructuralModel` (reused: the elastic one's modes cost a beam FE eigenproblem).
     effects: ``{name: parameters}`` of the registry :mod:`.effects` (parameters not given are neutral;
     checked against their bounds). mesh: (n_circumferential, n_axial) elements per bearing.
     speed_rps: the default speed of ``system()`` (default ``rig.orbit_speed_rps``). fluid:
@@ -669,8 +669,9 @@ def simulate_orbit(model_name: str, rig: RigParameters = TABLE_1, misalignment_m
     t_setup = time.perf_counter()
     rotor_kind, fluid = model_spec(name)
     if system is None:
-        system = build_model(rig, rotor_kind if rotor is None else rotor, misalignment_m, effects,
-                             speed_rps=speed_rps, fluid=fluid, **bearing_options).system()
+        model = build_model(rig, rotor_kind if rotor is None else rotor, misalignment_m, effects,
+                            speed_rps=speed_rps, fluid=fluid, **bearing_options)
+        system, effects = model.system(), model.effects
     elif effects:
         effects = {n: effect_registry.check_parameters(n, p) for n, p in effects.items()}
     if eq is None:
