@@ -14,7 +14,8 @@ from rotorbearing.bearing import JournalBearing
 from rotorbearing.experiments import (equilibrium_curve, identify_misalignment, mean_coefficients, orbit_deviation,
                                       orbit_harmonics, orbit_metrics)
 from rotorbearing.models import (EquilibriumError, OrbitODE, RotorBearingSystem, build_bearings, equilibrium,
-                                 make_system, simulate_orbit, transient_revolutions)
+                                 build_model, harmonic_response, integrate_orbit, simulate_orbit,
+                                 transient_revolutions)
 from rotorbearing.rig import TABLE_1
 from rotorbearing.rotors import ElasticRotor, LavalRotor
 
@@ -34,7 +35,7 @@ def elastic_rotor():
 
 # ------------------------------------------------------------------ equilibrium (eq. 15)
 def test_laval_equilibrium_satisfies_eq15_to_round_off():
-    system = make_system(RIG, "A", A_PAPER, 21.0)
+    system = build_model(RIG, "laval", A_PAPER, speed_rps=21.0).system()
     eq = equilibrium(system)
     r = eq.disk_position
     F = fresh_bearing().force(r, [0.0, 0.0], W21, A_PAPER)
@@ -56,18 +57,18 @@ def test_laval_equilibrium_approaches_bearing_centre_with_speed():
 
 
 def test_equilibrium_continuation_and_guess_agree():
-    system = make_system(RIG, "A", A_PAPER, 10.0)
+    system = build_model(RIG, "laval", A_PAPER, speed_rps=10.0).system()
     cold = equilibrium(system)
     system.omega = 2 * math.pi * 11.0
     warm_guess = cold.q
     e11 = equilibrium(system, warm_guess)
-    e11_cold = equilibrium(make_system(RIG, "A", A_PAPER, 11.0))
+    e11_cold = equilibrium(build_model(RIG, "laval", A_PAPER, speed_rps=11.0).system())
     assert np.allclose(e11.q, e11_cold.q, rtol=0, atol=1e-12 * RIG.radial_clearance_m)
     assert e11.iterations <= cold.iterations
 
 
 def test_elastic_equilibrium_force_balance(elastic_rotor):
-    system = make_system(RIG, "B", A_PAPER, 21.0, rotor=elastic_rotor)
+    system = build_model(RIG, elastic_rotor, A_PAPER, speed_rps=21.0).system()
     eq = equilibrium(system)
     forces = [fresh_bearing(k).force(r, [0.0, 0.0], W21, A_PAPER) for k, r in enumerate(eq.journal_positions)]
     C = elastic_rotor.stiffness_matrix
@@ -94,7 +95,7 @@ def test_misalignment_sensitivity_matches_finite_differences():
 
 
 def test_mean_coefficients_follow_the_data_contract():
-    system = make_system(RIG, "A", A_PAPER, 30.0)
+    system = build_model(RIG, "laval", A_PAPER, speed_rps=30.0).system()
     eq = equilibrium(system)
     res = fresh_bearing().evaluate(eq.disk_position, [0, 0], 2 * math.pi * 30, A_PAPER)
     Kf, Df = res.stiffness, res.damping
@@ -129,7 +130,7 @@ def test_identify_misalignment_interval_covers_truth_with_noise():
 
 # ------------------------------------------------------------------ dynamics
 def test_nonlinear_jacobian_matches_finite_differences():
-    system = make_system(RIG, "A", A_PAPER, 21.0)
+    system = build_model(RIG, "laval", A_PAPER, speed_rps=21.0).system()
     eq = equilibrium(system)
     ode = OrbitODE(system, eq, None, linear=False)
     y = np.array([2e-6, -3e-6, 1e-4, 2e-4])
@@ -192,7 +193,7 @@ def test_nonlinear_minus_linear_orbit_scales_with_amplitude_squared():
     clean O(U) scaling holds up to U ~ 4e-5 kg m (semi-major axis ~1.2 um) and breaks by 8e-5.
     """
     rel = []
-    system = make_system(RIG, "A", A_PAPER, 21.0)
+    system = build_model(RIG, "laval", A_PAPER, speed_rps=21.0).system()
     eq = equilibrium(system)
     for U in (5e-6, 2e-5):
         rig = RIG.replace(unbalance_kg_m=U)
@@ -206,7 +207,7 @@ def test_nonlinear_minus_linear_orbit_scales_with_amplitude_squared():
 
 
 def test_transient_estimate_and_orbit_time_base():
-    system = make_system(RIG, "A", A_PAPER, 21.0)
+    system = build_model(RIG, "laval", A_PAPER, speed_rps=21.0).system()
     eq = equilibrium(system)
     n = transient_revolutions(system, eq)
     assert 1 < n < 20
@@ -249,7 +250,7 @@ def test_bad_inputs():
 
 # ------------------------------------------------------------------ the one builder and Newton
 def test_newton_reports_non_convergence_with_the_residual():
-    system = make_system(RIG, "A", A_PAPER, 21.0)
+    system = build_model(RIG, "laval", A_PAPER, speed_rps=21.0).system()
     with pytest.raises(EquilibriumError, match=r"did not converge in 1 iterations \(\|R\| = [0-9.e+-]+ N"):
         equilibrium(system, max_iter=1)
     eq = equilibrium(system)  # the same system converges with the default budget
@@ -271,3 +272,80 @@ def test_mirror_shortcut_for_mirrored_bearings_keeps_the_force_balance():
     np.testing.assert_allclose(c * eq.q, F, rtol=1e-8, atol=1e-9 * np.linalg.norm(F))
     tilted = build_bearings(RIG, {"angular_misalignment": {"tilt_x_rad": 1e-3, "tilt_y_rad": 0.0}}, mesh=(16, 3))
     assert RotorBearingSystem(LavalRotor(RIG), tilted, A_PAPER, W21).force_sources == (0, 1)
+
+
+def test_builder_mirror_shortcut_agrees_with_every_effects_declaration():
+    """Two routes to the same fact: the registry's ``mirror_symmetric`` declaration of every registered effect
+    and the builder's structural check of the bearings it built (RotorBearingSystem.force_sources)."""
+    from rotorbearing import effects as registry
+
+    for effect in registry.REGISTRY.values():
+        for p in effect.parameters:
+            lo, hi = p.search_bounds
+            value = 0.25 * lo + 0.75 * hi if lo is not None and hi is not None else p.neutral + 1.0
+            model = build_model(RIG, "laval", A_PAPER, {effect.name: {p.name: value}}, mesh=(8, 2))
+            declared = effect.mirror_symmetric(model.effects[effect.name])
+            assert (model.system().force_sources == (0, 0)) == declared, (effect.name, p.name, value)
+
+
+def test_builder_rejects_bad_input_naming_the_value():
+    with pytest.raises(ValueError, match="rotor must be one of .*'flexible'"):
+        build_model(RIG, "flexible")
+    with pytest.raises(ValueError, match="fluid must be one of .*'quadratic'"):
+        build_model(RIG, fluid="quadratic")
+    with pytest.raises(ValueError, match="unknown effect 'wear'|'wear'"):
+        build_model(RIG, effects={"wear": {}})
+    with pytest.raises(ValueError, match="factor must be > 0, got -1"):
+        build_model(RIG, effects={"viscosity_change": {"factor": -1.0}})
+    with pytest.raises(ValueError, match="speed_rps must be finite"):
+        build_model(RIG, speed_rps=float("nan"))
+
+
+def test_builder_disk_force_carries_the_effects_force_into_model_a2():
+    """Model A2 (linear) with the registry's backward 3X force: the steady orbit is the 1X unbalance response
+    plus the algebraic 3X response of eq. 18, (c + K - (3 Omega)^2 m + 3 i Omega D) r3 = F3 (second method)."""
+    force = {"third_harmonic_excitation": {"backward_amplitude_N": 3.0, "backward_phase_rad": 0.4}}
+    model = build_model(RIG, "laval", A_PAPER, force, mesh=(16, 3), speed_rps=21.0, fluid="linearized")
+    system = model.system()
+    eq = equilibrium(system)
+    res = simulate_orbit("A2", RIG, A_PAPER, system=system, eq=eq, effects=force, samples_per_revolution=64)
+    W = system.omega
+    q1 = harmonic_response(system, eq, RIG.unbalance_kg_m * W**2 * np.array([1.0, -1.0j]))
+    rotor = system.rotor
+    Z3 = rotor.stiffness_matrix + eq.stiffness_q - (3 * W) ** 2 * rotor.mass_matrix + 3j * W * eq.damping_q
+    # x + i y = Fb e^{-i(3 W t + phi)}  <=>  (x, y) = Re(Fb e^{-i phi} (1, -i) e^{-3 i W t}) = Re(conj(..) e^{3 i W t})
+    F3 = np.conj(3.0 * np.exp(-0.4j) * np.array([1.0, -1.0j]))
+    q3 = np.linalg.solve(Z3, F3)
+    t = res.times
+    expected = eq.q + np.real(np.outer(np.exp(1j * W * t), q1) + np.outer(np.exp(3j * W * t), q3))
+    amp3 = np.abs(q3).max()
+    assert amp3 > 1e-8  # the 3X part is resolved (a fraction of a um) ...
+    np.testing.assert_allclose(res.disk, expected, rtol=0, atol=5e-4 * amp3)  # ... and it is the algebraic one
+    no_force = simulate_orbit("A2", RIG, A_PAPER, system=system, eq=eq, samples_per_revolution=64)
+    assert np.abs(res.disk - no_force.disk).max() > 0.5 * amp3  # without the effect the 3X part is missing
+    # the same effect given by its one non-neutral parameter, the model built by simulate_orbit itself
+    built = simulate_orbit("A2", RIG, A_PAPER, effects={"third_harmonic_excitation": {"backward_amplitude_N": 3.0}},
+                           mesh=(16, 3), samples_per_revolution=64)
+    built_expected = simulate_orbit("A2", RIG, A_PAPER, system=system, eq=eq, samples_per_revolution=64,
+                                    effects={"third_harmonic_excitation": {"backward_amplitude_N": 3.0,
+                                                                           "backward_phase_rad": 0.0}})
+    np.testing.assert_allclose(built.disk, built_expected.disk, rtol=0, atol=1e-3 * amp3)
+
+
+@pytest.mark.parametrize("fluid", ["nonlinear", "linearized"])
+def test_orbit_state_origin_does_not_change_the_orbit(fluid):
+    """The same ODE in two coordinates: state measured from the equilibrium (models A/B) or absolute
+    (origin 0, the virtual rig's truth orbit). Both orbits agree to the integration tolerance."""
+    model = build_model(RIG, "laval", A_PAPER, mesh=(16, 3), speed_rps=21.0, fluid=fluid)
+    system = model.system()
+    eq = equilibrium(system)
+    period = 1 / 21.0
+    t = 2 * period + period * np.arange(32) / 32
+    orbits = []
+    for origin in (None, np.zeros(2)):
+        ode = model.orbit_ode(system, eq, origin=origin)
+        sol = integrate_orbit(ode, (0.0, t[-1]), t)  # rtol 1e-6: measured 1e-6 .. 2e-6 of the orbit size apart
+        orbits.append(ode.q0 + sol.y[:2].T)
+    size = np.ptp(orbits[0], axis=0).max()
+    assert size > 1e-6  # a real orbit ...
+    np.testing.assert_allclose(orbits[1], orbits[0], rtol=0, atol=1e-4 * size)  # ... the same in both
