@@ -11,7 +11,9 @@ An effect is something the rig may do that the paper's model A does not (``docs/
   returns ``force`` plus the effect's force on the disk (N, complex ``F_x + i F_y``);
 * which observables it acts on (:data:`OBSERVABLES`);
 * for effects the diagnosis fits as linear amplitudes (the 3X force): the names of those linear
-  parameters and ``from_linear(lin)``, their conversion to the contract's parameters.
+  parameters and ``from_linear(lin)``, their conversion to the contract's parameters;
+* for the blind benchmark (:class:`BenchmarkSize`): the effect's size measure, how a random instance of
+  a given size is drawn, the benchmark's size range and the error measures of a diagnosed instance.
 
 The virtual rig (truth model, ``--effect``), the diagnosis model and its fits read this registry;
 ``docs/adding_an_effect.md`` shows how an effect is added (one :func:`register` call plus its tests).
@@ -31,6 +33,7 @@ import numpy as np
 __all__ = [
     "OBSERVABLES",
     "Parameter",
+    "BenchmarkSize",
     "Effect",
     "EffectError",
     "VOCABULARY",
@@ -44,6 +47,8 @@ __all__ = [
     "check_parameters",
     "bearing_options",
     "external_force",
+    "benchmark_effects",
+    "BENCHMARK_MIX",
 ]
 
 #: observables an effect can act on (the files and harmonics of a measurement folder)
@@ -98,6 +103,47 @@ class Parameter:
         return value
 
 
+@dataclass(frozen=True)
+class BenchmarkSize:
+    """What the blind benchmark knows about an effect (``diagnosis/blind.py`` names no effect).
+
+    ``size(params)``: the size of an instance (contract parameters), >= 0, in ``unit``;
+    ``draw(rng, low, high)``: contract parameters of a random instance whose size is uniform in
+    ``[low, high]`` (a given size s: ``low == high == s``), the other parameters as ``draw_text`` says;
+    ``size_range``: the benchmark's range of sizes; ``display``: (factor, unit) for tables;
+    ``relative_error(true, est)``: the diagnosed instance's error relative to the true size (default
+    ``|size(est) - size(true)| / size(true)``); ``vector_error(true, est)``: optional error of the whole
+    parameter vector relative to the true size, up to the effect's symmetries.
+    """
+
+    measure: str
+    unit: str
+    size: Callable[[dict], float]
+    draw: Callable[[np.random.Generator, float, float], dict]
+    size_range: tuple[float, float]
+    draw_text: str = ""
+    display: tuple[float, str] = (1.0, "")
+    relative_error: Callable[[dict, dict], float] | None = None
+    vector_error: Callable[[dict, dict], float] | None = None
+
+    def __post_init__(self):
+        low, high = self.size_range
+        if not 0 < low <= high:
+            raise EffectError(f"benchmark size range must satisfy 0 < low <= high, got {self.size_range}")
+
+    def error(self, true: dict, est: dict) -> float:
+        """The diagnosed instance's error relative to the true size."""
+        if self.relative_error is not None:
+            return float(self.relative_error(true, est))
+        t = self.size(true)
+        return float(abs(self.size(est) - t) / max(t, 1e-300))
+
+    def shown(self, size: float) -> str:
+        """``size`` in the display unit, e.g. ``1.20 mrad``."""
+        factor, unit = self.display
+        return f"{size / factor:.3g} {unit or self.unit}".strip()
+
+
 def _no_bearing_change(params: dict, z_m: float, options: dict) -> None:
     return None
 
@@ -116,6 +162,7 @@ class Effect:
     linear_names: tuple[str, ...] = ()
     from_linear: Callable[[dict], dict] | None = None
     mirror_symmetric: Callable[[dict], bool] = field(default=lambda params: True)
+    benchmark: BenchmarkSize | None = None
 
     def __post_init__(self):
         unknown = set(self.observables) - set(OBSERVABLES)
@@ -182,6 +229,37 @@ def _third_from_linear(lin):
             "backward_amplitude_N": abs(fb), "backward_phase_rad": float(-cmath.phase(fb))}
 
 
+def _tilt_size(params):
+    return float(math.hypot(params.get("tilt_x_rad", 0.0), params.get("tilt_y_rad", 0.0)))
+
+
+def _tilt_draw(rng, low, high):
+    m, phi = rng.uniform(low, high), rng.uniform(0, 2 * math.pi)
+    return {"tilt_x_rad": m * math.cos(phi), "tilt_y_rad": m * math.sin(phi)}
+
+
+def _tilt_vector_error(true, est):
+    # |tilt_est -+ tilt_true| / |tilt_true|: the sign is not identifiable (the bearings sit symmetric about the disk)
+    t = np.array([true.get("tilt_x_rad", 0.0), true.get("tilt_y_rad", 0.0)])
+    e = np.array([est["tilt_x_rad"], est["tilt_y_rad"]])
+    return float(min(np.linalg.norm(e - t), np.linalg.norm(e + t)) / max(np.linalg.norm(t), 1e-12))
+
+
+def _third_draw(rng, low, high):
+    fb = rng.uniform(low, high)
+    return {"backward_amplitude_N": fb, "backward_phase_rad": rng.uniform(-math.pi, math.pi),
+            "forward_amplitude_N": fb * rng.uniform(0, 0.3), "forward_phase_rad": rng.uniform(-math.pi, math.pi)}
+
+
+def _viscosity_draw(rng, low, high):
+    return {"factor": 1.0 + rng.choice([-1, 1]) * rng.uniform(low, high)}
+
+
+def _viscosity_error(true, est):
+    # of factor - 1 with its sign: a change of the wrong sign is an error larger than the change
+    return float(abs(est["factor"] - true["factor"]) / max(abs(true["factor"] - 1), 1e-12))
+
+
 VOCABULARY = (
     Effect(
         name="angular_misalignment",
@@ -199,6 +277,10 @@ VOCABULARY = (
                     "tilt_y with z_offset = the bearing's axial position)",
         bearing_options=_tilt,
         mirror_symmetric=lambda params: params["tilt_x_rad"] == 0 and params["tilt_y_rad"] == 0,
+        # its effect on equilibria and coefficients grows as tilt^2: below ~0.8 mrad it is within the rig's noise
+        benchmark=BenchmarkSize(measure="tilt magnitude |tilt|", unit="rad", size=_tilt_size, draw=_tilt_draw,
+                                size_range=(1.0e-3, 2.0e-3), draw_text="direction uniform", display=(1e-3, "mrad"),
+                                vector_error=_tilt_vector_error),
     ),
     Effect(
         name="third_harmonic_excitation",
@@ -213,6 +295,9 @@ VOCABULARY = (
         add_external_force=_third_force,
         linear_names=("ff_re", "ff_im", "fb_re", "fb_im"),
         from_linear=_third_from_linear,
+        benchmark=BenchmarkSize(measure="backward amplitude", unit="N",
+                                size=lambda params: float(params["backward_amplitude_N"]), draw=_third_draw,
+                                size_range=(4.0, 12.0), draw_text="forward amplitude [0, 0.3] x backward, phases uniform"),
     ),
     Effect(
         name="viscosity_change",
@@ -224,6 +309,9 @@ VOCABULARY = (
         observables=("equilibrium", "coefficients", "orbit_1x"),
         description="the film's viscosity is factor times the nominal one (JournalBearing viscosity)",
         bearing_options=_viscosity,
+        benchmark=BenchmarkSize(measure="|factor - 1|", unit="1", size=lambda params: float(abs(params["factor"] - 1)),
+                                draw=_viscosity_draw, size_range=(0.10, 0.25), draw_text="sign random",
+                                display=(0.01, "%"), relative_error=_viscosity_error),
     ),
     Effect(
         name="groove_pressure",
@@ -236,11 +324,22 @@ VOCABULARY = (
         description="pressure at the groove-side film edge of both bearings (the edge facing the disk "
                     "centre: p_end_2 for a bearing at negative z, p_end_1 at positive z)",
         bearing_options=_groove,
+        benchmark=BenchmarkSize(measure="groove pressure", unit="Pa", size=lambda params: float(params["pressure_Pa"]),
+                                draw=lambda rng, low, high: {"pressure_Pa": rng.uniform(low, high)},
+                                size_range=(0.2e5, 0.6e5), display=(1e5, "bar")),
     ),
 )
 
 #: name -> :class:`Effect`, in registration order (the vocabulary first)
 REGISTRY: dict[str, Effect] = {e.name: e for e in VOCABULARY}
+
+#: the blind benchmark's standard mix of case types (case i is of type i mod 10): `none` twice, every single
+#: effect, three pairs and the tilt alone a second time; the order of the names in a type is the order of the draws
+BENCHMARK_MIX = (
+    ("none",), ("angular_misalignment",), ("third_harmonic_excitation",), ("viscosity_change",), ("groove_pressure",),
+    ("none",), ("angular_misalignment", "third_harmonic_excitation"), ("viscosity_change", "angular_misalignment"),
+    ("groove_pressure", "third_harmonic_excitation"), ("angular_misalignment",),
+)
 
 
 def register(effect: Effect) -> Effect:
@@ -321,3 +420,8 @@ def external_force(effects: dict, t_s: float, omega: float, force: complex = 0j)
         if add is not None:
             force = add(params, t_s, omega, force)
     return force
+
+
+def benchmark_effects() -> tuple[str, ...]:
+    """Registered effects the blind benchmark can draw (those with a :class:`BenchmarkSize`), in registry order."""
+    return tuple(name for name, e in REGISTRY.items() if e.benchmark is not None)

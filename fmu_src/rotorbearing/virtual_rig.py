@@ -52,6 +52,8 @@ from .rotors import LavalRotor
 __all__ = [
     "EFFECTS",
     "DEFAULT_SPEEDS",
+    "NOISE_POSITION_M",
+    "NOISE_COEFFICIENT_REL",
     "TRUTH_MESH",
     "ORBIT_MESH",
     "VirtualRigError",
@@ -85,6 +87,10 @@ EFFECTS: Mapping[str, dict[str, float]] = _NeutralParameters()
 
 #: speeds of equilibrium.csv and coefficients.csv (rev/s), 3 .. 100 as in the paper's Figs. 6 and 7
 DEFAULT_SPEEDS = (3, 4, 5, 6, 8, 10, 12, 15, 20, 25, 30, 40, 50, 60, 70, 80, 90, 100)
+
+#: the rig's noise (standard deviations written into rig.json): positions (m), coefficients (relative)
+NOISE_POSITION_M = 1e-6
+NOISE_COEFFICIENT_REL = 0.03
 
 #: Reynolds mesh of the truth model's equilibria and coefficients (circumferential x axial
 #: elements per bearing), from :func:`mesh_study`
@@ -300,8 +306,8 @@ def _progress_bar(iterable, verbose, desc, unit, total=None):
 
 
 def generate(out_dir, effect="none", params=None, misalignment_m=PAPER_MISALIGNMENT_M, seed=0,
-             rig: RigParameters = TABLE_1, *, speeds=DEFAULT_SPEEDS, noise_position_m=1e-6,
-             noise_coefficient_rel=0.03, orbit=True, orbit_revolutions=4, samples_per_revolution=64,
+             rig: RigParameters = TABLE_1, *, speeds=DEFAULT_SPEEDS, noise_position_m=NOISE_POSITION_M,
+             noise_coefficient_rel=NOISE_COEFFICIENT_REL, orbit=True, orbit_revolutions=4, samples_per_revolution=64,
              transient_revolutions=3, mesh=TRUTH_MESH, orbit_mesh=ORBIT_MESH, orbit_rtol=1e-6,
              orbit_method="BDF", description=None,
              description_extra="", write_truth=True, verbose=False) -> GenerationReport:
@@ -491,9 +497,9 @@ def _parser():
                    help="parallel misalignment a (bearing centre), m")
     p.add_argument("--unbalance-kg-m", type=float, default=None,
                    help="unbalance m_u e_u in kg m (None: rig unbalance_kg_m of Table 1)")
-    p.add_argument("--noise-position-m", type=float, default=1e-6,
+    p.add_argument("--noise-position-m", type=float, default=NOISE_POSITION_M,
                    help="one-sigma noise of every position (equilibrium and orbit), m")
-    p.add_argument("--noise-coefficient-rel", type=float, default=0.03,
+    p.add_argument("--noise-coefficient-rel", type=float, default=NOISE_COEFFICIENT_REL,
                    help="one-sigma noise of every coefficient, relative to the direct one at that speed (K or D)")
     p.add_argument("--mesh", default=f"{TRUTH_MESH[0]}x{TRUTH_MESH[1]}",
                    help="truth mesh NCxNA (circumferential x axial elements) for equilibria and coefficients")
