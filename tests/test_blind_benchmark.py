@@ -241,3 +241,61 @@ def test_seed_roles_are_recorded_and_disjoint():
     assert abs(blind.TEST_SEED - blind.DETECTION_SEED) >= 100
     doc = (ROOT / "docs" / "blind_benchmark_seeds.md").read_text()
     assert all(f"| {seed} |" in doc for seed in blind.SEED_ROLES)
+
+
+def test_detection_run_writes_the_table(tmp_path, monkeypatch):
+    """run_detection_limits through the real sweep layer (plain loop) with the diagnosis replaced by a fabricated
+    verdict (the effect named from size 1.0 on): every size gets seeds S..S+N-1 in the order case 0 of every size
+    first, and detection.json / detection_limits.md carry the counts and the limit."""
+    name = registry.benchmark_effects()[1]
+    seen = []
+
+    def fake_case(task, rng):
+        effects, a = blind.draw_case(task["seed"], task["index"], task["types"], size=task["size"])
+        seen.append((task["size"], task["seed"]))
+        named = [name] if task["size"] >= 1.0 else []
+        return dict(index=task["index"], seed=task["seed"], truth=effects, truth_misalignment_m=list(a), error=None,
+                    size=task["size"], status="explained" if named else "none", effects=named,
+                    parameters={name: effects[name]} if named else {}, diagnose_s=0.0, generate_s=0.0)
+
+    monkeypatch.setattr(blind, "_case_task", fake_case)
+    det, cases = blind.run_detection_limits(name, [2.0, 0.5, 1.0], 3, 1000, tmp_path / "d", log=lambda *_: None, workers=1)
+    assert seen == [(s, 1000 + k) for k in range(3) for s in (0.5, 1.0, 2.0)]
+    assert [(r["size"], r["n"], r["found"]) for r in det["rows"]] == [(0.5, 3, 0), (1.0, 3, 3), (2.0, 3, 3)]
+    assert det["limit"] == 1.0 and det["below"] == 0.5
+    stored = json.loads((tmp_path / "d" / "detection.json").read_text())
+    assert stored["detection"]["limit"] == 1.0 and len(stored["cases"]) == 9
+    md = (tmp_path / "d" / "detection_limits.md").read_text()
+    assert f"--detection-limits {name} --sizes 0.5,1.0,2.0 --cases 3 --seed 1000" in md and "between" in md
+
+
+def test_harder_benchmark_run_records_its_settings(tmp_path, monkeypatch):
+    """run_benchmark with triples, noise x 2, 5 speeds and sizes x 0.5 (diagnosis replaced by a fabricated right
+    verdict): the tasks carry the options, the cases are triples at half size, and benchmark.json/.md say so."""
+    tasks = []
+
+    def fake_case(task, rng):
+        tasks.append(task)
+        effects, a = blind.draw_case(task["seed"], task["index"], task["types"], size_scale=task["size_scale"])
+        return dict(index=task["index"], seed=task["seed"], truth=effects, truth_misalignment_m=list(a), error=None,
+                    status="explained", effects=list(effects), parameters=effects, final_gap_significant=False,
+                    misalignment_m=None, diagnose_s=0.0, generate_s=0.0)
+
+    monkeypatch.setattr(blind, "_case_task", fake_case)
+    gen = blind.generation_options(2.0, 5)
+    summary, cases = blind.run_benchmark(4, 77, tmp_path / "b", log=lambda *_: None, workers=1, combinations="triples",
+                                         size_scale=0.5, generate_kwargs=gen)
+    assert all(t["generate_kwargs"] == json.loads(json.dumps(gen)) and t["size_scale"] == 0.5 for t in tasks)
+    assert summary["n_triples"] == 4 and summary["set_accuracy_triples"] == 1.0
+    for c in cases:
+        for n, p in c["truth"].items():
+            b = registry.get(n).benchmark
+            assert 0.5 * b.size_range[0] <= b.size(p) <= 0.5 * b.size_range[1]
+    settings = json.loads((tmp_path / "b" / "benchmark.json").read_text())["settings"]
+    assert settings["noise_position_m"] == pytest.approx(2e-6) and settings["gen_speeds"] == [3, 8, 15, 30, 100]
+    assert settings["combinations"] == "triples" and settings["size_scale"] == 0.5
+    md = (tmp_path / "b" / "benchmark.md").read_text()
+    assert "noise 2 um on positions, 6 % on coefficients; speeds 3, 8, 15, 30, 100 rev/s" in md
+    assert "seed 77 (not recorded in SEED_ROLES)" in md
+    rescored, _ = blind.rescore(tmp_path / "b")  # the settings survive a rescore
+    assert json.loads((tmp_path / "b" / "benchmark.json").read_text())["settings"]["size_scale"] == 0.5

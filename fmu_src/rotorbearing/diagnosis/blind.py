@@ -499,9 +499,12 @@ def run_detection_limits(effect: str, sizes, n_cases: int, seed: int, out_dir, l
     sizes = _parse_sizes(sizes, effect)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    tasks = [dict(id=j * n_cases + k, out_root=str(out / "cases"), seed=seed + k, index=j * n_cases + k,
+    # ids (the sweep's order) put case k of every size before case k + 1 of any: an interrupted run has as
+    # many cases at every size
+    m = len(sizes)
+    tasks = [dict(id=k * m + j, out_root=str(out / "cases"), seed=seed + k, index=k * m + j,
                   generate_kwargs=generate_kwargs, types=[[effect]], size=s)
-             for j, s in enumerate(sizes) for k in range(n_cases)]
+             for k in range(n_cases) for j, s in enumerate(sizes)]
     t0 = time.perf_counter()
     sweep = run_sweep(_case_task, tasks, workers=workers, scheduler=scheduler, out=out / "cases.jsonl", seed=seed,
                       desc=f"detection limits of {effect}")
