@@ -108,9 +108,9 @@ def _truth(root, name):
 
 
 def _rel_error(name, true, est):
-    from rotorbearing.diagnosis.blind import _param_error
+    from rotorbearing.diagnosis.blind import parameter_error
 
-    return _param_error(name, true, est)
+    return parameter_error(name, true, est)
 
 
 @pytest.mark.parametrize("case", ["angular_misalignment", "viscosity_change", "groove_pressure"])

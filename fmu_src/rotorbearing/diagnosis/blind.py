@@ -170,9 +170,6 @@ def _vector_error(name, true, est):
     return None if b is None or b.vector_error is None else float(b.vector_error(true, est))
 
 
-_param_error = parameter_error  # the name the tests of the diagnosis use
-
-
 def ranges_text(size_scale: float = 1.0) -> str:
     """One line per benchmark effect: its size measure, the benchmark's range (times ``size_scale``), the rest."""
     lines = []
