@@ -139,7 +139,7 @@ class BenchmarkSize:
         return float(abs(self.size(est) - t) / max(t, 1e-300))
 
     def shown(self, size: float) -> str:
-        """``size`` in the display unit, e.g. ``1.20 mrad``."""
+        """``size`` in the display unit, e.g. ``1.2 mrad``."""
         factor, unit = self.display
         return f"{size / factor:.3g} {unit or self.unit}".strip()
 
