@@ -121,6 +121,7 @@ class DiagnosisModel:
         self.rotor = LavalRotor(rig)
         self._bearings: OrderedDict = OrderedDict()
         self._guess: dict = {}
+        self._active: dict = {}  # per speed: each bearing's cavitation set at the last equilibrium there
         self.n_force_evaluations = 0
 
     # -- bearings ------------------------------------------------------------------------------
@@ -182,6 +183,39 @@ class DiagnosisModel:
         return K, D
 
     # -- equilibria ----------------------------------------------------------------------------
+    def _set_warm_start(self, theta, speed):
+        """Start every bearing's LCP from its cavitation set at the last equilibrium at ``speed`` (rev/s).
+
+        The set changes little between parameter sets at one speed and much between speeds, so this saves
+        pivoting steps over starting from whatever speed the bearing solved last; the LCP's solution is
+        unique (A is a P-matrix), so the warm start changes the number of steps, never the answer.
+        """
+        sets = self._active.get(speed)
+        if sets is None:
+            return
+        pair, _ = self.bearings(theta)
+        for bearing, active in zip(pair, sets):
+            if active is not None and active.shape == (bearing.ops.n_free,):
+                bearing.warm_start = active.copy()
+
+    def _keep_warm_start(self, theta, speed):
+        pair, _ = self.bearings(theta)
+        self._active[speed] = [None if b.warm_start is None else b.warm_start.copy() for b in pair]
+
+    def guesses(self) -> dict:
+        """Plain data of the warm starts (equilibria and cavitation sets per speed), for :meth:`set_guesses`."""
+        return dict(r={repr(s): [float(x) for x in r] for s, r in self._guess.items()},
+                    active={repr(s): [None if a is None else a.tolist() for a in sets]
+                            for s, sets in self._active.items()})
+
+    def set_guesses(self, data: dict | None):
+        """Warm starts from :meth:`guesses` (e.g. of the model a search task was made from)."""
+        if not data:
+            return
+        self._guess.update({float(s): np.asarray(r, float) for s, r in data.get("r", {}).items()})
+        self._active.update({float(s): [None if a is None else np.asarray(a, bool) for a in sets]
+                             for s, sets in data.get("active", {}).items()})
+
     def _newton(self, theta, omega, r0):
         """The models' Newton (:func:`rotorbearing.models.equilibrium`) to a step below :data:`NEWTON_TOL_M`."""
         system = self.system(theta, omega)
@@ -206,6 +240,7 @@ class DiagnosisModel:
             guesses = [g for g in (self._guess.get(s), prev, a) if g is not None]
             last = None
             for g in guesses:
+                self._set_warm_start(theta, s)
                 try:
                     r, K, D = self._newton(theta, omega, g)
                     break
@@ -214,6 +249,7 @@ class DiagnosisModel:
             else:
                 raise EquilibriumFailure(f"no equilibrium at {s} rev/s for {theta}: {last}")
             self._guess[s] = r
+            self._keep_warm_start(theta, s)
             prev = r
             if self.linearization == "secant" and s in coefficient_speeds:
                 try:

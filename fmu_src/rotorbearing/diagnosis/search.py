@@ -243,7 +243,8 @@ def problem_spec(problem, folder_path):
                 fine_mesh=list(problem.fine.mesh) if problem.fine is not None else None,
                 nonlinear_orbit=bool(problem.nonlinear_orbit), linearization=problem.model.linearization,
                 sigma_noise=problem.obs.sigma_noise.copy(), sigma_model=problem.obs.sigma_model.copy(),
-                corr=corr, dB1=dB1, dB3=dB3)
+                corr=corr, dB1=dB1, dB3=dB3, guesses=problem.model.guesses(),
+                fine_guesses=problem.fine.guesses() if problem.fine is not None else None)
 
 
 def _rebuild(spec, fine):
@@ -260,6 +261,9 @@ def _rebuild(spec, fine):
                       nonlinear_orbit=spec["nonlinear_orbit"], linearization=spec["linearization"], check_mesh=None)
     problem.set_corrections((np.asarray(spec["corr"], float), np.asarray(spec["dB1"], float),
                              np.asarray(spec["dB3"], float)))
+    problem.model.set_guesses(spec.get("guesses"))  # warm starts: equilibria and cavitation sets per speed
+    if problem.fine is not None:
+        problem.fine.set_guesses(spec.get("fine_guesses"))
     return problem
 
 
