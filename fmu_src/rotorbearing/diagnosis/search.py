@@ -291,18 +291,36 @@ def coarse_fit_task(task, rng):
 
 
 def refine_fit_task(task, rng):
-    """Sweep task: the basin at ``task["start"]`` on the fine model -- ``cycles`` times: corrections
-    refreshed at the point, refit. Returns the point, chi2 and the corrections there."""
+    """Sweep task: the basin at ``task["start"]`` on the fine model -- up to ``cycles`` times: corrections
+    refreshed at the point, refit; stops early at the fixed point (:func:`_settled`: the refit moved no
+    parameter, so a further refresh would be made where this one was). Returns the point, chi2 and the
+    corrections there."""
     problem = _rebuild(task["problem"], fine=True)
     effects = tuple(task["effects"])
     theta = dict(task["start"])
     f = problem.fit(effects, theta, max_iter=1, covariance=False)  # the linear parameters at the start
     for _ in range(task.get("cycles", 2)):
         problem.refresh_corrections(f.theta, f.lin, effects)
+        before = f.theta
         f = problem.fit(effects, f.theta, max_iter=task.get("max_iter", 3), covariance=False)
+        if _settled(before, f.theta, effects):
+            break
     corr, dB1, dB3 = problem.get_corrections()
     return dict(x=f.theta, fun=f.chi2, lin=f.lin, corr=corr, dB1=dB1, dB3=dB3, evaluations=problem.nfev,
                 bearing_solves=_solves(problem))
+
+
+#: a refinement cycle whose refit moves every nonlinear parameter by less than this fraction of its
+#: finite-difference step (0.04 um of misalignment; far below every reported standard error) ends the cycles
+SETTLED_FRACTION = 0.1
+
+
+def _settled(before, after, effects):
+    """True if no nonlinear parameter of ``effects`` (and the misalignment) moved by SETTLED_FRACTION of its step."""
+    from .fit import nl_spec
+
+    return all(abs(float(after[name]) - float(before[name])) < SETTLED_FRACTION * step
+               for name, _, step, *_ in nl_spec(effects))
 
 
 def search_candidate(problem, folder_path, effects, candidate, theta, *, space=None, n_refine=2, workers=1,
