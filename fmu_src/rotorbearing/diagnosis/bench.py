@@ -1,7 +1,8 @@
-"""`rotorbearing bench diagnosis`: seconds and bearing solves of one diagnosis, per bearing kernel.
+"""`rotorbearing bench diagnosis`: seconds and bearing solves of one diagnosis, per bearing kernel and path.
 
 Each diagnosis runs in a fresh interpreter of its own (the bearing kernel is chosen per process with
-``ROTORBEARING_KERNEL``), one after the other on the same folder, so the printed ratios are measured
+``ROTORBEARING_KERNEL``, the reuse of warm starts with ``ROTORBEARING_DIAGNOSIS_REUSE``; "old path" is
+the diagnosis without it), one after the other on the same folder, so the printed ratios are measured
 side by side in one run. Nothing here is asserted: speed targets are read off this output.
 """
 from __future__ import annotations
@@ -27,8 +28,13 @@ print(json.dumps(dict(wall_s=time.perf_counter() - t0, cpu_s=usage.ru_utime + us
 """
 
 
-def _one(folder, kernel: str) -> dict:
-    env = dict(os.environ, ROTORBEARING_KERNEL=kernel, ROTORBEARING_BLAS_THREADS="1", OPENBLAS_NUM_THREADS="1")
+#: (label, bearing kernel, reuse of warm starts) of every row, the first the reference of the ratios
+PATHS = (("compiled", "compiled", True), ("compiled, old path", "compiled", False), ("numpy", "numpy", True))
+
+
+def _one(folder, kernel: str, reuse: bool = True) -> dict:
+    env = dict(os.environ, ROTORBEARING_KERNEL=kernel, ROTORBEARING_BLAS_THREADS="1", OPENBLAS_NUM_THREADS="1",
+               ROTORBEARING_DIAGNOSIS_REUSE="1" if reuse else "0")
     with tempfile.TemporaryDirectory() as cwd:
         proc = subprocess.run([sys.executable, "-c", _ONE_DIAGNOSIS, str(folder)], capture_output=True, text=True,
                               env=env, cwd=cwd)
@@ -37,29 +43,29 @@ def _one(folder, kernel: str) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def bench_diagnosis(folders, kernels=("compiled", "numpy"), out=sys.stdout) -> list[dict]:
-    """Diagnose each folder once per kernel (fresh process each); print seconds, bearing solves, verdicts."""
+def bench_diagnosis(folders, paths=PATHS, out=sys.stdout) -> list[dict]:
+    """Diagnose each folder once per path (label, kernel, reuse; fresh process each); print seconds, bearing
+    solves, verdicts, and every row's time relative to the first path's."""
     rows = []
     print(f"diagnosis benchmark, one core per diagnosis, load average before {os.getloadavg()}", file=out, flush=True)
-    print(f"{'folder':40} {'kernel':9} {'diagnosis [s]':>13} {'CPU [s]':>8} {'bearing solves':>15}  verdict",
+    print(f"{'folder':30} {'path':19} {'diagnosis [s]':>13} {'CPU [s]':>8} {'bearing solves':>15}  verdict",
           file=out, flush=True)
     for folder in folders:
-        by_kernel = {}
-        for kernel in kernels:
-            r = _one(folder, kernel)
-            by_kernel[kernel] = r
-            rows.append(dict(folder=str(folder), kernel=kernel, **r))
-            name = os.path.basename(os.path.normpath(str(folder)))[:40]
+        done = []
+        name = os.path.basename(os.path.normpath(str(folder)))[:30]
+        for label, kernel, reuse in paths:
+            r = _one(folder, kernel, reuse)
+            rows.append(dict(folder=str(folder), path=label, kernel=kernel, reuse=reuse, **r))
             if "error" in r:
-                print(f"{name:40} {kernel:9} failed: {r['error']}", file=out, flush=True)
+                print(f"{name:30} {label:19} failed: {r['error']}", file=out, flush=True)
                 continue
-            print(f"{name:40} {kernel:9} {r['diagnosis_s']:13.1f} {r['cpu_s']:8.1f} {r['bearing_solves']:15d}  "
+            done.append((label, r))
+            print(f"{name:30} {label:19} {r['diagnosis_s']:13.1f} {r['cpu_s']:8.1f} {r['bearing_solves']:15d}  "
                   f"{r['status']} ({', '.join(r['effects']) or '-'})", file=out, flush=True)
-        ok = [k for k in kernels if "error" not in by_kernel[k]]
-        if len(ok) == 2:
-            a, b = (by_kernel[k] for k in ok)
-            same = (a["status"], a["effects"]) == (b["status"], b["effects"])
-            print(f"{'':40} {ok[1]}/{ok[0]} time {b['diagnosis_s'] / a['diagnosis_s']:.2f}x; same verdict: {same}",
-                  file=out, flush=True)
+        for label, r in done[1:]:
+            ref_label, ref = done[0]
+            same = (ref["status"], sorted(ref["effects"])) == (r["status"], sorted(r["effects"]))
+            print(f"{'':30} {label} / {ref_label}: time {r['diagnosis_s'] / ref['diagnosis_s']:.2f}x, solves "
+                  f"{r['bearing_solves'] / max(ref['bearing_solves'], 1):.2f}x; same verdict: {same}", file=out, flush=True)
     print(f"load average after {os.getloadavg()}; target: median <= 20 s per diagnosis (issue 14)", file=out)
     return rows

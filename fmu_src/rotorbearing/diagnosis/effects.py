@@ -20,6 +20,7 @@ frozen correction (see :mod:`.fit`).
 from __future__ import annotations
 
 import math
+import os
 from collections import OrderedDict
 from collections.abc import Mapping
 
@@ -32,7 +33,7 @@ from ..rotors import LavalRotor
 from ..rig import RigParameters
 
 __all__ = ["CANDIDATES", "EFFECT_PARAMETERS", "NONLINEAR", "DiagnosisModel", "ModelState", "harmonic_basis",
-           "contract_parameters", "EquilibriumFailure"]
+           "contract_parameters", "EquilibriumFailure", "reuse_enabled"]
 
 #: contract parameter names of each candidate effect (the registry's vocabulary at import time)
 EFFECT_PARAMETERS = {e.name: tuple(p.name for p in e.parameters) for e in effect_registry.REGISTRY.values()}
@@ -85,6 +86,13 @@ class ModelState:
         self.theta, self.r, self.K, self.D = dict(theta), r, K, D
 
 
+def reuse_enabled() -> bool:
+    """Whether diagnosis models reuse warm starts across parameter sets and stop refinement cycles at their
+    fixed point (default); ``ROTORBEARING_DIAGNOSIS_REUSE=0`` gives the earlier path, for side-by-side
+    benchmarks (``rotorbearing bench diagnosis``)."""
+    return os.environ.get("ROTORBEARING_DIAGNOSIS_REUSE", "1").strip().lower() not in ("0", "false", "no", "off")
+
+
 #: half-width of the secant linearisation: position step / radial clearance (the velocity step is this
 #: times the clearance times Omega, so that both perturb the film by about as much)
 SECANT_STEP = 0.01
@@ -122,6 +130,7 @@ class DiagnosisModel:
         self._bearings: OrderedDict = OrderedDict()
         self._guess: dict = {}
         self._active: dict = {}  # per speed: each bearing's cavitation set at the last equilibrium there
+        self.reuse = reuse_enabled()
         self.n_force_evaluations = 0
 
     # -- bearings ------------------------------------------------------------------------------
@@ -190,7 +199,7 @@ class DiagnosisModel:
         pivoting steps over starting from whatever speed the bearing solved last; the LCP's solution is
         unique (A is a P-matrix), so the warm start changes the number of steps, never the answer.
         """
-        sets = self._active.get(speed)
+        sets = self._active.get(speed) if self.reuse else None
         if sets is None:
             return
         pair, _ = self.bearings(theta)
@@ -204,6 +213,8 @@ class DiagnosisModel:
 
     def guesses(self) -> dict:
         """Plain data of the warm starts (equilibria and cavitation sets per speed), for :meth:`set_guesses`."""
+        if not self.reuse:
+            return {}
         return dict(r={repr(s): [float(x) for x in r] for s, r in self._guess.items()},
                     active={repr(s): [None if a is None else a.tolist() for a in sets]
                             for s, sets in self._active.items()})

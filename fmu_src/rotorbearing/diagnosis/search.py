@@ -303,7 +303,7 @@ def refine_fit_task(task, rng):
         problem.refresh_corrections(f.theta, f.lin, effects)
         before = f.theta
         f = problem.fit(effects, f.theta, max_iter=task.get("max_iter", 3), covariance=False)
-        if _settled(before, f.theta, effects):
+        if problem.model.reuse and _settled(before, f.theta, effects):
             break
     corr, dB1, dB3 = problem.get_corrections()
     return dict(x=f.theta, fun=f.chi2, lin=f.lin, corr=corr, dB1=dB1, dB3=dB3, evaluations=problem.nfev,
