@@ -48,3 +48,16 @@ def test_guesses_are_plain_data_per_speed():
         np.testing.assert_array_equal(other._guess[s], model._guess[s])
         for a, b in zip(other._active[s], model._active[s]):
             np.testing.assert_array_equal(a, b)
+
+
+def test_repeated_parameters_reuse_the_state_and_a_changed_one_solves_again():
+    model = DiagnosisModel(TABLE_1, linearization="secant")
+    first = model.solve(_theta(), SPEEDS)
+    n = model.n_force_evaluations
+    again = model.solve(dict(reversed(list(_theta().items()))), list(reversed(SPEEDS)))  # same set, other order
+    assert again is first and model.n_force_evaluations == n
+    moved = model.solve(_theta(a_x=-1.5e-4 + 1e-6), SPEEDS)
+    assert model.n_force_evaluations > n and not np.array_equal(moved.r[21.0], first.r[21.0])
+    fresh = DiagnosisModel(TABLE_1, linearization="secant").solve(_theta(), SPEEDS)
+    for s in SPEEDS:
+        assert np.abs(first.r[s] - fresh.r[s]).max() < 10 * NEWTON_TOL_M

@@ -131,6 +131,8 @@ class DiagnosisModel:
         self._guess: dict = {}
         self._active: dict = {}  # per speed: each bearing's cavitation set at the last equilibrium there
         self.reuse = reuse_enabled()
+        self._states: OrderedDict = OrderedDict()  # the last few solved states (see :meth:`solve`)
+        self.n_state_reuses = 0
         self.n_force_evaluations = 0
 
     # -- bearings ------------------------------------------------------------------------------
@@ -241,8 +243,24 @@ class DiagnosisModel:
 
         K, D of the state come from the model's linearisation at ``coefficient_speeds`` (default: all);
         elsewhere they are Newton's tangent ones (the secant costs 8 force solves per bearing).
+        The last few states are kept: a fit starts where the previous one ended and a correction refresh
+        solves where the fit stands, so the same parameters come back (the state is returned as it was).
         """
         coefficient_speeds = set(float(x) for x in (speeds if coefficient_speeds is None else coefficient_speeds))
+        key = (tuple(sorted((k, float(v)) for k, v in theta.items())), tuple(sorted(set(float(x) for x in speeds))),
+               tuple(sorted(coefficient_speeds)))
+        if self.reuse and key in self._states:
+            self._states.move_to_end(key)
+            self.n_state_reuses += 1
+            return self._states[key]
+        state = self._solve(theta, speeds, coefficient_speeds)
+        if self.reuse:
+            self._states[key] = state
+            while len(self._states) > 4:
+                self._states.popitem(last=False)
+        return state
+
+    def _solve(self, theta, speeds, coefficient_speeds) -> ModelState:
         r_out, K_out, D_out = {}, {}, {}
         prev = None
         a = np.array([theta["a_x"], theta["a_y"]])
