@@ -53,6 +53,11 @@ FINE_MESH = (64, 12)
 #: discretisation uncertainty per observation (see :meth:`Problem.update_mesh_uncertainty`)
 CHECK_MESH = (48, 8)
 _COEF_INDEX = {"K": 0, "k": 1, "D": 2, "d": 3}
+#: decay of the start transient before the nonlinear orbit correction's run records (relative to its
+#: start amplitude, the linearised eigenvalues' estimate): what is left is a small fraction of an orbit
+#: harmonic far below the orbit noise, and the run is shorter by every revolution it does not integrate
+#: (measured in docs/performance.md, "Diagnosis")
+ORBIT_TRANSIENT_DECAY = 1e-3
 
 
 @dataclass
@@ -279,7 +284,8 @@ class Problem:
             return np.array([f.real, f.imag])
 
         res = simulate_orbit("A1", rig.replace(unbalance_kg_m=0.0), speed_rps=speed, n_revolutions_record=1,
-                             samples_per_revolution=64, extra_force=extra, system=system)
+                             samples_per_revolution=64, extra_force=extra, system=system,
+                             transient_decay=ORBIT_TRANSIENT_DECAY)
         h = orbit_harmonics(res.times, res.disk, omega, (1, 2, 3))
         return {n: np.array([h[n][0].real, h[n][0].imag, h[n][1].real, h[n][1].imag]) for n in (1, 2, 3)}
 
