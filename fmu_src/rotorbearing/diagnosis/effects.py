@@ -20,6 +20,7 @@ frozen correction (see :mod:`.fit`).
 from __future__ import annotations
 
 import math
+import os
 from collections import OrderedDict
 from collections.abc import Mapping
 
@@ -32,7 +33,7 @@ from ..rotors import LavalRotor
 from ..rig import RigParameters
 
 __all__ = ["CANDIDATES", "EFFECT_PARAMETERS", "NONLINEAR", "DiagnosisModel", "ModelState", "harmonic_basis",
-           "contract_parameters", "EquilibriumFailure"]
+           "contract_parameters", "EquilibriumFailure", "reuse_enabled"]
 
 #: contract parameter names of each candidate effect (the registry's vocabulary at import time)
 EFFECT_PARAMETERS = {e.name: tuple(p.name for p in e.parameters) for e in effect_registry.REGISTRY.values()}
@@ -85,6 +86,13 @@ class ModelState:
         self.theta, self.r, self.K, self.D = dict(theta), r, K, D
 
 
+def reuse_enabled() -> bool:
+    """Whether diagnosis models reuse warm starts across parameter sets and stop refinement cycles at their
+    fixed point (default); ``ROTORBEARING_DIAGNOSIS_REUSE=0`` gives the earlier path, for side-by-side
+    benchmarks (``rotorbearing bench diagnosis``)."""
+    return os.environ.get("ROTORBEARING_DIAGNOSIS_REUSE", "1").strip().lower() not in ("0", "false", "no", "off")
+
+
 #: half-width of the secant linearisation: position step / radial clearance (the velocity step is this
 #: times the clearance times Omega, so that both perturb the film by about as much)
 SECANT_STEP = 0.01
@@ -121,6 +129,10 @@ class DiagnosisModel:
         self.rotor = LavalRotor(rig)
         self._bearings: OrderedDict = OrderedDict()
         self._guess: dict = {}
+        self._active: dict = {}  # per speed: each bearing's cavitation set at the last equilibrium there
+        self.reuse = reuse_enabled()
+        self._states: OrderedDict = OrderedDict()  # the last few solved states (see :meth:`solve`)
+        self.n_state_reuses = 0
         self.n_force_evaluations = 0
 
     # -- bearings ------------------------------------------------------------------------------
@@ -187,6 +199,41 @@ class DiagnosisModel:
         return K, D
 
     # -- equilibria ----------------------------------------------------------------------------
+    def _set_warm_start(self, theta, speed):
+        """Start every bearing's LCP from its cavitation set at the last equilibrium at ``speed`` (rev/s).
+
+        The set changes little between parameter sets at one speed and much between speeds, so this saves
+        pivoting steps over starting from whatever speed the bearing solved last; the LCP's solution is
+        unique (A is a P-matrix), so the warm start changes the number of steps, never the answer.
+        """
+        sets = self._active.get(speed) if self.reuse else None
+        if sets is None:
+            return
+        pair, _ = self.bearings(theta)
+        for bearing, active in zip(pair, sets):
+            if active is not None and active.shape == (bearing.ops.n_free,):
+                bearing.warm_start = active.copy()
+
+    def _keep_warm_start(self, theta, speed):
+        pair, _ = self.bearings(theta)
+        self._active[speed] = [None if b.warm_start is None else b.warm_start.copy() for b in pair]
+
+    def guesses(self) -> dict:
+        """Plain data of the warm starts (equilibria and cavitation sets per speed), for :meth:`set_guesses`."""
+        if not self.reuse:
+            return {}
+        return dict(r={repr(s): [float(x) for x in r] for s, r in self._guess.items()},
+                    active={repr(s): [None if a is None else a.tolist() for a in sets]
+                            for s, sets in self._active.items()})
+
+    def set_guesses(self, data: dict | None):
+        """Warm starts from :meth:`guesses` (e.g. of the model a search task was made from)."""
+        if not data:
+            return
+        self._guess.update({float(s): np.asarray(r, float) for s, r in data.get("r", {}).items()})
+        self._active.update({float(s): [None if a is None else np.asarray(a, bool) for a in sets]
+                             for s, sets in data.get("active", {}).items()})
+
     def _newton(self, theta, omega, r0):
         """The models' Newton (:func:`rotorbearing.models.equilibrium`) to a step below :data:`NEWTON_TOL_M`."""
         system = self.system(theta, omega)
@@ -201,8 +248,24 @@ class DiagnosisModel:
 
         K, D of the state come from the model's linearisation at ``coefficient_speeds`` (default: all);
         elsewhere they are Newton's tangent ones (the secant costs 8 force solves per bearing).
+        The last few states are kept: a fit starts where the previous one ended and a correction refresh
+        solves where the fit stands, so the same parameters come back (the state is returned as it was).
         """
         coefficient_speeds = set(float(x) for x in (speeds if coefficient_speeds is None else coefficient_speeds))
+        key = (tuple(sorted((k, float(v)) for k, v in theta.items())), tuple(sorted(set(float(x) for x in speeds))),
+               tuple(sorted(coefficient_speeds)))
+        if self.reuse and key in self._states:
+            self._states.move_to_end(key)
+            self.n_state_reuses += 1
+            return self._states[key]
+        state = self._solve(theta, speeds, coefficient_speeds)
+        if self.reuse:
+            self._states[key] = state
+            while len(self._states) > 4:
+                self._states.popitem(last=False)
+        return state
+
+    def _solve(self, theta, speeds, coefficient_speeds) -> ModelState:
         r_out, K_out, D_out = {}, {}, {}
         prev = None
         a = np.array([theta["a_x"], theta["a_y"]])
@@ -211,6 +274,7 @@ class DiagnosisModel:
             guesses = [g for g in (self._guess.get(s), prev, a) if g is not None]
             last = None
             for g in guesses:
+                self._set_warm_start(theta, s)
                 try:
                     r, K, D = self._newton(theta, omega, g)
                     break
@@ -219,6 +283,7 @@ class DiagnosisModel:
             else:
                 raise EquilibriumFailure(f"no equilibrium at {s} rev/s for {theta}: {last}")
             self._guess[s] = r
+            self._keep_warm_start(theta, s)
             prev = r
             if self.linearization == "secant" and s in coefficient_speeds:
                 try:
