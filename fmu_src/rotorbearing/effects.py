@@ -11,7 +11,10 @@ An effect is something the rig may do that the paper's model A does not (``docs/
   returns ``force`` plus the effect's force on the disk (N, complex ``F_x + i F_y``);
 * which observables it acts on (:data:`OBSERVABLES`);
 * for effects the diagnosis fits as linear amplitudes (the 3X force): the names of those linear
-  parameters and ``from_linear(lin)``, their conversion to the contract's parameters.
+  parameters, pairs ``<stem>_re``, ``<stem>_im`` of complex amplitudes (neutral 0), and
+  ``from_linear(lin)``, their conversion to the contract's parameters;
+* ``separated_from``: for another effect whose signature resembles this one's, the measurement that
+  tells them apart (the diagnosis reports it when the two are confounded; :func:`separating_measurement`).
 
 The virtual rig (truth model, ``--effect``), the diagnosis model and its fits read this registry;
 ``docs/adding_an_effect.md`` shows how an effect is added (one :func:`register` call plus its tests).
@@ -44,6 +47,7 @@ __all__ = [
     "check_parameters",
     "bearing_options",
     "external_force",
+    "separating_measurement",
 ]
 
 #: observables an effect can act on (the files and harmonics of a measurement folder)
@@ -116,6 +120,7 @@ class Effect:
     linear_names: tuple[str, ...] = ()
     from_linear: Callable[[dict], dict] | None = None
     mirror_symmetric: Callable[[dict], bool] = field(default=lambda params: True)
+    separated_from: dict = field(default_factory=dict)
 
     def __post_init__(self):
         unknown = set(self.observables) - set(OBSERVABLES)
@@ -199,6 +204,11 @@ VOCABULARY = (
                     "tilt_y with z_offset = the bearing's axial position)",
         bearing_options=_tilt,
         mirror_symmetric=lambda params: params["tilt_x_rad"] == 0 and params["tilt_y_rad"] == 0,
+        separated_from={
+            "viscosity_change": "the coupling damping d and the equilibrium curve at low speed (tilt changes d "
+                                "at 3-20 rev/s)",
+            "groove_pressure": "the direct damping D and d at low speed, or the axial pressure distribution",
+        },
     ),
     Effect(
         name="third_harmonic_excitation",
@@ -224,6 +234,11 @@ VOCABULARY = (
         observables=("equilibrium", "coefficients", "orbit_1x"),
         description="the film's viscosity is factor times the nominal one (JournalBearing viscosity)",
         bearing_options=_viscosity,
+        separated_from={
+            "groove_pressure": "the oil temperature/viscosity directly, or the film pressure at the groove-side "
+                               "edge; in the data, the coefficients at the highest speeds (viscosity scales K "
+                               "and D at all speeds, the groove pressure mostly where the film is thin)",
+        },
     ),
     Effect(
         name="groove_pressure",
@@ -321,3 +336,8 @@ def external_force(effects: dict, t_s: float, omega: float, force: complex = 0j)
         if add is not None:
             force = add(params, t_s, omega, force)
     return force
+
+
+def separating_measurement(a: str, b: str) -> str:
+    """What tells effects ``a`` and ``b`` apart, from either entry's ``separated_from`` ('' if neither says)."""
+    return get(a).separated_from.get(b) or get(b).separated_from.get(a) or ""

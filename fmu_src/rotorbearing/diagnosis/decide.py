@@ -30,30 +30,30 @@ import time
 
 import numpy as np
 
-from .effects import CANDIDATES, NONLINEAR, EquilibriumFailure, contract_parameters
+from .. import effects as effect_registry
+from .effects import NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, gap_map
 from .search import fit_candidate
 from .remaining import characterised_prediction, describe_remaining, shrinkage
-from .selection import (BIC_THRESHOLD, COLLINEAR, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z, Comparison,
-                        least_paying, pays, stand_ins, verdict_status)
+from .selection import (BIC_THRESHOLD, COLLINEAR, CONFOUND_BIC, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z,
+                        Comparison, backward_step, best_addition, beyond_neutral, complex_beyond_neutral, are_confounded,
+                        pays, stand_ins, verdict_status)
 from .selection import held_out_threshold as _held_out_thr
 
-__all__ = ["run_diagnosis", "BIC_THRESHOLD", "HELD_OUT_ALPHA", "CONFOUND_BIC", "ALPHA"]
+__all__ = ["run_diagnosis", "candidate_names", "BIC_THRESHOLD", "HELD_OUT_ALPHA", "CONFOUND_BIC", "ALPHA"]
 
 ALPHA = 0.01
-CONFOUND_BIC = 6.0
 
-_SEPARATE_HINTS = {
-    frozenset(("viscosity_change", "groove_pressure")): (
-        "the oil temperature/viscosity directly, or the film pressure at the groove-side edge; in the data, "
-        "the coefficients at the highest speeds (viscosity scales K and D at all speeds, the groove pressure "
-        "mostly where the film is thin)"),
-    frozenset(("angular_misalignment", "viscosity_change")): (
-        "the coupling damping d and the equilibrium curve at low speed (tilt changes d at 3-20 rev/s)"),
-    frozenset(("angular_misalignment", "groove_pressure")): (
-        "the direct damping D and d at low speed, or the axial pressure distribution"),
-}
+
+def candidate_names(candidates=None, has_orbit=True):
+    """The candidate effects: ``candidates`` or, if None, every effect registered now (read at call time,
+    so an effect registered after import is a candidate), without those that act on the orbit only when
+    the folder has none."""
+    names = effect_registry.names() if candidates is None else tuple(candidates)
+    return [c for c in names if has_orbit or not effect_registry.get(c).needs_orbit()]
+
+
 
 
 def _initial_theta(obs, rig):
@@ -93,31 +93,46 @@ def _cells_sigma(gm):
 
 
 def _parameters_with_ci(effect, fit):
-    """Contract parameters and 95 % half-widths (delta method for amplitude/phase)."""
-    theta, lin = fit.theta, fit.lin
-    vals = contract_parameters(effect, theta, lin)
+    """Contract parameters and 95 % half-widths: 1.96 SE of the nonlinear parameters; for the parameters
+    converted from linear ones (the registry's ``from_linear``, e.g. amplitude and phase) the delta method
+    on the linear parameters' covariance (:func:`_linear_ci95`)."""
+    entry = effect_registry.get(effect)
+    vals = contract_parameters(effect, fit.theta, fit.lin)
     se = fit.stderr()
-    ci = {}
-    if effect == "angular_misalignment":
-        ci = {"tilt_x_rad": 1.96 * se["tilt_x"], "tilt_y_rad": 1.96 * se["tilt_y"]}
-    elif effect == "viscosity_change":
-        ci = {"factor": 1.96 * se["factor"]}
-    elif effect == "groove_pressure":
-        ci = {"pressure_Pa": 1.96 * se["pressure"]}
-    elif effect == "third_harmonic_excitation":
-        C = fit.lin_cov
-        names = fit.lin_names
-        for key, amp, ph, sgn in (("ff", "forward_amplitude_N", "forward_phase_rad", 1),
-                                  ("fb", "backward_amplitude_N", "backward_phase_rad", -1)):
-            i, j = names.index(f"{key}_re"), names.index(f"{key}_im")
-            re, im = lin[f"{key}_re"], lin[f"{key}_im"]
-            vr, vi, cv = C[i, i], C[j, j], C[i, j]
-            a2 = max(re * re + im * im, 1e-300)
-            var_a = (re * re * vr + im * im * vi + 2 * re * im * cv) / a2
-            var_p = (im * im * vr + re * re * vi - 2 * re * im * cv) / a2**2
-            ci[amp] = 1.96 * math.sqrt(max(var_a, 0))
-            ci[ph] = min(math.pi, 1.96 * math.sqrt(max(var_p, 0)))
+    ci = {p.name: 1.96 * se[p.model_name] for p in entry.nonlinear}
+    if entry.linear_names:
+        ci.update(_linear_ci95(entry, fit.lin, fit.lin_names, fit.lin_cov))
     return {k: float(v) for k, v in vals.items()}, {k: float(v) for k, v in ci.items()}
+
+
+def _linear_ci95(entry, lin, names, cov):
+    """95 % half-widths of ``entry.from_linear(lin)`` by the delta method, G C G^T with G the central
+    difference Jacobian of the conversion; an angle (unit rad) wraps, and its half-width is at most pi."""
+    idx = [names.index(n) for n in entry.linear_names]
+    C = np.asarray(cov, float)[np.ix_(idx, idx)]
+    x0 = np.array([float(lin[n]) for n in entry.linear_names])
+    units = {p.name: p.unit for p in entry.parameters}
+    scale = max(float(np.max(np.abs(x0))), 1e-300)
+    keys = list(entry.from_linear(dict(zip(entry.linear_names, x0))))
+    G = np.zeros((len(keys), len(x0)))
+    for j in range(len(x0)):
+        h = 1e-7 * scale
+        up, dn = x0.copy(), x0.copy()
+        up[j] += h
+        dn[j] -= h
+        fu = entry.from_linear(dict(zip(entry.linear_names, up)))
+        fd = entry.from_linear(dict(zip(entry.linear_names, dn)))
+        for i, k in enumerate(keys):
+            d = fu[k] - fd[k]
+            if units.get(k) == "rad":
+                d = (d + math.pi) % (2 * math.pi) - math.pi
+            G[i, j] = d / (2 * h)
+    var = np.einsum("ij,jk,ik->i", G, C, G)
+    out = {}
+    for i, k in enumerate(keys):
+        half = 1.96 * math.sqrt(max(float(var[i]), 0.0))
+        out[k] = min(math.pi, half) if units.get(k) == "rad" else half
+    return out
 
 
 def _baseline_summary(fit, rig):
@@ -140,24 +155,31 @@ def _baseline_summary(fit, rig):
 
 
 def _significant_parameters(fit, c, k=NEUTRAL_SE):
-    """True if at least one of candidate ``c``'s parameters differs from its neutral value by > k standard errors."""
-    if c == "third_harmonic_excitation":
-        C = fit.lin_cov
-        names = fit.lin_names
-        for key in ("ff", "fb"):
-            i, j = names.index(f"{key}_re"), names.index(f"{key}_im")
-            v = np.array([fit.lin[f"{key}_re"], fit.lin[f"{key}_im"]])
-            try:
-                if float(v @ np.linalg.solve(C[np.ix_([i, j], [i, j])], v)) > (k + 1.0) ** 2:
-                    return True
-            except np.linalg.LinAlgError:
-                return True
-        return False
-    se = fit.stderr()
-    for name, neutral, *_ in NONLINEAR.get(c, ()):
-        if abs(fit.theta[name] - neutral) > k * max(se.get(name, 0.0), 1e-300):
+    """True if at least one of candidate ``c``'s parameters differs from its neutral value by > k standard
+    errors (:func:`.selection.beyond_neutral`); its linear parameters, pairs ``<stem>_re``/``<stem>_im`` of
+    complex amplitudes with neutral 0, each by :func:`.selection.complex_beyond_neutral`."""
+    entry = effect_registry.get(c)
+    for stem in _complex_stems(entry.linear_names):
+        i, j = fit.lin_names.index(f"{stem}_re"), fit.lin_names.index(f"{stem}_im")
+        if complex_beyond_neutral([fit.lin[f"{stem}_re"], fit.lin[f"{stem}_im"]], fit.lin_cov[np.ix_([i, j], [i, j])], k):
             return True
-    return False
+    if entry.linear_names and not entry.nonlinear:
+        return False
+    neutral = {name: v for name, v, *_ in NONLINEAR.get(c, ())}
+    return beyond_neutral(fit.theta, fit.stderr(), neutral, k)
+
+
+def _complex_stems(linear_names):
+    """``("ff_re", "ff_im", "fb_re", "fb_im")`` -> ``["ff", "fb"]`` (the registry's convention for linear
+    parameters: the real and imaginary parts of complex amplitudes)."""
+    stems = []
+    for n in linear_names:
+        stem, part = n.rsplit("_", 1)
+        if part not in ("re", "im"):
+            raise ValueError(f"linear parameter {n!r}: expected <stem>_re or <stem>_im")
+        if stem not in stems:
+            stems.append(stem)
+    return stems
 
 
 def _collinear(fit, current, c, limit=COLLINEAR):
@@ -240,7 +262,7 @@ def _separating_cell(problem, pa, pb):
     return best[0], float(math.sqrt(np.mean(np.square(best[1])))), float(np.max(best[1]))
 
 
-def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=CANDIDATES, alpha=ALPHA,
+def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=None, alpha=ALPHA,
                   nonlinear_orbit=True, log=None):
     """Diagnose a :class:`~rotorbearing.datafolder.MeasurementFolder`; returns (result dict, internals)."""
     t0 = time.perf_counter()
@@ -249,9 +271,9 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     obs = build_observations(folder)
     problem = Problem(obs, rig, mesh=mesh, fine_mesh=fine_mesh, nonlinear_orbit=nonlinear_orbit)
     notes = list(folder.notes) + list(obs.notes)
-    cands = [c for c in candidates if c != "third_harmonic_excitation" or obs.has_orbit()]
-    if len(cands) < len(candidates):
-        notes.append("third_harmonic_excitation not tried: no orbit")
+    offered = candidate_names(candidates)
+    cands = candidate_names(offered, obs.has_orbit())
+    notes += [f"{c} not tried: no orbit" for c in offered if c not in cands]
 
     # 1. baseline calibration (coarse, then with fine-mesh and nonlinear-orbit corrections, twice)
     base = problem.fit((), _initial_theta(obs, rig), max_iter=15, covariance=False)
@@ -296,6 +318,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             break
         say(f"round {len(rounds) + 1}: trying {', '.join(remaining)} on top of {'+'.join(current) or 'the baseline'}")
         tried = []
+        comparisons = {}  # candidate -> its selection.Comparison on top of current
         saved = problem.get_corrections()
         def attempt(c):
             """Fit candidate ``c`` on top of ``current`` by its global search; its entry in ``tried``."""
@@ -330,10 +353,11 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                              parameters_beyond_neutral=_significant_parameters(f, c),
                              collinear_with=collinear[0] if collinear else None)
             ok, why = pays(cmp)
+            comparisons[c] = cmp
             if collinear:
                 confounded.append(dict(effects=[collinear[0], c], delta_bic_difference=None,
                                        prediction_change_cosine=None, parameter_correlation=collinear[1],
-                                       separating_measurement=_SEPARATE_HINTS.get(frozenset((collinear[0], c)), "")
+                                       separating_measurement=effect_registry.separating_measurement(collinear[0], c)
                                        or "a measurement at other speeds or of the film pressure",
                                        note=f"{c} on top of {collinear[0]}: parameters correlated {collinear[1]:+.2f}, "
                                             "not separately identified by these data; not added"))
@@ -358,21 +382,20 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         rounds.append(dict(on_top_of=list(current), tried=tried, backward=[]))
         if not current:
             candidates_out = tried
-        good = sorted([t for t in tried if t.get("qualifies") and frozenset(current + (t["name"],)) not in visited],
-                      key=lambda t: t["information_criterion"]["delta_bic"])
-        if not good:
+        ranked = best_addition([comparisons[t["name"]] for t in tried if t["name"] in comparisons], current, visited)
+        if not ranked:
             break
-        best = good[0]
-        for other in good[1:]:
+        entry_of = {t["name"]: t for t in tried}
+        best = entry_of[ranked[0].effect]
+        for other in (entry_of[c.effect] for c in ranked[1:]):
             fa, fb = fits[current + (best["name"],)], fits[current + (other["name"],)]
             da = (fa.pred - cur.pred) / obs.sigma
             db = (fb.pred - cur.pred) / obs.sigma
             ok = np.isfinite(da) & np.isfinite(db)
             cosang = float(np.dot(da[ok], db[ok]) / max(np.linalg.norm(da[ok]) * np.linalg.norm(db[ok]), 1e-300))
-            close = other["information_criterion"]["delta_bic"] - best["information_criterion"]["delta_bic"] < CONFOUND_BIC
-            if close or abs(cosang) > 0.9:
+            if are_confounded(other["information_criterion"]["delta_bic"] - best["information_criterion"]["delta_bic"], cosang):
                 cell, rms, mx = _separating_cell(problem, fa.pred, fb.pred)
-                hint = _SEPARATE_HINTS.get(frozenset((best["name"], other["name"])), "")
+                hint = effect_registry.separating_measurement(best["name"], other["name"])
                 confounded.append(dict(
                     effects=[best["name"], other["name"]], delta_bic_difference=other["information_criterion"]["delta_bic"]
                     - best["information_criterion"]["delta_bic"], prediction_change_cosine=cosang,
@@ -398,16 +421,15 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                                             delta_bic=t.delta_bic, held_out_gain=t.held_out_gain, p=t.p_added,
                                             parameters_beyond_neutral=t.parameters_beyond_neutral,
                                             pays=pays(t)[0], why_not=pays(t)[1]) for t in tests]
-            drop = least_paying(tests)
-            if drop is None:
+            dropped, why = backward_step(tests, current, visited)
+            if dropped is None:
+                if tests and not all(pays(t)[0] for t in tests):
+                    say("  " + why)
                 break
-            reduced = tuple(x for x in current if x != drop.effect)
-            if frozenset(reduced) in visited:
-                say(f"  {drop.effect} no longer pays ({pays(drop)[1]}) but {'+'.join(reduced) or 'the baseline'} "
-                    "was left before: kept")
-                break
+            drop = next(t for t in tests if t.effect == dropped)
+            reduced = tuple(x for x in current if x != dropped)
             path.append(dict(action="dropped", effect=drop.effect, on_top_of=list(reduced), delta_bic=drop.delta_bic,
-                             held_out_gain=drop.held_out_gain, reason=pays(drop)[1]))
+                             held_out_gain=drop.held_out_gain, reason=why))
             current = reduced
             visited.add(frozenset(current))
             problem.set_corrections(corrs[current])
@@ -484,9 +506,10 @@ def _signature(problem, final, current, e):
     theta = dict(final.theta)
     for name, neutral, *_ in NONLINEAR.get(e, ()):
         theta[name] = neutral
-    lin = {k: (0.0 if e == "third_harmonic_excitation" and k[:2] in ("ff", "fb") else v) for k, v in final.lin.items()}
-    try:
-        without = problem.evaluate(theta, others if e != "third_harmonic_excitation" else current, lin_fixed=lin,
+    linear = effect_registry.get(e).linear_names
+    lin = {k: (0.0 if k in linear else v) for k, v in final.lin.items()}
+    try:  # an effect with linear parameters keeps them in the model, at zero
+        without = problem.evaluate(theta, current if linear else others, lin_fixed=lin,
                                    solve_lin=False)
     except Exception:  # noqa: BLE001 - no equilibrium without it
         return set()

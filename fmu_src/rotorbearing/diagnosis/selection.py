@@ -30,15 +30,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import scipy.stats
 
-__all__ = ["BIC_THRESHOLD", "HELD_OUT_ALPHA", "NEUTRAL_SE", "COLLINEAR", "SIGNATURE_RMS_Z", "Comparison", "held_out_threshold",
-           "pays", "least_paying", "stand_ins", "verdict_status"]
+__all__ = ["BIC_THRESHOLD", "HELD_OUT_ALPHA", "NEUTRAL_SE", "COLLINEAR", "SIGNATURE_RMS_Z", "CONFOUND_BIC",
+           "CONFOUND_COSINE", "Comparison", "held_out_threshold", "pays", "least_paying", "stand_ins", "verdict_status",
+           "beyond_neutral", "complex_beyond_neutral", "best_addition", "backward_step", "are_confounded"]
 
 BIC_THRESHOLD = 10.0
 HELD_OUT_ALPHA = 0.01
 NEUTRAL_SE = 2.0
 COLLINEAR = 0.9
+#: two qualifying candidates whose BIC differ by less than this are reported as confounded ...
+CONFOUND_BIC = 6.0
+#: ... and so are two whose fitted changes of the prediction are nearly parallel (|cos| above this)
+CONFOUND_COSINE = 0.9
 #: an effect acts on a cell when it moves the cell's predictions by more than this, rms in units of sigma
 SIGNATURE_RMS_Z = 1.0
 
@@ -100,3 +106,48 @@ def stand_ins(signatures: dict, remaining: set) -> dict:
     """Accepted effects that may stand in for missing physics: ``{effect: sorted overlapping cells}`` for every
     effect whose signature (a set of cells, see the module docstring) holds a remaining significant cell."""
     return {e: sorted(cells & remaining) for e, cells in signatures.items() if cells & remaining}
+
+
+def beyond_neutral(estimates: dict, stderr: dict, neutral: dict, k: float = NEUTRAL_SE) -> bool:
+    """True if at least one parameter ``name`` of ``neutral`` has ``|estimates[name] - neutral[name]| >
+    k stderr[name]`` (a zero or missing standard error counts as a tiny one: any departure is beyond)."""
+    return any(abs(estimates[n] - v) > k * max(stderr.get(n, 0.0) or 0.0, 1e-300) for n, v in neutral.items())
+
+
+def complex_beyond_neutral(value, cov, k: float = NEUTRAL_SE) -> bool:
+    """Is the complex amplitude ``value`` = (re, im), neutral 0, with 2 x 2 covariance ``cov``, beyond ``k``
+    standard errors of zero? The Wald statistic ``v^T C^-1 v`` against ``(k + 1)^2`` (a radius one
+    standard error wider than a single parameter's, for the two dimensions); a singular covariance
+    (an amplitude the data do not constrain in some direction) counts as beyond."""
+    v = np.asarray(value, float)
+    try:
+        return float(v @ np.linalg.solve(np.asarray(cov, float), v)) > (k + 1.0) ** 2
+    except np.linalg.LinAlgError:
+        return True
+
+
+def best_addition(comparisons, current, visited):
+    """The forward step: among ``comparisons`` of candidates on top of ``current`` (a tuple of effects),
+    those that pay and whose set ``current + (effect,)`` was not visited before, sorted by dBIC (best
+    first). The first is added; the others are checked for confounding with it (:func:`confounded`)."""
+    good = [c for c in comparisons if pays(c)[0] and frozenset(tuple(current) + (c.effect,)) not in visited]
+    return sorted(good, key=lambda c: c.delta_bic)
+
+
+def backward_step(comparisons, current, visited):
+    """The backward step after an addition: ``(effect to drop, reason)``, or ``(None, reason)`` when every
+    effect still pays, or when the set left after dropping the least paying one (:func:`least_paying`) was
+    visited before (then the selection keeps it: no set is visited twice, so the selection ends)."""
+    drop = least_paying(comparisons)
+    if drop is None:
+        return None, "every accepted effect still pays"
+    reduced = frozenset(e for e in current if e != drop.effect)
+    if reduced in visited:
+        return None, f"{drop.effect} no longer pays ({pays(drop)[1]}) but the set without it was left before: kept"
+    return drop.effect, pays(drop)[1]
+
+
+def are_confounded(delta_bic_difference: float, prediction_change_cosine: float) -> bool:
+    """Two qualifying candidates are confounded when their dBIC differ by less than :data:`CONFOUND_BIC`
+    or their fitted changes of the prediction are nearly parallel (|cos| > :data:`CONFOUND_COSINE`)."""
+    return delta_bic_difference < CONFOUND_BIC or abs(prediction_change_cosine) > CONFOUND_COSINE
