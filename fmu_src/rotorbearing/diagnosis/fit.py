@@ -37,6 +37,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.optimize
 
 from .. import effects as effect_registry
 from ..datafolder import mean_coefficients
@@ -81,8 +82,11 @@ class FitResult:
     nfev: int
     iterations: int
     mask: np.ndarray | None = None
+    #: scipy.optimize.least_squares' termination: ``status`` > 0 converged (``success``), 0 the evaluation
+    #: budget ran out (brief fits stop there on purpose), -1 improper input
     success: bool = True
     message: str = ""
+    status: int = 1
 
     def stderr(self):
         if self.cov is None:
@@ -285,8 +289,13 @@ class Problem:
 
     # ------------------------------------------------------------------ fitting
     def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3, covariance=True) -> FitResult:
-        """Levenberg-Marquardt over the nonlinear parameters; ``covariance=False`` skips the final Jacobian
-        (for intermediate fits whose uncertainties nobody reads: they cost one Jacobian each)."""
+        """Weighted least squares of ``effects`` from ``theta0``: the nonlinear parameters by
+        ``scipy.optimize.least_squares`` (trust-region reflective within the parameters' bounds, ``x_scale``
+        their finite-difference steps, the Jacobian :func:`finite_difference_jacobian`), the linear ones
+        solved exactly in every evaluation. At most ``max_iter`` trial steps; ``success`` and ``message``
+        are least_squares' termination (a fit that ran out of its budget is not a success). The covariance
+        ``(J^T J)^-1`` uses the Jacobian at the solution that least_squares computed last;
+        ``covariance=False`` leaves it None."""
         effects = tuple(effects)
         spec = nl_spec(effects)
         names = [s[0] for s in spec]
@@ -318,40 +327,38 @@ class Problem:
         if isinstance(cur, Exception):
             raise EquilibriumFailure(f"the start of the fit has no equilibrium: {cur}")
         nfev0 = self.nfev
-        lam = 1e-3
-        J = None
-        it = 0
-        msg = "max iterations"
-        for it in range(1, max_iter + 1):
-            J = self._jacobian(ev, x, cur, steps, lo, hi, mask_)
-            g = J.T @ cur.z[mask_]
-            H = J.T @ J
-            d = np.sqrt(np.maximum(np.diag(H), 1e-30))
-            improved = False
-            while lam < 1e8:
-                Hs = H / np.outer(d, d) + lam * np.eye(len(x))
-                dx = -np.linalg.solve(Hs, g / d) / d
-                xn = np.clip(x + dx, lo, hi)
-                new = ev(xn)
-                if not isinstance(new, Exception) and new.chi2 < cur.chi2:
-                    improved = True
-                    break
-                lam *= 6
-            if not improved:
-                msg = "converged (no further decrease)"
-                break
-            drop = cur.chi2 - new.chi2
-            x, cur = xn, new
-            lam = max(lam / 5, 1e-7)
-            # chi^2 units: the decisions work on differences of ~10 (BIC) and ~9 (held-out), so a step that
-            # gains less than ~0.05 changes no verdict
-            if drop < tol * max(1.0, cur.chi2) * 0.1 + 0.02 or np.all(np.abs(dx) < 0.005 * steps):
-                msg = "converged"
-                break
-        # covariance at the solution (known sigmas)
+        last = {"x": x.copy(), "ev": cur}  # the latest evaluation: the Jacobian's base point
+
+        def residuals(xv):
+            if np.array_equal(last["x"], xv):
+                return last["ev"].z[mask_]
+            e = ev(xv)
+            if isinstance(e, Exception):  # no equilibrium there: least_squares shrinks its trust region
+                return np.full(int(mask_.sum()), np.inf)
+            last["x"], last["ev"] = np.array(xv, float), e
+            return e.z[mask_]
+
+        def jacobian(xv):
+            base = last["ev"] if np.array_equal(last["x"], xv) else ev(xv)
+            return finite_difference_jacobian(self, ev, np.asarray(xv, float), base, steps, lo, hi, mask_)
+
+        # a step of a fine-mesh correction cycle or a start's brief fit needs a few iterations, not the
+        # optimum: max_iter trust-region steps (each trial one evaluation; the Jacobian after each accepted
+        # one, so the last is the covariance's). ftol: chi^2 units, the decisions work on differences of ~10
+        # (BIC) and ~9 (held-out), so a relative decrease below tol / 10 changes no verdict.
+        res = scipy.optimize.least_squares(residuals, x, jac=jacobian, bounds=(lo, hi), method="trf",
+                                           x_scale=steps, max_nfev=max_iter + 1, ftol=0.1 * tol, xtol=1e-8,
+                                           gtol=1e-10)
+        x = np.clip(res.x, lo, hi)
+        if not np.array_equal(last["x"], res.x):
+            last["ev"] = ev(res.x)
+            last["x"] = np.array(res.x, float)
+        cur = last["ev"]
+        it = res.njev
+        msg = res.message
         cov = None
         if covariance:
-            J = self._jacobian(ev, x, cur, steps, lo, hi, mask_)
+            J = res.jac if np.array_equal(last["x"], res.x) else jacobian(res.x)
             try:
                 cov = np.linalg.inv(J.T @ J)
             except np.linalg.LinAlgError:
@@ -361,9 +368,11 @@ class Problem:
         n_params = len(names) + len(lnames)
         return FitResult(effects=effects, names=names, theta=th(x), lin=lin, chi2=cur.chi2, z=cur.z, pred=cur.pred,
                          cov=cov, lin_cov=cur.lin.get("_cov"), lin_names=lnames, n_params=n_params,
-                         n_obs=int(mask_.sum()), nfev=self.nfev - nfev0, iterations=it, mask=mask, message=msg)
+                         n_obs=int(mask_.sum()), nfev=self.nfev - nfev0, iterations=it, mask=mask,
+                         success=bool(res.status > 0), message=msg, status=int(res.status))
 
     def _jacobian(self, ev, x, cur, steps, lo, hi, mask):
+        """d z / d x by one-sided differences of ``steps`` (the other side at a bound or without equilibrium)."""
         J = np.zeros((int(mask.sum()), len(x)))
         for j in range(len(x)):
             h = steps[j]
@@ -380,6 +389,12 @@ class Problem:
             J[:, j] = (e.z[mask] - cur.z[mask]) / (xp[j] - x[j])
         # z = (y - pred)/sigma, so dz/dx = -dpred/dx / sigma: J is d z / d x -- what LM on sum z^2 needs
         return J
+
+
+def finite_difference_jacobian(problem, ev, x, cur, steps, lo, hi, mask):
+    """The fit's Jacobian d z / d x at ``x`` (``cur``: the evaluation there): the one call site of the
+    problem's finite-difference Jacobian, so that its implementation can change behind it."""
+    return problem._jacobian(ev, x, cur, steps, lo, hi, mask)
 
 
 def _theta_key(theta):
