@@ -117,11 +117,11 @@ def _rel_error(name, true, est):
 def test_single_effect_identified(diagnosed, case):
     root, results = diagnosed
     (name,) = CASES[case][0]
-    v = results[case]["verdict"]
-    assert v["effects"] == [name], v["summary"]
-    assert v["status"] == "explained", v["summary"]
+    v = results[case].verdict
+    assert v.effects == [name], v.summary
+    assert v.status == "explained", v.summary
     true = _truth(root, case)[name]
-    est = v["effect_parameters"][name]
+    est = v.effect_parameters[name]
     assert _rel_error(name, true, est) < 0.25, (true, est)
     _misalignment_right(results[case])
 
@@ -129,8 +129,8 @@ def test_single_effect_identified(diagnosed, case):
 def _misalignment_right(res):
     """The parallel misalignment stays right when the effects are modelled: within 1.5 times its stated 95 %
     half-width per component (five speeds: ~2-3 um; the effects' parameters and a are correlated) and 4 um."""
-    a = np.array(res["final_misalignment_m"])
-    ci = np.array(res["final_misalignment_ci95_m"])
+    a = np.array(res.final_misalignment_m)
+    ci = np.array(res.final_misalignment_ci95_m)
     assert np.all(np.abs(a - np.array(A)) < 1.5 * ci) and np.hypot(*(a - np.array(A))) < 4e-6, (a, ci)
 
 
@@ -142,25 +142,25 @@ def test_foreign_simulator_no_effect_gives_none(diagnosed):
 
     _, results = diagnosed
     res = results[NONE_CASE]
-    assert res["verdict"]["status"] == "none", res["verdict"]["summary"]
-    assert res["verdict"]["effects"] == []
-    assert np.hypot(*(np.array(res["baseline"]["misalignment_m"]) - np.array(A))) < 3e-6
-    assert {c["name"] for c in res["candidates"]} == set(CANDIDATES)
-    assert not any(c["qualifies"] for c in res["candidates"])
+    assert res.verdict.status == "none", res.verdict.summary
+    assert res.verdict.effects == []
+    assert np.hypot(*(np.array(res.baseline["misalignment_m"]) - np.array(A))) < 3e-6
+    assert {c["name"] for c in res.candidates} == set(CANDIDATES)
+    assert not any(c["qualifies"] for c in res.candidates)
 
 
 def test_paper_effects_both_found(diagnosed):
     root, results = diagnosed
-    v = results["paper"]["verdict"]
-    assert set(v["effects"]) == {"angular_misalignment", "third_harmonic_excitation"}, v["summary"]
-    assert v["status"] == "explained", v["summary"]
+    v = results["paper"].verdict
+    assert set(v.effects) == {"angular_misalignment", "third_harmonic_excitation"}, v.summary
+    assert v.status == "explained", v.summary
     true = _truth(root, "paper")
-    for name in v["effects"]:
-        assert _rel_error(name, true[name], v["effect_parameters"][name]) < 0.25
+    for name in v.effects:
+        assert _rel_error(name, true[name], v.effect_parameters[name]) < 0.25
     # the third harmonic's backward phase, and the path: both added, neither dropped
-    est, tr = v["effect_parameters"]["third_harmonic_excitation"], true["third_harmonic_excitation"]
+    est, tr = v.effect_parameters["third_harmonic_excitation"], true["third_harmonic_excitation"]
     assert abs(math.remainder(est["backward_phase_rad"] - tr["backward_phase_rad"], 2 * math.pi)) < 0.3, (tr, est)
-    assert [s["action"] for s in v["selection_path"]] == ["added", "added"]
+    assert [s["action"] for s in v.selection_path] == ["added", "added"]
     _misalignment_right(results["paper"])
 
 
@@ -224,9 +224,48 @@ def test_truth_json_never_opened(small_folder, tmp_path, monkeypatch):
     monkeypatch.setattr(pathlib.Path, "open", fake_path_open)
     res = diagnose(folder, tmp_path / "out", plots=False, candidates=(), fine_mesh=None)  # about the file, not the physics
     assert seen == []
-    assert res["verdict"]["status"] in ("none", "unexplained")
-    assert "orbit.csv" in " ".join(res["notes"])  # missing orbit is said, not fatal
+    assert res.verdict.status in ("none", "unexplained")
+    assert "orbit.csv" in " ".join(res.notes)  # missing orbit is said, not fatal
     assert (tmp_path / "out" / "diagnosis.json").exists()
+
+
+#: diagnosis.json's top-level keys before DiagnosisResult (main's output on the fixed verdict set)
+DIAGNOSIS_JSON_KEYS = ["folder", "verdict", "baseline", "final_misalignment_m", "final_misalignment_ci95_m",
+                       "gap_baseline", "gap_final", "candidates", "rounds", "model", "noise", "baseline_held_out_chi2",
+                       "notes", "runtime_s", "model_evaluations", "bearing_solves", "search"]
+VERDICT_KEYS = ["status", "effects", "effect_parameters", "details", "possible_stand_ins", "remaining_gap",
+                "remaining_cells", "gap_shrinks", "selection_path", "confounded", "parameter_correlations", "summary"]
+
+
+def test_diagnosis_result_to_json_keeps_the_keys_of_diagnosis_json(small_folder, tmp_path):
+    """DiagnosisResult.to_json() is diagnosis.json: the keys of the old output, every key of the README's
+    schema table, strict JSON, and from_json reads it back to the same content."""
+    import re
+
+    from rotorbearing.diagnosis import diagnose
+    from rotorbearing.diagnosis.result import DiagnosisResult
+
+    res = diagnose(small_folder, tmp_path / "out", plots=False, candidates=(), fine_mesh=None, log=False)
+    assert isinstance(res, DiagnosisResult)
+    text = (tmp_path / "out" / "diagnosis.json").read_text()
+    on_disk = json.loads(text, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
+    assert list(on_disk) == DIAGNOSIS_JSON_KEYS and list(on_disk["verdict"]) == VERDICT_KEYS
+    assert on_disk == json.loads(json.dumps(res.to_json()))
+    readme = (pathlib.Path(__file__).parents[1] / "README.md").read_text()
+    table = readme[readme.index("`diagnosis.json` schema"):readme.index("## Sweeps")]
+    documented = {k for row in table.splitlines() if row.startswith("| `")
+                  for k in re.findall(r"`([a-z_0-9.\[\]]+)`", row.split("|")[1]) if not k.startswith("_")}
+    assert len(documented) > 15
+    for path in documented:
+        node = on_disk
+        for part in path.replace("[]", "").split("."):
+            if part in ("unbalance_kg_m", "unbalance_phase_rad"):  # only with an orbit
+                break
+            assert part in node, (path, sorted(node))
+            node = node[part]
+    back = DiagnosisResult.from_json(on_disk)
+    assert back.verdict.status == res.verdict.status and back.gap_final.significant == res.gap_final.significant
+    assert json.loads(json.dumps(back.to_json())) == on_disk
 
 
 def test_missing_rig_json(tmp_path, capsys):

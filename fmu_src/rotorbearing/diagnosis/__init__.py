@@ -2,7 +2,8 @@
 
     from rotorbearing.diagnosis import diagnose
     result = diagnose("path/to/folder", out_dir="diag")    # writes diagnosis.json, diagnosis.md, plots
-    result["verdict"]["status"], result["verdict"]["effects"], result["baseline"]["misalignment_m"]
+    result.verdict.status, result.verdict.effects, result.baseline["misalignment_m"]
+    result.to_json()                                       # the content of diagnosis.json
 
     rotorbearing diagnose DATA_DIR --out DIR
     rotorbearing blind-benchmark --cases N --seed S --out DIR
@@ -35,8 +36,9 @@ def stderr_progress(prefix="diagnosis"):
     return say
 
 
-def diagnose(data_dir, out_dir=None, *, plots=True, log=None, **options) -> dict:
-    """Diagnose the measurement folder ``data_dir``; write the report to ``out_dir`` if given.
+def diagnose(data_dir, out_dir=None, *, plots=True, log=None, **options):
+    """Diagnose the measurement folder ``data_dir``; write the report to ``out_dir`` if given. Returns
+    the :class:`~rotorbearing.diagnosis.result.DiagnosisResult`.
 
     ``log``: a function called with one line per step (baseline, every candidate, every added or dropped
     effect); None (default) writes those lines to stderr (:func:`stderr_progress`), False is silent.
@@ -51,7 +53,7 @@ def diagnose(data_dir, out_dir=None, *, plots=True, log=None, **options) -> dict
     folder = read_folder(data_dir)
     result, internals = run_diagnosis(folder, log=log or None, **options)
     if out_dir is not None:
-        write_report(out_dir, result, internals, plots=plots)
+        result = write_report(out_dir, result, internals, plots=plots)
     return result
 
 
@@ -92,9 +94,9 @@ def main_diagnose(argv=None) -> int:
     except DataFolderError as exc:
         print(f"rotorbearing diagnose: error: {exc}", file=sys.stderr)
         return 2
-    v = res["verdict"]
-    print(f"status: {v['status']}; effects: {', '.join(v['effects']) or '-'}")
-    print(v["summary"])
+    v = res.verdict
+    print(f"status: {v.status}; effects: {', '.join(v.effects) or '-'}")
+    print(v.summary)
     print(f"wrote {Path(ns.out) / 'diagnosis.json'} and diagnosis.md ({time.perf_counter() - t0:.1f} s)")
     return 0
 

@@ -21,9 +21,8 @@ t0 = time.perf_counter()
 r = diagnose(sys.argv[1], None, plots=False, log=False)
 usage = resource.getrusage(resource.RUSAGE_SELF)
 print(json.dumps(dict(wall_s=time.perf_counter() - t0, cpu_s=usage.ru_utime + usage.ru_stime,
-                      diagnosis_s=r["runtime_s"], bearing_solves=r["bearing_solves"],
-                      model_evaluations=r["model_evaluations"], status=r["verdict"]["status"],
-                      effects=r["verdict"]["effects"])))
+                      diagnosis_s=r.runtime_s, bearing_solves=r.bearing_solves,
+                      model_evaluations=r.model_evaluations, status=r.verdict.status, effects=r.verdict.effects)))
 """
 
 

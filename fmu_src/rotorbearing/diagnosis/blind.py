@@ -108,23 +108,22 @@ def _tilt_vector_error(true, est):
 def accepted_held_out(result) -> list:
     """Held-out check of every accepted effect in the round it was accepted (on top of the effects before it):
     ``held_out_reduction`` = 1 - chi2_after / chi2_before and ``held_out_gap_reduction`` = the same for the
-    excess over the noise's expectation (chi2 - n: the part of the gap that is not noise)."""
+    excess over the noise's expectation (chi2 - n: the part of the gap that is not noise). ``result``: a
+    :class:`.result.DiagnosisResult` (its acceptance_trials) or diagnosis.json's content."""
+    from .result import DiagnosisResult, acceptance_trials
+
     out = []
-    effects = result["verdict"]["effects"]
-    # the set each effect was added on top of: from the stepwise path (the last time it was added), else the
-    # effects before it (a plain forward path)
-    added_on = {s["effect"]: s["on_top_of"] for s in result["verdict"].get("selection_path", []) if s["action"] == "added"}
-    for k, name in enumerate(effects):
-        for rnd in result.get("rounds", []):
-            if rnd["on_top_of"] != added_on.get(name, effects[:k]):
-                continue
-            for t in rnd["tried"]:
-                if t.get("name") == name and "held_out_chi2_before" in t:
-                    before, after = t["held_out_chi2_before"], t["held_out_chi2_after"]
-                    n = t["information_criterion"]["n_obs"]
-                    gap = (before - after) / (before - n) if before > n else float("nan")
-                    out.append(dict(name=name, held_out_reduction=t["held_out_reduction"],
-                                    held_out_gap_reduction=float(min(1.0, max(0.0, gap))) if gap == gap else gap))
+    if isinstance(result, DiagnosisResult):
+        trials = result.acceptance_trials()
+    else:
+        v = result["verdict"]
+        trials = acceptance_trials(v["effects"], v.get("selection_path", []), result.get("rounds", []))
+    for name, t in trials:
+        before, after = t["held_out_chi2_before"], t["held_out_chi2_after"]
+        n = t["information_criterion"]["n_obs"]
+        gap = (before - after) / (before - n) if before > n else float("nan")
+        out.append(dict(name=name, held_out_reduction=t["held_out_reduction"],
+                        held_out_gap_reduction=float(min(1.0, max(0.0, gap))) if gap == gap else gap))
     return out
 
 
@@ -147,7 +146,7 @@ def run_case(out_root, seed: int, index: int, generate_kwargs=None, withhold=Non
     try:
         cands = tuple(c for c in CANDIDATES if c != withhold)
         res = diagnose(folder / "data", folder / "diagnosis", plots=False, candidates=cands,
-                       log=stderr_progress(f"case {index}"))
+                       log=stderr_progress(f"case {index}")).to_json()  # scored from diagnosis.json's content
         err = None
     except Exception as exc:  # noqa: BLE001 - a failed case is scored as wrong, not fatal
         res, err = None, f"{type(exc).__name__}: {exc}"

@@ -35,6 +35,7 @@ from .effects import NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, gap_map
 from .search import fit_candidate
+from .result import DiagnosisResult, Round, Verdict
 from .remaining import characterised_prediction, describe_remaining, shrinkage
 from .selection import (BIC_THRESHOLD, COLLINEAR, CONFOUND_BIC, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z,
                         Comparison, backward_step, best_addition, beyond_neutral, complex_beyond_neutral, are_confounded,
@@ -264,7 +265,9 @@ def _separating_cell(problem, pa, pb):
 
 def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=None, alpha=ALPHA,
                   nonlinear_orbit=True, log=None):
-    """Diagnose a :class:`~rotorbearing.datafolder.MeasurementFolder`; returns (result dict, internals)."""
+    """Diagnose a :class:`~rotorbearing.datafolder.MeasurementFolder`; returns (:class:`.result.DiagnosisResult`,
+    internals: the observations, the problem and the fits, for the report's plots). ``candidates``: the
+    effects to try (None: every registered effect, read now)."""
     t0 = time.perf_counter()
     say = log or (lambda *_: None)
     rig = folder.rig
@@ -464,19 +467,19 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         if e in standing_in:
             stand_in_out[-1]["gap_left_where_it_acts"] = [f"{o} at {r}" for o, r in standing_in[e]]
             say(f"{e} not named: the gap left lies where it acts ({', '.join(stand_in_out[-1]['gap_left_where_it_acts'])})")
-    verdict = dict(status=status, effects=[e["name"] for e in effects_out],
-                   effect_parameters={e["name"]: e["parameters"] for e in effects_out},
-                   details=effects_out, possible_stand_ins=stand_in_out,
-                   remaining_gap=gap_final.words if gap_final.significant else "",
-                   remaining_cells=remaining_cells, gap_shrinks=shrink, selection_path=path,
-                   confounded=confounded, parameter_correlations=correlations)
     words = _verdict_words(status, effects_out, gap0, gap_final, confounded, remaining_cells, shrink, stand_in_out)
-    verdict["summary"] = words
-    result = dict(
+    verdict = Verdict(status=status, effects=[e["name"] for e in effects_out],
+                      effect_parameters={e["name"]: e["parameters"] for e in effects_out},
+                      details=effects_out, possible_stand_ins=stand_in_out,
+                      remaining_gap=gap_final.words if gap_final.significant else "",
+                      remaining_cells=remaining_cells, gap_shrinks=shrink, selection_path=path,
+                      confounded=confounded, parameter_correlations=correlations, summary=words)
+    result = DiagnosisResult(
         folder=str(folder.path), verdict=verdict, baseline=_baseline_summary(base, rig),
         final_misalignment_m=[final.theta["a_x"], final.theta["a_y"]],
         final_misalignment_ci95_m=[1.96 * final.stderr()["a_x"], 1.96 * final.stderr()["a_y"]],
-        gap_baseline=gap0.to_dict(), gap_final=gap_final.to_dict(), candidates=candidates_out, rounds=rounds,
+        gap_baseline=gap0, gap_final=gap_final, candidates=candidates_out,
+        rounds=tuple(Round(on_top_of=r["on_top_of"], tried=r["tried"], backward=r["backward"]) for r in rounds),
         model=dict(rotor="Laval (model A), two JournalBearings at their axial positions", mesh=list(mesh),
                    correction_mesh=list(fine_mesh) if fine_mesh else None,
                    orbit="linearised harmonic response + frozen nonlinear correction from one A1 time-domain run"

@@ -1,6 +1,7 @@
 """diagnosis.json, diagnosis.md and the plots (matplotlib, Agg backend)."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -8,25 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from ..outputs import staged_output
+from .result import DiagnosisResult
 
 __all__ = ["write_report"]
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    return x
 
 
 def _plots(out: Path, result, internals):
@@ -39,7 +24,7 @@ def _plots(out: Path, result, internals):
     obs = internals["obs"]
     # --- gap map heat maps (baseline and final)
     for key, gm, title in (("gap_map.png", internals["gap0"], "baseline"),
-                           ("gap_map_final.png", internals["gap_final"], "after " + ("+".join(result["verdict"]["effects"]) or "baseline"))):
+                           ("gap_map_final.png", internals["gap_final"], "after " + ("+".join(result.verdict.effects) or "baseline"))):
         rows = []
         for c in gm.cells:
             if c["observable"] not in rows:
@@ -83,8 +68,8 @@ def _plots(out: Path, result, internals):
         scale = 1e6 if kind == "eq" else 1.0
         ax.errorbar(s, obs.values[idx] * scale, yerr=obs.sigma[idx] * scale, fmt="o", ms=3, color="k", label="measured")
         ax.plot(s, base.pred[idx] * scale, "-", color="tab:blue", label="baseline")
-        if result["verdict"]["effects"]:
-            ax.plot(s, final.pred[idx] * scale, "--", color="tab:red", label="+" + "+".join(result["verdict"]["effects"]))
+        if result.verdict.effects:
+            ax.plot(s, final.pred[idx] * scale, "--", color="tab:red", label="+" + "+".join(result.verdict.effects))
         free = [k for k, i in enumerate(idx) if characterised[i] != final.pred[i]]
         if free:  # the free characterisation of a remaining significant cell: the shape of the missing physics
             ax.plot(s[free], characterised[np.array(idx)[free]] * scale, "s", mfc="none", color="tab:green",
@@ -112,9 +97,9 @@ def _plots(out: Path, result, internals):
         ax.plot((allxy[:, 0] - allxy[:, 0].mean()) * 1e6, (allxy[:, 1] - allxy[:, 1].mean()) * 1e6, ".", ms=2,
                 color="k", label="measured")
         orbit_free = any(characterised[i] != final.pred[i] for i in range(obs.n) if obs.kind[i] == "orbit")
-        for pred, style, lab in ((base.pred, "-", "baseline"), (final.pred, "--", "+" + "+".join(result["verdict"]["effects"])),
+        for pred, style, lab in ((base.pred, "-", "baseline"), (final.pred, "--", "+" + "+".join(result.verdict.effects)),
                                  (characterised, ":", "+ free harmonic (remaining gap)")):
-            if pred is final.pred and not result["verdict"]["effects"]:
+            if pred is final.pred and not result.verdict.effects:
                 continue
             if pred is characterised and not orbit_free:
                 continue
@@ -137,7 +122,9 @@ def _plots(out: Path, result, internals):
     return files
 
 
-def _markdown(result, plots):
+def _markdown(result: DiagnosisResult, plots):
+    """diagnosis.md, from the result's JSON form (the same numbers as diagnosis.json)."""
+    result = result.to_json()
     v = result["verdict"]
     b = result["baseline"]
     L = [f"# Diagnosis of `{result['folder']}`", "", f"**Status: {v['status']}** -- effects: "
@@ -242,14 +229,15 @@ def _markdown(result, plots):
     return "\n".join(L) + "\n"
 
 
-def write_report(out_dir, result, internals, plots=True):
+def write_report(out_dir, result: DiagnosisResult, internals, plots=True) -> DiagnosisResult:
     """Write diagnosis.json, diagnosis.md and the plots to ``out_dir``, through a staging folder: an
-    interrupted run leaves ``out_dir`` as it was, never a half report (the plots are moved in first)."""
+    interrupted run leaves ``out_dir`` as it was, never a half report (the plots are moved in first).
+    Returns ``result`` with the names of the plots written."""
     files = []
     with staged_output(out_dir, last=("diagnosis.md", "diagnosis.json")) as stage:
         if plots:
             files = _plots(stage, result, internals)
-            result["plots"] = files
-        (stage / "diagnosis.json").write_text(json.dumps(_jsonable(result), indent=2) + "\n")
+            result = dataclasses.replace(result, plots=tuple(files))
+        (stage / "diagnosis.json").write_text(json.dumps(result.to_json(), indent=2) + "\n")
         (stage / "diagnosis.md").write_text(_markdown(result, files))
-    return Path(out_dir)
+    return result

@@ -583,22 +583,23 @@ def diagnose_for_report(data_dir, out_dir):
     t0 = time.perf_counter()
     result = diagnose_folder(data_dir, out_dir, plots=True, log=lambda message: _progress(f"diagnosis: {message}"))
     _progress(f"diagnosis: done ({time.perf_counter() - t0:.0f} s)")
-    verdict = result["verdict"]
+    verdict = result.verdict
     # from the verdict's own record: the named effects' final parameters, the selection path (added and
     # dropped, in order), effects kept in the fit but not named (stand-ins), how far the gap shrinks
-    summary = dict(status=verdict["status"], effects=verdict["effects"],
-                   named=[dict(name=d["name"], parameters=d["parameters"]) for d in verdict.get("details", [])],
-                   path=verdict.get("selection_path", []),
-                   stand_ins=[d["name"] for d in verdict.get("possible_stand_ins", [])],
-                   shrinks=verdict.get("gap_shrinks", {}).get("words", ""),
-                   baseline_gap=result["gap_baseline"]["summary"],
-                   remaining_gap=verdict.get("remaining_gap", ""), summary=verdict.get("summary", ""),
+    summary = dict(status=verdict.status, effects=verdict.effects,
+                   named=[dict(name=d["name"], parameters=d["parameters"]) for d in verdict.details],
+                   path=verdict.selection_path,
+                   stand_ins=[d["name"] for d in verdict.possible_stand_ins],
+                   shrinks=verdict.gap_shrinks.get("words", ""),
+                   baseline_gap=result.gap_baseline.words,
+                   remaining_gap=verdict.remaining_gap, summary=verdict.summary,
                    files=["diagnosis/diagnosis.json", "diagnosis/diagnosis.md", "diagnosis/gap_map.png"])
     return summary, result
 
 
 def experiment_1_again(folder, out, e1, diagnosis_result, mesh=IDENTIFICATION_MESH):
-    """Figs. 6 and 7 again with the diagnosis baseline and the diagnosed model beside experiment 1's A1."""
+    """Figs. 6 and 7 again with the diagnosis baseline and the diagnosed model beside experiment 1's A1
+    (``diagnosis_result``: diagnosis.json's content, ``DiagnosisResult.to_json()``)."""
     from .diagnosed import compare_models, plot_coefficients, plot_equilibria
 
     _progress("experiment 1 again with the diagnosed model (Figs. 6, 7)")
@@ -649,7 +650,8 @@ def reproduce(data_dir=None, out_dir="results", identification_mesh=IDENTIFICATI
                        data_warnings=list(folder.warnings), experiment1=e1, experiment2=e2)
         if diagnose:
             summary["diagnosis"], diagnosis_result = diagnose_for_report(folder.path, out / "diagnosis")
-            summary["experiment1_again"] = experiment_1_again(folder, out, e1, diagnosis_result, identification_mesh)
+            summary["experiment1_again"] = experiment_1_again(folder, out, e1, diagnosis_result.to_json(),
+                                                              identification_mesh)
         summary["run_time_s"] = time.perf_counter() - start
         _report(out, summary)
         (out / "summary.json").write_text(json.dumps(strict_json_value(summary), indent=2, allow_nan=False))
