@@ -149,3 +149,43 @@ def test_real_tilt_far_from_the_default_start_lands_in_the_truths_basin(tmp_path
     assert space.distance(res.x, truth) <= 1.0, (space.polar(res.x), res.summary())
     assert res.fun < base.chi2 / 5
     assert res.n_starts == len(space.starts()) and res.bearing_solves > 0
+
+
+def test_start_strategies_are_named_and_cover_the_same_space():
+    """The grid is the axes' own starts; the Halton strategy places as many points in the same bounds, over
+    the full circle of directions, reproducibly for a seed; an unknown name lists the valid ones; a strategy
+    registered under a new name is used by the search."""
+    from rotorbearing.diagnosis import search
+
+    space = Space((Polar("tx", "ty", 0.5, 3.0, n_magnitudes=2, n_directions=7, period=math.pi), Size("p", 1e-3, 1e3, n=3)))
+    assert search.start_points(space, "grid") == space.starts()
+    pts = search.start_points(space, "halton", seed=4)
+    assert len(pts) == len(space.starts()) == 42
+    assert pts == search.start_points(space, "halton", seed=4) != search.start_points(space, "halton", seed=5)
+    mags = [math.hypot(p["tx"], p["ty"]) for p in pts]
+    assert min(mags) >= 0.5 and max(mags) <= 3.0 and all(1e-3 <= p["p"] <= 1e3 for p in pts)
+    quadrants = {int((math.atan2(p["ty"], p["tx"]) % (2 * math.pi)) // (math.pi / 2)) for p in pts}
+    assert quadrants == {0, 1, 2, 3}
+    assert len(search.start_points(space, "halton", n=5)) == 5
+    with pytest.raises(ValueError, match="unknown start strategy 'sobolev'; valid: grid, halton"):
+        search.start_points(space, "sobolev")
+    with pytest.raises(ValueError, match="at least one start"):
+        search.start_points(space, "halton", n=0)
+
+    # the two-well objective of test_size_search...: the Halton starts find the deep well too
+    res = global_search(_brief_fit, _refine, {"max_iter": 40}, Space((Size("p", 1e-3, 1e3, n=7),)), n_refine=2,
+                        strategy="halton", strategy_options=dict(seed=1))
+    assert res.n_starts == 7 and abs(math.log(res.x["p"] / DEEP)) < 1e-3
+
+    def only_shallow(space_, n=None, seed=0):
+        return [{"p": 0.01}]
+
+    search.register_start_strategy("only_shallow", only_shallow)
+    try:
+        with pytest.raises(ValueError, match="already registered"):
+            search.register_start_strategy("only_shallow", only_shallow)
+        res = global_search(_brief_fit, _refine, {"max_iter": 40}, Space((Size("p", 1e-3, 1e3, n=7),)),
+                            n_refine=1, strategy="only_shallow")
+        assert res.n_starts == 1 and abs(math.log(res.x["p"] / SHALLOW)) < 1e-3  # one start: trapped, as it must be
+    finally:
+        search.START_STRATEGIES.pop("only_shallow")

@@ -1,31 +1,19 @@
-"""Fitting: predictions of every observation, frozen corrections, Levenberg-Marquardt with finite-difference
-Jacobians over the few nonlinear parameters, weighted linear least squares for the linear ones.
+"""Fitting: predictions of every observation, frozen corrections, ``scipy.optimize.least_squares`` with a
+finite-difference Jacobian over the few nonlinear parameters, weighted linear least squares for the linear ones.
 
-Discretisation. The fits run on a coarse Reynolds mesh (default 16 x 3, ~1 ms per bearing solve) plus a
-frozen correction ``prediction(fine mesh) - prediction(coarse mesh)`` computed at the current parameters on
-a fine mesh (default 64 x 12, whose coefficients lie within ~1.3 % of a 128 x 16 mesh at 3..50 rev/s, see
-``docs`` / the mesh study in the diagnosis report; the 16 x 3 mesh alone is off by up to ~8 %). The
-correction is refreshed at the calibrated baseline and after every accepted effect, and the model is
-refitted, so the final predictions carry the fine mesh's accuracy; the remaining mesh error is inside
-the model-form floor (:data:`.gap.MODEL_FLOOR`, 1.5 % of the direct coefficient).
-
-Mesh study (virtual_rig.mesh_study: coefficients at the equilibrium on 64x12, error relative to the direct
-coefficient against 128x16, max over K, k, D, d; a = paper's):
-
-    mesh     3 rev/s   10 rev/s   21 rev/s   50 rev/s   bearing solve
-    16x3     8.4 %     2.1 %      1.7 %      8.1 %      ~1 ms
-    32x6     1.0 %     3.7 %      1.6 %      0.5 %      ~4 ms
-    48x8     3.3 %     1.3 %      1.4 %      0.8 %      ~25 ms
-    64x12    0.9 %     1.3 %      0.6 %      0.1 %      ~22-33 ms
-
-Convergence is not monotonic (the cavitation boundary jumps between node lines), so no mesh below 64x12
-is below the 3 % noise everywhere; hence coarse fits + a 64x12 correction, and a 1.5 % floor for the
-remaining ~1.3 %. Where even 64x12 is not converged (near the centre: with a 0.4 bar groove pressure at
-100 rev/s, 48x8 / 64x12 / 96x16 / 128x16 give K = 14.1 / 12.3 / 11.8 / 12.2 kN/m and k = -4.9 / -4.8 /
--3.7 / -4.1 kN/m) |64x12 - 48x8| becomes the observation's model sigma (:meth:`Problem.update_mesh_uncertainty`).
+Discretisation. The fits run on a coarse Reynolds mesh (default 16 x 3) plus a frozen correction
+``prediction(fine mesh) - prediction(coarse mesh)`` computed at the current parameters on a fine mesh
+(default 64 x 12). The correction is refreshed at the calibrated baseline and after every accepted
+effect, and the model is refitted, so the final predictions carry the fine mesh's accuracy; the
+remaining mesh error is inside the model-form floor (:data:`.gap.MODEL_FLOOR`). The mesh study that
+chose these meshes (convergence is not monotonic: the cavitation boundary jumps between node lines)
+is in ``docs/diagnosis.md`` ("Meshes of the fits"). Where even the fine mesh is not converged (near the
+centre, e.g. a groove pressure that fills the film at high speed) ``|FINE_MESH - CHECK_MESH|`` becomes
+the observation's model sigma (:meth:`Problem.update_mesh_uncertainty`).
 The coarse model's K, D are secant (central force differences, :class:`.effects.DiagnosisModel`): its
-frozen-set tangent jumps when a node changes set, and a fit on a discontinuous objective stalls. With a tilt the coarse mesh's error changes (16x3: D by ~2 % between tilt 0 and 0.7 mrad),
-so every candidate gets its own correction at its own fit before it is compared.
+frozen-set tangent jumps when a node changes set, and a fit on a discontinuous objective stalls. A
+candidate changes the coarse mesh's error (a tilt changes D), so every candidate gets its own
+correction at its own fit before it is compared.
 
 Orbit. Linearised response at the orbit speed (exact in the linear force terms) plus a frozen nonlinear
 correction: one time-domain run of the nonlinear Laval model (A1, coarse mesh, Radau) at the current

@@ -1,16 +1,18 @@
 """Global multi-start search of a candidate effect's parameters (issue 13, item 2).
 
-Local fits (:meth:`.fit.Problem.fit`, Levenberg-Marquardt) end in the basin of their start; the tilt's
+Local fits (:meth:`.fit.Problem.fit`, ``scipy.optimize.least_squares``) end in the basin of their start; the tilt's
 objective has several (its direction enters through the cavitation pattern of both films), and a large
 groove pressure pulls the baseline's misalignment far from the truth. Instead of case-tuned starts,
 :func:`global_search` covers the parameter space:
 
-1. **starts** (:class:`Space`): a size is log-spaced over its bounds; a direction parameter (the tilt,
-   a polar pair) takes an odd number of directions around the full circle -- with the tilt's symmetry
-   (tilt and -tilt act alike) N odd directions over 2 pi give N distinct ones, pi / N apart -- at each
-   of its log-spaced magnitudes;
+1. **starts** (:class:`Space`, placed by a named strategy of :data:`START_STRATEGIES`, as scipy names
+   its methods): ``"grid"`` (the default) log-spaces a size over its bounds and gives a direction
+   parameter (the tilt, a polar pair) an odd number of directions around the full circle -- with the
+   tilt's symmetry (tilt and -tilt act alike) N odd directions over 2 pi give N distinct ones, pi / N
+   apart -- at each of its log-spaced magnitudes; ``"halton"`` places as many quasi-random points over
+   the same bounds (scrambled Halton sequence);
 2. **brief fits** from every start on the coarse model with the corrections frozen where the search
-   starts (a few LM iterations each; first the other parameters -- the misalignment, the accepted
+   starts (a few least-squares iterations each; first the other parameters -- the misalignment, the accepted
    effects -- at the start's values of the candidate's, a profile, then all), run as independent
    tasks through the sweep layer
    (:func:`rotorbearing.sweep.run_sweep`, ``workers=1`` by default: a plain loop, so it also works
@@ -38,6 +40,7 @@ import numpy as np
 from ..sweep import run_sweep
 
 __all__ = ["Size", "Polar", "Space", "Basin", "SearchResult", "global_search", "cluster", "SPACES",
+           "START_STRATEGIES", "register_start_strategy", "start_points", "grid_starts", "halton_starts",
            "search_candidate", "coarse_fit_task", "refine_fit_task", "problem_spec"]
 
 
@@ -53,6 +56,12 @@ class Size:
 
     def starts(self):
         return [{self.name: float(v)} for v in np.geomspace(self.lo, self.hi, self.n)]
+
+    dimension = 1
+
+    def from_unit(self, u):
+        """The point at ``u`` in [0, 1): log-uniform over [lo, hi]."""
+        return {self.name: float(self.lo * (self.hi / self.lo) ** float(u[0]))}
 
     def coordinates(self, x):
         return [math.log(max(float(x[self.name]), 1e-300)) / self.scale]
@@ -84,6 +93,15 @@ class Polar:
                 out.append({self.x_name: float(m * math.cos(phi)), self.y_name: float(m * math.sin(phi))})
         return out
 
+    dimension = 2
+
+    def from_unit(self, u):
+        """The point at ``u`` in [0, 1)^2: magnitude log-uniform over [lo, hi], direction uniform over the
+        full circle."""
+        m = self.lo * (self.hi / self.lo) ** float(u[0])
+        phi = 2 * math.pi * float(u[1])
+        return {self.x_name: float(m * math.cos(phi)), self.y_name: float(m * math.sin(phi))}
+
     def polar(self, x):
         tx, ty = float(x[self.x_name]), float(x[self.y_name])
         return math.hypot(tx, ty), math.atan2(ty, tx) % self.period
@@ -112,6 +130,18 @@ class Space:
         return math.sqrt(sum(ax.distance(p, q) ** 2 for ax in self.axes))
 
     @property
+    def dimension(self):
+        return sum(ax.dimension for ax in self.axes)
+
+    def from_unit(self, u):
+        """The point at ``u`` in the unit cube of :attr:`dimension` (each axis takes its own coordinates)."""
+        out, k = {}, 0
+        for ax in self.axes:
+            out.update(ax.from_unit(u[k:k + ax.dimension]))
+            k += ax.dimension
+        return out
+
+    @property
     def names(self):
         out = []
         for ax in self.axes:
@@ -130,6 +160,47 @@ SPACES = {
     "viscosity_change": Space((Size("factor", 0.5, 2.0, n=5, scale=math.log(1.05)),)),
     "groove_pressure": Space((Size("pressure", 5e3, 2e5, n=5),)),
 }
+
+
+# ---------------------------------------------------------------------------------------------- start strategies
+def grid_starts(space, n=None, seed=0):
+    """The grid of every axis's own starts (:meth:`Space.starts`: log-spaced sizes, directions evenly
+    around the circle), in its order; ``n`` and ``seed`` are not used (the grid is what the axes say)."""
+    return space.starts()
+
+
+def halton_starts(space, n=None, seed=0):
+    """``n`` (default: as many as the grid) quasi-random points of a scrambled Halton sequence
+    (``scipy.stats.qmc.Halton``, ``seed``) mapped into the space by :meth:`Space.from_unit`: the same bounds
+    as the grid, no two starts on one grid line."""
+    import scipy.stats.qmc
+
+    n = len(space.starts()) if n is None else int(n)
+    if n < 1:
+        raise ValueError(f"a search needs at least one start, got n = {n}")
+    u = scipy.stats.qmc.Halton(d=space.dimension, scramble=True, seed=seed).random(n)
+    return [space.from_unit(row) for row in u]
+
+
+#: name -> ``strategy(space, n=None, seed=0) -> [start point]``: how :func:`global_search` places its starts
+START_STRATEGIES = {"grid": grid_starts, "halton": halton_starts}
+
+
+def register_start_strategy(name, function):
+    """Add a start strategy under ``name`` (``function(space, n=None, seed=0)`` returns the start points)."""
+    if name in START_STRATEGIES:
+        raise ValueError(f"start strategy {name!r} is already registered")
+    START_STRATEGIES[name] = function
+    return function
+
+
+def start_points(space, strategy="grid", **options):
+    """The start points of ``space`` by the named ``strategy`` (:data:`START_STRATEGIES`)."""
+    try:
+        make = START_STRATEGIES[strategy]
+    except KeyError:
+        raise ValueError(f"unknown start strategy {strategy!r}; valid: {', '.join(START_STRATEGIES)}") from None
+    return [dict(p) for p in make(space, **options)]
 
 
 @dataclass
@@ -189,12 +260,13 @@ def cluster(points, values, distance, radius=1.0):
 
 
 def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, radius=1.0, workers=1, progress=False,
-                  extra_starts=()):
+                  extra_starts=(), strategy="grid", strategy_options=None):
     """Multi-start search (module docstring). ``base_task``: plain data common to every task; a task is
-    ``{**base_task, "start": point}``. ``extra_starts``: further points (e.g. the current fit's) added to
-    the grid of ``space``. Returns a :class:`SearchResult`."""
+    ``{**base_task, "start": point}``. ``strategy``: how the starts are placed in ``space``, a name of
+    :data:`START_STRATEGIES` (``"grid"``, ``"halton"``, ...) with its ``strategy_options`` (``n``, ``seed``).
+    ``extra_starts``: further points (e.g. the current fit's) added to them. Returns a :class:`SearchResult`."""
     t0 = time.perf_counter()
-    starts = list(space.starts()) + [dict(s) for s in extra_starts]
+    starts = start_points(space, strategy, **(strategy_options or {})) + [dict(s) for s in extra_starts]
     tasks = [{**base_task, "id": i, "start": s} for i, s in enumerate(starts)]
     sw = run_sweep(fit_task, tasks, workers=workers, progress=progress, desc="search starts")
     ends, values, idx = [], [], []
@@ -268,7 +340,7 @@ def _solves(problem):
 
 
 def coarse_fit_task(task, rng):
-    """Sweep task: a brief LM fit of ``task["effects"]`` from ``task["theta"]`` updated by ``task["start"]``
+    """Sweep task: a brief least-squares fit of ``task["effects"]`` from ``task["theta"]`` updated by ``task["start"]``
     on the coarse model with the frozen corrections of ``task["problem"]``."""
     problem = _rebuild(task["problem"], fine=False)
     start = dict(task["start"])
@@ -303,7 +375,7 @@ def refine_fit_task(task, rng):
 
 def search_candidate(problem, folder_path, effects, candidate, theta, *, space=None, n_refine=2, workers=1,
                      max_iter=3, cycles=3, include_current=True, progress=False, nuisance_starts=(),
-                     profile_first=True):
+                     profile_first=True, strategy="grid", strategy_options=None):
     """Global search of ``candidate``'s parameters on top of ``effects`` (the accepted ones; ``candidate``
     is appended) from the current fit's parameters ``theta`` (their misalignment and accepted effects
     start every brief fit). ``problem``'s current corrections are the frozen ones of the coarse phase.
@@ -312,7 +384,8 @@ def search_candidate(problem, folder_path, effects, candidate, theta, *, space=N
     instead of the current fit); every grid point is started from each of them too, on the coarse model
     without the frozen corrections (those hold only near the fit they were computed at).
     ``profile_first``: each brief fit first fits the other parameters at the start's values of the
-    candidate's (a profile), then all of them."""
+    candidate's (a profile), then all of them. ``strategy``, ``strategy_options``: the start strategy
+    (:func:`global_search`); the nuisance starts use the same points."""
     space = space or SPACES[candidate]
     eff = tuple(effects) + (candidate,) if candidate not in effects else tuple(effects)
     base = dict(problem=problem_spec(problem, folder_path), effects=list(eff), theta=dict(theta),
@@ -321,14 +394,15 @@ def search_candidate(problem, folder_path, effects, candidate, theta, *, space=N
     if include_current and all(n in theta for n in space.names):
         extra.append({n: theta[n] for n in space.names})
     for nz in nuisance_starts:
-        extra += [{**nz, **g, "_frozen_corrections": False} for g in space.starts()]
+        extra += [{**nz, **g, "_frozen_corrections": False}
+                  for g in start_points(space, strategy, **(strategy_options or {}))]
     return global_search(coarse_fit_task, refine_fit_task, base, space, n_refine=n_refine, workers=workers,
-                         progress=progress, extra_starts=extra)
+                         progress=progress, extra_starts=extra, strategy=strategy, strategy_options=strategy_options)
 
 
 def fit_candidate(problem, folder_path, effects, candidate, theta, *, workers=1, covariance=True, **options):
     """The candidate's fit for the selection: its global search (:func:`search_candidate`), then, with the
-    problem's corrections set to those of the best basin, one LM pass with the covariance.
+    problem's corrections set to those of the best basin, one least-squares pass with the covariance.
     Returns ``(FitResult, SearchResult)``; a candidate without a searched parameter (the third harmonic,
     linear) is fitted directly from ``theta`` (``SearchResult`` None). Raises ``EquilibriumFailure`` when
     no basin could be refined."""
