@@ -34,9 +34,10 @@ def baseline(folder):
     obs = build_observations(folder)
     problem = Problem(obs, folder.rig)
     base = problem.fit((), decide._initial_theta(obs, folder.rig), max_iter=15, covariance=False)
-    problem.refresh_corrections(base.theta, base.lin, ())
+    problem = problem.with_corrections(problem.corrections_at(base.theta, base.lin, ()))
     base = problem.fit((), base.theta, max_iter=6)
-    if problem.update_mesh_uncertainty(base.theta):
+    problem, grown = problem.with_mesh_uncertainty(base.theta)
+    if grown:
         base = problem.fit((), base.theta, max_iter=4)
     return problem, base
 

@@ -484,14 +484,11 @@ class _FakeProblem:
 
         return SimpleNamespace(chi2=self.table[frozenset(effects)][1] / 2)
 
-    def refresh_corrections(self, *_):
-        pass
-
-    def get_corrections(self):
+    def corrections_at(self, *_):
         return None
 
-    def set_corrections(self, _):
-        pass
+    def with_corrections(self, _):
+        return self
 
 
 def test_backward_step_drops_an_effect_that_stopped_paying():
@@ -512,7 +509,7 @@ def test_backward_step_drops_an_effect_that_stopped_paying():
     problem = _FakeProblem(obs, table)
     current = (V, G, T)
     cur = problem._fit(current)
-    tests = [_backward_test(problem, current, cur, 62.0, e, {}, {}, {}, lambda *_: None) for e in (V, G)]
+    tests = [_backward_test(problem, current, cur, 62.0, e, {}, {}, lambda *_: None) for e in (V, G)]
     assert [t.effect for t in tests] == [V, G]
     assert not tests[0].parameters_beyond_neutral and tests[0].delta_bic > 0
     assert tests[1].delta_bic < -300 and tests[1].parameters_beyond_neutral

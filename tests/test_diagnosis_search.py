@@ -140,7 +140,7 @@ def test_real_tilt_far_from_the_default_start_lands_in_the_truths_basin(tmp_path
     obs = build_observations(folder)
     problem = Problem(obs, folder.rig, mesh=(16, 3), fine_mesh=(24, 4), check_mesh=None)
     base = problem.fit((), _initial_theta(obs, folder.rig), max_iter=15, covariance=False)
-    problem.refresh_corrections(base.theta, base.lin, ())
+    problem = problem.with_corrections(problem.corrections_at(base.theta, base.lin, ()))
     base = problem.fit((), base.theta, max_iter=6, covariance=False)
 
     res = search_candidate(problem, tmp_path, (), "angular_misalignment", base.theta)

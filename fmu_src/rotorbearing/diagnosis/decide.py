@@ -25,6 +25,7 @@ Decision rule (:mod:`.selection`, documented in the report and in docs/diagnosis
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -80,8 +81,11 @@ def _folds(obs):
 
 
 def _held_out(problem, effects, fit, log):
-    """Sum over both folds of the held-out chi^2 of ``effects`` fitted on the other fold."""
+    """Sum over both folds of the held-out chi^2 of ``effects`` fitted on the other fold (with ``fit``'s
+    corrections)."""
     total = 0.0
+    if fit.corrections is not None:
+        problem = problem.with_corrections(fit.corrections)
     for train, test in _folds(problem.obs):
         ff = problem.fit(effects, fit.theta, mask=train, max_iter=2, covariance=False)
         ev = problem.evaluate(ff.theta, effects, mask=test, lin_fixed=ff.lin, solve_lin=False)
@@ -201,44 +205,39 @@ def _collinear(fit, current, c, limit=COLLINEAR):
 
 
 def _refit_corrected(problem, effects, fit, max_iter=3, covariance=True):
-    """Refresh the corrections at ``fit`` and refit: the candidate at fine-mesh accuracy."""
-    problem.refresh_corrections(fit.theta, fit.lin, effects)
-    return problem.fit(effects, fit.theta, max_iter=max_iter, covariance=covariance)
+    """Corrections computed at ``fit`` and a refit with them: the candidate at fine-mesh accuracy."""
+    return problem.fit(effects, fit.theta, max_iter=max_iter, covariance=covariance,
+                       corrections=problem.corrections_at(fit.theta, fit.lin, effects))
 
 
-def _accept(problem, current, fits, corrs, held_out_of, say):
+def _accept(problem, current, fits, held_out_of, say):
     """The accepted model ``current``: one more correction cycle at its fit (so that the next candidates do
-    not gain from it), the mesh uncertainty there, a refit with covariance, its held-out chi^2."""
-    problem.set_corrections(corrs[current])
+    not gain from it), the mesh uncertainty there, a refit with covariance, its held-out chi^2. Returns
+    (the problem with the widened sigmas, the fit, its held-out chi^2)."""
     cur = fits[current]
-    problem.refresh_corrections(cur.theta, cur.lin, current)
-    problem.update_mesh_uncertainty(cur.theta)
-    cur = problem.fit(current, cur.theta, max_iter=3)
+    corrections = problem.corrections_at(cur.theta, cur.lin, current)
+    problem, _ = problem.with_mesh_uncertainty(cur.theta)
+    cur = problem.fit(current, cur.theta, max_iter=3, corrections=corrections)
     fits[current] = cur
-    corrs[current] = problem.get_corrections()
     held_out_of[current] = _held_out(problem, current, cur, say)
-    return cur, held_out_of[current]
+    return problem, cur, held_out_of[current]
 
 
-def _backward_test(problem, current, cur, cur_ho, e, fits, corrs, held_out_of, say):
+def _backward_test(problem, current, cur, cur_ho, e, fits, held_out_of, say):
     """Does accepted effect ``e`` still pay given the others? Fits ``current`` without ``e`` (from the
-    current fit, its own corrections at its own fit, as every candidate) and compares by the forward rule
-    (:func:`.selection.pays`). Returns the :class:`.selection.Comparison` (None if the reduced model fails);
-    the problem's corrections are left at ``current``'s."""
+    current fit and its corrections, then with its own corrections at its own fit, as every candidate) and
+    compares by the forward rule (:func:`.selection.pays`). Returns the :class:`.selection.Comparison`
+    (None if the reduced model fails)."""
     reduced = tuple(x for x in current if x != e)
     own = {s_[0] for s_ in NONLINEAR.get(e, ())}
-    kept = problem.get_corrections()
     try:
         start = {k: v for k, v in cur.theta.items() if k not in own}
-        f = problem.fit(reduced, start, max_iter=4, covariance=False)
+        f = problem.fit(reduced, start, max_iter=4, covariance=False, corrections=cur.corrections)
         f = _refit_corrected(problem, reduced, f)
-        corrs[reduced] = problem.get_corrections()
         ho = _held_out(problem, reduced, f, say)
     except Exception as exc:  # noqa: BLE001 - the reduced model has no equilibrium: e is needed, keep it
         say(f"  without {e}: failed ({exc}); kept")
-        problem.set_corrections(kept)
         return None
-    problem.set_corrections(kept)
     fits[reduced], held_out_of[reduced] = f, ho
     cmp = Comparison(effect=e, delta_bic=cur.bic() - f.bic(), held_out_gain=ho - cur_ho,
                      p_added=cur.n_params - f.n_params, parameters_beyond_neutral=_significant_parameters(cur, e))
@@ -280,21 +279,24 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
 
     # 1. baseline calibration (coarse, then with fine-mesh and nonlinear-orbit corrections, twice)
     base = problem.fit((), _initial_theta(obs, rig), max_iter=15, covariance=False)
-    problem.refresh_corrections(base.theta, base.lin, ())
-    base = problem.fit((), base.theta, max_iter=6)
+    base = _refit_corrected(problem, (), base, max_iter=6)
     if "noise_coefficient_rel" in obs.estimated:
         co = [i for i in range(obs.n) if obs.kind[i] == "coef"]
         if co:
             direct = obs.sigma_noise[co] / (folder.rig.noise_coefficient_rel or 0.03)
             rel = (obs.values[co] - base.pred[co]) / direct
             est = math.sqrt(max(np.mean(rel**2) - MODEL_FLOOR["coefficient_rel"] ** 2, 1e-6))
-            obs.sigma_noise[co] = est * direct
-            obs.estimated["noise_coefficient_rel"] = est
+            sigma_noise = obs.sigma_noise.copy()
+            sigma_noise[co] = est * direct
+            obs = dataclasses.replace(obs, sigma_noise=sigma_noise, estimated={**obs.estimated, "noise_coefficient_rel": est})
+            problem = problem.with_observations(obs)
             notes.append(f"noise_coefficient_rel estimated as {est:.3g} from the baseline residuals (the coefficient "
                          "part of the gap map is then not a test of the baseline, only of structure)")
-            base = problem.fit((), base.theta, max_iter=4)
-    if problem.update_mesh_uncertainty(base.theta):
-        base = problem.fit((), base.theta, max_iter=4)
+            base = problem.fit((), base.theta, max_iter=4, corrections=base.corrections)
+    problem, grown = problem.with_mesh_uncertainty(base.theta)
+    obs = problem.obs
+    if grown:
+        base = problem.fit((), base.theta, max_iter=4, corrections=base.corrections)
     say(f"baseline: a = ({base.theta['a_x'] * 1e6:.2f}, {base.theta['a_y'] * 1e6:.2f}) um, chi2 = {base.chi2:.1f} "
         f"over {obs.n} observations ({time.perf_counter() - t0:.1f} s)")
     gap0 = gap_map(obs, base.z, alpha)
@@ -311,7 +313,6 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     path = []
     gap_now = gap0
     fits = {(): base}
-    corrs = {(): problem.get_corrections()}
     held_out_of = {(): cur_ho}
     visited = {frozenset()}
     searched = []  # one record per global search (candidate, round, starts, basins, cost)
@@ -322,31 +323,29 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         say(f"round {len(rounds) + 1}: trying {', '.join(remaining)} on top of {'+'.join(current) or 'the baseline'}")
         tried = []
         comparisons = {}  # candidate -> its selection.Comparison on top of current
-        saved = problem.get_corrections()
+        at_current = problem.with_corrections(cur.corrections)  # every candidate starts from these corrections
+
         def attempt(c):
             """Fit candidate ``c`` on top of ``current`` by its global search; its entry in ``tried``."""
             eff = current + (c,)
-            problem.set_corrections(saved)
             try:
                 start = dict(cur.theta)
                 earlier = [f_ for e_, f_ in fits.items() if e_ and e_[-1] == c]
                 if earlier:  # tried in an earlier round: that fit's parameters are one more start
                     for k in (s_[0] for s_ in NONLINEAR.get(c, ())):
                         start[k] = earlier[-1].theta[k]
-                f, sres = fit_candidate(problem, folder.path, current, c, start)
+                f, sres = fit_candidate(at_current, folder.path, current, c, start)
                 if sres is not None:
                     searched.append(dict(candidate=c, on_top_of=list(current), n_starts=sres.n_starts,
                                          n_fits=sres.n_fits, basins=len(sres.basins), refined=sres.n_refined,
                                          bearing_solves=sres.bearing_solves, runtime_s=sres.runtime_s))
                     say(f"  {c}: {len(sres.basins)} basin(s) from {sres.n_fits}/{sres.n_starts} starts "
                         f"({sres.runtime_s:.0f} s)")
-                corr_eff = problem.get_corrections()
                 ho = _held_out(problem, eff, f, say)
             except Exception as exc:  # noqa: BLE001 - a candidate that cannot be evaluated is reported, not fatal
                 tried.append(dict(name=c, error=f"{type(exc).__name__}: {exc}"))
                 say(f"  {c}: failed ({exc})")
                 return
-            corrs[eff] = corr_eff
             held_out_of[eff] = ho
             p_add = f.n_params - cur.n_params
             d_bic = f.bic() - cur.bic()
@@ -381,7 +380,6 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
 
         for c in remaining:
             attempt(c)
-        problem.set_corrections(saved)
         rounds.append(dict(on_top_of=list(current), tried=tried, backward=[]))
         if not current:
             candidates_out = tried
@@ -409,7 +407,8 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                          held_out_gain=best["held_out_chi2_before"] - best["held_out_chi2_after"], reason="qualifies"))
         current = current + (best["name"],)
         visited.add(frozenset(current))
-        cur, cur_ho = _accept(problem, current, fits, corrs, held_out_of, say)
+        problem, cur, cur_ho = _accept(problem, current, fits, held_out_of, say)
+        obs = problem.obs
         gap_now = gap_map(obs, cur.z, alpha)
         say(f"added {best['name']}: remaining {gap_now.words}")
         # backward elimination: every earlier accepted effect again, given the others (the one just added
@@ -417,7 +416,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         while len(current) > 1:
             tests = []
             for e in current[:-1] if path[-1]["action"] == "added" else current:
-                t = _backward_test(problem, current, cur, cur_ho, e, fits, corrs, held_out_of, say)
+                t = _backward_test(problem, current, cur, cur_ho, e, fits, held_out_of, say)
                 if t is not None:
                     tests.append(t)
             rounds[-1]["backward"] += [dict(effect=t.effect, given=[x for x in current if x != t.effect],
@@ -435,7 +434,6 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                              held_out_gain=drop.held_out_gain, reason=why))
             current = reduced
             visited.add(frozenset(current))
-            problem.set_corrections(corrs[current])
             cur, cur_ho = fits[current], held_out_of[current]
             gap_now = gap_map(obs, cur.z, alpha)
             say(f"dropped {drop.effect} ({pays(drop)[1]}): remaining {gap_now.words}")
@@ -512,7 +510,7 @@ def _signature(problem, final, current, e):
     linear = effect_registry.get(e).linear_names
     lin = {k: (0.0 if k in linear else v) for k, v in final.lin.items()}
     try:  # an effect with linear parameters keeps them in the model, at zero
-        without = problem.evaluate(theta, current if linear else others, lin_fixed=lin,
+        without = problem.with_corrections(final.corrections).evaluate(theta, current if linear else others, lin_fixed=lin,
                                    solve_lin=False)
     except Exception:  # noqa: BLE001 - no equilibrium without it
         return set()

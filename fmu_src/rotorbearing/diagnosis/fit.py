@@ -21,6 +21,8 @@ parameters, harmonics minus the linearised harmonics of the same mesh.
 """
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -34,7 +36,7 @@ from ..models import RotorBearingSystem, simulate_orbit
 from ..rotors import LavalRotor
 from .effects import NONLINEAR, DiagnosisModel, EquilibriumFailure
 
-__all__ = ["Problem", "FitResult", "DEFAULT_MESH", "FINE_MESH"]
+__all__ = ["Problem", "FitResult", "Corrections", "DEFAULT_MESH", "FINE_MESH"]
 
 DEFAULT_MESH = (16, 3)
 FINE_MESH = (64, 12)
@@ -42,6 +44,29 @@ FINE_MESH = (64, 12)
 #: discretisation uncertainty per observation (see :meth:`Problem.update_mesh_uncertainty`)
 CHECK_MESH = (48, 8)
 _COEF_INDEX = {"K": 0, "k": 1, "D": 2, "d": 3}
+
+
+@dataclass(frozen=True)
+class Corrections:
+    """The frozen corrections of the coarse model, a value (its arrays are read-only): ``corr`` is added to
+    every prediction (fine-mesh minus coarse-mesh equilibria and coefficients; the nonlinear part of the
+    orbit harmonics), ``dB1`` and ``dB3`` to the 1X and 3X orbit bases (fine minus coarse mesh).
+    :meth:`Problem.corrections_at` computes new ones; :meth:`Problem.fit` takes them as an argument."""
+
+    corr: np.ndarray
+    dB1: np.ndarray
+    dB3: np.ndarray
+
+    def __post_init__(self):
+        for name in ("corr", "dB1", "dB3"):
+            a = np.array(getattr(self, name), float)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    @classmethod
+    def zero(cls, n_obs: int) -> "Corrections":
+        """No correction (the coarse model as it is)."""
+        return cls(np.zeros(n_obs), np.zeros((4, 2)), np.zeros((4, 4)))
 
 
 @dataclass
@@ -70,6 +95,7 @@ class FitResult:
     nfev: int
     iterations: int
     mask: np.ndarray | None = None
+    corrections: Corrections | None = None  # the corrections it was fitted with
     #: scipy.optimize.least_squares' termination: ``status`` > 0 converged (``success``), 0 the evaluation
     #: budget ran out (brief fits stop there on purpose), -1 improper input
     success: bool = True
@@ -105,7 +131,13 @@ def lin_names(effects, has_orbit):
 
 
 class Problem:
-    """Observations + diagnosis model + frozen corrections."""
+    """Observations + diagnosis model + frozen corrections.
+
+    The corrections and the observations' sigmas are values: :meth:`with_corrections` and
+    :meth:`with_mesh_uncertainty` return a new problem that shares the models (and their counters, the
+    evaluation count and the correction log) and differs in that value only; nothing changes a problem
+    under its caller.
+    """
 
     def __init__(self, obs, rig, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, nonlinear_orbit=True, linearization="secant",
                  check_mesh=CHECK_MESH):
@@ -117,13 +149,54 @@ class Problem:
         self.check = (DiagnosisModel(rig, check_mesh) if self.fine is not None and check_mesh
                       and tuple(check_mesh) not in (tuple(mesh), tuple(fine_mesh)) else None)
         self.mesh_uncertainty = np.zeros(obs.n)
-        self._fine_prediction = (None, None)  # (parameters, fine-mesh predictions) of the last refresh
+        # shared by every problem derived from this one: (parameters, fine-mesh predictions) of the last
+        # corrections computed, and the evaluation counter
+        self._shared = {"fine_prediction": (None, None), "nfev": 0}
         self.nonlinear_orbit = nonlinear_orbit
-        self.corr = np.zeros(obs.n)  # additive (eq, coef, orbit nonlinear part)
-        self.dB1 = np.zeros((4, 2))
-        self.dB3 = np.zeros((4, 4))
-        self.nfev = 0
+        self.corrections = Corrections.zero(obs.n)
         self.correction_log = []
+
+    # ------------------------------------------------------------------ values
+    @property
+    def corr(self):
+        return self.corrections.corr
+
+    @property
+    def dB1(self):
+        return self.corrections.dB1
+
+    @property
+    def dB3(self):
+        return self.corrections.dB3
+
+    @property
+    def nfev(self):
+        """Model evaluations of this problem and every problem derived from it."""
+        return self._shared["nfev"]
+
+    @nfev.setter
+    def nfev(self, value):
+        self._shared["nfev"] = value
+
+    def with_corrections(self, corrections: Corrections) -> "Problem":
+        """This problem with other frozen corrections (models, observations and counters shared)."""
+        if corrections is self.corrections:
+            return self
+        if not isinstance(corrections, Corrections):
+            raise TypeError(f"corrections must be a Corrections value, got {type(corrections).__name__}")
+        if corrections.corr.shape != (self.obs.n,):
+            raise ValueError(f"corrections for {corrections.corr.shape[0]} observations, the problem has {self.obs.n}")
+        other = copy.copy(self)
+        other.corrections = corrections
+        return other
+
+    def with_observations(self, obs) -> "Problem":
+        """This problem with other observations of the same data (e.g. other sigmas)."""
+        if obs.n != self.obs.n:
+            raise ValueError(f"observations: {obs.n} given, the problem has {self.obs.n}")
+        other = copy.copy(self)
+        other.obs = obs
+        return other
 
     # ------------------------------------------------------------------ predictions
     def _predict_state(self, model, state, mask):
@@ -191,8 +264,8 @@ class Problem:
         return Evaluation(pred=pred, z=z, lin=lin, chi2=float(np.sum(z[mask] ** 2)), state=state)
 
     # ------------------------------------------------------------------ corrections
-    def refresh_corrections(self, theta, lin, effects):
-        """Fine-mesh and nonlinear-orbit corrections at (theta, lin)."""
+    def corrections_at(self, theta, lin, effects) -> Corrections:
+        """The fine-mesh and nonlinear-orbit corrections at (theta, lin) of ``effects``, a new value."""
         obs = self.obs
         full = np.ones(obs.n, bool)
         corr = np.zeros(obs.n)
@@ -203,7 +276,7 @@ class Problem:
         if self.fine is not None:
             state_f = self.fine.solve(theta, obs.speeds_needed(full))
             pf, B1f, B3f = self._predict_state(self.fine, state_f, full)
-            self._fine_prediction = (_theta_key(theta), pf)
+            self._shared["fine_prediction"] = (_theta_key(theta), pf)
             nonorb = np.array([k != "orbit" for k in obs.kind])
             corr[nonorb] = pf[nonorb] - pc[nonorb]
             if B1c is not None:
@@ -222,10 +295,10 @@ class Problem:
                          3: B3c @ np.array([ff.real, ff.imag, fb.real, fb.imag])}
                 for i, (n, j) in self._orbit_rows().items():
                     corr[i] = h_nl[n][j] - lin_h[n][j]
-        self.corr, self.dB1, self.dB3 = corr, dB1, dB3
         self.correction_log.append(f"corrections refreshed at {_fmt_theta(theta)} ({'+'.join(effects) or 'baseline'})")
+        return Corrections(corr, dB1, dB3)
 
-    def update_mesh_uncertainty(self, theta) -> bool:
+    def with_mesh_uncertainty(self, theta) -> tuple["Problem", bool]:
         """Carry the fine mesh's discretisation error as a stated model uncertainty.
 
         Near the centre (high speeds, a groove pressure that fills the film) K, k, D, d depend on where the
@@ -234,29 +307,24 @@ class Problem:
         the accepted model's parameters, |prediction(fine) - prediction(check mesh)| per equilibrium and
         coefficient observation becomes its model-form sigma where it exceeds the floor
         (sigma_model = max(floor, current, |difference|): never lowered, so candidates of one round are
-        compared with the same sigmas). Returns True if any sigma grew.
+        compared with the same sigmas). Returns (the problem with those sigmas, True if any sigma grew);
+        this problem's observations are left as they are.
         """
         if self.check is None:
-            return False
+            return self, False
         obs = self.obs
         full = np.ones(obs.n, bool)
-        key, pf = self._fine_prediction
+        key, pf = self._shared["fine_prediction"]
         if key != _theta_key(theta):  # not where the corrections were last refreshed
             pf, *_ = self._predict_state(self.fine, self.fine.solve(theta, obs.speeds_needed(full)), full)
         pk, *_ = self._predict_state(self.check, self.check.solve(theta, obs.speeds_needed(full)), full)
         diff = np.where(np.isfinite(pf) & np.isfinite(pk), np.abs(pf - pk), 0.0)
-        self.mesh_uncertainty = np.maximum(self.mesh_uncertainty, diff)
         grown = diff > obs.sigma_model
-        obs.sigma_model = np.maximum(obs.sigma_model, diff)
+        other = self.with_observations(dataclasses.replace(obs, sigma_model=np.maximum(obs.sigma_model, diff)))
+        other.mesh_uncertainty = np.maximum(self.mesh_uncertainty, diff)
         self.correction_log.append(f"mesh uncertainty |{self.fine.mesh} - {self.check.mesh}| at {_fmt_theta(theta)}: "
                                    f"{int(grown.sum())} observations above their floor")
-        return bool(grown.any())
-
-    def get_corrections(self):
-        return (self.corr.copy(), self.dB1.copy(), self.dB3.copy())
-
-    def set_corrections(self, c):
-        self.corr, self.dB1, self.dB3 = c[0].copy(), c[1].copy(), c[2].copy()
+        return other, bool(grown.any())
 
     def _nonlinear_harmonics(self, theta, u, ff, fb):
         rig = self.rig
@@ -276,14 +344,19 @@ class Problem:
         return {n: np.array([h[n][0].real, h[n][0].imag, h[n][1].real, h[n][1].imag]) for n in (1, 2, 3)}
 
     # ------------------------------------------------------------------ fitting
-    def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3, covariance=True) -> FitResult:
+    def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3, covariance=True,
+            corrections: Corrections | None = None) -> FitResult:
         """Weighted least squares of ``effects`` from ``theta0``: the nonlinear parameters by
         ``scipy.optimize.least_squares`` (trust-region reflective within the parameters' bounds, ``x_scale``
         their finite-difference steps, the Jacobian :func:`finite_difference_jacobian`), the linear ones
         solved exactly in every evaluation. At most ``max_iter`` trial steps; ``success`` and ``message``
         are least_squares' termination (a fit that ran out of its budget is not a success). The covariance
         ``(J^T J)^-1`` uses the Jacobian at the solution that least_squares computed last;
-        ``covariance=False`` leaves it None."""
+        ``covariance=False`` leaves it None. ``corrections``: the frozen corrections to fit with (None:
+        this problem's); the result records them."""
+        if corrections is not None and corrections is not self.corrections:
+            return self.with_corrections(corrections).fit(effects, theta0, mask=mask, max_iter=max_iter, lin0=lin0,
+                                                          tol=tol, covariance=covariance)
         effects = tuple(effects)
         spec = nl_spec(effects)
         names = [s[0] for s in spec]
@@ -357,6 +430,7 @@ class Problem:
         return FitResult(effects=effects, names=names, theta=th(x), lin=lin, chi2=cur.chi2, z=cur.z, pred=cur.pred,
                          cov=cov, lin_cov=cur.lin.get("_cov"), lin_names=lnames, n_params=n_params,
                          n_obs=int(mask_.sum()), nfev=self.nfev - nfev0, iterations=it, mask=mask,
+                         corrections=self.corrections,
                          success=bool(res.status > 0), message=msg, status=int(res.status))
 
     def _jacobian(self, ev, x, cur, steps, lo, hi, mask):

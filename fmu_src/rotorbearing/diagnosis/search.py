@@ -310,7 +310,8 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, radius
 def problem_spec(problem, folder_path):
     """Plain data from which a task rebuilds ``problem`` (sweep contract: no heavy objects in a task):
     the folder, the meshes, the observations' current sigmas and the frozen corrections."""
-    corr, dB1, dB3 = problem.get_corrections()
+    c = problem.corrections
+    corr, dB1, dB3 = c.corr.copy(), c.dB1.copy(), c.dB3.copy()
     return dict(folder=str(folder_path), mesh=list(problem.model.mesh),
                 fine_mesh=list(problem.fine.mesh) if problem.fine is not None else None,
                 nonlinear_orbit=bool(problem.nonlinear_orbit), linearization=problem.model.linearization,
@@ -319,20 +320,19 @@ def problem_spec(problem, folder_path):
 
 
 def _rebuild(spec, fine):
+    import dataclasses
+
     from ..datafolder import read_folder
-    from .fit import Problem
+    from .fit import Corrections, Problem
     from .gap import build_observations
 
     folder = read_folder(spec["folder"])
-    obs = build_observations(folder)
-    obs.sigma_noise = np.asarray(spec["sigma_noise"], float)
-    obs.sigma_model = np.asarray(spec["sigma_model"], float)
+    obs = dataclasses.replace(build_observations(folder), sigma_noise=np.asarray(spec["sigma_noise"], float),
+                              sigma_model=np.asarray(spec["sigma_model"], float))
     problem = Problem(obs, folder.rig, mesh=tuple(spec["mesh"]),
                       fine_mesh=tuple(spec["fine_mesh"]) if fine and spec["fine_mesh"] else None,
                       nonlinear_orbit=spec["nonlinear_orbit"], linearization=spec["linearization"], check_mesh=None)
-    problem.set_corrections((np.asarray(spec["corr"], float), np.asarray(spec["dB1"], float),
-                             np.asarray(spec["dB3"], float)))
-    return problem
+    return problem.with_corrections(Corrections(spec["corr"], spec["dB1"], spec["dB3"]))
 
 
 def _solves(problem):
@@ -342,10 +342,12 @@ def _solves(problem):
 def coarse_fit_task(task, rng):
     """Sweep task: a brief least-squares fit of ``task["effects"]`` from ``task["theta"]`` updated by ``task["start"]``
     on the coarse model with the frozen corrections of ``task["problem"]``."""
+    from .fit import Corrections
+
     problem = _rebuild(task["problem"], fine=False)
     start = dict(task["start"])
     if not start.pop("_frozen_corrections", True):  # a start far from where the corrections were computed
-        problem.set_corrections(tuple(np.zeros_like(c) for c in problem.get_corrections()))
+        problem = problem.with_corrections(Corrections.zero(problem.obs.n))
     theta = {**task["theta"], **start}
     effects = tuple(task["effects"])
     try:
@@ -366,10 +368,11 @@ def refine_fit_task(task, rng):
     theta = dict(task["start"])
     f = problem.fit(effects, theta, max_iter=1, covariance=False)  # the linear parameters at the start
     for _ in range(task.get("cycles", 2)):
-        problem.refresh_corrections(f.theta, f.lin, effects)
-        f = problem.fit(effects, f.theta, max_iter=task.get("max_iter", 3), covariance=False)
-    corr, dB1, dB3 = problem.get_corrections()
-    return dict(x=f.theta, fun=f.chi2, lin=f.lin, corr=corr, dB1=dB1, dB3=dB3, evaluations=problem.nfev,
+        f = problem.fit(effects, f.theta, max_iter=task.get("max_iter", 3), covariance=False,
+                        corrections=problem.corrections_at(f.theta, f.lin, effects))
+    c = f.corrections
+    return dict(x=f.theta, fun=f.chi2, lin=f.lin, corr=c.corr.copy(), dB1=c.dB1.copy(), dB3=c.dB3.copy(),
+                evaluations=problem.nfev,
                 bearing_solves=_solves(problem))
 
 
@@ -401,21 +404,23 @@ def search_candidate(problem, folder_path, effects, candidate, theta, *, space=N
 
 
 def fit_candidate(problem, folder_path, effects, candidate, theta, *, workers=1, covariance=True, **options):
-    """The candidate's fit for the selection: its global search (:func:`search_candidate`), then, with the
-    problem's corrections set to those of the best basin, one least-squares pass with the covariance.
+    """The candidate's fit for the selection: its global search (:func:`search_candidate`, from
+    ``problem``'s corrections), then one least-squares pass with the covariance and the corrections of the
+    best basin (the result's ``corrections``; ``problem`` is left as it is).
     Returns ``(FitResult, SearchResult)``; a candidate without a searched parameter (the third harmonic,
     linear) is fitted directly from ``theta`` (``SearchResult`` None). Raises ``EquilibriumFailure`` when
     no basin could be refined."""
     from .effects import EquilibriumFailure
+    from .fit import Corrections
 
     eff = tuple(effects) + (candidate,) if candidate not in effects else tuple(effects)
     if candidate not in SPACES:
         f = problem.fit(eff, theta, max_iter=6, covariance=False)
-        problem.refresh_corrections(f.theta, f.lin, eff)
-        return problem.fit(eff, f.theta, max_iter=3, covariance=covariance), None
+        return problem.fit(eff, f.theta, max_iter=3, covariance=covariance,
+                           corrections=problem.corrections_at(f.theta, f.lin, eff)), None
     res = search_candidate(problem, folder_path, effects, candidate, theta, workers=workers, **options)
     if not res.success:
         raise EquilibriumFailure(f"global search of {candidate}: {res.message}")
     r = res.best.refined
-    problem.set_corrections((np.asarray(r["corr"], float), np.asarray(r["dB1"], float), np.asarray(r["dB3"], float)))
-    return problem.fit(eff, res.x, max_iter=2, covariance=covariance), res
+    return problem.fit(eff, res.x, max_iter=2, covariance=covariance,
+                       corrections=Corrections(r["corr"], r["dB1"], r["dB3"])), res

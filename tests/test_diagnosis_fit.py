@@ -1,0 +1,85 @@
+"""diagnosis/fit.py: the fit is scipy.optimize.least_squares, and corrections and sigmas are values.
+
+One small noise-level folder without orbit (four speeds), small meshes: a few seconds.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="module")
+def problem_and_start(tmp_path_factory):
+    from rotorbearing.datafolder import read_folder
+    from rotorbearing.diagnosis.decide import _initial_theta
+    from rotorbearing.diagnosis.fit import Problem
+    from rotorbearing.diagnosis.gap import build_observations
+    from rotorbearing.virtual_rig import generate
+
+    out = tmp_path_factory.mktemp("fit") / "f"
+    generate(out, seed=5, mesh=(24, 4), speeds=(3, 8, 30, 100), orbit=False)
+    folder = read_folder(out)
+    obs = build_observations(folder)
+    problem = Problem(obs, folder.rig, mesh=(16, 3), fine_mesh=(24, 4), check_mesh=(20, 4))
+    return problem, _initial_theta(obs, folder.rig)
+
+
+def test_fit_reports_least_squares_termination(problem_and_start):
+    """A one-step budget from the data-derived start ends before convergence (success False, status 0, as
+    least_squares says); with a budget the same fit converges (status > 0) to a lower chi^2, and agrees with
+    Nelder-Mead on the same chi^2."""
+    import scipy.optimize
+
+    problem, start = problem_and_start
+    brief = problem.fit((), start, max_iter=1, covariance=False)
+    assert not brief.success and brief.status == 0 and "evaluations" in brief.message
+    full = problem.fit((), start, max_iter=30)
+    assert full.success and full.status > 0, full.message
+    assert full.chi2 < brief.chi2
+    assert full.cov is not None and np.all(np.diag(full.cov) > 0)
+
+    def chi2(x_um):  # a second method, free of derivatives (the objective is smooth only to the Newton tolerance)
+        return float(problem.evaluate({"a_x": x_um[0] * 1e-6, "a_y": x_um[1] * 1e-6}, ()).chi2)
+
+    ref = scipy.optimize.minimize(chi2, [start["a_x"] * 1e6, start["a_y"] * 1e6], method="Nelder-Mead",
+                                  options=dict(xatol=1e-3, fatol=1e-3, maxiter=400))
+    ref.x = ref.x * 1e-6
+    assert full.chi2 == pytest.approx(ref.fun, abs=0.05)
+    se = full.stderr()
+    assert abs(full.theta["a_x"] - ref.x[0]) < 0.2 * se["a_x"] and abs(full.theta["a_y"] - ref.x[1]) < 0.2 * se["a_y"]
+
+
+def test_corrections_are_values_passed_to_the_fit(problem_and_start):
+    from rotorbearing.diagnosis.fit import Corrections
+
+    problem, start = problem_and_start
+    base = problem.fit((), start, max_iter=10, covariance=False)
+    before = problem.corrections
+    assert not np.any(before.corr)
+    c = problem.corrections_at(base.theta, base.lin, ())
+    assert isinstance(c, Corrections) and np.any(c.corr) and problem.corrections is before  # nothing changed
+    with pytest.raises(ValueError):
+        c.corr[0] = 1.0  # read-only
+    f = problem.fit((), base.theta, max_iter=4, covariance=False, corrections=c)
+    assert f.corrections is c and problem.corrections is before
+    # the same as fitting the problem that holds them; different from fitting without them
+    g = problem.with_corrections(c).fit((), base.theta, max_iter=4, covariance=False)
+    # (to the Newton tolerance: the model's equilibria start from its previous solution)
+    assert g.chi2 == pytest.approx(f.chi2, abs=1e-4)
+    assert all(abs(g.theta[k] - f.theta[k]) < 1e-9 for k in f.theta)
+    assert problem.fit((), base.theta, max_iter=4, covariance=False).chi2 != pytest.approx(f.chi2, abs=1e-6)
+    with pytest.raises(ValueError, match="corrections for 3 observations"):
+        problem.with_corrections(Corrections.zero(3))
+
+
+def test_mesh_uncertainty_returns_a_new_problem(problem_and_start):
+    problem, start = problem_and_start
+    base = problem.fit((), start, max_iter=10, covariance=False)
+    sigma_before = problem.obs.sigma_model.copy()
+    n_before = problem.nfev
+    widened, grown = problem.with_mesh_uncertainty(base.theta)
+    np.testing.assert_array_equal(problem.obs.sigma_model, sigma_before)  # the caller's objective is unchanged
+    assert np.all(widened.obs.sigma_model >= sigma_before)
+    assert grown == bool(np.any(widened.obs.sigma_model > sigma_before))
+    widened.fit((), base.theta, max_iter=1, covariance=False)
+    assert problem.nfev > n_before  # derived problems count into the same evaluation counter
