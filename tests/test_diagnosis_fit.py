@@ -32,7 +32,7 @@ def test_fit_reports_least_squares_termination(problem_and_start):
 
     problem, start = problem_and_start
     brief = problem.fit((), start, max_iter=1, covariance=False)
-    assert not brief.success and brief.status == 0 and "evaluations" in brief.message
+    assert not brief.success and brief.status == 0 and "budget" in brief.message
     full = problem.fit((), start, max_iter=30)
     assert full.success and full.status > 0, full.message
     assert full.chi2 < brief.chi2

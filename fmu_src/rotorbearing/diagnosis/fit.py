@@ -349,8 +349,10 @@ class Problem:
         """Weighted least squares of ``effects`` from ``theta0``: the nonlinear parameters by
         ``scipy.optimize.least_squares`` (trust-region reflective within the parameters' bounds, ``x_scale``
         their finite-difference steps, the Jacobian :func:`finite_difference_jacobian`), the linear ones
-        solved exactly in every evaluation. At most ``max_iter`` trial steps; ``success`` and ``message``
-        are least_squares' termination (a fit that ran out of its budget is not a success). The covariance
+        solved exactly in every evaluation. At most ``max_iter`` accepted steps (rejected trial steps, e.g.
+        into a closed film, cost one evaluation and are not counted, as the hand-written LM this replaced did
+        not count them); ``success`` and ``message`` are least_squares' termination (a fit that ran out of its
+        budget is not a success). The covariance
         ``(J^T J)^-1`` uses the Jacobian at the solution that least_squares computed last;
         ``covariance=False`` leaves it None. ``corrections``: the frozen corrections to fit with (None:
         this problem's); the result records them."""
@@ -399,31 +401,45 @@ class Problem:
             last["x"], last["ev"] = np.array(xv, float), e
             return e.z[mask_]
 
+        jacobians = {"n": 0}
+
         def jacobian(xv):
+            if jacobians["n"] >= max_iter and not covariance:  # max_iter steps accepted, nobody needs J here
+                raise _BudgetSpent(None)
+            jacobians["n"] += 1
             base = last["ev"] if np.array_equal(last["x"], xv) else ev(xv)
-            return finite_difference_jacobian(self, ev, np.asarray(xv, float), base, steps, lo, hi, mask_)
+            J = finite_difference_jacobian(self, ev, np.asarray(xv, float), base, steps, lo, hi, mask_)
+            if jacobians["n"] > max_iter:  # max_iter steps accepted: this is the covariance's Jacobian
+                raise _BudgetSpent(J)
+            return J
 
         # a step of a fine-mesh correction cycle or a start's brief fit needs a few iterations, not the
-        # optimum: max_iter trust-region steps (each trial one evaluation; the Jacobian after each accepted
-        # one, so the last is the covariance's). ftol: chi^2 units, the decisions work on differences of ~10
-        # (BIC) and ~9 (held-out), so a relative decrease below tol / 10 changes no verdict.
-        res = scipy.optimize.least_squares(residuals, x, jac=jacobian, bounds=(lo, hi), method="trf",
-                                           x_scale=steps, max_nfev=max_iter + 1, ftol=0.1 * tol, xtol=1e-8,
-                                           gtol=1e-10)
-        x = np.clip(res.x, lo, hi)
-        if not np.array_equal(last["x"], res.x):
-            last["ev"] = ev(res.x)
-            last["x"] = np.array(res.x, float)
+        # optimum: the budget is max_iter accepted trust-region steps (least_squares computes the Jacobian
+        # at the start and after each accepted step, so the last one is the covariance's; rejected trial
+        # steps cost one evaluation each and are not counted, max_nfev only bounds them). ftol: chi^2
+        # units, the decisions work on differences of ~10 (BIC) and ~9 (held-out), so a relative decrease
+        # below tol / 10 changes no verdict.
+        try:
+            res = scipy.optimize.least_squares(residuals, x, jac=jacobian, bounds=(lo, hi), method="trf",
+                                               x_scale=steps, max_nfev=20 * (max_iter + 1), ftol=0.1 * tol,
+                                               xtol=1e-8, gtol=1e-10)
+            x_end, status, msg, J_end = res.x, int(res.status), res.message, res.jac
+        except _BudgetSpent as spent:  # max_iter steps accepted: stop at the last accepted point
+            x_end, status, msg, J_end = last["x"].copy(), 0, f"{max_iter} accepted steps (the budget)", spent.args[0]
+        x = np.clip(x_end, lo, hi)
+        if not np.array_equal(last["x"], x_end):
+            last["ev"] = ev(x_end)
+            last["x"] = np.array(x_end, float)
         cur = last["ev"]
-        it = res.njev
-        msg = res.message
+        it = min(jacobians["n"], max_iter)
         cov = None
         if covariance:
-            J = res.jac if np.array_equal(last["x"], res.x) else jacobian(res.x)
+            if J_end is None:
+                J_end = finite_difference_jacobian(self, ev, x_end, cur, steps, lo, hi, mask_)
             try:
-                cov = np.linalg.inv(J.T @ J)
+                cov = np.linalg.inv(J_end.T @ J_end)
             except np.linalg.LinAlgError:
-                cov = np.linalg.pinv(J.T @ J)
+                cov = np.linalg.pinv(J_end.T @ J_end)
         lnames = [n for n in lin_names(effects, self.obs.has_orbit())]
         lin = {k: v for k, v in cur.lin.items() if k != "_cov"}
         n_params = len(names) + len(lnames)
@@ -431,7 +447,7 @@ class Problem:
                          cov=cov, lin_cov=cur.lin.get("_cov"), lin_names=lnames, n_params=n_params,
                          n_obs=int(mask_.sum()), nfev=self.nfev - nfev0, iterations=it, mask=mask,
                          corrections=self.corrections,
-                         success=bool(res.status > 0), message=msg, status=int(res.status))
+                         success=status > 0, message=msg, status=status)
 
     def _jacobian(self, ev, x, cur, steps, lo, hi, mask):
         """d z / d x by one-sided differences of ``steps`` (the other side at a bound or without equilibrium)."""
@@ -451,6 +467,10 @@ class Problem:
             J[:, j] = (e.z[mask] - cur.z[mask]) / (xp[j] - x[j])
         # z = (y - pred)/sigma, so dz/dx = -dpred/dx / sigma: J is d z / d x -- what LM on sum z^2 needs
         return J
+
+
+class _BudgetSpent(Exception):
+    """Raised from the Jacobian callback to stop least_squares after the fit's budget of accepted steps."""
 
 
 def finite_difference_jacobian(problem, ev, x, cur, steps, lo, hi, mask):
