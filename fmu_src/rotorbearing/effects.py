@@ -11,9 +11,12 @@ An effect is something the rig may do that the paper's model A does not (``docs/
   returns ``force`` plus the effect's force on the disk (N, complex ``F_x + i F_y``);
 * which observables it acts on (:data:`OBSERVABLES`);
 * for effects the diagnosis fits as linear amplitudes (the 3X force): the names of those linear
-  parameters and ``from_linear(lin)``, their conversion to the contract's parameters;
+  parameters, pairs ``<stem>_re``, ``<stem>_im`` of complex amplitudes (neutral 0), and
+  ``from_linear(lin)``, their conversion to the contract's parameters;
 * for the blind benchmark (:class:`BenchmarkSize`): the effect's size measure, how a random instance of
-  a given size is drawn, the benchmark's size range and the error measures of a diagnosed instance.
+  a given size is drawn, the benchmark's size range and the error measures of a diagnosed instance;
+* ``separated_from``: for another effect whose signature resembles this one's, the measurement that
+  tells them apart (the diagnosis reports it when the two are confounded; :func:`separating_measurement`).
 
 The virtual rig (truth model, ``--effect``), the diagnosis model and its fits read this registry;
 ``docs/adding_an_effect.md`` shows how an effect is added (one :func:`register` call plus its tests).
@@ -49,6 +52,7 @@ __all__ = [
     "external_force",
     "benchmark_effects",
     "BENCHMARK_MIX",
+    "separating_measurement",
 ]
 
 #: observables an effect can act on (the files and harmonics of a measurement folder)
@@ -163,6 +167,7 @@ class Effect:
     from_linear: Callable[[dict], dict] | None = None
     mirror_symmetric: Callable[[dict], bool] = field(default=lambda params: True)
     benchmark: BenchmarkSize | None = None
+    separated_from: dict = field(default_factory=dict)
 
     def __post_init__(self):
         unknown = set(self.observables) - set(OBSERVABLES)
@@ -281,6 +286,11 @@ VOCABULARY = (
         benchmark=BenchmarkSize(measure="tilt magnitude |tilt|", unit="rad", size=_tilt_size, draw=_tilt_draw,
                                 size_range=(1.0e-3, 2.0e-3), draw_text="direction uniform", display=(1e-3, "mrad"),
                                 vector_error=_tilt_vector_error),
+        separated_from={
+            "viscosity_change": "the coupling damping d and the equilibrium curve at low speed (tilt changes d "
+                                "at 3-20 rev/s)",
+            "groove_pressure": "the direct damping D and d at low speed, or the axial pressure distribution",
+        },
     ),
     Effect(
         name="third_harmonic_excitation",
@@ -312,6 +322,11 @@ VOCABULARY = (
         benchmark=BenchmarkSize(measure="|factor - 1|", unit="1", size=lambda params: float(abs(params["factor"] - 1)),
                                 draw=_viscosity_draw, size_range=(0.10, 0.25), draw_text="sign random",
                                 display=(0.01, "%"), relative_error=_viscosity_error),
+        separated_from={
+            "groove_pressure": "the oil temperature/viscosity directly, or the film pressure at the groove-side "
+                               "edge; in the data, the coefficients at the highest speeds (viscosity scales K "
+                               "and D at all speeds, the groove pressure mostly where the film is thin)",
+        },
     ),
     Effect(
         name="groove_pressure",
@@ -425,3 +440,6 @@ def external_force(effects: dict, t_s: float, omega: float, force: complex = 0j)
 def benchmark_effects() -> tuple[str, ...]:
     """Registered effects the blind benchmark can draw (those with a :class:`BenchmarkSize`), in registry order."""
     return tuple(name for name, e in REGISTRY.items() if e.benchmark is not None)
+def separating_measurement(a: str, b: str) -> str:
+    """What tells effects ``a`` and ``b`` apart, from either entry's ``separated_from`` ('' if neither says)."""
+    return get(a).separated_from.get(b) or get(b).separated_from.get(a) or ""

@@ -25,35 +25,37 @@ Decision rule (:mod:`.selection`, documented in the report and in docs/diagnosis
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
 import numpy as np
 
-from .effects import CANDIDATES, NONLINEAR, EquilibriumFailure, contract_parameters
+from .. import effects as effect_registry
+from .effects import NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, gap_map
 from .search import fit_candidate
+from .result import DiagnosisResult, Round, Verdict
 from .remaining import characterised_prediction, describe_remaining, shrinkage
-from .selection import (BIC_THRESHOLD, COLLINEAR, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z, Comparison,
-                        least_paying, pays, stand_ins, verdict_status)
+from .selection import (BIC_THRESHOLD, COLLINEAR, CONFOUND_BIC, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z,
+                        Comparison, backward_step, best_addition, beyond_neutral, complex_beyond_neutral, are_confounded,
+                        pays, stand_ins, verdict_status)
 from .selection import held_out_threshold as _held_out_thr
 
-__all__ = ["run_diagnosis", "BIC_THRESHOLD", "HELD_OUT_ALPHA", "CONFOUND_BIC", "ALPHA"]
+__all__ = ["run_diagnosis", "candidate_names", "BIC_THRESHOLD", "HELD_OUT_ALPHA", "CONFOUND_BIC", "ALPHA"]
 
 ALPHA = 0.01
-CONFOUND_BIC = 6.0
 
-_SEPARATE_HINTS = {
-    frozenset(("viscosity_change", "groove_pressure")): (
-        "the oil temperature/viscosity directly, or the film pressure at the groove-side edge; in the data, "
-        "the coefficients at the highest speeds (viscosity scales K and D at all speeds, the groove pressure "
-        "mostly where the film is thin)"),
-    frozenset(("angular_misalignment", "viscosity_change")): (
-        "the coupling damping d and the equilibrium curve at low speed (tilt changes d at 3-20 rev/s)"),
-    frozenset(("angular_misalignment", "groove_pressure")): (
-        "the direct damping D and d at low speed, or the axial pressure distribution"),
-}
+
+def candidate_names(candidates=None, has_orbit=True):
+    """The candidate effects: ``candidates`` or, if None, every effect registered now (read at call time,
+    so an effect registered after import is a candidate), without those that act on the orbit only when
+    the folder has none."""
+    names = effect_registry.names() if candidates is None else tuple(candidates)
+    return [c for c in names if has_orbit or not effect_registry.get(c).needs_orbit()]
+
+
 
 
 def _initial_theta(obs, rig):
@@ -79,8 +81,11 @@ def _folds(obs):
 
 
 def _held_out(problem, effects, fit, log):
-    """Sum over both folds of the held-out chi^2 of ``effects`` fitted on the other fold."""
+    """Sum over both folds of the held-out chi^2 of ``effects`` fitted on the other fold (with ``fit``'s
+    corrections)."""
     total = 0.0
+    if fit.corrections is not None:
+        problem = problem.with_corrections(fit.corrections)
     for train, test in _folds(problem.obs):
         ff = problem.fit(effects, fit.theta, mask=train, max_iter=2, covariance=False)
         ev = problem.evaluate(ff.theta, effects, mask=test, lin_fixed=ff.lin, solve_lin=False)
@@ -93,31 +98,46 @@ def _cells_sigma(gm):
 
 
 def _parameters_with_ci(effect, fit):
-    """Contract parameters and 95 % half-widths (delta method for amplitude/phase)."""
-    theta, lin = fit.theta, fit.lin
-    vals = contract_parameters(effect, theta, lin)
+    """Contract parameters and 95 % half-widths: 1.96 SE of the nonlinear parameters; for the parameters
+    converted from linear ones (the registry's ``from_linear``, e.g. amplitude and phase) the delta method
+    on the linear parameters' covariance (:func:`_linear_ci95`)."""
+    entry = effect_registry.get(effect)
+    vals = contract_parameters(effect, fit.theta, fit.lin)
     se = fit.stderr()
-    ci = {}
-    if effect == "angular_misalignment":
-        ci = {"tilt_x_rad": 1.96 * se["tilt_x"], "tilt_y_rad": 1.96 * se["tilt_y"]}
-    elif effect == "viscosity_change":
-        ci = {"factor": 1.96 * se["factor"]}
-    elif effect == "groove_pressure":
-        ci = {"pressure_Pa": 1.96 * se["pressure"]}
-    elif effect == "third_harmonic_excitation":
-        C = fit.lin_cov
-        names = fit.lin_names
-        for key, amp, ph, sgn in (("ff", "forward_amplitude_N", "forward_phase_rad", 1),
-                                  ("fb", "backward_amplitude_N", "backward_phase_rad", -1)):
-            i, j = names.index(f"{key}_re"), names.index(f"{key}_im")
-            re, im = lin[f"{key}_re"], lin[f"{key}_im"]
-            vr, vi, cv = C[i, i], C[j, j], C[i, j]
-            a2 = max(re * re + im * im, 1e-300)
-            var_a = (re * re * vr + im * im * vi + 2 * re * im * cv) / a2
-            var_p = (im * im * vr + re * re * vi - 2 * re * im * cv) / a2**2
-            ci[amp] = 1.96 * math.sqrt(max(var_a, 0))
-            ci[ph] = min(math.pi, 1.96 * math.sqrt(max(var_p, 0)))
+    ci = {p.name: 1.96 * se[p.model_name] for p in entry.nonlinear}
+    if entry.linear_names:
+        ci.update(_linear_ci95(entry, fit.lin, fit.lin_names, fit.lin_cov))
     return {k: float(v) for k, v in vals.items()}, {k: float(v) for k, v in ci.items()}
+
+
+def _linear_ci95(entry, lin, names, cov):
+    """95 % half-widths of ``entry.from_linear(lin)`` by the delta method, G C G^T with G the central
+    difference Jacobian of the conversion; an angle (unit rad) wraps, and its half-width is at most pi."""
+    idx = [names.index(n) for n in entry.linear_names]
+    C = np.asarray(cov, float)[np.ix_(idx, idx)]
+    x0 = np.array([float(lin[n]) for n in entry.linear_names])
+    units = {p.name: p.unit for p in entry.parameters}
+    scale = max(float(np.max(np.abs(x0))), 1e-300)
+    keys = list(entry.from_linear(dict(zip(entry.linear_names, x0))))
+    G = np.zeros((len(keys), len(x0)))
+    for j in range(len(x0)):
+        h = 1e-7 * scale
+        up, dn = x0.copy(), x0.copy()
+        up[j] += h
+        dn[j] -= h
+        fu = entry.from_linear(dict(zip(entry.linear_names, up)))
+        fd = entry.from_linear(dict(zip(entry.linear_names, dn)))
+        for i, k in enumerate(keys):
+            d = fu[k] - fd[k]
+            if units.get(k) == "rad":
+                d = (d + math.pi) % (2 * math.pi) - math.pi
+            G[i, j] = d / (2 * h)
+    var = np.einsum("ij,jk,ik->i", G, C, G)
+    out = {}
+    for i, k in enumerate(keys):
+        half = 1.96 * math.sqrt(max(float(var[i]), 0.0))
+        out[k] = min(math.pi, half) if units.get(k) == "rad" else half
+    return out
 
 
 def _baseline_summary(fit, rig):
@@ -140,24 +160,31 @@ def _baseline_summary(fit, rig):
 
 
 def _significant_parameters(fit, c, k=NEUTRAL_SE):
-    """True if at least one of candidate ``c``'s parameters differs from its neutral value by > k standard errors."""
-    if c == "third_harmonic_excitation":
-        C = fit.lin_cov
-        names = fit.lin_names
-        for key in ("ff", "fb"):
-            i, j = names.index(f"{key}_re"), names.index(f"{key}_im")
-            v = np.array([fit.lin[f"{key}_re"], fit.lin[f"{key}_im"]])
-            try:
-                if float(v @ np.linalg.solve(C[np.ix_([i, j], [i, j])], v)) > (k + 1.0) ** 2:
-                    return True
-            except np.linalg.LinAlgError:
-                return True
-        return False
-    se = fit.stderr()
-    for name, neutral, *_ in NONLINEAR.get(c, ()):
-        if abs(fit.theta[name] - neutral) > k * max(se.get(name, 0.0), 1e-300):
+    """True if at least one of candidate ``c``'s parameters differs from its neutral value by > k standard
+    errors (:func:`.selection.beyond_neutral`); its linear parameters, pairs ``<stem>_re``/``<stem>_im`` of
+    complex amplitudes with neutral 0, each by :func:`.selection.complex_beyond_neutral`."""
+    entry = effect_registry.get(c)
+    for stem in _complex_stems(entry.linear_names):
+        i, j = fit.lin_names.index(f"{stem}_re"), fit.lin_names.index(f"{stem}_im")
+        if complex_beyond_neutral([fit.lin[f"{stem}_re"], fit.lin[f"{stem}_im"]], fit.lin_cov[np.ix_([i, j], [i, j])], k):
             return True
-    return False
+    if entry.linear_names and not entry.nonlinear:
+        return False
+    neutral = {name: v for name, v, *_ in NONLINEAR.get(c, ())}
+    return beyond_neutral(fit.theta, fit.stderr(), neutral, k)
+
+
+def _complex_stems(linear_names):
+    """``("ff_re", "ff_im", "fb_re", "fb_im")`` -> ``["ff", "fb"]`` (the registry's convention for linear
+    parameters: the real and imaginary parts of complex amplitudes)."""
+    stems = []
+    for n in linear_names:
+        stem, part = n.rsplit("_", 1)
+        if part not in ("re", "im"):
+            raise ValueError(f"linear parameter {n!r}: expected <stem>_re or <stem>_im")
+        if stem not in stems:
+            stems.append(stem)
+    return stems
 
 
 def _collinear(fit, current, c, limit=COLLINEAR):
@@ -178,44 +205,39 @@ def _collinear(fit, current, c, limit=COLLINEAR):
 
 
 def _refit_corrected(problem, effects, fit, max_iter=3, covariance=True):
-    """Refresh the corrections at ``fit`` and refit: the candidate at fine-mesh accuracy."""
-    problem.refresh_corrections(fit.theta, fit.lin, effects)
-    return problem.fit(effects, fit.theta, max_iter=max_iter, covariance=covariance)
+    """Corrections computed at ``fit`` and a refit with them: the candidate at fine-mesh accuracy."""
+    return problem.fit(effects, fit.theta, max_iter=max_iter, covariance=covariance,
+                       corrections=problem.corrections_at(fit.theta, fit.lin, effects))
 
 
-def _accept(problem, current, fits, corrs, held_out_of, say):
+def _accept(problem, current, fits, held_out_of, say):
     """The accepted model ``current``: one more correction cycle at its fit (so that the next candidates do
-    not gain from it), the mesh uncertainty there, a refit with covariance, its held-out chi^2."""
-    problem.set_corrections(corrs[current])
+    not gain from it), the mesh uncertainty there, a refit with covariance, its held-out chi^2. Returns
+    (the problem with the widened sigmas, the fit, its held-out chi^2)."""
     cur = fits[current]
-    problem.refresh_corrections(cur.theta, cur.lin, current)
-    problem.update_mesh_uncertainty(cur.theta)
-    cur = problem.fit(current, cur.theta, max_iter=3)
+    corrections = problem.corrections_at(cur.theta, cur.lin, current)
+    problem, _ = problem.with_mesh_uncertainty(cur.theta)
+    cur = problem.fit(current, cur.theta, max_iter=3, corrections=corrections)
     fits[current] = cur
-    corrs[current] = problem.get_corrections()
     held_out_of[current] = _held_out(problem, current, cur, say)
-    return cur, held_out_of[current]
+    return problem, cur, held_out_of[current]
 
 
-def _backward_test(problem, current, cur, cur_ho, e, fits, corrs, held_out_of, say):
+def _backward_test(problem, current, cur, cur_ho, e, fits, held_out_of, say):
     """Does accepted effect ``e`` still pay given the others? Fits ``current`` without ``e`` (from the
-    current fit, its own corrections at its own fit, as every candidate) and compares by the forward rule
-    (:func:`.selection.pays`). Returns the :class:`.selection.Comparison` (None if the reduced model fails);
-    the problem's corrections are left at ``current``'s."""
+    current fit and its corrections, then with its own corrections at its own fit, as every candidate) and
+    compares by the forward rule (:func:`.selection.pays`). Returns the :class:`.selection.Comparison`
+    (None if the reduced model fails)."""
     reduced = tuple(x for x in current if x != e)
     own = {s_[0] for s_ in NONLINEAR.get(e, ())}
-    kept = problem.get_corrections()
     try:
         start = {k: v for k, v in cur.theta.items() if k not in own}
-        f = problem.fit(reduced, start, max_iter=4, covariance=False)
+        f = problem.fit(reduced, start, max_iter=4, covariance=False, corrections=cur.corrections)
         f = _refit_corrected(problem, reduced, f)
-        corrs[reduced] = problem.get_corrections()
         ho = _held_out(problem, reduced, f, say)
     except Exception as exc:  # noqa: BLE001 - the reduced model has no equilibrium: e is needed, keep it
         say(f"  without {e}: failed ({exc}); kept")
-        problem.set_corrections(kept)
         return None
-    problem.set_corrections(kept)
     fits[reduced], held_out_of[reduced] = f, ho
     cmp = Comparison(effect=e, delta_bic=cur.bic() - f.bic(), held_out_gain=ho - cur_ho,
                      p_added=cur.n_params - f.n_params, parameters_beyond_neutral=_significant_parameters(cur, e))
@@ -240,36 +262,41 @@ def _separating_cell(problem, pa, pb):
     return best[0], float(math.sqrt(np.mean(np.square(best[1])))), float(np.max(best[1]))
 
 
-def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=CANDIDATES, alpha=ALPHA,
+def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=None, alpha=ALPHA,
                   nonlinear_orbit=True, log=None):
-    """Diagnose a :class:`~rotorbearing.datafolder.MeasurementFolder`; returns (result dict, internals)."""
+    """Diagnose a :class:`~rotorbearing.datafolder.MeasurementFolder`; returns (:class:`.result.DiagnosisResult`,
+    internals: the observations, the problem and the fits, for the report's plots). ``candidates``: the
+    effects to try (None: every registered effect, read now)."""
     t0 = time.perf_counter()
     say = log or (lambda *_: None)
     rig = folder.rig
     obs = build_observations(folder)
     problem = Problem(obs, rig, mesh=mesh, fine_mesh=fine_mesh, nonlinear_orbit=nonlinear_orbit)
     notes = list(folder.notes) + list(obs.notes)
-    cands = [c for c in candidates if c != "third_harmonic_excitation" or obs.has_orbit()]
-    if len(cands) < len(candidates):
-        notes.append("third_harmonic_excitation not tried: no orbit")
+    offered = candidate_names(candidates)
+    cands = candidate_names(offered, obs.has_orbit())
+    notes += [f"{c} not tried: no orbit" for c in offered if c not in cands]
 
     # 1. baseline calibration (coarse, then with fine-mesh and nonlinear-orbit corrections, twice)
     base = problem.fit((), _initial_theta(obs, rig), max_iter=15, covariance=False)
-    problem.refresh_corrections(base.theta, base.lin, ())
-    base = problem.fit((), base.theta, max_iter=6)
+    base = _refit_corrected(problem, (), base, max_iter=6)
     if "noise_coefficient_rel" in obs.estimated:
         co = [i for i in range(obs.n) if obs.kind[i] == "coef"]
         if co:
             direct = obs.sigma_noise[co] / (folder.rig.noise_coefficient_rel or 0.03)
             rel = (obs.values[co] - base.pred[co]) / direct
             est = math.sqrt(max(np.mean(rel**2) - MODEL_FLOOR["coefficient_rel"] ** 2, 1e-6))
-            obs.sigma_noise[co] = est * direct
-            obs.estimated["noise_coefficient_rel"] = est
+            sigma_noise = obs.sigma_noise.copy()
+            sigma_noise[co] = est * direct
+            obs = dataclasses.replace(obs, sigma_noise=sigma_noise, estimated={**obs.estimated, "noise_coefficient_rel": est})
+            problem = problem.with_observations(obs)
             notes.append(f"noise_coefficient_rel estimated as {est:.3g} from the baseline residuals (the coefficient "
                          "part of the gap map is then not a test of the baseline, only of structure)")
-            base = problem.fit((), base.theta, max_iter=4)
-    if problem.update_mesh_uncertainty(base.theta):
-        base = problem.fit((), base.theta, max_iter=4)
+            base = problem.fit((), base.theta, max_iter=4, corrections=base.corrections)
+    problem, grown = problem.with_mesh_uncertainty(base.theta)
+    obs = problem.obs
+    if grown:
+        base = problem.fit((), base.theta, max_iter=4, corrections=base.corrections)
     say(f"baseline: a = ({base.theta['a_x'] * 1e6:.2f}, {base.theta['a_y'] * 1e6:.2f}) um, chi2 = {base.chi2:.1f} "
         f"over {obs.n} observations ({time.perf_counter() - t0:.1f} s)")
     gap0 = gap_map(obs, base.z, alpha)
@@ -286,7 +313,6 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     path = []
     gap_now = gap0
     fits = {(): base}
-    corrs = {(): problem.get_corrections()}
     held_out_of = {(): cur_ho}
     visited = {frozenset()}
     searched = []  # one record per global search (candidate, round, starts, basins, cost)
@@ -296,31 +322,30 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             break
         say(f"round {len(rounds) + 1}: trying {', '.join(remaining)} on top of {'+'.join(current) or 'the baseline'}")
         tried = []
-        saved = problem.get_corrections()
+        comparisons = {}  # candidate -> its selection.Comparison on top of current
+        at_current = problem.with_corrections(cur.corrections)  # every candidate starts from these corrections
+
         def attempt(c):
             """Fit candidate ``c`` on top of ``current`` by its global search; its entry in ``tried``."""
             eff = current + (c,)
-            problem.set_corrections(saved)
             try:
                 start = dict(cur.theta)
                 earlier = [f_ for e_, f_ in fits.items() if e_ and e_[-1] == c]
                 if earlier:  # tried in an earlier round: that fit's parameters are one more start
                     for k in (s_[0] for s_ in NONLINEAR.get(c, ())):
                         start[k] = earlier[-1].theta[k]
-                f, sres = fit_candidate(problem, folder.path, current, c, start)
+                f, sres = fit_candidate(at_current, folder.path, current, c, start)
                 if sres is not None:
                     searched.append(dict(candidate=c, on_top_of=list(current), n_starts=sres.n_starts,
                                          n_fits=sres.n_fits, basins=len(sres.basins), refined=sres.n_refined,
                                          bearing_solves=sres.bearing_solves, runtime_s=sres.runtime_s))
                     say(f"  {c}: {len(sres.basins)} basin(s) from {sres.n_fits}/{sres.n_starts} starts "
                         f"({sres.runtime_s:.0f} s)")
-                corr_eff = problem.get_corrections()
                 ho = _held_out(problem, eff, f, say)
             except Exception as exc:  # noqa: BLE001 - a candidate that cannot be evaluated is reported, not fatal
                 tried.append(dict(name=c, error=f"{type(exc).__name__}: {exc}"))
                 say(f"  {c}: failed ({exc})")
                 return
-            corrs[eff] = corr_eff
             held_out_of[eff] = ho
             p_add = f.n_params - cur.n_params
             d_bic = f.bic() - cur.bic()
@@ -330,10 +355,11 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                              parameters_beyond_neutral=_significant_parameters(f, c),
                              collinear_with=collinear[0] if collinear else None)
             ok, why = pays(cmp)
+            comparisons[c] = cmp
             if collinear:
                 confounded.append(dict(effects=[collinear[0], c], delta_bic_difference=None,
                                        prediction_change_cosine=None, parameter_correlation=collinear[1],
-                                       separating_measurement=_SEPARATE_HINTS.get(frozenset((collinear[0], c)), "")
+                                       separating_measurement=effect_registry.separating_measurement(collinear[0], c)
                                        or "a measurement at other speeds or of the film pressure",
                                        note=f"{c} on top of {collinear[0]}: parameters correlated {collinear[1]:+.2f}, "
                                             "not separately identified by these data; not added"))
@@ -354,25 +380,23 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
 
         for c in remaining:
             attempt(c)
-        problem.set_corrections(saved)
         rounds.append(dict(on_top_of=list(current), tried=tried, backward=[]))
         if not current:
             candidates_out = tried
-        good = sorted([t for t in tried if t.get("qualifies") and frozenset(current + (t["name"],)) not in visited],
-                      key=lambda t: t["information_criterion"]["delta_bic"])
-        if not good:
+        ranked = best_addition([comparisons[t["name"]] for t in tried if t["name"] in comparisons], current, visited)
+        if not ranked:
             break
-        best = good[0]
-        for other in good[1:]:
+        entry_of = {t["name"]: t for t in tried}
+        best = entry_of[ranked[0].effect]
+        for other in (entry_of[c.effect] for c in ranked[1:]):
             fa, fb = fits[current + (best["name"],)], fits[current + (other["name"],)]
             da = (fa.pred - cur.pred) / obs.sigma
             db = (fb.pred - cur.pred) / obs.sigma
             ok = np.isfinite(da) & np.isfinite(db)
             cosang = float(np.dot(da[ok], db[ok]) / max(np.linalg.norm(da[ok]) * np.linalg.norm(db[ok]), 1e-300))
-            close = other["information_criterion"]["delta_bic"] - best["information_criterion"]["delta_bic"] < CONFOUND_BIC
-            if close or abs(cosang) > 0.9:
+            if are_confounded(other["information_criterion"]["delta_bic"] - best["information_criterion"]["delta_bic"], cosang):
                 cell, rms, mx = _separating_cell(problem, fa.pred, fb.pred)
-                hint = _SEPARATE_HINTS.get(frozenset((best["name"], other["name"])), "")
+                hint = effect_registry.separating_measurement(best["name"], other["name"])
                 confounded.append(dict(
                     effects=[best["name"], other["name"]], delta_bic_difference=other["information_criterion"]["delta_bic"]
                     - best["information_criterion"]["delta_bic"], prediction_change_cosine=cosang,
@@ -383,7 +407,8 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                          held_out_gain=best["held_out_chi2_before"] - best["held_out_chi2_after"], reason="qualifies"))
         current = current + (best["name"],)
         visited.add(frozenset(current))
-        cur, cur_ho = _accept(problem, current, fits, corrs, held_out_of, say)
+        problem, cur, cur_ho = _accept(problem, current, fits, held_out_of, say)
+        obs = problem.obs
         gap_now = gap_map(obs, cur.z, alpha)
         say(f"added {best['name']}: remaining {gap_now.words}")
         # backward elimination: every earlier accepted effect again, given the others (the one just added
@@ -391,26 +416,24 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         while len(current) > 1:
             tests = []
             for e in current[:-1] if path[-1]["action"] == "added" else current:
-                t = _backward_test(problem, current, cur, cur_ho, e, fits, corrs, held_out_of, say)
+                t = _backward_test(problem, current, cur, cur_ho, e, fits, held_out_of, say)
                 if t is not None:
                     tests.append(t)
             rounds[-1]["backward"] += [dict(effect=t.effect, given=[x for x in current if x != t.effect],
                                             delta_bic=t.delta_bic, held_out_gain=t.held_out_gain, p=t.p_added,
                                             parameters_beyond_neutral=t.parameters_beyond_neutral,
                                             pays=pays(t)[0], why_not=pays(t)[1]) for t in tests]
-            drop = least_paying(tests)
-            if drop is None:
+            dropped, why = backward_step(tests, current, visited)
+            if dropped is None:
+                if tests and not all(pays(t)[0] for t in tests):
+                    say("  " + why)
                 break
-            reduced = tuple(x for x in current if x != drop.effect)
-            if frozenset(reduced) in visited:
-                say(f"  {drop.effect} no longer pays ({pays(drop)[1]}) but {'+'.join(reduced) or 'the baseline'} "
-                    "was left before: kept")
-                break
+            drop = next(t for t in tests if t.effect == dropped)
+            reduced = tuple(x for x in current if x != dropped)
             path.append(dict(action="dropped", effect=drop.effect, on_top_of=list(reduced), delta_bic=drop.delta_bic,
-                             held_out_gain=drop.held_out_gain, reason=pays(drop)[1]))
+                             held_out_gain=drop.held_out_gain, reason=why))
             current = reduced
             visited.add(frozenset(current))
-            problem.set_corrections(corrs[current])
             cur, cur_ho = fits[current], held_out_of[current]
             gap_now = gap_map(obs, cur.z, alpha)
             say(f"dropped {drop.effect} ({pays(drop)[1]}): remaining {gap_now.words}")
@@ -442,19 +465,19 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         if e in standing_in:
             stand_in_out[-1]["gap_left_where_it_acts"] = [f"{o} at {r}" for o, r in standing_in[e]]
             say(f"{e} not named: the gap left lies where it acts ({', '.join(stand_in_out[-1]['gap_left_where_it_acts'])})")
-    verdict = dict(status=status, effects=[e["name"] for e in effects_out],
-                   effect_parameters={e["name"]: e["parameters"] for e in effects_out},
-                   details=effects_out, possible_stand_ins=stand_in_out,
-                   remaining_gap=gap_final.words if gap_final.significant else "",
-                   remaining_cells=remaining_cells, gap_shrinks=shrink, selection_path=path,
-                   confounded=confounded, parameter_correlations=correlations)
     words = _verdict_words(status, effects_out, gap0, gap_final, confounded, remaining_cells, shrink, stand_in_out)
-    verdict["summary"] = words
-    result = dict(
+    verdict = Verdict(status=status, effects=[e["name"] for e in effects_out],
+                      effect_parameters={e["name"]: e["parameters"] for e in effects_out},
+                      details=effects_out, possible_stand_ins=stand_in_out,
+                      remaining_gap=gap_final.words if gap_final.significant else "",
+                      remaining_cells=remaining_cells, gap_shrinks=shrink, selection_path=path,
+                      confounded=confounded, parameter_correlations=correlations, summary=words)
+    result = DiagnosisResult(
         folder=str(folder.path), verdict=verdict, baseline=_baseline_summary(base, rig),
         final_misalignment_m=[final.theta["a_x"], final.theta["a_y"]],
         final_misalignment_ci95_m=[1.96 * final.stderr()["a_x"], 1.96 * final.stderr()["a_y"]],
-        gap_baseline=gap0.to_dict(), gap_final=gap_final.to_dict(), candidates=candidates_out, rounds=rounds,
+        gap_baseline=gap0, gap_final=gap_final, candidates=candidates_out,
+        rounds=tuple(Round(on_top_of=r["on_top_of"], tried=r["tried"], backward=r["backward"]) for r in rounds),
         model=dict(rotor="Laval (model A), two JournalBearings at their axial positions", mesh=list(mesh),
                    correction_mesh=list(fine_mesh) if fine_mesh else None,
                    orbit="linearised harmonic response + frozen nonlinear correction from one A1 time-domain run"
@@ -484,9 +507,10 @@ def _signature(problem, final, current, e):
     theta = dict(final.theta)
     for name, neutral, *_ in NONLINEAR.get(e, ()):
         theta[name] = neutral
-    lin = {k: (0.0 if e == "third_harmonic_excitation" and k[:2] in ("ff", "fb") else v) for k, v in final.lin.items()}
-    try:
-        without = problem.evaluate(theta, others if e != "third_harmonic_excitation" else current, lin_fixed=lin,
+    linear = effect_registry.get(e).linear_names
+    lin = {k: (0.0 if k in linear else v) for k, v in final.lin.items()}
+    try:  # an effect with linear parameters keeps them in the model, at zero
+        without = problem.with_corrections(final.corrections).evaluate(theta, current if linear else others, lin_fixed=lin,
                                    solve_lin=False)
     except Exception:  # noqa: BLE001 - no equilibrium without it
         return set()

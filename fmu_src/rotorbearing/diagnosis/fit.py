@@ -1,31 +1,19 @@
-"""Fitting: predictions of every observation, frozen corrections, Levenberg-Marquardt with finite-difference
-Jacobians over the few nonlinear parameters, weighted linear least squares for the linear ones.
+"""Fitting: predictions of every observation, frozen corrections, ``scipy.optimize.least_squares`` with a
+finite-difference Jacobian over the few nonlinear parameters, weighted linear least squares for the linear ones.
 
-Discretisation. The fits run on a coarse Reynolds mesh (default 16 x 3, ~1 ms per bearing solve) plus a
-frozen correction ``prediction(fine mesh) - prediction(coarse mesh)`` computed at the current parameters on
-a fine mesh (default 64 x 12, whose coefficients lie within ~1.3 % of a 128 x 16 mesh at 3..50 rev/s, see
-``docs`` / the mesh study in the diagnosis report; the 16 x 3 mesh alone is off by up to ~8 %). The
-correction is refreshed at the calibrated baseline and after every accepted effect, and the model is
-refitted, so the final predictions carry the fine mesh's accuracy; the remaining mesh error is inside
-the model-form floor (:data:`.gap.MODEL_FLOOR`, 1.5 % of the direct coefficient).
-
-Mesh study (virtual_rig.mesh_study: coefficients at the equilibrium on 64x12, error relative to the direct
-coefficient against 128x16, max over K, k, D, d; a = paper's):
-
-    mesh     3 rev/s   10 rev/s   21 rev/s   50 rev/s   bearing solve
-    16x3     8.4 %     2.1 %      1.7 %      8.1 %      ~1 ms
-    32x6     1.0 %     3.7 %      1.6 %      0.5 %      ~4 ms
-    48x8     3.3 %     1.3 %      1.4 %      0.8 %      ~25 ms
-    64x12    0.9 %     1.3 %      0.6 %      0.1 %      ~22-33 ms
-
-Convergence is not monotonic (the cavitation boundary jumps between node lines), so no mesh below 64x12
-is below the 3 % noise everywhere; hence coarse fits + a 64x12 correction, and a 1.5 % floor for the
-remaining ~1.3 %. Where even 64x12 is not converged (near the centre: with a 0.4 bar groove pressure at
-100 rev/s, 48x8 / 64x12 / 96x16 / 128x16 give K = 14.1 / 12.3 / 11.8 / 12.2 kN/m and k = -4.9 / -4.8 /
--3.7 / -4.1 kN/m) |64x12 - 48x8| becomes the observation's model sigma (:meth:`Problem.update_mesh_uncertainty`).
+Discretisation. The fits run on a coarse Reynolds mesh (default 16 x 3) plus a frozen correction
+``prediction(fine mesh) - prediction(coarse mesh)`` computed at the current parameters on a fine mesh
+(default 64 x 12). The correction is refreshed at the calibrated baseline and after every accepted
+effect, and the model is refitted, so the final predictions carry the fine mesh's accuracy; the
+remaining mesh error is inside the model-form floor (:data:`.gap.MODEL_FLOOR`). The mesh study that
+chose these meshes (convergence is not monotonic: the cavitation boundary jumps between node lines)
+is in ``docs/diagnosis.md`` ("Meshes of the fits"). Where even the fine mesh is not converged (near the
+centre, e.g. a groove pressure that fills the film at high speed) ``|FINE_MESH - CHECK_MESH|`` becomes
+the observation's model sigma (:meth:`Problem.update_mesh_uncertainty`).
 The coarse model's K, D are secant (central force differences, :class:`.effects.DiagnosisModel`): its
-frozen-set tangent jumps when a node changes set, and a fit on a discontinuous objective stalls. With a tilt the coarse mesh's error changes (16x3: D by ~2 % between tilt 0 and 0.7 mrad),
-so every candidate gets its own correction at its own fit before it is compared.
+frozen-set tangent jumps when a node changes set, and a fit on a discontinuous objective stalls. A
+candidate changes the coarse mesh's error (a tilt changes D), so every candidate gets its own
+correction at its own fit before it is compared.
 
 Orbit. Linearised response at the orbit speed (exact in the linear force terms) plus a frozen nonlinear
 correction: one time-domain run of the nonlinear Laval model (A1, coarse mesh, Radau) at the current
@@ -33,10 +21,13 @@ parameters, harmonics minus the linearised harmonics of the same mesh.
 """
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.optimize
 
 from .. import effects as effect_registry
 from ..datafolder import mean_coefficients
@@ -45,7 +36,7 @@ from ..models import RotorBearingSystem, simulate_orbit
 from ..rotors import LavalRotor
 from .effects import NONLINEAR, DiagnosisModel, EquilibriumFailure
 
-__all__ = ["Problem", "FitResult", "DEFAULT_MESH", "FINE_MESH"]
+__all__ = ["Problem", "FitResult", "Corrections", "DEFAULT_MESH", "FINE_MESH"]
 
 DEFAULT_MESH = (16, 3)
 FINE_MESH = (64, 12)
@@ -58,6 +49,29 @@ _COEF_INDEX = {"K": 0, "k": 1, "D": 2, "d": 3}
 #: harmonic far below the orbit noise, and the run is shorter by every revolution it does not integrate
 #: (measured in docs/performance.md, "Diagnosis")
 ORBIT_TRANSIENT_DECAY = 1e-3
+
+
+@dataclass(frozen=True)
+class Corrections:
+    """The frozen corrections of the coarse model, a value (its arrays are read-only): ``corr`` is added to
+    every prediction (fine-mesh minus coarse-mesh equilibria and coefficients; the nonlinear part of the
+    orbit harmonics), ``dB1`` and ``dB3`` to the 1X and 3X orbit bases (fine minus coarse mesh).
+    :meth:`Problem.corrections_at` computes new ones; :meth:`Problem.fit` takes them as an argument."""
+
+    corr: np.ndarray
+    dB1: np.ndarray
+    dB3: np.ndarray
+
+    def __post_init__(self):
+        for name in ("corr", "dB1", "dB3"):
+            a = np.array(getattr(self, name), float)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    @classmethod
+    def zero(cls, n_obs: int) -> "Corrections":
+        """No correction (the coarse model as it is)."""
+        return cls(np.zeros(n_obs), np.zeros((4, 2)), np.zeros((4, 4)))
 
 
 @dataclass
@@ -86,8 +100,12 @@ class FitResult:
     nfev: int
     iterations: int
     mask: np.ndarray | None = None
+    corrections: Corrections | None = None  # the corrections it was fitted with
+    #: scipy.optimize.least_squares' termination: ``status`` > 0 converged (``success``), 0 the evaluation
+    #: budget ran out (brief fits stop there on purpose), -1 improper input
     success: bool = True
     message: str = ""
+    status: int = 1
 
     def stderr(self):
         if self.cov is None:
@@ -118,7 +136,13 @@ def lin_names(effects, has_orbit):
 
 
 class Problem:
-    """Observations + diagnosis model + frozen corrections."""
+    """Observations + diagnosis model + frozen corrections.
+
+    The corrections and the observations' sigmas are values: :meth:`with_corrections` and
+    :meth:`with_mesh_uncertainty` return a new problem that shares the models (and their counters, the
+    evaluation count and the correction log) and differs in that value only; nothing changes a problem
+    under its caller.
+    """
 
     def __init__(self, obs, rig, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, nonlinear_orbit=True, linearization="secant",
                  check_mesh=CHECK_MESH):
@@ -130,13 +154,54 @@ class Problem:
         self.check = (DiagnosisModel(rig, check_mesh) if self.fine is not None and check_mesh
                       and tuple(check_mesh) not in (tuple(mesh), tuple(fine_mesh)) else None)
         self.mesh_uncertainty = np.zeros(obs.n)
-        self._fine_prediction = (None, None)  # (parameters, fine-mesh predictions) of the last refresh
+        # shared by every problem derived from this one: (parameters, fine-mesh predictions) of the last
+        # corrections computed, and the evaluation counter
+        self._shared = {"fine_prediction": (None, None), "nfev": 0}
         self.nonlinear_orbit = nonlinear_orbit
-        self.corr = np.zeros(obs.n)  # additive (eq, coef, orbit nonlinear part)
-        self.dB1 = np.zeros((4, 2))
-        self.dB3 = np.zeros((4, 4))
-        self.nfev = 0
+        self.corrections = Corrections.zero(obs.n)
         self.correction_log = []
+
+    # ------------------------------------------------------------------ values
+    @property
+    def corr(self):
+        return self.corrections.corr
+
+    @property
+    def dB1(self):
+        return self.corrections.dB1
+
+    @property
+    def dB3(self):
+        return self.corrections.dB3
+
+    @property
+    def nfev(self):
+        """Model evaluations of this problem and every problem derived from it."""
+        return self._shared["nfev"]
+
+    @nfev.setter
+    def nfev(self, value):
+        self._shared["nfev"] = value
+
+    def with_corrections(self, corrections: Corrections) -> "Problem":
+        """This problem with other frozen corrections (models, observations and counters shared)."""
+        if corrections is self.corrections:
+            return self
+        if not isinstance(corrections, Corrections):
+            raise TypeError(f"corrections must be a Corrections value, got {type(corrections).__name__}")
+        if corrections.corr.shape != (self.obs.n,):
+            raise ValueError(f"corrections for {corrections.corr.shape[0]} observations, the problem has {self.obs.n}")
+        other = copy.copy(self)
+        other.corrections = corrections
+        return other
+
+    def with_observations(self, obs) -> "Problem":
+        """This problem with other observations of the same data (e.g. other sigmas)."""
+        if obs.n != self.obs.n:
+            raise ValueError(f"observations: {obs.n} given, the problem has {self.obs.n}")
+        other = copy.copy(self)
+        other.obs = obs
+        return other
 
     # ------------------------------------------------------------------ predictions
     def _predict_state(self, model, state, mask):
@@ -204,8 +269,8 @@ class Problem:
         return Evaluation(pred=pred, z=z, lin=lin, chi2=float(np.sum(z[mask] ** 2)), state=state)
 
     # ------------------------------------------------------------------ corrections
-    def refresh_corrections(self, theta, lin, effects):
-        """Fine-mesh and nonlinear-orbit corrections at (theta, lin)."""
+    def corrections_at(self, theta, lin, effects) -> Corrections:
+        """The fine-mesh and nonlinear-orbit corrections at (theta, lin) of ``effects``, a new value."""
         obs = self.obs
         full = np.ones(obs.n, bool)
         corr = np.zeros(obs.n)
@@ -216,7 +281,7 @@ class Problem:
         if self.fine is not None:
             state_f = self.fine.solve(theta, obs.speeds_needed(full))
             pf, B1f, B3f = self._predict_state(self.fine, state_f, full)
-            self._fine_prediction = (_theta_key(theta), pf)
+            self._shared["fine_prediction"] = (_theta_key(theta), pf)
             nonorb = np.array([k != "orbit" for k in obs.kind])
             corr[nonorb] = pf[nonorb] - pc[nonorb]
             if B1c is not None:
@@ -235,10 +300,10 @@ class Problem:
                          3: B3c @ np.array([ff.real, ff.imag, fb.real, fb.imag])}
                 for i, (n, j) in self._orbit_rows().items():
                     corr[i] = h_nl[n][j] - lin_h[n][j]
-        self.corr, self.dB1, self.dB3 = corr, dB1, dB3
         self.correction_log.append(f"corrections refreshed at {_fmt_theta(theta)} ({'+'.join(effects) or 'baseline'})")
+        return Corrections(corr, dB1, dB3)
 
-    def update_mesh_uncertainty(self, theta) -> bool:
+    def with_mesh_uncertainty(self, theta) -> tuple["Problem", bool]:
         """Carry the fine mesh's discretisation error as a stated model uncertainty.
 
         Near the centre (high speeds, a groove pressure that fills the film) K, k, D, d depend on where the
@@ -247,29 +312,24 @@ class Problem:
         the accepted model's parameters, |prediction(fine) - prediction(check mesh)| per equilibrium and
         coefficient observation becomes its model-form sigma where it exceeds the floor
         (sigma_model = max(floor, current, |difference|): never lowered, so candidates of one round are
-        compared with the same sigmas). Returns True if any sigma grew.
+        compared with the same sigmas). Returns (the problem with those sigmas, True if any sigma grew);
+        this problem's observations are left as they are.
         """
         if self.check is None:
-            return False
+            return self, False
         obs = self.obs
         full = np.ones(obs.n, bool)
-        key, pf = self._fine_prediction
+        key, pf = self._shared["fine_prediction"]
         if key != _theta_key(theta):  # not where the corrections were last refreshed
             pf, *_ = self._predict_state(self.fine, self.fine.solve(theta, obs.speeds_needed(full)), full)
         pk, *_ = self._predict_state(self.check, self.check.solve(theta, obs.speeds_needed(full)), full)
         diff = np.where(np.isfinite(pf) & np.isfinite(pk), np.abs(pf - pk), 0.0)
-        self.mesh_uncertainty = np.maximum(self.mesh_uncertainty, diff)
         grown = diff > obs.sigma_model
-        obs.sigma_model = np.maximum(obs.sigma_model, diff)
+        other = self.with_observations(dataclasses.replace(obs, sigma_model=np.maximum(obs.sigma_model, diff)))
+        other.mesh_uncertainty = np.maximum(self.mesh_uncertainty, diff)
         self.correction_log.append(f"mesh uncertainty |{self.fine.mesh} - {self.check.mesh}| at {_fmt_theta(theta)}: "
                                    f"{int(grown.sum())} observations above their floor")
-        return bool(grown.any())
-
-    def get_corrections(self):
-        return (self.corr.copy(), self.dB1.copy(), self.dB3.copy())
-
-    def set_corrections(self, c):
-        self.corr, self.dB1, self.dB3 = c[0].copy(), c[1].copy(), c[2].copy()
+        return other, bool(grown.any())
 
     def _nonlinear_harmonics(self, theta, u, ff, fb):
         rig = self.rig
@@ -290,9 +350,21 @@ class Problem:
         return {n: np.array([h[n][0].real, h[n][0].imag, h[n][1].real, h[n][1].imag]) for n in (1, 2, 3)}
 
     # ------------------------------------------------------------------ fitting
-    def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3, covariance=True) -> FitResult:
-        """Levenberg-Marquardt over the nonlinear parameters; ``covariance=False`` skips the final Jacobian
-        (for intermediate fits whose uncertainties nobody reads: they cost one Jacobian each)."""
+    def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3, covariance=True,
+            corrections: Corrections | None = None) -> FitResult:
+        """Weighted least squares of ``effects`` from ``theta0``: the nonlinear parameters by
+        ``scipy.optimize.least_squares`` (trust-region reflective within the parameters' bounds, ``x_scale``
+        their finite-difference steps, the Jacobian :func:`finite_difference_jacobian`), the linear ones
+        solved exactly in every evaluation. At most ``max_iter`` accepted steps (rejected trial steps, e.g.
+        into a closed film, cost one evaluation and are not counted, as the hand-written LM this replaced did
+        not count them); ``success`` and ``message`` are least_squares' termination (a fit that ran out of its
+        budget is not a success). The covariance
+        ``(J^T J)^-1`` uses the Jacobian at the solution that least_squares computed last;
+        ``covariance=False`` leaves it None. ``corrections``: the frozen corrections to fit with (None:
+        this problem's); the result records them."""
+        if corrections is not None and corrections is not self.corrections:
+            return self.with_corrections(corrections).fit(effects, theta0, mask=mask, max_iter=max_iter, lin0=lin0,
+                                                          tol=tol, covariance=covariance)
         effects = tuple(effects)
         spec = nl_spec(effects)
         names = [s[0] for s in spec]
@@ -324,52 +396,67 @@ class Problem:
         if isinstance(cur, Exception):
             raise EquilibriumFailure(f"the start of the fit has no equilibrium: {cur}")
         nfev0 = self.nfev
-        lam = 1e-3
-        J = None
-        it = 0
-        msg = "max iterations"
-        for it in range(1, max_iter + 1):
-            J = self._jacobian(ev, x, cur, steps, lo, hi, mask_)
-            g = J.T @ cur.z[mask_]
-            H = J.T @ J
-            d = np.sqrt(np.maximum(np.diag(H), 1e-30))
-            improved = False
-            while lam < 1e8:
-                Hs = H / np.outer(d, d) + lam * np.eye(len(x))
-                dx = -np.linalg.solve(Hs, g / d) / d
-                xn = np.clip(x + dx, lo, hi)
-                new = ev(xn)
-                if not isinstance(new, Exception) and new.chi2 < cur.chi2:
-                    improved = True
-                    break
-                lam *= 6
-            if not improved:
-                msg = "converged (no further decrease)"
-                break
-            drop = cur.chi2 - new.chi2
-            x, cur = xn, new
-            lam = max(lam / 5, 1e-7)
-            # chi^2 units: the decisions work on differences of ~10 (BIC) and ~9 (held-out), so a step that
-            # gains less than ~0.05 changes no verdict
-            if drop < tol * max(1.0, cur.chi2) * 0.1 + 0.02 or np.all(np.abs(dx) < 0.005 * steps):
-                msg = "converged"
-                break
-        # covariance at the solution (known sigmas)
+        last = {"x": x.copy(), "ev": cur}  # the latest evaluation: the Jacobian's base point
+
+        def residuals(xv):
+            if np.array_equal(last["x"], xv):
+                return last["ev"].z[mask_]
+            e = ev(xv)
+            if isinstance(e, Exception):  # no equilibrium there: least_squares shrinks its trust region
+                return np.full(int(mask_.sum()), np.inf)
+            last["x"], last["ev"] = np.array(xv, float), e
+            return e.z[mask_]
+
+        jacobians = {"n": 0}
+
+        def jacobian(xv):
+            if jacobians["n"] >= max_iter and not covariance:  # max_iter steps accepted, nobody needs J here
+                raise _BudgetSpent(None)
+            jacobians["n"] += 1
+            base = last["ev"] if np.array_equal(last["x"], xv) else ev(xv)
+            J = finite_difference_jacobian(self, ev, np.asarray(xv, float), base, steps, lo, hi, mask_)
+            if jacobians["n"] > max_iter:  # max_iter steps accepted: this is the covariance's Jacobian
+                raise _BudgetSpent(J)
+            return J
+
+        # a step of a fine-mesh correction cycle or a start's brief fit needs a few iterations, not the
+        # optimum: the budget is max_iter accepted trust-region steps (least_squares computes the Jacobian
+        # at the start and after each accepted step, so the last one is the covariance's; rejected trial
+        # steps cost one evaluation each and are not counted, max_nfev only bounds them). ftol: chi^2
+        # units, the decisions work on differences of ~10 (BIC) and ~9 (held-out), so a relative decrease
+        # below tol / 10 changes no verdict.
+        try:
+            res = scipy.optimize.least_squares(residuals, x, jac=jacobian, bounds=(lo, hi), method="trf",
+                                               x_scale=steps, max_nfev=20 * (max_iter + 1), ftol=0.1 * tol,
+                                               xtol=1e-8, gtol=1e-10)
+            x_end, status, msg, J_end = res.x, int(res.status), res.message, res.jac
+        except _BudgetSpent as spent:  # max_iter steps accepted: stop at the last accepted point
+            x_end, status, msg, J_end = last["x"].copy(), 0, f"{max_iter} accepted steps (the budget)", spent.args[0]
+        x = np.clip(x_end, lo, hi)
+        if not np.array_equal(last["x"], x_end):
+            last["ev"] = ev(x_end)
+            last["x"] = np.array(x_end, float)
+        cur = last["ev"]
+        it = min(jacobians["n"], max_iter)
         cov = None
         if covariance:
-            J = self._jacobian(ev, x, cur, steps, lo, hi, mask_)
+            if J_end is None:
+                J_end = finite_difference_jacobian(self, ev, x_end, cur, steps, lo, hi, mask_)
             try:
-                cov = np.linalg.inv(J.T @ J)
+                cov = np.linalg.inv(J_end.T @ J_end)
             except np.linalg.LinAlgError:
-                cov = np.linalg.pinv(J.T @ J)
+                cov = np.linalg.pinv(J_end.T @ J_end)
         lnames = [n for n in lin_names(effects, self.obs.has_orbit())]
         lin = {k: v for k, v in cur.lin.items() if k != "_cov"}
         n_params = len(names) + len(lnames)
         return FitResult(effects=effects, names=names, theta=th(x), lin=lin, chi2=cur.chi2, z=cur.z, pred=cur.pred,
                          cov=cov, lin_cov=cur.lin.get("_cov"), lin_names=lnames, n_params=n_params,
-                         n_obs=int(mask_.sum()), nfev=self.nfev - nfev0, iterations=it, mask=mask, message=msg)
+                         n_obs=int(mask_.sum()), nfev=self.nfev - nfev0, iterations=it, mask=mask,
+                         corrections=self.corrections,
+                         success=status > 0, message=msg, status=status)
 
     def _jacobian(self, ev, x, cur, steps, lo, hi, mask):
+        """d z / d x by one-sided differences of ``steps`` (the other side at a bound or without equilibrium)."""
         J = np.zeros((int(mask.sum()), len(x)))
         for j in range(len(x)):
             h = steps[j]
@@ -386,6 +473,16 @@ class Problem:
             J[:, j] = (e.z[mask] - cur.z[mask]) / (xp[j] - x[j])
         # z = (y - pred)/sigma, so dz/dx = -dpred/dx / sigma: J is d z / d x -- what LM on sum z^2 needs
         return J
+
+
+class _BudgetSpent(Exception):
+    """Raised from the Jacobian callback to stop least_squares after the fit's budget of accepted steps."""
+
+
+def finite_difference_jacobian(problem, ev, x, cur, steps, lo, hi, mask):
+    """The fit's Jacobian d z / d x at ``x`` (``cur``: the evaluation there): the one call site of the
+    problem's finite-difference Jacobian, so that its implementation can change behind it."""
+    return problem._jacobian(ev, x, cur, steps, lo, hi, mask)
 
 
 def _theta_key(theta):

@@ -1,16 +1,18 @@
 """Global multi-start search of a candidate effect's parameters (issue 13, item 2).
 
-Local fits (:meth:`.fit.Problem.fit`, Levenberg-Marquardt) end in the basin of their start; the tilt's
+Local fits (:meth:`.fit.Problem.fit`, ``scipy.optimize.least_squares``) end in the basin of their start; the tilt's
 objective has several (its direction enters through the cavitation pattern of both films), and a large
 groove pressure pulls the baseline's misalignment far from the truth. Instead of case-tuned starts,
 :func:`global_search` covers the parameter space:
 
-1. **starts** (:class:`Space`): a size is log-spaced over its bounds; a direction parameter (the tilt,
-   a polar pair) takes an odd number of directions around the full circle -- with the tilt's symmetry
-   (tilt and -tilt act alike) N odd directions over 2 pi give N distinct ones, pi / N apart -- at each
-   of its log-spaced magnitudes;
+1. **starts** (:class:`Space`, placed by a named strategy of :data:`START_STRATEGIES`, as scipy names
+   its methods): ``"grid"`` (the default) log-spaces a size over its bounds and gives a direction
+   parameter (the tilt, a polar pair) an odd number of directions around the full circle -- with the
+   tilt's symmetry (tilt and -tilt act alike) N odd directions over 2 pi give N distinct ones, pi / N
+   apart -- at each of its log-spaced magnitudes; ``"halton"`` places as many quasi-random points over
+   the same bounds (scrambled Halton sequence);
 2. **brief fits** from every start on the coarse model with the corrections frozen where the search
-   starts (a few LM iterations each; first the other parameters -- the misalignment, the accepted
+   starts (a few least-squares iterations each; first the other parameters -- the misalignment, the accepted
    effects -- at the start's values of the candidate's, a profile, then all), run as independent
    tasks through the sweep layer
    (:func:`rotorbearing.sweep.run_sweep`, ``workers=1`` by default: a plain loop, so it also works
@@ -38,6 +40,7 @@ import numpy as np
 from ..sweep import run_sweep
 
 __all__ = ["Size", "Polar", "Space", "Basin", "SearchResult", "global_search", "cluster", "SPACES",
+           "START_STRATEGIES", "register_start_strategy", "start_points", "grid_starts", "halton_starts",
            "search_candidate", "coarse_fit_task", "refine_fit_task", "problem_spec"]
 
 
@@ -53,6 +56,12 @@ class Size:
 
     def starts(self):
         return [{self.name: float(v)} for v in np.geomspace(self.lo, self.hi, self.n)]
+
+    dimension = 1
+
+    def from_unit(self, u):
+        """The point at ``u`` in [0, 1): log-uniform over [lo, hi]."""
+        return {self.name: float(self.lo * (self.hi / self.lo) ** float(u[0]))}
 
     def coordinates(self, x):
         return [math.log(max(float(x[self.name]), 1e-300)) / self.scale]
@@ -84,6 +93,15 @@ class Polar:
                 out.append({self.x_name: float(m * math.cos(phi)), self.y_name: float(m * math.sin(phi))})
         return out
 
+    dimension = 2
+
+    def from_unit(self, u):
+        """The point at ``u`` in [0, 1)^2: magnitude log-uniform over [lo, hi], direction uniform over the
+        full circle."""
+        m = self.lo * (self.hi / self.lo) ** float(u[0])
+        phi = 2 * math.pi * float(u[1])
+        return {self.x_name: float(m * math.cos(phi)), self.y_name: float(m * math.sin(phi))}
+
     def polar(self, x):
         tx, ty = float(x[self.x_name]), float(x[self.y_name])
         return math.hypot(tx, ty), math.atan2(ty, tx) % self.period
@@ -112,6 +130,18 @@ class Space:
         return math.sqrt(sum(ax.distance(p, q) ** 2 for ax in self.axes))
 
     @property
+    def dimension(self):
+        return sum(ax.dimension for ax in self.axes)
+
+    def from_unit(self, u):
+        """The point at ``u`` in the unit cube of :attr:`dimension` (each axis takes its own coordinates)."""
+        out, k = {}, 0
+        for ax in self.axes:
+            out.update(ax.from_unit(u[k:k + ax.dimension]))
+            k += ax.dimension
+        return out
+
+    @property
     def names(self):
         out = []
         for ax in self.axes:
@@ -130,6 +160,47 @@ SPACES = {
     "viscosity_change": Space((Size("factor", 0.5, 2.0, n=5, scale=math.log(1.05)),)),
     "groove_pressure": Space((Size("pressure", 5e3, 2e5, n=5),)),
 }
+
+
+# ---------------------------------------------------------------------------------------------- start strategies
+def grid_starts(space, n=None, seed=0):
+    """The grid of every axis's own starts (:meth:`Space.starts`: log-spaced sizes, directions evenly
+    around the circle), in its order; ``n`` and ``seed`` are not used (the grid is what the axes say)."""
+    return space.starts()
+
+
+def halton_starts(space, n=None, seed=0):
+    """``n`` (default: as many as the grid) quasi-random points of a scrambled Halton sequence
+    (``scipy.stats.qmc.Halton``, ``seed``) mapped into the space by :meth:`Space.from_unit`: the same bounds
+    as the grid, no two starts on one grid line."""
+    import scipy.stats.qmc
+
+    n = len(space.starts()) if n is None else int(n)
+    if n < 1:
+        raise ValueError(f"a search needs at least one start, got n = {n}")
+    u = scipy.stats.qmc.Halton(d=space.dimension, scramble=True, seed=seed).random(n)
+    return [space.from_unit(row) for row in u]
+
+
+#: name -> ``strategy(space, n=None, seed=0) -> [start point]``: how :func:`global_search` places its starts
+START_STRATEGIES = {"grid": grid_starts, "halton": halton_starts}
+
+
+def register_start_strategy(name, function):
+    """Add a start strategy under ``name`` (``function(space, n=None, seed=0)`` returns the start points)."""
+    if name in START_STRATEGIES:
+        raise ValueError(f"start strategy {name!r} is already registered")
+    START_STRATEGIES[name] = function
+    return function
+
+
+def start_points(space, strategy="grid", **options):
+    """The start points of ``space`` by the named ``strategy`` (:data:`START_STRATEGIES`)."""
+    try:
+        make = START_STRATEGIES[strategy]
+    except KeyError:
+        raise ValueError(f"unknown start strategy {strategy!r}; valid: {', '.join(START_STRATEGIES)}") from None
+    return [dict(p) for p in make(space, **options)]
 
 
 @dataclass
@@ -189,12 +260,13 @@ def cluster(points, values, distance, radius=1.0):
 
 
 def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, radius=1.0, workers=1, progress=False,
-                  extra_starts=()):
+                  extra_starts=(), strategy="grid", strategy_options=None):
     """Multi-start search (module docstring). ``base_task``: plain data common to every task; a task is
-    ``{**base_task, "start": point}``. ``extra_starts``: further points (e.g. the current fit's) added to
-    the grid of ``space``. Returns a :class:`SearchResult`."""
+    ``{**base_task, "start": point}``. ``strategy``: how the starts are placed in ``space``, a name of
+    :data:`START_STRATEGIES` (``"grid"``, ``"halton"``, ...) with its ``strategy_options`` (``n``, ``seed``).
+    ``extra_starts``: further points (e.g. the current fit's) added to them. Returns a :class:`SearchResult`."""
     t0 = time.perf_counter()
-    starts = list(space.starts()) + [dict(s) for s in extra_starts]
+    starts = start_points(space, strategy, **(strategy_options or {})) + [dict(s) for s in extra_starts]
     tasks = [{**base_task, "id": i, "start": s} for i, s in enumerate(starts)]
     sw = run_sweep(fit_task, tasks, workers=workers, progress=progress, desc="search starts")
     ends, values, idx = [], [], []
@@ -238,7 +310,8 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, radius
 def problem_spec(problem, folder_path):
     """Plain data from which a task rebuilds ``problem`` (sweep contract: no heavy objects in a task):
     the folder, the meshes, the observations' current sigmas and the frozen corrections."""
-    corr, dB1, dB3 = problem.get_corrections()
+    c = problem.corrections
+    corr, dB1, dB3 = c.corr.copy(), c.dB1.copy(), c.dB3.copy()
     return dict(folder=str(folder_path), mesh=list(problem.model.mesh),
                 fine_mesh=list(problem.fine.mesh) if problem.fine is not None else None,
                 nonlinear_orbit=bool(problem.nonlinear_orbit), linearization=problem.model.linearization,
@@ -248,19 +321,19 @@ def problem_spec(problem, folder_path):
 
 
 def _rebuild(spec, fine):
+    import dataclasses
+
     from ..datafolder import read_folder
-    from .fit import Problem
+    from .fit import Corrections, Problem
     from .gap import build_observations
 
     folder = read_folder(spec["folder"])
-    obs = build_observations(folder)
-    obs.sigma_noise = np.asarray(spec["sigma_noise"], float)
-    obs.sigma_model = np.asarray(spec["sigma_model"], float)
+    obs = dataclasses.replace(build_observations(folder), sigma_noise=np.asarray(spec["sigma_noise"], float),
+                              sigma_model=np.asarray(spec["sigma_model"], float))
     problem = Problem(obs, folder.rig, mesh=tuple(spec["mesh"]),
                       fine_mesh=tuple(spec["fine_mesh"]) if fine and spec["fine_mesh"] else None,
                       nonlinear_orbit=spec["nonlinear_orbit"], linearization=spec["linearization"], check_mesh=None)
-    problem.set_corrections((np.asarray(spec["corr"], float), np.asarray(spec["dB1"], float),
-                             np.asarray(spec["dB3"], float)))
+    problem = problem.with_corrections(Corrections(spec["corr"], spec["dB1"], spec["dB3"]))
     problem.model.set_guesses(spec.get("guesses"))  # warm starts: equilibria and cavitation sets per speed
     if problem.fine is not None:
         problem.fine.set_guesses(spec.get("fine_guesses"))
@@ -272,12 +345,14 @@ def _solves(problem):
 
 
 def coarse_fit_task(task, rng):
-    """Sweep task: a brief LM fit of ``task["effects"]`` from ``task["theta"]`` updated by ``task["start"]``
+    """Sweep task: a brief least-squares fit of ``task["effects"]`` from ``task["theta"]`` updated by ``task["start"]``
     on the coarse model with the frozen corrections of ``task["problem"]``."""
+    from .fit import Corrections
+
     problem = _rebuild(task["problem"], fine=False)
     start = dict(task["start"])
     if not start.pop("_frozen_corrections", True):  # a start far from where the corrections were computed
-        problem.set_corrections(tuple(np.zeros_like(c) for c in problem.get_corrections()))
+        problem = problem.with_corrections(Corrections.zero(problem.obs.n))
     theta = {**task["theta"], **start}
     effects = tuple(task["effects"])
     try:
@@ -300,13 +375,14 @@ def refine_fit_task(task, rng):
     theta = dict(task["start"])
     f = problem.fit(effects, theta, max_iter=1, covariance=False)  # the linear parameters at the start
     for _ in range(task.get("cycles", 2)):
-        problem.refresh_corrections(f.theta, f.lin, effects)
         before = f.theta
-        f = problem.fit(effects, f.theta, max_iter=task.get("max_iter", 3), covariance=False)
+        f = problem.fit(effects, f.theta, max_iter=task.get("max_iter", 3), covariance=False,
+                        corrections=problem.corrections_at(f.theta, f.lin, effects))
         if problem.model.reuse and _settled(before, f.theta, effects):
             break
-    corr, dB1, dB3 = problem.get_corrections()
-    return dict(x=f.theta, fun=f.chi2, lin=f.lin, corr=corr, dB1=dB1, dB3=dB3, evaluations=problem.nfev,
+    c = f.corrections
+    return dict(x=f.theta, fun=f.chi2, lin=f.lin, corr=c.corr.copy(), dB1=c.dB1.copy(), dB3=c.dB3.copy(),
+                evaluations=problem.nfev,
                 bearing_solves=_solves(problem))
 
 
@@ -325,7 +401,7 @@ def _settled(before, after, effects):
 
 def search_candidate(problem, folder_path, effects, candidate, theta, *, space=None, n_refine=2, workers=1,
                      max_iter=3, cycles=3, include_current=True, progress=False, nuisance_starts=(),
-                     profile_first=True):
+                     profile_first=True, strategy="grid", strategy_options=None):
     """Global search of ``candidate``'s parameters on top of ``effects`` (the accepted ones; ``candidate``
     is appended) from the current fit's parameters ``theta`` (their misalignment and accepted effects
     start every brief fit). ``problem``'s current corrections are the frozen ones of the coarse phase.
@@ -334,7 +410,8 @@ def search_candidate(problem, folder_path, effects, candidate, theta, *, space=N
     instead of the current fit); every grid point is started from each of them too, on the coarse model
     without the frozen corrections (those hold only near the fit they were computed at).
     ``profile_first``: each brief fit first fits the other parameters at the start's values of the
-    candidate's (a profile), then all of them."""
+    candidate's (a profile), then all of them. ``strategy``, ``strategy_options``: the start strategy
+    (:func:`global_search`); the nuisance starts use the same points."""
     space = space or SPACES[candidate]
     eff = tuple(effects) + (candidate,) if candidate not in effects else tuple(effects)
     base = dict(problem=problem_spec(problem, folder_path), effects=list(eff), theta=dict(theta),
@@ -343,27 +420,30 @@ def search_candidate(problem, folder_path, effects, candidate, theta, *, space=N
     if include_current and all(n in theta for n in space.names):
         extra.append({n: theta[n] for n in space.names})
     for nz in nuisance_starts:
-        extra += [{**nz, **g, "_frozen_corrections": False} for g in space.starts()]
+        extra += [{**nz, **g, "_frozen_corrections": False}
+                  for g in start_points(space, strategy, **(strategy_options or {}))]
     return global_search(coarse_fit_task, refine_fit_task, base, space, n_refine=n_refine, workers=workers,
-                         progress=progress, extra_starts=extra)
+                         progress=progress, extra_starts=extra, strategy=strategy, strategy_options=strategy_options)
 
 
 def fit_candidate(problem, folder_path, effects, candidate, theta, *, workers=1, covariance=True, **options):
-    """The candidate's fit for the selection: its global search (:func:`search_candidate`), then, with the
-    problem's corrections set to those of the best basin, one LM pass with the covariance.
+    """The candidate's fit for the selection: its global search (:func:`search_candidate`, from
+    ``problem``'s corrections), then one least-squares pass with the covariance and the corrections of the
+    best basin (the result's ``corrections``; ``problem`` is left as it is).
     Returns ``(FitResult, SearchResult)``; a candidate without a searched parameter (the third harmonic,
     linear) is fitted directly from ``theta`` (``SearchResult`` None). Raises ``EquilibriumFailure`` when
     no basin could be refined."""
     from .effects import EquilibriumFailure
+    from .fit import Corrections
 
     eff = tuple(effects) + (candidate,) if candidate not in effects else tuple(effects)
     if candidate not in SPACES:
         f = problem.fit(eff, theta, max_iter=6, covariance=False)
-        problem.refresh_corrections(f.theta, f.lin, eff)
-        return problem.fit(eff, f.theta, max_iter=3, covariance=covariance), None
+        return problem.fit(eff, f.theta, max_iter=3, covariance=covariance,
+                           corrections=problem.corrections_at(f.theta, f.lin, eff)), None
     res = search_candidate(problem, folder_path, effects, candidate, theta, workers=workers, **options)
     if not res.success:
         raise EquilibriumFailure(f"global search of {candidate}: {res.message}")
     r = res.best.refined
-    problem.set_corrections((np.asarray(r["corr"], float), np.asarray(r["dB1"], float), np.asarray(r["dB3"], float)))
-    return problem.fit(eff, res.x, max_iter=2, covariance=covariance), res
+    return problem.fit(eff, res.x, max_iter=2, covariance=covariance,
+                       corrections=Corrections(r["corr"], r["dB1"], r["dB3"])), res
