@@ -252,7 +252,8 @@ def test_diagnosis_result_to_json_keeps_the_keys_of_diagnosis_json(small_folder,
     assert list(on_disk) == DIAGNOSIS_JSON_KEYS and list(on_disk["verdict"]) == VERDICT_KEYS
     assert on_disk == json.loads(json.dumps(res.to_json()))
     readme = (pathlib.Path(__file__).parents[1] / "README.md").read_text()
-    table = readme[readme.index("`diagnosis.json` schema"):readme.index("## Sweeps")]
+    start = readme.index("`diagnosis.json` schema")
+    table = readme[start:readme.index("\n#", start)]  # up to the next heading
     documented = {k for row in table.splitlines() if row.startswith("| `")
                   for k in re.findall(r"`([a-z_0-9.\[\]]+)`", row.split("|")[1]) if not k.startswith("_")}
     assert len(documented) > 15
