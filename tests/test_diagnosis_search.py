@@ -121,6 +121,32 @@ def test_search_reports_starts_without_solution():
     assert res.success and abs(math.log(res.x["p"] / DEEP)) < 1e-3
 
 
+def test_a_task_that_raises_fails_the_search_and_is_not_counted_as_a_dead_start():
+    """A start without an end point returns x=None (counted above); a task that raises (a defect: bad
+    inputs, a bug, a model error that is not a missing equilibrium) must stop the search with its error."""
+    def broken_fit(task, rng):
+        if task["start"]["p"] > 10:
+            raise KeyError("no such parameter")
+        return _brief_fit(task, rng)
+
+    with pytest.raises(RuntimeError, match=r"(?s)search start task.*KeyError"):
+        global_search(broken_fit, _refine, {"max_iter": 40}, Space((Size("p", 1e-3, 1e3, n=7),)), n_refine=1)
+
+    def broken_refine(task, rng):
+        raise TypeError("not plain data")
+
+    with pytest.raises(RuntimeError, match=r"(?s)search refinement task.*TypeError"):
+        global_search(_brief_fit, broken_refine, {"max_iter": 40}, Space((Size("p", 1e-3, 1e3, n=7),)), n_refine=1)
+
+
+def test_dead_start_errors_are_the_models_no_solution_errors_only():
+    from rotorbearing.diagnosis.search import DEAD_START_ERRORS
+    from rotorbearing.diagnosis.effects import EquilibriumFailure
+
+    assert EquilibriumFailure in DEAD_START_ERRORS
+    assert not any(issubclass(e, (KeyError, TypeError, AttributeError, NameError)) for e in DEAD_START_ERRORS)
+
+
 def test_real_tilt_far_from_the_default_start_lands_in_the_truths_basin(tmp_path):
     """A 1.6 mrad tilt at 125 degrees (the default starts of a local fit lie at 0-90 degrees): equilibria and
     coefficients only (no orbit), 6 speeds, data on a 24 x 4 mesh, search on 16 x 3 with a 24 x 4

@@ -37,7 +37,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..bearing import BearingInputError
+from ..models import EquilibriumError
 from ..sweep import run_sweep
+from .effects import EquilibriumFailure
 
 __all__ = ["Size", "Polar", "Space", "Basin", "SearchResult", "global_search", "cluster", "SPACES",
            "START_STRATEGIES", "register_start_strategy", "start_points", "grid_starts", "halton_starts",
@@ -269,6 +272,7 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, radius
     starts = start_points(space, strategy, **(strategy_options or {})) + [dict(s) for s in extra_starts]
     tasks = [{**base_task, "id": i, "start": s} for i, s in enumerate(starts)]
     sw = run_sweep(fit_task, tasks, workers=workers, progress=progress, desc="search starts")
+    _raise_on_broken_tasks(sw, "search start")
     ends, values, idx = [], [], []
     solves = evals = 0
     for i in sw.ids:
@@ -280,7 +284,7 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, radius
         ends.append(r["x"])
         values.append(float(r["fun"]))
         idx.append(i)
-    failures = [f"start {f.task_id}: {f.error}" for f in sw.failures]
+    failures = [f"start {i}: {sw.results[i]['error']}" for i in sw.ids if sw.results[i].get("error")]
     basins = [Basin(x=ends[rep], fun=values[rep], members=[idx[m] for m in members])
               for rep, members in cluster(ends, values, space.distance, radius)]
     if not basins:
@@ -290,13 +294,14 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, radius
     top = basins[:max(1, n_refine)]
     rt = [{**base_task, "id": k, "start": b.x} for k, b in enumerate(top)]
     sr = run_sweep(refine_task, rt, workers=workers, progress=progress, desc="search refine")
+    _raise_on_broken_tasks(sr, "search refinement")
     for k in sr.ids:
         r = sr.results[k]
         solves += int(r.get("bearing_solves", 0))
         evals += int(r.get("evaluations", 0))
         if r.get("x") is not None and np.isfinite(r.get("fun", np.inf)):
             top[k].refined_x, top[k].refined_fun, top[k].refined = r["x"], float(r["fun"]), r
-    failures += [f"refine {f.task_id}: {f.error}" for f in sr.failures]
+    failures += [f"refine {k}: {sr.results[k]['error']}" for k in sr.ids if sr.results[k].get("error")]
     done = [b for b in top if b.refined_fun is not None]
     best = min(done, key=lambda b: b.refined_fun) if done else None
     msg = (f"best of {len(done)} refined basin(s)" if best is not None else "no basin could be refined")
@@ -304,6 +309,15 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, radius
                         basins=basins, best=best, n_starts=len(starts), n_fits=len(ends), n_refined=len(done),
                         bearing_solves=solves, evaluations=evals, success=best is not None, message=msg,
                         runtime_s=time.perf_counter() - t0, failures=failures)
+
+
+def _raise_on_broken_tasks(sweep_result, what):
+    """A task that raised (rather than returning a start without an end point, as a fit whose start has no
+    equilibrium does) is a defect of the task, its inputs or the model: never counted as a dead start."""
+    if sweep_result.failures:
+        lines = "\n".join(f"  {f.task_id}: {f.error}" for f in sweep_result.failures[:5])
+        raise RuntimeError(f"{len(sweep_result.failures)} {what} task(s) failed (not a start without a solution):\n"
+                           f"{lines}\nfirst traceback:\n{sweep_result.failures[0].traceback}")
 
 
 # ---------------------------------------------------------------------------------------------- diagnosis
@@ -344,6 +358,12 @@ def _solves(problem):
     return problem.model.n_force_evaluations + (problem.fine.n_force_evaluations if problem.fine else 0)
 
 
+#: errors that end a brief fit from a start without an end point (the model has no equilibrium there, the
+#: journal reaches the clearance, a singular system); any other error is a defect and fails the search
+DEAD_START_ERRORS = (EquilibriumFailure, EquilibriumError, BearingInputError, np.linalg.LinAlgError,
+                     FloatingPointError)
+
+
 def coarse_fit_task(task, rng):
     """Sweep task: a brief least-squares fit of ``task["effects"]`` from ``task["theta"]`` updated by ``task["start"]``
     on the coarse model with the frozen corrections of ``task["problem"]``."""
@@ -359,7 +379,7 @@ def coarse_fit_task(task, rng):
         if task.get("profile_first"):  # the other parameters first, at the start's values of the candidate's
             theta = problem.fit(effects[:-1], theta, max_iter=task.get("max_iter", 3), covariance=False).theta
         f = problem.fit(effects, theta, max_iter=task.get("max_iter", 3), covariance=False)
-    except Exception as exc:  # noqa: BLE001 - e.g. the film closes at this start: no end point, counted
+    except DEAD_START_ERRORS as exc:  # e.g. the film closes at this start: no end point, counted
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=_solves(problem))
     return dict(x=f.theta, fun=f.chi2, evaluations=problem.nfev, bearing_solves=_solves(problem))
@@ -373,13 +393,17 @@ def refine_fit_task(task, rng):
     problem = _rebuild(task["problem"], fine=True)
     effects = tuple(task["effects"])
     theta = dict(task["start"])
-    f = problem.fit(effects, theta, max_iter=1, covariance=False)  # the linear parameters at the start
-    for _ in range(task.get("cycles", 2)):
-        before = f.theta
-        f = problem.fit(effects, f.theta, max_iter=task.get("max_iter", 3), covariance=False,
-                        corrections=problem.corrections_at(f.theta, f.lin, effects))
-        if problem.model.reuse and _settled(before, f.theta, effects):
-            break
+    try:
+        f = problem.fit(effects, theta, max_iter=1, covariance=False)  # the linear parameters at the start
+        for _ in range(task.get("cycles", 2)):
+            before = f.theta
+            f = problem.fit(effects, f.theta, max_iter=task.get("max_iter", 3), covariance=False,
+                            corrections=problem.corrections_at(f.theta, f.lin, effects))
+            if problem.model.reuse and _settled(before, f.theta, effects):
+                break
+    except DEAD_START_ERRORS as exc:  # the fine model has no end point from this basin: not refined
+        return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
+                    bearing_solves=_solves(problem))
     c = f.corrections
     return dict(x=f.theta, fun=f.chi2, lin=f.lin, corr=c.corr.copy(), dB1=c.dB1.copy(), dB3=c.dB3.copy(),
                 evaluations=problem.nfev,
