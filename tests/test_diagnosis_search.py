@@ -215,3 +215,31 @@ def test_start_strategies_are_named_and_cover_the_same_space():
         assert res.n_starts == 1 and abs(math.log(res.x["p"] / SHALLOW)) < 1e-3  # one start: trapped, as it must be
     finally:
         search.START_STRATEGIES.pop("only_shallow")
+
+
+def test_search_spaces_are_read_from_the_registry_at_call_time():
+    """An effect's search axes live in its registry entry (effects.SearchAxis): a registered effect with
+    axes is searched, from the grid its axes describe, and is gone again once unregistered."""
+    from rotorbearing import effects as registry
+    from rotorbearing.diagnosis.search import SPACES, space_for
+
+    assert "third_harmonic_excitation" not in SPACES  # linear: no search
+    toy = registry.Effect(
+        name="toy_film_temperature",
+        parameters=(registry.Parameter("factor_toy", "1", 1.0, lower=0.0, lower_open=True, model_name="factor_toy",
+                                       fd_step=1e-3, search_bounds=(0.3, 3.0)),),
+        observables=("coefficients",), description="a toy entry for this test",
+        search=(registry.SearchAxis("size", ("factor_toy",), 0.5, 2.0, n=4),))
+    with registry.registered(toy):
+        assert "toy_film_temperature" in SPACES
+        starts = space_for("toy_film_temperature").starts()
+        np.testing.assert_allclose([s["factor_toy"] for s in starts], np.geomspace(0.5, 2.0, 4))
+    assert "toy_film_temperature" not in SPACES
+    tilt = space_for("angular_misalignment").starts()
+    # the direction axis covers the full circle (issue 13): 7 directions 2 pi k / 7 at each magnitude
+    angles = sorted({round(math.atan2(s["tilt_y"], s["tilt_x"]) % (2 * math.pi), 9) for s in tilt})
+    np.testing.assert_allclose(angles, 2 * math.pi * np.arange(7) / 7, atol=1e-8)
+    with pytest.raises(registry.EffectError, match="0 < low < high"):
+        registry.SearchAxis("size", ("p",), 2.0, 1.0)
+    with pytest.raises(registry.EffectError, match="takes 2 names"):
+        registry.SearchAxis("direction", ("x",), 1e-4, 1e-3, n_directions=4)

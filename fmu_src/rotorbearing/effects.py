@@ -37,6 +37,7 @@ __all__ = [
     "OBSERVABLES",
     "Parameter",
     "BenchmarkSize",
+    "SearchAxis",
     "Effect",
     "EffectError",
     "VOCABULARY",
@@ -153,6 +154,36 @@ def _no_bearing_change(params: dict, z_m: float, options: dict) -> None:
 
 
 @dataclass(frozen=True)
+class SearchAxis:
+    """Where the diagnosis's global search (``diagnosis/search.py``) starts for some of an effect's fitted
+    parameters (their model names). ``kind`` "size": one positive parameter, ``n`` starts log-spaced over
+    [``low``, ``high``], ``basin_scale`` the basin radius on ln(value) (None: the search's default);
+    ``kind`` "direction": a pair (x, y) = m (cos phi, sin phi), ``n`` magnitudes log-spaced over
+    [``low``, ``high``] times ``n_directions`` directions around the full circle, ``period`` the direction's
+    symmetry (pi: the pair and its negative act alike). Bounds: where the rig keeps an equilibrium at every
+    speed, inside the parameters' ``search_bounds``."""
+
+    kind: str
+    names: tuple[str, ...]
+    low: float
+    high: float
+    n: int = 5
+    n_directions: int = 0
+    period: float = 2 * math.pi
+    basin_scale: float | None = None
+
+    def __post_init__(self):
+        if self.kind not in ("size", "direction"):
+            raise EffectError(f"search axis kind must be 'size' or 'direction', got {self.kind!r}")
+        if len(self.names) != (1 if self.kind == "size" else 2):
+            raise EffectError(f"a {self.kind} search axis takes {1 if self.kind == 'size' else 2} names, got {self.names}")
+        if not 0 < self.low < self.high:
+            raise EffectError(f"search axis {self.names}: need 0 < low < high, got {self.low:g}, {self.high:g}")
+        if self.n < 1 or (self.kind == "direction" and self.n_directions < 1):
+            raise EffectError(f"search axis {self.names}: needs at least one start per axis")
+
+
+@dataclass(frozen=True)
 class Effect:
     """One effect of the vocabulary (see the module docstring)."""
 
@@ -168,6 +199,9 @@ class Effect:
     mirror_symmetric: Callable[[dict], bool] = field(default=lambda params: True)
     benchmark: BenchmarkSize | None = None
     separated_from: dict = field(default_factory=dict)
+    #: the global search's start axes over the fitted nonlinear parameters (empty: the effect enters the fit
+    #: linearly, or is fitted from the current point only)
+    search: tuple[SearchAxis, ...] = ()
 
     def __post_init__(self):
         unknown = set(self.observables) - set(OBSERVABLES)
@@ -282,6 +316,8 @@ VOCABULARY = (
                     "tilt_y with z_offset = the bearing's axial position)",
         bearing_options=_tilt,
         mirror_symmetric=lambda params: params["tilt_x_rad"] == 0 and params["tilt_y_rad"] == 0,
+        # 3 mrad over the bearings' axial positions takes most of the clearance; a tilt and its negative act alike
+        search=(SearchAxis("direction", ("tilt_x", "tilt_y"), 4e-4, 3e-3, n=2, n_directions=7, period=math.pi),),
         # its effect on equilibria and coefficients grows as tilt^2: below ~0.8 mrad it is within the rig's noise
         benchmark=BenchmarkSize(measure="tilt magnitude |tilt|", unit="rad", size=_tilt_size, draw=_tilt_draw,
                                 size_range=(1.0e-3, 2.0e-3), draw_text="direction uniform", display=(1e-3, "mrad"),
@@ -319,6 +355,8 @@ VOCABULARY = (
         observables=("equilibrium", "coefficients", "orbit_1x"),
         description="the film's viscosity is factor times the nominal one (JournalBearing viscosity)",
         bearing_options=_viscosity,
+        # 0.5-2: an oil 20-30 K warmer or colder
+        search=(SearchAxis("size", ("factor",), 0.5, 2.0, n=5, basin_scale=math.log(1.05)),),
         benchmark=BenchmarkSize(measure="|factor - 1|", unit="1", size=lambda params: float(abs(params["factor"] - 1)),
                                 draw=_viscosity_draw, size_range=(0.10, 0.25), draw_text="sign random",
                                 display=(0.01, "%"), relative_error=_viscosity_error),
@@ -339,6 +377,8 @@ VOCABULARY = (
         description="pressure at the groove-side film edge of both bearings (the edge facing the disk "
                     "centre: p_end_2 for a bearing at negative z, p_end_1 at positive z)",
         bearing_options=_groove,
+        # 0.05-2 bar
+        search=(SearchAxis("size", ("pressure",), 5e3, 2e5, n=5),),
         benchmark=BenchmarkSize(measure="groove pressure", unit="Pa", size=lambda params: float(params["pressure_Pa"]),
                                 draw=lambda rng, low, high: {"pressure_Pa": rng.uniform(low, high)},
                                 size_range=(0.2e5, 0.6e5), display=(1e5, "bar")),

@@ -51,7 +51,6 @@ import numpy as np
 from .. import effects as registry
 from ..sweep import add_sweep_arguments, sweep_options
 from ..virtual_rig import NOISE_COEFFICIENT_REL, NOISE_POSITION_M
-from .effects import CANDIDATES
 
 __all__ = ["CASE_TYPES", "COMBINATIONS", "SEED_ROLES", "TEST_SEED", "DETECTION_SEED", "case_types", "draw_case",
            "benchmark_speeds", "generation_options", "parameter_error", "run_case", "run_benchmark", "score",
@@ -96,8 +95,8 @@ def case_types(withhold=None, withheld_only=False, combinations="standard"):
     """The case types of a benchmark: the standard mix :data:`CASE_TYPES` or, with ``combinations``, every
     single effect, pair or triple of the benchmark's effects (registry order); with ``withheld_only`` only those
     holding ``withhold``."""
-    if withhold is not None and withhold not in CANDIDATES:
-        raise ValueError(f"--withhold {withhold!r}: not a candidate effect (one of {', '.join(CANDIDATES)})")
+    if withhold is not None and withhold not in registry.names():
+        raise ValueError(f"--withhold {withhold!r}: not a candidate effect (one of {', '.join(registry.names())})")
     if combinations not in COMBINATIONS:
         raise ValueError(f"--combinations {combinations!r}: one of {', '.join(COMBINATIONS)}")
     if combinations == "standard":
@@ -223,7 +222,7 @@ def run_case(out_root, seed: int, index: int, generate_kwargs=None, withhold=Non
     t_gen = time.perf_counter() - t0
     t1 = time.perf_counter()
     try:
-        cands = tuple(c for c in CANDIDATES if c != withhold)
+        cands = tuple(c for c in registry.names() if c != withhold)  # the registry now
         res = diagnose(folder / "data", folder / "diagnosis", plots=False, candidates=cands,
                        log=stderr_progress(f"case {index}")).to_json()  # scored from diagnosis.json's content
         err = None
@@ -628,7 +627,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder: the cases, cases.jsonl (resumable), the table")
     p.add_argument("--start", type=int, default=0, help="first case index (to split a benchmark over runs)")
     p.add_argument("--rescore", action="store_true", help="only score the finished cases in --out again")
-    p.add_argument("--withhold", choices=CANDIDATES, default=None,
+    p.add_argument("--withhold", choices=registry.names(), default=None,
                    help="leave-one-effect-out: the diagnosis's candidate list lacks this effect (the cases may hold "
                         "it; the right verdict on those is `unexplained` with no effect named in its place)")
     p.add_argument("--withheld-only", action="store_true",

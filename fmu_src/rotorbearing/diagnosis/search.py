@@ -33,16 +33,18 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import effects as effect_registry
 from ..bearing import BearingInputError
 from ..models import EquilibriumError
 from ..sweep import run_sweep
 from .effects import EquilibriumFailure
 
-__all__ = ["Size", "Polar", "Space", "Basin", "SearchResult", "global_search", "cluster", "SPACES",
+__all__ = ["Size", "Polar", "Space", "Basin", "SearchResult", "global_search", "cluster", "SPACES", "space_for",
            "START_STRATEGIES", "register_start_strategy", "start_points", "grid_starts", "halton_starts",
            "search_candidate", "coarse_fit_task", "refine_fit_task", "problem_spec"]
 
@@ -152,17 +154,42 @@ class Space:
         return out
 
 
-#: the candidates' search spaces. Bounds are the physical range the fit allows (effects.NONLINEAR) cut to
-#: where the rig has an equilibrium at every speed: a tilt of 3 mrad over the bearings' axial positions
-#: takes most of the clearance; the viscosity ratio 0.5-2 (an oil 20-30 K warmer or colder); groove
-#: pressures 0.05-2 bar. A start without an equilibrium is skipped and counted. The third harmonic is
-#: linear (solved exactly in every evaluation): it needs no search.
-SPACES = {
-    "angular_misalignment": Space((Polar("tilt_x", "tilt_y", 4e-4, 3e-3, n_magnitudes=2, n_directions=7,
-                                         period=math.pi),)),
-    "viscosity_change": Space((Size("factor", 0.5, 2.0, n=5, scale=math.log(1.05)),)),
-    "groove_pressure": Space((Size("pressure", 5e3, 2e5, n=5),)),
-}
+def space_for(effect: str) -> "Space | None":
+    """The search space of ``effect`` from its registry entry's ``search`` axes (``effects.SearchAxis``),
+    or None when it has none (the third harmonic is linear, solved exactly in every evaluation). A start
+    without an equilibrium is skipped and counted."""
+    axes = effect_registry.get(effect).search
+    if not axes:
+        return None
+    out = []
+    for a in axes:
+        scale = {} if a.basin_scale is None else {"scale": a.basin_scale}
+        if a.kind == "size":
+            out.append(Size(a.names[0], a.low, a.high, n=a.n, **scale))
+        else:
+            out.append(Polar(a.names[0], a.names[1], a.low, a.high, n_magnitudes=a.n, n_directions=a.n_directions,
+                             period=a.period, **scale))
+    return Space(tuple(out))
+
+
+class _Spaces(Mapping):
+    """``SPACES[name]``: :func:`space_for` read from the registry at every access (an effect registered
+    later is searched too); only effects with search axes are keys."""
+
+    def __getitem__(self, name):
+        space = space_for(name) if name in effect_registry.names() else None
+        if space is None:
+            raise KeyError(name)
+        return space
+
+    def __iter__(self):
+        return iter([n for n in effect_registry.names() if effect_registry.get(n).search])
+
+    def __len__(self):
+        return sum(1 for _ in self)
+
+
+SPACES = _Spaces()
 
 
 # ---------------------------------------------------------------------------------------------- start strategies
