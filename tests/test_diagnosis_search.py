@@ -121,6 +121,32 @@ def test_search_reports_starts_without_solution():
     assert res.success and abs(math.log(res.x["p"] / DEEP)) < 1e-3
 
 
+def test_a_task_that_raises_fails_the_search_and_is_not_counted_as_a_dead_start():
+    """A start without an end point returns x=None (counted above); a task that raises (a defect: bad
+    inputs, a bug, a model error that is not a missing equilibrium) must stop the search with its error."""
+    def broken_fit(task, rng):
+        if task["start"]["p"] > 10:
+            raise KeyError("no such parameter")
+        return _brief_fit(task, rng)
+
+    with pytest.raises(RuntimeError, match=r"(?s)search start task.*KeyError"):
+        global_search(broken_fit, _refine, {"max_iter": 40}, Space((Size("p", 1e-3, 1e3, n=7),)), n_refine=1)
+
+    def broken_refine(task, rng):
+        raise TypeError("not plain data")
+
+    with pytest.raises(RuntimeError, match=r"(?s)search refinement task.*TypeError"):
+        global_search(_brief_fit, broken_refine, {"max_iter": 40}, Space((Size("p", 1e-3, 1e3, n=7),)), n_refine=1)
+
+
+def test_dead_start_errors_are_the_models_no_solution_errors_only():
+    from rotorbearing.diagnosis.search import DEAD_START_ERRORS
+    from rotorbearing.diagnosis.effects import EquilibriumFailure
+
+    assert EquilibriumFailure in DEAD_START_ERRORS
+    assert not any(issubclass(e, (KeyError, TypeError, AttributeError, NameError)) for e in DEAD_START_ERRORS)
+
+
 def test_real_tilt_far_from_the_default_start_lands_in_the_truths_basin(tmp_path):
     """A 1.6 mrad tilt at 125 degrees (the default starts of a local fit lie at 0-90 degrees): equilibria and
     coefficients only (no orbit), 6 speeds, data on a 24 x 4 mesh, search on 16 x 3 with a 24 x 4
@@ -189,3 +215,31 @@ def test_start_strategies_are_named_and_cover_the_same_space():
         assert res.n_starts == 1 and abs(math.log(res.x["p"] / SHALLOW)) < 1e-3  # one start: trapped, as it must be
     finally:
         search.START_STRATEGIES.pop("only_shallow")
+
+
+def test_search_spaces_are_read_from_the_registry_at_call_time():
+    """An effect's search axes live in its registry entry (effects.SearchAxis): a registered effect with
+    axes is searched, from the grid its axes describe, and is gone again once unregistered."""
+    from rotorbearing import effects as registry
+    from rotorbearing.diagnosis.search import SPACES, space_for
+
+    assert "third_harmonic_excitation" not in SPACES  # linear: no search
+    toy = registry.Effect(
+        name="toy_film_temperature",
+        parameters=(registry.Parameter("factor_toy", "1", 1.0, lower=0.0, lower_open=True, model_name="factor_toy",
+                                       fd_step=1e-3, search_bounds=(0.3, 3.0)),),
+        observables=("coefficients",), description="a toy entry for this test",
+        search=(registry.SearchAxis("size", ("factor_toy",), 0.5, 2.0, n=4),))
+    with registry.registered(toy):
+        assert "toy_film_temperature" in SPACES
+        starts = space_for("toy_film_temperature").starts()
+        np.testing.assert_allclose([s["factor_toy"] for s in starts], np.geomspace(0.5, 2.0, 4))
+    assert "toy_film_temperature" not in SPACES
+    tilt = space_for("angular_misalignment").starts()
+    # the direction axis covers the full circle (issue 13): 7 directions 2 pi k / 7 at each magnitude
+    angles = sorted({round(math.atan2(s["tilt_y"], s["tilt_x"]) % (2 * math.pi), 9) for s in tilt})
+    np.testing.assert_allclose(angles, 2 * math.pi * np.arange(7) / 7, atol=1e-8)
+    with pytest.raises(registry.EffectError, match="0 < low < high"):
+        registry.SearchAxis("size", ("p",), 2.0, 1.0)
+    with pytest.raises(registry.EffectError, match="takes 2 names"):
+        registry.SearchAxis("direction", ("x",), 1e-4, 1e-3, n_directions=4)
