@@ -23,6 +23,8 @@ CONFIGURATIONS = {
     "24x6, thin oil": dict(n_circumferential=24, n_axial=6, viscosity=0.004),
     "1x1": dict(n_circumferential=1, n_axial=1),
 }
+# the fine mesh of the diagnosis's correction (2176 free nodes, sparse LU in the reference): two states
+FINE = {"64x12 fine mesh, tilted": dict(n_circumferential=64, n_axial=12, tilt_x=1e-3, tilt_y=-5e-4)}
 
 
 def states(n=12, seed=3):
@@ -41,13 +43,14 @@ def relative(x, ref):
     return np.abs(np.asarray(x) - ref).max() / max(np.abs(ref).max(), 1e-300)
 
 
-@pytest.mark.parametrize("config", CONFIGURATIONS, ids=list(CONFIGURATIONS))
+@pytest.mark.parametrize("config", [*CONFIGURATIONS, *FINE], ids=[*CONFIGURATIONS, *FINE])
 def test_compiled_kernel_equals_numpy_reference_to_round_off(config):
     """Same force, K, D, pressure, residual, cavitation set and pivoting steps along one warm-started path."""
-    kw = CONFIGURATIONS[config]
+    kw = {**CONFIGURATIONS, **FINE}[config]
     reference, fast = JournalBearing(kernel="numpy", **kw), JournalBearing(kernel="compiled", **kw)
     assert fast.kernel == "compiled" and reference.kernel == "numpy"
-    for r, v, omega, a in states():
+    path = states() if config in CONFIGURATIONS else states(n=12)[5:7]  # eps ~ 0.41, 0.49 (cheap)
+    for r, v, omega, a in path:
         ref, res = reference.evaluate(r, v, omega, a), fast.evaluate(r, v, omega, a)
         scale_F = max(np.abs(ref.force).max(), 1e-9 * fast.radius * fast.length * 1e5)
         assert np.abs(res.force - ref.force).max() <= 1e-11 * scale_F
@@ -79,7 +82,12 @@ def test_compiled_lcp_murty_fallback_terminates_on_adversarial_start():
     b = np.ascontiguousarray(b[free])
     exact = solve_lcp(A, b)
     active = ~exact.active_set
-    P, w, iterations, murty, status, *_ = compiled.load_kernel()._bpp(A, b, active, 3, True, np.arange(b.size))
+    rows, cols = np.nonzero(A)
+    first, ptr = compiled.envelope(rows, cols, b.size)
+    lower = np.concatenate([A[i, first[i]:i + 1] for i in range(b.size)])
+    assert lower.size == ptr[-1]
+    P, w, iterations, murty, status, *_ = compiled.load_kernel()._bpp(lower, first, ptr, b, active, 3, True,
+                                                                      np.arange(b.size))
     assert status == 0 and murty > 0
     assert np.array_equal(active, exact.active_set)
     assert np.abs(P - exact.pressure).max() <= 1e-9 * np.abs(exact.pressure).max()
@@ -93,8 +101,7 @@ def test_kernel_selection_and_its_errors(monkeypatch):
         JournalBearing(kernel="fortran")
     with pytest.raises(BearingInputError, match="lcp_method='bpp'"):
         JournalBearing(kernel="compiled", lcp_method="pgs")
-    with pytest.raises(BearingInputError, match="free nodes"):
-        JournalBearing(kernel="compiled", n_circumferential=64, n_axial=12)
+    assert JournalBearing(n_circumferential=64, n_axial=12).kernel == "compiled"  # faster there too
     monkeypatch.setenv("ROTORBEARING_KERNEL", "numpy")
     assert JournalBearing().kernel == "numpy"
     assert JournalBearing(kernel="compiled").kernel == "compiled"  # an explicit choice wins

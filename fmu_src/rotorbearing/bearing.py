@@ -13,8 +13,8 @@ cavitation set frozen at the solution (exact derivatives of the active branch).
 
 Two implementations of one evaluation, selected by ``kernel``: "numpy" (the reference,
 vectorised numpy/scipy in :mod:`.reynolds.assembly` and :mod:`.reynolds.lcp`) and
-"compiled" (:mod:`.reynolds.kernel`, numba; dense free systems only).  The default uses the
-compiled kernel where it applies and numba is installed (``ROTORBEARING_KERNEL=numpy``
+"compiled" (:mod:`.reynolds.kernel`, numba; the free system in envelope storage).  The default
+uses the compiled kernel where it applies (lcp_method "bpp") and numba is installed (``ROTORBEARING_KERNEL=numpy``
 switches the default off process-wide).
 """
 from __future__ import annotations
@@ -29,7 +29,7 @@ import numpy as np
 from ._blas import limit_blas_threads
 from .kinematics import film_kinematics
 from .reynolds import compiled
-from .reynolds.assembly import DENSE_LIMIT, ReynoldsOperators
+from .reynolds.assembly import ReynoldsOperators
 from .reynolds.lcp import LCPResult, SubsetFactor, solve_lcp
 from .reynolds.mesh import structured_film_mesh
 from .rig import TABLE_1, RigParameters
@@ -91,8 +91,8 @@ class JournalBearing:
     p_end_2 (Pa) the prescribed pressure at the axial ends z = -L/2 and z = +L/2.
     film_start_angle (rad, optional, for comparisons with Raimondi & Boyd): also
     prescribe p = 0 on the axial node line at that angle (their film starts at h_max).
-    kernel: "numpy" (reference) or "compiled" (numba, dense free systems with lcp_method
-    "bpp"); None picks "compiled" where it applies and numba is installed.
+    kernel: "numpy" (reference) or "compiled" (numba, lcp_method "bpp", any mesh); None picks
+    "compiled" where it applies and numba is installed.
     """
 
     PARAMETERS = ("radius", "clearance", "length", "viscosity", "density", "n_circumferential", "n_axial",
@@ -150,7 +150,7 @@ class JournalBearing:
             self._kernel_arrays = compiled.kernel_arrays(self.ops, mesh.elements, self.p_dirichlet)
 
     def _choose_kernel(self, kernel):
-        applicable = self.lcp_method == "bpp" and self.ops.n_free <= DENSE_LIMIT
+        applicable = self.lcp_method == "bpp"
         if kernel is None:
             if os.environ.get("ROTORBEARING_KERNEL", "").strip().lower() == "numpy" or not applicable:
                 return "numpy"
@@ -159,9 +159,7 @@ class JournalBearing:
             raise BearingInputError(f"kernel must be one of {list(KERNELS)} or None, got {kernel!r}")
         if kernel == "compiled" and not applicable:
             raise BearingInputError(
-                f"kernel='compiled' needs lcp_method='bpp' (got {self.lcp_method!r}) and at most {DENSE_LIMIT} free "
-                f"nodes (the {self.mesh.n_circumferential} x {self.mesh.n_axial} mesh has {self.ops.n_free}); "
-                "use kernel='numpy'")
+                f"kernel='compiled' needs lcp_method='bpp' (got {self.lcp_method!r}); use kernel='numpy'")
         if kernel == "compiled":
             try:
                 compiled.load_kernel()

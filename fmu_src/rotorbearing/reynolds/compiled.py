@@ -137,6 +137,22 @@ def banded_order(ops) -> np.ndarray:
     return np.asarray(reverse_cuthill_mckee(pattern, symmetric_mode=True), dtype=np.int64)
 
 
+def envelope(rows, cols, n) -> tuple[np.ndarray, np.ndarray]:
+    """The lower envelope of a symmetric n x n pattern with entries at (rows, cols): (first, ptr).
+
+    Row i of the envelope holds columns first[i]..i (first[i]: its leftmost entry on or below
+    the diagonal) at positions ptr[i]..ptr[i + 1] - 1 of one flat array, the storage of the
+    kernel's free system and of its Cholesky factors (no fill falls outside it).
+    """
+    rows, cols = np.asarray(rows, np.int64), np.asarray(cols, np.int64)
+    first = np.arange(n, dtype=np.int64)
+    lower = cols <= rows
+    np.minimum.at(first, rows[lower], cols[lower])
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.arange(n) - first + 1, out=ptr[1:])
+    return first, ptr
+
+
 def kernel_arrays(ops, elements, p_dirichlet) -> tuple:
     """The state-independent arrays of :func:`kernel.evaluate`, contiguous and of fixed dtypes (one
     compiled specialisation serves every bearing)."""
@@ -144,7 +160,9 @@ def kernel_arrays(ops, elements, p_dirichlet) -> tuple:
     position = np.empty_like(order)
     position[order] = np.arange(order.size)
     free_index = np.where(ops.free_index >= 0, position[np.maximum(ops.free_index, 0)], -1)
+    nf = ops.n_free
+    env_first, env_ptr = envelope(position[ops._ff_flat // nf], position[ops._ff_flat % nf], nf)
     return tuple(np.ascontiguousarray(x, dtype=dt) for x, dt in (
         (ops.z_q, float), (ops.cos_phi, float), (ops.sin_phi, float), (ops.weights, float), (ops.N, float),
         (ops.dN_dy, float), (ops.G_flat, float), (elements, np.int64), (free_index, np.int64),
-        (order, np.int64), (p_dirichlet, float)))
+        (order, np.int64), (env_first, np.int64), (env_ptr, np.int64), (p_dirichlet, float)))

@@ -7,11 +7,11 @@ few dozen numpy calls:
 
 * kinematics of eqs. 2 and 8-12 at every quadrature point, and the element
   Poiseuille matrices and load vectors of eq. 3, scattered straight into the
-  dense free system A_ff P = b_f;
+  free system A_ff P = b_f, kept as the envelope (profile) of its lower triangle
+  on a bandwidth-reducing order of the free nodes (no n x n array);
 * the LCP 0 <= P ⊥ A P - b >= 0 by block principal pivoting with Murty's
   fallback (Judice & Pires 1994), warm-started from the previous active set,
-  each step an envelope Cholesky factor of A_FF on the current set (the free
-  nodes come in a bandwidth-reducing order);
+  each step an envelope Cholesky factor of A_FF on the current set;
 * the force of eq. 13 and, with the set frozen, K_f and D_f of eq. 17 from the
   chain rule through the kinematics and four solves with the final factor.
 
@@ -49,74 +49,94 @@ def _kinematics(e_x, e_y, de_x, de_y, omega, c, s, R1, R2):
 
 
 @njit(cache=True)
-def _cholesky_solve(L, first, x):
-    """Solve L L^T X = X in place for the columns of x (m, k); L lower triangular, row i nonzero from
-    column first[i] on (the envelope), accessed by rows only."""
+def _cholesky_solve(L, first, ptr, x):
+    """Solve L L^T X = X in place for the columns of x (m, k); L lower triangular in envelope storage:
+    row i holds columns first[i]..i at L[ptr[i]:ptr[i + 1]], accessed by rows only."""
     m, k = x.shape
     for i in range(m):
-        for r in range(first[i], i):
-            lir = L[i, r]
+        fi = first[i]
+        pi = ptr[i] - fi
+        for r in range(fi, i):
+            lir = L[pi + r]
             for c in range(k):
                 x[i, c] -= lir * x[r, c]
-        inv = 1.0 / L[i, i]
+        inv = 1.0 / L[pi + i]
         for c in range(k):
             x[i, c] *= inv
     for i in range(m - 1, -1, -1):
-        inv = 1.0 / L[i, i]
+        fi = first[i]
+        pi = ptr[i] - fi
+        inv = 1.0 / L[pi + i]
         for c in range(k):
             x[i, c] *= inv
-        for r in range(first[i], i):
-            lir = L[i, r]
+        for r in range(fi, i):
+            lir = L[pi + r]
             for c in range(k):
                 x[r, c] -= lir * x[i, c]
 
 
 @njit(cache=True)
-def _factor_subset(A, idx, m):
-    """Envelope Cholesky factor of A[idx[:m], idx[:m]]: (L, first), L lower with row i zero left of first[i].
+def _factor_subset(A, env_first, env_ptr, active, idx, m):
+    """Envelope Cholesky factor of A[idx[:m], idx[:m]] (idx = the members of ``active``, ascending).
 
-    The free nodes come in a bandwidth-reducing order (reverse Cuthill-McKee, see
-    :mod:`rotorbearing.reynolds.compiled`), so every principal submatrix is banded and its
-    factor keeps to the envelope of the rows (no fill outside it).  Raises
-    numpy.linalg.LinAlgError if the submatrix is not positive definite.
+    A is the lower envelope of the free system (row i, columns env_first[i]..i at
+    A[env_ptr[i]:env_ptr[i + 1]]) on a bandwidth-reducing order (reverse Cuthill-McKee, see
+    :mod:`rotorbearing.reynolds.compiled`).  Row k of the principal submatrix starts at the
+    first member of the set at or after its row's envelope start, and its factor keeps to that
+    envelope (no fill outside it), so the cost is that of the band.  Returns (L, first, ptr) in
+    the same storage; raises numpy.linalg.LinAlgError if the submatrix is not positive definite.
     """
-    L = np.zeros((m, m))
+    n = active.shape[0]
+    members_before = np.empty(n + 1, np.int64)  # members_before[c]: members of the set with index < c
+    count = 0
+    for c in range(n):
+        members_before[c] = count
+        if active[c]:
+            count += 1
+    members_before[n] = count
     first = np.empty(m, np.int64)
+    ptr = np.empty(m + 1, np.int64)
+    ptr[0] = 0
+    for i in range(m):
+        first[i] = members_before[env_first[idx[i]]]
+        ptr[i + 1] = ptr[i] + i - first[i] + 1
+    L = np.empty(ptr[m])
     for i in range(m):
         ii = idx[i]
-        f = i
-        for j in range(i):
-            if A[ii, idx[j]] != 0.0:
-                f = j
-                break
-        first[i] = f
-        for j in range(f, i + 1):
-            L[i, j] = A[ii, idx[j]]
+        row = env_ptr[ii] - env_first[ii]
+        pi = ptr[i] - first[i]
+        for j in range(first[i], i + 1):
+            L[pi + j] = A[row + idx[j]]
     for i in range(m):
         fi = first[i]
+        pi = ptr[i] - fi
         for j in range(fi, i + 1):
-            start = max(fi, first[j])
-            acc = L[i, j]
+            fj = first[j]
+            pj = ptr[j] - fj
+            start = max(fi, fj)
+            acc = L[pi + j]
             for k in range(start, j):
-                acc -= L[i, k] * L[j, k]
+                acc -= L[pi + k] * L[pj + k]
             if j < i:
-                L[i, j] = acc / L[j, j]
+                L[pi + j] = acc / L[pj + j]
             else:
                 if not acc > 0.0:
                     raise np.linalg.LinAlgError("Poiseuille matrix not positive definite")
-                L[i, i] = math.sqrt(acc)
-    return L, first
+                L[pi + i] = math.sqrt(acc)
+    return L, first, ptr
 
 
 @njit(cache=True)
-def _bpp(A, b, active, max_full_swaps, murty_only, rank):
+def _bpp(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank):
     """Block principal pivoting (reynolds.lcp.block_principal_pivoting, the same rules).
 
+    A (with env_first, env_ptr): the symmetric free system in lower envelope storage, see
+    :func:`_factor_subset`.
     ``active`` (bool, n) is the warm start on entry and the final set on exit; ``murty_only``
     uses single pivots throughout (for tests of the fallback); ``rank`` (int, n): the index each
     unknown has in the reference's order, for Murty's rule (largest index first).
-    Returns (P, w, iterations, murty_steps, status, L, first, idx, m): L (envelope ``first``)
-    the Cholesky factor of A_FF on the final set F = idx[:m].
+    Returns (P, w, iterations, murty_steps, status, L, first, ptr, idx, m): L (envelope storage
+    ``first``, ``ptr``) the Cholesky factor of A_FF on the final set F = idx[:m].
     """
     n = b.shape[0]
     max_iter = (10 * n + 50) * (20 if murty_only else 1)
@@ -132,8 +152,9 @@ def _bpp(A, b, active, max_full_swaps, murty_only, rank):
     idx = np.empty(n, np.int64)
     sol = np.empty((n, 1))
     bad = np.zeros(n, np.bool_)
-    L = np.empty((0, 0))
+    L = np.empty(0)
     first = np.empty(0, np.int64)
+    ptr = np.zeros(1, np.int64)
     m = 0
     for it in range(1, max_iter + 1):
         m = 0
@@ -143,23 +164,32 @@ def _bpp(A, b, active, max_full_swaps, murty_only, rank):
                 idx[m] = i
                 m += 1
         if m > 0:
-            L, first = _factor_subset(A, idx, m)
+            L, first, ptr = _factor_subset(A, env_first, env_ptr, active, idx, m)
             for k in range(m):
                 sol[k, 0] = b[idx[k]]
-            _cholesky_solve(L, first, sol[:m])
+            _cholesky_solve(L, first, ptr, sol[:m])
             for k in range(m):
                 P[idx[k]] = sol[k, 0]
         scale_p = 1e-300
         for i in range(n):
             if abs(P[i]) > scale_p:
                 scale_p = abs(P[i])
+        for i in range(n):  # w = A P - b, by the rows of the lower envelope and their transposes
+            w[i] = -b[i]
+        for i in range(n):
+            fi = env_first[i]
+            row = env_ptr[i] - fi
+            p_i = P[i]
+            acc = A[row + i] * p_i
+            for j in range(fi, i):
+                a = A[row + j]
+                acc += a * P[j]
+                w[j] += a * p_i
+            w[i] += acc
         n_bad = 0
         last_bad = -1
         for i in range(n):
-            acc = -b[i]
-            for k in range(m):
-                acc += A[i, idx[k]] * P[idx[k]]
-            w[i] = acc
+            acc = w[i]
             if active[i]:
                 flag = P[i] < -_TOL_P * scale_p
             else:
@@ -177,7 +207,7 @@ def _bpp(A, b, active, max_full_swaps, murty_only, rank):
                         P[i] = 0.0
                 else:
                     P[i] = 0.0
-            return P, w, it, murty, STATUS_OK, L, first, idx, m
+            return P, w, it, murty, STATUS_OK, L, first, ptr, idx, m
         if n_bad < best_infeasible and not murty_only:
             best_infeasible = n_bad
             swaps_left = max_full_swaps
@@ -192,19 +222,22 @@ def _bpp(A, b, active, max_full_swaps, murty_only, rank):
         else:  # Murty's rule on the largest infeasible index
             murty += 1
             active[last_bad] = not active[last_bad]
-    return P, w, max_iter, murty, STATUS_NO_CONVERGENCE, L, first, idx, m
+    return P, w, max_iter, murty, STATUS_NO_CONVERGENCE, L, first, ptr, idx, m
 
 
 @njit(cache=True)
 def _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
-              z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, p_dirichlet, nf):
-    """Dense free system A_ff, b_f - A_fd p_d (eq. 3) and the journal normal n1 at the points (eq. 13)."""
+              z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, env_first, env_ptr,
+              p_dirichlet, nf):
+    """Free system A_ff (lower envelope, see :func:`_factor_subset`), b_f - A_fd p_d (eq. 3) and the
+    journal normal n1 at the points (eq. 13).  The element matrices are symmetric, so each
+    entry below the diagonal is summed once, from the (i, j) of the element with fi >= fj."""
     ne, nq = z_q.shape
     inv12 = 1.0 / (12.0 * viscosity)
     half_rho = 0.5 * density
     nx = np.empty((ne, nq))
     ny = np.empty((ne, nq))
-    A = np.zeros((nf, nf))
+    A = np.zeros(env_ptr[nf])
     b = np.zeros(nf)
     Ae = np.empty(64)
     be = np.empty(8)
@@ -238,11 +271,13 @@ def _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visc
             if fi < 0:
                 continue
             b[fi] += be[i]
+            row = env_ptr[fi] - env_first[fi]
             for j in range(8):
                 node_j = elements[e, j]
                 fj = free_index[node_j]
                 if fj >= 0:
-                    A[fi, fj] += Ae[i * 8 + j]
+                    if fj <= fi:
+                        A[row + fj] += Ae[i * 8 + j]
                 else:
                     b[fi] -= Ae[i * 8 + j] * p_dirichlet[node_j]
     return A, b, nx, ny
@@ -250,16 +285,17 @@ def _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visc
 
 @njit(cache=True)
 def evaluate(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
-             z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order, p_dirichlet,
-             active, linearize):
-    """One bearing evaluation (eqs. 3, 13 and 17) on a dense free system.
+             z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order, env_first, env_ptr,
+             p_dirichlet, active, linearize):
+    """One bearing evaluation (eqs. 3, 13 and 17) on the free system in envelope storage.
 
     e0 = r - a + tilt * z_offset (mid-plane eccentricity), tilt the journal's slope; the
     eccentricity at a point is e0 + tilt * z.  ``active`` (bool, n_free): warm start on
     entry, final cavitation set on exit.  ``free_index`` maps a node to its position in the
     kernel's order of the free nodes (-1 for prescribed nodes), ``order`` a position to the
     node's index in the reference's order (:attr:`ReynoldsOperators.free`); inputs and
-    outputs on the free nodes are in the reference's order.
+    outputs on the free nodes are in the reference's order.  env_first, env_ptr: the envelope
+    of A_ff's lower triangle in the kernel's order (:func:`_factor_subset`).
 
     Returns (status, iterations, murty_steps, P_nodes, P_free, w_free, force (2,),
     dF (4, 2) = dF/d(r_x, r_y, v_x, v_y), filled only if ``linearize``).
@@ -267,13 +303,14 @@ def evaluate(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visco
     ne, nq = z_q.shape
     n_nodes = free_index.shape[0]
     A, b, nx, ny = _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
-                             z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, p_dirichlet,
-                             active.shape[0])
+                             z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index,
+                             env_first, env_ptr, p_dirichlet, active.shape[0])
     nf = active.shape[0]
     active_b = np.empty(nf, np.bool_)  # the kernel's (bandwidth-reducing) order of the free nodes
     for k in range(nf):
         active_b[k] = active[order[k]]
-    P_b, w_b, iterations, murty, status, L, first, idx, m = _bpp(A, b, active_b, 3, False, order)
+    P_b, w_b, iterations, murty, status, L, first, ptr, idx, m = _bpp(A, env_first, env_ptr, b, active_b, 3,
+                                                                       False, order)
     P_free = np.empty(nf)
     w_free = np.empty(nf)
     for k in range(nf):
@@ -307,14 +344,14 @@ def evaluate(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visco
         return status, iterations, murty, P, P_free, w_free, force, dF
     _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
                z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, nx, ny, P, p_q,
-               L, first, idx, m, dF)
+               L, first, ptr, idx, m, dF)
     return status, iterations, murty, P, P_free, w_free, force, dF
 
 
 @njit(cache=True)
 def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
                z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, nx, ny, P, p_q,
-               L, first, idx, m, dF):
+               L, first, ptr, idx, m, dF):
     """dF/d(r_x, r_y, v_x, v_y) with the cavitation set frozen (eq. 17), into dF (4, 2).
 
     dP_F = A_FF^-1 (db_F - dA_F. P), dF = dW P + W dP.  The point derivatives of h, v1,
@@ -399,7 +436,7 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
         for k in range(m):
             for d in range(4):
                 x[k, d] = rhs_free[idx[k], d]
-        _cholesky_solve(L, first, x)
+        _cholesky_solve(L, first, ptr, x)
         node_of_free = np.empty(nf, np.int64)
         for i in range(n_nodes):
             if free_index[i] >= 0:
