@@ -94,6 +94,27 @@ def test_compiled_lcp_murty_fallback_terminates_on_adversarial_start():
     assert P.min() >= 0 and w.min() >= -1e-10 * np.abs(b).max()
 
 
+def test_envelope_cholesky_of_a_principal_submatrix_equals_lapack():
+    """The kernel's envelope storage and factor against numpy's dense Cholesky of the same submatrix,
+    on the RCM order of a 24 x 6 mesh, with a scattered third of the nodes left out of the set."""
+    jb = JournalBearing(kernel="numpy", n_circumferential=24, n_axial=6)
+    A, _, _, _ = jb.assemble([10e-6, -70e-6], [0.0, 0.0], OMEGA)
+    order = compiled.banded_order(jb.ops)
+    A = A.toarray()[np.ix_(jb.ops.free, jb.ops.free)][np.ix_(order, order)]
+    n = A.shape[0]
+    first, ptr = compiled.envelope(*np.nonzero(A), n)
+    assert ptr[-1] < n * n / 4  # the band, not the square
+    lower = np.concatenate([A[i, first[i]:i + 1] for i in range(n)])
+    active = np.arange(n) % 3 != 1
+    idx = np.flatnonzero(active).astype(np.int64)
+    L, f, p = compiled.load_kernel()._factor_subset(lower, first, ptr, active, idx, idx.size)
+    dense = np.zeros((idx.size, idx.size))
+    for i in range(idx.size):
+        dense[i, f[i]:i + 1] = L[p[i]:p[i + 1]]
+    exact = np.linalg.cholesky(A[np.ix_(idx, idx)])
+    assert np.abs(dense - exact).max() <= 1e-12 * np.abs(exact).max()
+
+
 def test_kernel_selection_and_its_errors(monkeypatch):
     assert JournalBearing().kernel == "compiled"
     assert JournalBearing(lcp_method="pgs").kernel == "numpy"  # the compiled kernel pivots only
