@@ -14,8 +14,8 @@ cavitation set frozen at the solution (exact derivatives of the active branch).
 Two implementations of one evaluation, selected by ``kernel``: "numpy" (the reference,
 vectorised numpy/scipy in :mod:`.reynolds.assembly` and :mod:`.reynolds.lcp`) and
 "compiled" (:mod:`.reynolds.kernel`, numba; the free system in envelope storage).  The default
-uses the compiled kernel where it applies (lcp_method "bpp") and numba is installed (``ROTORBEARING_KERNEL=numpy``
-switches the default off process-wide).
+uses the compiled kernel where it applies (lcp_method "bpp") and numba is installed
+(``ROTORBEARING_KERNEL=numpy`` switches the default off process-wide).
 """
 from __future__ import annotations
 
