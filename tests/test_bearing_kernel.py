@@ -23,6 +23,8 @@ CONFIGURATIONS = {
     "24x6, thin oil": dict(n_circumferential=24, n_axial=6, viscosity=0.004),
     "1x1": dict(n_circumferential=1, n_axial=1),
 }
+# the fine mesh of the diagnosis's correction (2176 free nodes, sparse LU in the reference): two states
+FINE = {"64x12 fine mesh, tilted": dict(n_circumferential=64, n_axial=12, tilt_x=1e-3, tilt_y=-5e-4)}
 
 
 def states(n=12, seed=3):
@@ -41,13 +43,14 @@ def relative(x, ref):
     return np.abs(np.asarray(x) - ref).max() / max(np.abs(ref).max(), 1e-300)
 
 
-@pytest.mark.parametrize("config", CONFIGURATIONS, ids=list(CONFIGURATIONS))
+@pytest.mark.parametrize("config", [*CONFIGURATIONS, *FINE], ids=[*CONFIGURATIONS, *FINE])
 def test_compiled_kernel_equals_numpy_reference_to_round_off(config):
     """Same force, K, D, pressure, residual, cavitation set and pivoting steps along one warm-started path."""
-    kw = CONFIGURATIONS[config]
+    kw = {**CONFIGURATIONS, **FINE}[config]
     reference, fast = JournalBearing(kernel="numpy", **kw), JournalBearing(kernel="compiled", **kw)
     assert fast.kernel == "compiled" and reference.kernel == "numpy"
-    for r, v, omega, a in states():
+    path = states() if config in CONFIGURATIONS else states(n=12)[5:7]  # eps ~ 0.41, 0.49 (cheap)
+    for r, v, omega, a in path:
         ref, res = reference.evaluate(r, v, omega, a), fast.evaluate(r, v, omega, a)
         scale_F = max(np.abs(ref.force).max(), 1e-9 * fast.radius * fast.length * 1e5)
         assert np.abs(res.force - ref.force).max() <= 1e-11 * scale_F
@@ -79,11 +82,37 @@ def test_compiled_lcp_murty_fallback_terminates_on_adversarial_start():
     b = np.ascontiguousarray(b[free])
     exact = solve_lcp(A, b)
     active = ~exact.active_set
-    P, w, iterations, murty, status, *_ = compiled.load_kernel()._bpp(A, b, active, 3, True, np.arange(b.size))
+    rows, cols = np.nonzero(A)
+    first, ptr = compiled.envelope(rows, cols, b.size)
+    lower = np.concatenate([A[i, first[i]:i + 1] for i in range(b.size)])
+    assert lower.size == ptr[-1]
+    P, w, iterations, murty, status, *_ = compiled.load_kernel()._bpp(lower, first, ptr, b, active, 3, True,
+                                                                      np.arange(b.size))
     assert status == 0 and murty > 0
     assert np.array_equal(active, exact.active_set)
     assert np.abs(P - exact.pressure).max() <= 1e-9 * np.abs(exact.pressure).max()
     assert P.min() >= 0 and w.min() >= -1e-10 * np.abs(b).max()
+
+
+def test_envelope_cholesky_of_a_principal_submatrix_equals_lapack():
+    """The kernel's envelope storage and factor against numpy's dense Cholesky of the same submatrix,
+    on the RCM order of a 24 x 6 mesh, with a scattered third of the nodes left out of the set."""
+    jb = JournalBearing(kernel="numpy", n_circumferential=24, n_axial=6)
+    A, _, _, _ = jb.assemble([10e-6, -70e-6], [0.0, 0.0], OMEGA)
+    order = compiled.banded_order(jb.ops)
+    A = A.toarray()[np.ix_(jb.ops.free, jb.ops.free)][np.ix_(order, order)]
+    n = A.shape[0]
+    first, ptr = compiled.envelope(*np.nonzero(A), n)
+    assert ptr[-1] < n * n / 4  # the band, not the square
+    lower = np.concatenate([A[i, first[i]:i + 1] for i in range(n)])
+    active = np.arange(n) % 3 != 1
+    idx = np.flatnonzero(active).astype(np.int64)
+    L, f, p = compiled.load_kernel()._factor_subset(lower, first, ptr, active, idx, idx.size)
+    dense = np.zeros((idx.size, idx.size))
+    for i in range(idx.size):
+        dense[i, f[i]:i + 1] = L[p[i]:p[i + 1]]
+    exact = np.linalg.cholesky(A[np.ix_(idx, idx)])
+    assert np.abs(dense - exact).max() <= 1e-12 * np.abs(exact).max()
 
 
 def test_kernel_selection_and_its_errors(monkeypatch):
@@ -93,8 +122,7 @@ def test_kernel_selection_and_its_errors(monkeypatch):
         JournalBearing(kernel="fortran")
     with pytest.raises(BearingInputError, match="lcp_method='bpp'"):
         JournalBearing(kernel="compiled", lcp_method="pgs")
-    with pytest.raises(BearingInputError, match="free nodes"):
-        JournalBearing(kernel="compiled", n_circumferential=64, n_axial=12)
+    assert JournalBearing(n_circumferential=64, n_axial=12).kernel == "compiled"  # faster there too
     monkeypatch.setenv("ROTORBEARING_KERNEL", "numpy")
     assert JournalBearing().kernel == "numpy"
     assert JournalBearing(kernel="compiled").kernel == "compiled"  # an explicit choice wins
