@@ -1,6 +1,6 @@
 """One BLAS thread: at this project's matrix sizes (~100-1000 unknowns) multithreaded BLAS is much
-slower, and on a loaded machine catastrophically so (measured: a 32 x 6 bearing evaluation took 2.8 s
-instead of 22 ms with OpenBLAS threads competing for 2 busy cores).
+slower, and on a loaded machine catastrophically so (the measurement is in docs/performance.md,
+"Small measurements behind design choices").
 
 Environment variables only act before numpy is first imported; hosts (fmpy, FMU importers, user
 scripts) usually import numpy first, so the limit is also applied at run time with threadpoolctl.

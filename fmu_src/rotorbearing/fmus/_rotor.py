@@ -52,8 +52,8 @@ Within a step the system above is linear with constant coefficients plus the har
 unbalance.  The unbalance is generated exactly by the oscillator ``(c, s)' = omega (-s, c)``,
 so with ``X = (q, q', cos phi, sin phi, 1)`` the step is ``X(t+h) = expm(A h) X(t)`` with
 the matrix exponential by scaling and squaring with the [13/13] Pade approximant (Higham 2005;
-:func:`expm`, agrees with ``scipy.linalg.expm`` to 1e-15 but costs 0.05 ms instead of ~10 ms for
-these small matrices with scipy 1.17) -- exact for the linearised force (no truncation error, unconditionally
+:func:`expm`, agrees with ``scipy.linalg.expm`` to 1e-15 at a small fraction of its cost for these
+small matrices: docs/performance.md, "Small measurements behind design choices") -- exact for the linearised force (no truncation error, unconditionally
 stable, also for the elastic rotor's 2.3 kHz modes at millisecond steps).  Velocities are scaled
 by the highest natural frequency inside ``A`` to keep its entries balanced.  For
 ``"linearized"`` the propagator is cached per (h, omega).
