@@ -243,14 +243,16 @@ class JournalBearing:
             return self._evaluate_compiled(e0, v, omega, h_min, linearize)
         return self._evaluate_numpy(np.array(r), np.array(v), omega, np.array(a), h_min, e0, linearize)
 
-    def _evaluate_compiled(self, e0, v, omega, h_min, linearize):
+    def _run_compiled_kernel(self, e0, v, omega, linearize):
+        """One call of the compiled kernel from the warm-start set (eqs. 3, 13, 17); the set is updated
+        only when the LCP converged. Returns the kernel's outputs after its status, and the new set."""
         n_free = self.ops.n_free
         if self.warm_start is None:
             active = np.zeros(n_free, dtype=bool)
         else:
             if self.warm_start.shape != (n_free,):
                 raise ValueError(f"warm-start active set has shape {self.warm_start.shape}, expected ({n_free},)")
-            active = self.warm_start.copy()
+            active = self.warm_start.copy()  # the kernel pivots in place; a failed solve keeps the old set
         kernel = compiled.load_kernel()
         status, iterations, murty, P, P_free, w_free, force, dF = kernel.evaluate(
             e0[0], e0[1], float(self.tilt[0]), float(self.tilt[1]), v[0], v[1], omega, self.journal_radius,
@@ -258,6 +260,10 @@ class JournalBearing:
         if status != kernel.STATUS_OK:
             raise RuntimeError(f"cavitation LCP failed: no convergence in {iterations} pivoting steps")
         self.warm_start = active
+        return iterations, murty, P, P_free, w_free, force, dF, active
+
+    def _evaluate_compiled(self, e0, v, omega, h_min, linearize):
+        iterations, murty, P, P_free, w_free, force, dF, active = self._run_compiled_kernel(e0, v, omega, linearize)
         lcp = LCPResult(P_free, w_free, active.copy(), iterations, True, "converged", murty, "bpp", None)
         stiffness = damping = None
         if linearize:
@@ -314,20 +320,7 @@ class JournalBearing:
                     res.eccentricity_ratio, res.h_min, res.p_max)
         r, v, omega, a = self._validated((r_x, r_y), (v_x, v_y), omega, (a_x, a_y))
         h_min, e0 = self._check_film(r, a)
-        n_free = self.ops.n_free
-        if self.warm_start is None:
-            active = np.zeros(n_free, dtype=bool)
-        elif self.warm_start.shape != (n_free,):
-            raise ValueError(f"warm-start active set has shape {self.warm_start.shape}, expected ({n_free},)")
-        else:
-            active = self.warm_start.copy()  # the kernel pivots in place; a failed solve keeps the old set
-        kernel = compiled.load_kernel()
-        status, iterations, _, P, _, _, force, dF = kernel.evaluate(
-            e0[0], e0[1], float(self.tilt[0]), float(self.tilt[1]), v[0], v[1], omega, self.journal_radius,
-            self.radius, self.density, self.viscosity, *self._kernel_arrays, active, True)
-        if status != kernel.STATUS_OK:
-            raise RuntimeError(f"cavitation LCP failed: no convergence in {iterations} pivoting steps")
-        self.warm_start = active
+        _, _, P, _, _, force, dF, _ = self._run_compiled_kernel(e0, v, omega, True)
         (fx_rx, fy_rx), (fx_ry, fy_ry), (fx_vx, fy_vx), (fx_vy, fy_vy) = dF.tolist()  # rows d/d(r_x, r_y, v_x, v_y)
         f_x, f_y = force.tolist()
         return (f_x, f_y, -fx_rx, -fx_ry, -fy_rx, -fy_ry, -fx_vx, -fx_vy, -fy_vx, -fy_vy,
