@@ -35,6 +35,13 @@ What the framework takes care of, so a wrapper does not have to:
   into each FMU by :mod:`._build` makes the FMI function return the worst
   status logged during the call (so invalid parameters give ``fmi2Error`` from
   ``fmi2ExitInitializationMode`` / ``fmi2DoStep``).
+* **Real values without pythonfmu**: inside an FMU whose binary is the shim, the
+  slave shares its Real inputs and outputs with the shim (:mod:`._shared`): the
+  shim serves ``fmi2SetReal`` / ``fmi2GetReal`` of them from that buffer and calls
+  :meth:`FmuSlave._shim_refresh` / :meth:`FmuSlave._shim_step` itself.  Every
+  other entry point reads the inputs the shim holds first (:meth:`_pull_inputs`)
+  and leaves the buffer current (:meth:`_publish`), so FMU states, parameters and
+  errors behave exactly as without it.
 * **Model description**: causality/variability/initial, descriptions, SI units
   and the ModelStructure (output dependencies, InitialUnknowns) are derived from
   the declarations; :mod:`._build` writes them into the built FMU.
@@ -45,6 +52,7 @@ be bundled into an FMU under a content-hashed name (see :mod:`._build`).
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import pickle
 import sys
@@ -55,6 +63,8 @@ from typing import Any, ClassVar, Mapping, Sequence
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real
+
+from . import _shared
 
 __all__ = ["Variable", "parameter", "input_", "output", "FmuSlave", "STATE_FORMAT"]
 
@@ -115,6 +125,21 @@ def output(name, unit, description, *, depends_on=None, type=float) -> Variable:
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input, "output": Fmi2Causality.output}
 _VARIABILITY = {v.name: v for v in Fmi2Variability}
 _PY_TYPE = {float: Real, int: Integer, bool: Boolean}
+
+
+def _synced(method):
+    """An FMI entry point reached through pythonfmu: it sees the inputs the shim holds and leaves
+    the shim's buffer holding the slave's values (see :mod:`._shared`)."""
+
+    @functools.wraps(method)
+    def entry(self, *args):
+        self._pull_inputs()
+        try:
+            return method(self, *args)
+        finally:
+            self._publish()
+
+    return entry
 
 
 def _fmt(value) -> str:
@@ -184,6 +209,72 @@ class FmuSlave(Fmi2Slave):
                                              if name in self._parameter_names)
         self._output_types = {v.name: v.type for v in cls.variables if v.causality == "output"}
         self._outputs_all_real = all(t is float for t in self._output_types.values())
+        self._attach_shared()
+
+    # ------------------------------------------------------------------ the shim's Real buffer
+    def _attach_shared(self):
+        """Share the Real inputs and outputs with the shim, if this slave is being instantiated by one."""
+        self._shared_header = self._shared_values = None
+        vr_of = {var.name: vr for vr, var in self.vars.items()}
+        held_inputs = tuple(v.name for v in self.variables if v.causality == "input" and v.type is float)
+        held_outputs = tuple(v.name for v in self.variables if v.causality == "output" and v.type is float)
+        self._shim_methods = (self._shim_refresh, self._shim_step)  # borrowed by the shim
+        attached = _shared.attach(self.modelName, [vr_of[n] for n in held_inputs],
+                                  [vr_of[n] for n in held_outputs], *self._shim_methods)
+        if attached is None:
+            return
+        self._held_inputs, self._held_outputs = held_inputs, held_outputs
+        self._held_names = held_inputs + held_outputs
+        self._n_held_inputs = len(held_inputs)
+        self._shared_header, self._shared_values = attached
+        self._publish()
+
+    def _pull_inputs(self):
+        """Take the inputs the shim set since the slave last saw them (they invalidate the outputs)."""
+        header = self._shared_header
+        if header is not None and header.inputs_changed:
+            header.inputs_changed = 0
+            self._values.update(zip(self._held_inputs, self._shared_values[:self._n_held_inputs]))
+            self._outputs_valid = False
+
+    def _publish(self):
+        """Write every held value and whether the outputs are current into the shim's buffer."""
+        header = self._shared_header
+        if header is not None:
+            values = self._values
+            self._shared_values[:] = [values[name] for name in self._held_names]
+            header.outputs_current = 1 if self._outputs_valid else 0
+
+    def _publish_outputs(self):
+        values = self._values
+        self._shared_values[self._n_held_inputs:] = [values[name] for name in self._held_outputs]
+        self._shared_header.outputs_current = 1 if self._outputs_valid else 0
+
+    def _shim_code(self, failed: bool) -> int:
+        return (1 if failed else 0) | (2 if self.log_queue else 0)
+
+    def _shim_refresh(self) -> int:
+        """The shim's fmi2GetReal of outputs that are not current: what :meth:`get_real` does."""
+        try:
+            self._pull_inputs()
+            self._ensure_outputs()
+            self._publish_outputs()
+        except Exception as e:
+            self.log(f"computing the outputs failed: {type(e).__name__}: {e}", Fmi2Status.error)
+        return self._shim_code(False)
+
+    def _shim_step(self) -> int:
+        """The shim's fmi2DoStep: :meth:`do_step` at the time and step the shim wrote."""
+        header = self._shared_header
+        ok = False
+        try:
+            self._pull_inputs()
+            ok = self._do_step(header.time, header.step)
+            self._publish_outputs()
+        except Exception as e:
+            self.log(f"fmi2DoStep failed: {type(e).__name__}: {e}", Fmi2Status.error)
+            ok = False
+        return self._shim_code(not ok)
 
     # ------------------------------------------------------------------ variables
     def _register(self, v: Variable):
@@ -207,13 +298,17 @@ class FmuSlave(Fmi2Slave):
         if name in self._parameter_names:
             self._params_dirty = True
 
-    def _get_output(self, name):
+    def _ensure_outputs(self):
+        """Compute the outputs if an input or parameter changed since (warn once if that failed)."""
         if not self._outputs_valid:
             self._refresh()
             if self._problem is not None:
                 status, msg = self._problem
                 # the doStep that follows reports the failure with its status
                 self.log(f"{msg}; outputs are NaN", Fmi2Status.warning)
+
+    def _get_output(self, name):
+        self._ensure_outputs()
         return self._values[name]
 
     def parameters(self) -> dict:
@@ -340,9 +435,11 @@ class FmuSlave(Fmi2Slave):
         self.log(f"{where}: {msg}", status)
 
     # ------------------------------------------------------------------ FMI entry points
+    @_synced
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._time = float(start_time)
 
+    @_synced
     def exit_initialization_mode(self):
         try:
             self._initialized = True
@@ -355,7 +452,7 @@ class FmuSlave(Fmi2Slave):
         except Exception as e:
             self.log(f"fmi2ExitInitializationMode failed: {type(e).__name__}: {e}", Fmi2Status.error)
 
-    def do_step(self, current_time, step_size):
+    def _do_step(self, current_time, step_size):
         try:
             self._time = float(current_time)
             if not self._ensure_model():
@@ -387,6 +484,8 @@ class FmuSlave(Fmi2Slave):
             self.log(f"fmi2DoStep failed: {type(e).__name__}: {e}\n{traceback.format_exc()}", Fmi2Status.error)
             return False
 
+    do_step = _synced(_do_step)
+
     # getters/setters: never let an exception reach pythonfmu (fatal + freed instance)
     def _guard_get(self, method, vrs, fill):
         try:
@@ -402,6 +501,7 @@ class FmuSlave(Fmi2Slave):
             self.log(f"set of value references {list(vrs)} to {list(values)} failed: {type(e).__name__}: {e}",
                      Fmi2Status.error)
 
+    @_synced
     def get_real(self, vrs):
         try:
             names = [self._real_names[vr] for vr in vrs]
@@ -411,7 +511,7 @@ class FmuSlave(Fmi2Slave):
             if not self._outputs_valid:
                 for name in names:
                     if name in self._output_names:
-                        self._get_output(name)  # refresh once (and log a failure once)
+                        self._ensure_outputs()  # refresh once (and log a failure once)
                         break
             values = self._values
             return [float(values[name]) for name in names]
@@ -419,15 +519,19 @@ class FmuSlave(Fmi2Slave):
             self.log(f"get of value references {list(vrs)} failed: {type(e).__name__}: {e}", Fmi2Status.error)
             return [math.nan] * len(vrs)
 
+    @_synced
     def get_integer(self, vrs):
         return self._guard_get(Fmi2Slave.get_integer, vrs, 0)
 
+    @_synced
     def get_boolean(self, vrs):
         return self._guard_get(Fmi2Slave.get_boolean, vrs, False)
 
+    @_synced
     def get_string(self, vrs):
         return self._guard_get(Fmi2Slave.get_string, vrs, "")
 
+    @_synced
     def set_real(self, vrs, values):
         settable = self._real_settable
         if not settable.keys() >= set(vrs):  # outputs or other types: pythonfmu's path reports them
@@ -443,12 +547,15 @@ class FmuSlave(Fmi2Slave):
             self.log(f"set of value references {list(vrs)} to {list(values)} failed: {type(e).__name__}: {e}",
                      Fmi2Status.error)
 
+    @_synced
     def set_integer(self, vrs, values):
         self._guard_set(Fmi2Slave.set_integer, vrs, values)
 
+    @_synced
     def set_boolean(self, vrs, values):
         self._guard_set(Fmi2Slave.set_boolean, vrs, values)
 
+    @_synced
     def set_string(self, vrs, values):
         self._guard_set(Fmi2Slave.set_string, vrs, values)
 
@@ -457,6 +564,7 @@ class FmuSlave(Fmi2Slave):
     # fmi2FMUstate (a new reference, freed by fmi2FreeFMUstate), passes it back
     # unchanged to _set_fmu_state, and calls the *class* attributes
     # _fmu_state_to_bytes / _fmu_state_from_bytes for (de)serialisation.
+    @_synced
     def _get_fmu_state(self):
         try:
             state = {
@@ -476,6 +584,7 @@ class FmuSlave(Fmi2Slave):
             self.log(f"fmi2GetFMUstate failed: {type(e).__name__}: {e}", Fmi2Status.error)
             return {"format": "invalid", "reason": f"fmi2GetFMUstate failed: {e}"}
 
+    @_synced
     def _set_fmu_state(self, state):
         try:
             if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:

@@ -124,6 +124,15 @@ typedef struct {
 
 #define EXPORT __attribute__((visibility("default")))
 
+/* The Real buffer shared with the slave (point 6 of the module docstring); the Python side's
+   layout is fmus/_shared.py's _Header followed by the values. */
+typedef struct {
+    double time, step;   /* arguments of the doStep the shim hands to the slave's step method */
+    int inputsChanged;   /* set by a served fmi2SetReal; the slave reads the inputs and clears it */
+    int outputsCurrent;  /* set by the slave: the outputs held are those of the inputs held */
+    double values[];     /* slots [0, nIn): Real inputs, [nIn, n): Real outputs */
+} Shared;
+
 typedef struct {
     void* real;
     fmi2CallbackFunctions user;
@@ -133,6 +142,12 @@ typedef struct {
     size_t nCategories;
     int worst;
     int dead;
+    Shared* shared;       /* NULL: every call goes to pythonfmu */
+    size_t nIn, n;
+    int* slotOf;          /* value reference -> slot, -1 if not held */
+    size_t nSlotOf;
+    void* refresh;        /* borrowed PyObject*: the slave's bound methods, alive as long as the slave */
+    void* step;
 } Shim;
 
 static void* lib = NULL;
@@ -434,6 +449,94 @@ static fmi2Status merge(Shim* s, fmi2Status st) {
     return st;
 }
 
+/* ---- the Real buffer, point 6 of the module docstring ---------------------------------- */
+static struct {
+    int ready;
+    int (*ensure)(void);
+    void (*release)(int);
+    void* (*call)(void*, void*);
+    long (*asLong)(void*);
+    void (*decref)(void*);
+    void* (*occurred)(void);
+    void (*clear)(void);
+} py;
+
+static int resolvePython(void) {
+    if (py.ready) return 1;
+    py.ensure = (int (*)(void)) dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    py.release = (void (*)(int)) dlsym(RTLD_DEFAULT, "PyGILState_Release");
+    py.call = (void* (*)(void*, void*)) dlsym(RTLD_DEFAULT, "PyObject_CallObject");
+    py.asLong = (long (*)(void*)) dlsym(RTLD_DEFAULT, "PyLong_AsLong");
+    py.decref = (void (*)(void*)) dlsym(RTLD_DEFAULT, "Py_DecRef");
+    py.occurred = (void* (*)(void)) dlsym(RTLD_DEFAULT, "PyErr_Occurred");
+    py.clear = (void (*)(void)) dlsym(RTLD_DEFAULT, "PyErr_Clear");
+    py.ready = py.ensure && py.release && py.call && py.asLong && py.decref && py.occurred && py.clear;
+    return py.ready;
+}
+
+/* the instance whose slave is being constructed in this thread (fmi2Instantiate, fmi2Reset) */
+static __thread Shim* attaching = NULL;
+
+static void detach(Shim* s) {
+    free(s->shared);
+    free(s->slotOf);
+    s->shared = NULL;
+    s->slotOf = NULL;
+    s->nSlotOf = s->n = s->nIn = 0;
+    s->refresh = s->step = NULL;
+}
+
+/* Called by the slave's constructor (fmus/_shared.py, through ctypes): hold its nIn Real inputs and
+   nOut Real outputs, value references vrs[0..nIn+nOut); `refresh` and `step` are the slave's bound
+   methods. Returns the buffer, or NULL (no instance being constructed, no Python C API, no memory):
+   then every call goes to pythonfmu as before. */
+EXPORT Shared* rotorbearing_shim_attach(size_t nIn, size_t nOut, const fmi2ValueReference* vrs,
+                                        void* refresh, void* step) {
+    Shim* s = attaching;
+    if (!s || !refresh || !step || !resolvePython()) return NULL;
+    detach(s);
+    size_t n = nIn + nOut, maxVr = 0;
+    for (size_t i = 0; i < n; i++) if (vrs[i] > maxVr) maxVr = vrs[i];
+    Shared* shared = (Shared*)calloc(1, sizeof(Shared) + (n ? n : 1) * sizeof(double));
+    int* slotOf = (int*)malloc((maxVr + 1) * sizeof(int));
+    if (!shared || !slotOf) { free(shared); free(slotOf); return NULL; }
+    for (size_t k = 0; k <= maxVr; k++) slotOf[k] = -1;
+    for (size_t i = 0; i < n; i++) slotOf[vrs[i]] = (int)i;
+    s->shared = shared; s->slotOf = slotOf; s->nSlotOf = maxVr + 1;
+    s->nIn = nIn; s->n = n;
+    s->refresh = refresh; s->step = step;
+    return shared;
+}
+
+static inline int slotFor(const Shim* s, fmi2ValueReference vr) {
+    return vr < s->nSlotOf ? s->slotOf[vr] : -1;
+}
+
+/* Call a slave method that takes no argument and returns an int code: bit 0 = failed (fmi2Discard),
+   bit 1 = it logged (the shim then has pythonfmu deliver the messages: a getReal of no variable
+   drains the slave's log queue). 0 if it raised (the caller then forwards the call to pythonfmu). */
+static int callSlave(Shim* s, void* method, fmi2Status* status) {
+    int gil = py.ensure();
+    void* result = py.call(method, NULL);
+    long code = result ? py.asLong(result) : -1;
+    if (result) py.decref(result);
+    if (py.occurred()) { py.clear(); code = -1; }
+    py.release(gil);
+    finalizeBeforeLaterLibraries(0);  /* Python may have imported a module */
+    if (code < 0) return 0;
+    *status = (code & 1) ? fmi2Discard : fmi2OK;
+    if (code & 2) {
+        fmi2ValueReference none = 0;
+        fmi2Real ignored = 0;
+        fmi2Status st = ((fmi2Status (*)(void*, const fmi2ValueReference*, size_t, fmi2Real*)) r_fmi2GetReal)(
+            s->real, &none, 0, &ignored);
+        if (st > *status) *status = st;
+        if (st == fmi2Fatal) s->dead = 1;
+    }
+    if (s->worst > (int)*status) *status = (fmi2Status)s->worst;
+    return 1;
+}
+
 #define S ((Shim*)c)
 #define GUARD if (!c) return fmi2Error; if (S->dead) { forward(S, "", fmi2Error, "logStatusError", "FMU instance unusable after an earlier fmi2Fatal"); return fmi2Error; } S->worst = fmi2OK;
 #define FWD(name, sig, ...) return merge(S, ((fmi2Status (*) sig) r_##name)(S->real, __VA_ARGS__))
@@ -457,9 +560,11 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     s->inner.componentEnvironment = s;
     s->userLogging = loggingOn ? 1 : 0;
     typedef void* (*inst_t)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions*, fmi2Boolean, fmi2Boolean);
+    attaching = s;
     s->real = ((inst_t)r_fmi2Instantiate)(instanceName, fmuType, guid, resources, &s->inner, visible, 1);
+    attaching = NULL;
     finalizeBeforeLaterLibraries(0);  /* the model's imports (numpy, scipy) happen here */
-    if (!s->real) { free(s); return NULL; }
+    if (!s->real) { detach(s); free(s); return NULL; }
     return s;
 }
 
@@ -475,6 +580,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
     if (!S->dead) ((void (*)(void*)) r_fmi2FreeInstance)(S->real);
     /* also after statics that registered their destructors without loading a library */
     finalizeBeforeLaterLibraries(1);
+    detach(S);
     freeCategories(S);
     free(S);
 }
@@ -498,19 +604,69 @@ EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2R
 EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c) { GUARD FWD0(fmi2EnterInitializationMode); }
 EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c) { GUARD FWD0(fmi2ExitInitializationMode); }
 EXPORT fmi2Status fmi2Terminate(fmi2Component c) { GUARD FWD0(fmi2Terminate); }
-EXPORT fmi2Status fmi2Reset(fmi2Component c) { GUARD FWD0(fmi2Reset); }
+EXPORT fmi2Status fmi2Reset(fmi2Component c) {  /* pythonfmu constructs a new slave: it attaches again */
+    GUARD
+    detach(S);
+    attaching = S;
+    fmi2Status st = ((fmi2Status (*)(void*)) r_fmi2Reset)(S->real);
+    attaching = NULL;
+    return merge(S, st);
+}
 
 #define GETSET(name, T) \
 EXPORT fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, T value[]) { \
     GUARD FWD(name, (void*, const fmi2ValueReference*, size_t, T*), vr, nvr, value); }
-GETSET(fmi2GetReal, fmi2Real)
 GETSET(fmi2GetInteger, fmi2Integer)
 GETSET(fmi2GetBoolean, fmi2Boolean)
 GETSET(fmi2GetString, fmi2String)
-GETSET(fmi2SetReal, const fmi2Real)
 GETSET(fmi2SetInteger, const fmi2Integer)
 GETSET(fmi2SetBoolean, const fmi2Boolean)
 GETSET(fmi2SetString, const fmi2String)
+
+/* Real inputs held in the buffer are set here; anything else (parameters, outputs, unknown value
+   references) goes to the slave, which reads the held inputs first. */
+EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
+    GUARD
+    Shim* s = S;
+    if (s->shared) {
+        size_t i = 0;
+        for (; i < nvr; i++) {
+            int slot = slotFor(s, vr[i]);
+            if (slot < 0 || (size_t)slot >= s->nIn) break;
+        }
+        if (i == nvr) {
+            for (i = 0; i < nvr; i++) s->shared->values[s->slotOf[vr[i]]] = value[i];
+            if (nvr) { s->shared->inputsChanged = 1; s->shared->outputsCurrent = 0; }
+            return fmi2OK;
+        }
+    }
+    FWD(fmi2SetReal, (void*, const fmi2ValueReference*, size_t, const fmi2Real*), vr, nvr, value);
+}
+
+/* Held inputs and current outputs are read here; outputs that are not current are computed first
+   by the slave's refresh method (as pythonfmu's path would, with its warning on a failure). */
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+    GUARD
+    Shim* s = S;
+    if (s->shared) {
+        size_t i = 0;
+        int outputs = 0;
+        for (; i < nvr; i++) {
+            int slot = slotFor(s, vr[i]);
+            if (slot < 0) break;
+            if ((size_t)slot >= s->nIn) outputs = 1;
+        }
+        fmi2Status st = fmi2OK;
+        if (i == nvr && (!outputs || s->shared->outputsCurrent || callSlave(s, s->refresh, &st))
+                && (!outputs || s->shared->outputsCurrent) && !s->dead) {
+            for (i = 0; i < nvr; i++) value[i] = s->shared->values[s->slotOf[vr[i]]];
+            return st;
+        }
+        if (s->dead) return fmi2Fatal;
+        S->worst = fmi2OK;
+    }
+    FWD(fmi2GetReal, (void*, const fmi2ValueReference*, size_t, fmi2Real*), vr, nvr, value);
+}
 
 EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* state) {
     GUARD
@@ -551,8 +707,18 @@ EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueR
         const fmi2Integer order[], fmi2Real value[]) {
     GUARD FWD(fmi2GetRealOutputDerivatives, (void*, const fmi2ValueReference*, size_t, const fmi2Integer*, fmi2Real*), vr, nvr, order, value);
 }
+/* the slave's step method does what pythonfmu's doStep would (do_step), without pythonfmu */
 EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior) {
-    GUARD FWD(fmi2DoStep, (void*, fmi2Real, fmi2Real, fmi2Boolean), t, h, noSetPrior);
+    GUARD
+    Shim* s = S;
+    if (s->shared) {
+        fmi2Status st = fmi2OK;
+        s->shared->time = t;
+        s->shared->step = h;
+        if (callSlave(s, s->step, &st)) return s->dead ? fmi2Fatal : st;
+        S->worst = fmi2OK;
+    }
+    FWD(fmi2DoStep, (void*, fmi2Real, fmi2Real, fmi2Boolean), t, h, noSetPrior);
 }
 EXPORT fmi2Status fmi2CancelStep(fmi2Component c) { GUARD FWD0(fmi2CancelStep); }
 EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status* value) {
