@@ -45,7 +45,7 @@ def cmd_bench(args):
         if not args.no_fmu:
             from .fmus.overhead import bench_fmu_overhead, print_fmu_overhead
 
-            print_fmu_overhead(bench_fmu_overhead())
+            print_fmu_overhead(bench_fmu_overhead(baseline_fmu=args.baseline_fmu))
     elif args.what == "experiments":
         from .experiments.bench import bench_experiments
 
@@ -177,6 +177,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--ross-python", default=None,
                    help="`bench bearing`: interpreter with ROSS 3.1 to compare with (None: skip ROSS)")
     p.add_argument("--no-fmu", action="store_true", help="`bench bearing`: skip the FMU cycle and instantiation")
+    p.add_argument("--baseline-fmu", default=None, metavar="FMU",
+                   help="`bench bearing`: a JournalBearing.fmu of another build (e.g. main's) to time side by side")
     p.set_defaults(func=cmd_bench)
     p = sub.add_parser("cosim", help="run any FMUs connected in an SSP (generic master; CSV of every output)",
                        formatter_class=FORMATTER)

@@ -225,7 +225,13 @@ def _extract(path) -> str:
 
 
 class _Instance:
-    """One FMU instance: statuses instead of exceptions, its log, outputs read in one call per type."""
+    """One FMU instance: statuses instead of exceptions, its log, outputs read in one call per type.
+
+    The calls of a step (the Real outputs' fmi2GetReal, a component's connected Real inputs'
+    fmi2SetReal, fmi2DoStep) go straight to the FMU's C functions (fmpy's ctypes bindings, its
+    ``dll``) with value-reference and value arrays made once (fmpy's ``FMU2Slave.getReal`` /
+    ``setReal`` build both per call and raise on statuses above fmi2Warning: the same statuses are
+    returned here, and values read with such a status are NaN, as before)."""
 
     def __init__(self, name, path, variables, logging_on=True):
         from fmpy import read_model_description
@@ -248,6 +254,26 @@ class _Instance:
         self._getters = {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger, "Boolean": self.fmu.getBoolean}
         self._setters = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean,
                          "String": self.fmu.setString}
+        dll, self._component = self.fmu.dll, self.fmu.component
+        self._get_real, self._set_real, self._do_step = dll.fmi2GetReal, dll.fmi2SetReal, dll.fmi2DoStep
+        real_out = self.output_vrs["Real"]
+        self._real_out_vrs = (ctypes.c_uint * max(len(real_out), 1))(*real_out)
+        self._real_out_values = (ctypes.c_double * max(len(real_out), 1))()
+        self._real_feeds: dict = {}  # names of Real inputs -> (value references, values) arrays
+
+    def do_step(self, t: float, h: float) -> int:
+        """fmi2DoStep(t, h, noSetFMUStatePriorToCurrentPoint = true); its status."""
+        return int(self._do_step(self._component, t, h, 1))
+
+    def set_reals(self, names: tuple, values) -> int:
+        """fmi2SetReal of the Real inputs ``names`` (a tuple, the same one each time) in one call."""
+        arrays = self._real_feeds.get(names)
+        if arrays is None:
+            vrs = [self.vars[n].valueReference for n in names]
+            arrays = self._real_feeds[names] = ((ctypes.c_uint * len(vrs))(*vrs), (ctypes.c_double * len(vrs))())
+        vrs, buffer = arrays
+        buffer[:] = values
+        return int(self._set_real(self._component, vrs, len(names), buffer))
 
     def call(self, f, *args):
         from fmpy.fmi1 import FMICallException
@@ -281,7 +307,11 @@ class _Instance:
         for t, vrs in self.output_vrs.items():
             if not vrs:
                 continue
-            st, vals = self.call(self._getters[t], vrs)
+            if t == "Real":
+                st = int(self._get_real(self._component, self._real_out_vrs, len(vrs), self._real_out_values))
+                vals = self._real_out_values[:len(vrs)] if st <= 1 else None
+            else:
+                st, vals = self.call(self._getters[t], vrs)
             status = max(status, st)
             names = self.outputs[t]
             if vals is None:
@@ -315,6 +345,7 @@ class Master:
         for sc, sv, ec, ev in spec.connections:
             self.feeds[ec].append((ev, sc, sv))
         self._kd_inputs = {(link.rotor, n) for link in self.links for n in link.rotor_inputs[2:]}
+        self._real_feeds: dict = {}  # (component, zero_kd) -> (Real input names, their sources)
         self.instances: dict = {}
         self.t = spec.start_time
         self.equilibrium = None
@@ -347,12 +378,29 @@ class Master:
     def _feed(self, comp, zero_kd=False, extra=None) -> int:
         """Set ``comp``'s connected inputs from the current outputs of their start components."""
         inst = self.instances[comp]
+        plan = self._real_feeds.get((comp, zero_kd), False)
+        if plan is False:
+            plan = self._real_feeds[(comp, zero_kd)] = self._feed_plan(comp, zero_kd)
+        if plan and not extra:  # every connected input is a Real: one fmi2SetReal, arrays made once
+            names, sources = plan
+            insts = self.instances
+            return inst.set_reals(names, [0.0 if sc is None else insts[sc].out[sv] for sc, sv in sources])
         vals = {}
         for ev, sc, sv in self.feeds[comp]:
             vals[ev] = 0.0 if zero_kd and (comp, ev) in self._kd_inputs else self.instances[sc].out[sv]
         if extra:
             vals.update(extra)
         return inst.set(vals) if vals else 0
+
+    def _feed_plan(self, comp, zero_kd):
+        """(input names, (start component or None for a zeroed K, D input, its output)) if every input
+        fed to ``comp`` is a Real, else None (the general path of :meth:`_Instance.set`)."""
+        feeds = self.feeds[comp]
+        variables = self.variables[comp]
+        if not feeds or any(variables[ev].type != "Real" for ev, _, _ in feeds):
+            return None
+        sources = tuple((None, None) if zero_kd and (comp, ev) in self._kd_inputs else (sc, sv) for ev, sc, sv in feeds)
+        return tuple(ev for ev, _, _ in feeds), sources
 
     def _evaluate_bearings(self, skip=()) -> tuple:
         """Feed and read every bearing; (worst status, component, message)."""
@@ -562,7 +610,7 @@ class Master:
                         self._feed(c, zero_kd, extra.get(c))
                 for inst in stepped:
                     n0 = len(inst.messages)
-                    st = inst.call(inst.fmu.doStep, t, h_try, True)[0]
+                    st = inst.do_step(t, h_try)
                     counters["n_stepped"] += 1
                     if st >= 2:
                         fail_here = CosimFailure(t, inst.name, _STATUS.get(st, str(st)), inst.message(n0) or "doStep failed")
@@ -649,7 +697,7 @@ class Master:
     def _step_bearing(self, b, t, h) -> CosimFailure | None:
         inst = self.instances[b]
         n0 = len(inst.messages)
-        st = inst.call(inst.fmu.doStep, t, h, True)[0]
+        st = inst.do_step(t, h)
         if st >= 2:
             return CosimFailure(t, b, _STATUS.get(st, str(st)), inst.message(n0) or "doStep failed")
         return None

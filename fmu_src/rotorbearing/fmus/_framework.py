@@ -54,7 +54,9 @@ from __future__ import annotations
 import copy
 import functools
 import math
+import operator
 import pickle
+import struct
 import sys
 import traceback
 from dataclasses import dataclass
@@ -142,6 +144,16 @@ def _synced(method):
     return entry
 
 
+def _tuple_getter(names):
+    """``f(mapping)`` -> the values of ``names`` as a tuple (itemgetter returns a bare value for one name)."""
+    if len(names) == 1:
+        name = names[0]
+        return lambda mapping: (mapping[name],)
+    if not names:
+        return lambda mapping: ()
+    return operator.itemgetter(*names)
+
+
 def _fmt(value) -> str:
     return repr(float(value)) if isinstance(value, float) else repr(value)
 
@@ -219,14 +231,20 @@ class FmuSlave(Fmi2Slave):
         held_inputs = tuple(v.name for v in self.variables if v.causality == "input" and v.type is float)
         held_outputs = tuple(v.name for v in self.variables if v.causality == "output" and v.type is float)
         self._shim_methods = (self._shim_refresh, self._shim_step)  # borrowed by the shim
-        attached = _shared.attach(self.modelName, [vr_of[n] for n in held_inputs],
+        attached = _shared.attach(self.modelName, self.resources, [vr_of[n] for n in held_inputs],
                                   [vr_of[n] for n in held_outputs], *self._shim_methods)
         if attached is None:
             return
         self._held_inputs, self._held_outputs = held_inputs, held_outputs
         self._held_names = held_inputs + held_outputs
-        self._n_held_inputs = len(held_inputs)
         self._shared_header, self._shared_values = attached
+        # struct and itemgetter: a third of the time of ctypes slices and list comprehensions
+        self._held_inputs_struct = struct.Struct(f"{len(held_inputs)}d")
+        self._held_outputs_struct = struct.Struct(f"{len(held_outputs)}d")
+        self._held_all_struct = struct.Struct(f"{len(self._held_names)}d")
+        self._outputs_offset = 8 * len(held_inputs)
+        self._held_outputs_of = _tuple_getter(held_outputs)
+        self._held_all_of = _tuple_getter(self._held_names)
         self._publish()
 
     def _pull_inputs(self):
@@ -234,20 +252,19 @@ class FmuSlave(Fmi2Slave):
         header = self._shared_header
         if header is not None and header.inputs_changed:
             header.inputs_changed = 0
-            self._values.update(zip(self._held_inputs, self._shared_values[:self._n_held_inputs]))
+            self._values.update(zip(self._held_inputs, self._held_inputs_struct.unpack_from(self._shared_values)))
             self._outputs_valid = False
 
     def _publish(self):
         """Write every held value and whether the outputs are current into the shim's buffer."""
         header = self._shared_header
         if header is not None:
-            values = self._values
-            self._shared_values[:] = [values[name] for name in self._held_names]
+            self._held_all_struct.pack_into(self._shared_values, 0, *self._held_all_of(self._values))
             header.outputs_current = 1 if self._outputs_valid else 0
 
     def _publish_outputs(self):
-        values = self._values
-        self._shared_values[self._n_held_inputs:] = [values[name] for name in self._held_outputs]
+        self._held_outputs_struct.pack_into(self._shared_values, self._outputs_offset,
+                                            *self._held_outputs_of(self._values))
         self._shared_header.outputs_current = 1 if self._outputs_valid else 0
 
     def _shim_code(self, failed: bool) -> int:

@@ -85,6 +85,36 @@ it, ``RTLD_LOCAL``) and forwards every ``fmi2*`` call, fixing:
    what to install or set and return NULL.  The build environment's
    site-packages (numpy, scipy) are added by the slave script, see
    :data:`._build.RUNTIME_PREAMBLE`.
+6. **Real values without pythonfmu**: per call pythonfmu takes the GIL, builds
+   Python lists of the value references and values, calls the slave method by
+   name and drains the log queue (``clearLogBuffer``: four attribute strings,
+   two method calls), several microseconds per call.  So the slave's
+   constructor (:mod:`._shared`, from :class:`._framework.FmuSlave`) registers
+   its Real inputs and Real outputs once with ``rotorbearing_shim_attach``
+   (found through ``ctypes`` in the FMU binary the host loaded; the shim knows
+   which instance is being constructed: ``fmi2Instantiate`` and ``fmi2Reset``
+   set a thread-local).  The shim allocates the buffer (``Shared``: the held
+   values, ``inputsChanged``, ``outputsCurrent``, the doStep's arguments) and
+   then, with no Python at all, serves an ``fmi2SetReal`` whose value
+   references are all held inputs (marking the outputs not current) and an
+   ``fmi2GetReal`` of held variables when the outputs asked for are current.
+   It calls the slave's Python itself (``PyGILState_Ensure`` and
+   ``PyObject_CallObject`` of a bound method it borrows, no pythonfmu) only
+   where it must: ``fmi2DoStep`` (``_shim_step``) and an ``fmi2GetReal`` of
+   outputs that are not current (``_shim_refresh``: the bearings compute on the
+   first read after an input change).  Those return bit 0 = failed (fmi2Discard)
+   and bit 1 = messages logged; the shim then has pythonfmu deliver them (an
+   ``fmi2GetReal`` of no variable drains the log queue through the shim's
+   logger), so statuses and messages are those of pythonfmu's path.
+   Everything else (parameters, which are not held: validation and rebuild;
+   other types; outputs set; FMU state get/set; reset; terminate) goes to
+   pythonfmu as before, and every such slave entry point first reads the inputs
+   the shim holds and afterwards writes the slave's values back
+   (``_framework._synced``): an FMU state holds what the buffer held, a restored
+   state is what the buffer then holds.  No shim (another platform) or
+   ``ROTORBEARING_SHIM_BUFFER=off``: nothing is attached and every call goes to
+   pythonfmu (``tests/test_fmu_shim_buffer.py`` runs the same raw FMI calls both
+   ways and compares statuses, values and messages bit for bit).
 """
 
 SHIM_C = r"""
@@ -148,6 +178,7 @@ typedef struct {
     size_t nSlotOf;
     void* refresh;        /* borrowed PyObject*: the slave's bound methods, alive as long as the slave */
     void* step;
+    char* name;           /* the instance name, for the shim's own messages */
 } Shim;
 
 static void* lib = NULL;
@@ -505,6 +536,10 @@ EXPORT Shared* rotorbearing_shim_attach(size_t nIn, size_t nOut, const fmi2Value
     s->shared = shared; s->slotOf = slotOf; s->nSlotOf = maxVr + 1;
     s->nIn = nIn; s->n = n;
     s->refresh = refresh; s->step = step;
+    char message[160];
+    snprintf(message, sizeof message, "fmi2SetReal/fmi2GetReal of %zu Real inputs and %zu Real outputs served by "
+             "the shim's buffer", nIn, nOut);
+    forward(s, s->name ? s->name : "", fmi2OK, "logAll", message);
     return shared;
 }
 
@@ -559,12 +594,13 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     s->inner.logger = shimLogger;
     s->inner.componentEnvironment = s;
     s->userLogging = loggingOn ? 1 : 0;
+    s->name = strdup(instanceName ? instanceName : "");
     typedef void* (*inst_t)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions*, fmi2Boolean, fmi2Boolean);
     attaching = s;
     s->real = ((inst_t)r_fmi2Instantiate)(instanceName, fmuType, guid, resources, &s->inner, visible, 1);
     attaching = NULL;
     finalizeBeforeLaterLibraries(0);  /* the model's imports (numpy, scipy) happen here */
-    if (!s->real) { detach(s); free(s); return NULL; }
+    if (!s->real) { detach(s); free(s->name); free(s); return NULL; }
     return s;
 }
 
@@ -582,6 +618,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
     finalizeBeforeLaterLibraries(1);
     detach(S);
     freeCategories(S);
+    free(S->name);
     free(S);
 }
 

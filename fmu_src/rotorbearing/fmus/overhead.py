@@ -64,12 +64,14 @@ def _per_call_medians(cases, n, rounds) -> dict:
     return {name: float(np.median(t)) for name, t in samples.items()}
 
 
-def _bundled_bearing_class():
-    """The JournalBearing class of the package copy bundled in the loaded FMU (not this package)."""
-    for name, module in sys.modules.items():
-        if name.endswith(".fmus.journal_bearing") and module is not sys.modules.get(__package__ + ".journal_bearing"):
-            return module.JournalBearing
-    raise RuntimeError("no bundled rotorbearing package loaded")
+def _bundled_bearing_classes():
+    """The JournalBearing classes of the package copies bundled in the loaded FMUs (not this package)."""
+    own = sys.modules.get(__package__ + ".journal_bearing")
+    found = [module.JournalBearing for name, module in list(sys.modules.items())
+             if name.endswith(".fmus.journal_bearing") and module is not own]
+    if not found:
+        raise RuntimeError("no bundled rotorbearing package loaded")
+    return found
 
 
 def _raw_fmi_calls(fmu, inputs, outputs, rows):
@@ -94,67 +96,122 @@ def _raw_fmi_calls(fmu, inputs, outputs, rows):
     return cycle
 
 
-def bench_fmu_overhead(rig=TABLE_1, n=200, rounds=7) -> dict:
-    """A JournalBearing.fmu set/doStep/get cycle (fmpy) against a direct evaluate of the same states,
-    its parts (the same FMI calls without fmpy's wrappers; the FMU's layers with the bundled bearing
-    replaced by a cached result), and the instantiation time of the FMU with a cold and a warm
-    kernel cache."""
+def _fmpy_calls(fmu, inputs, outputs, rows):
+    n = len(rows)
+
+    def cycle(i):
+        fmu.setReal(inputs, rows[i % n])
+        fmu.doStep(0.0, 1e-3)
+        return fmu.getReal(outputs)
+
+    return cycle
+
+
+def _instance(fmu_path, name, rig, environment):
+    """An initialised instance of ``fmu_path`` created with ``environment`` set (read at instantiation)."""
+    saved = {k: os.environ.get(k) for k in environment}
+    os.environ.update(environment)
+    try:
+        h = FmuHarness(fmu_path, name, logging_on=False)
+        status = h.initialize(**rig.bearing_kwargs())
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    if status != 0:
+        raise RuntimeError(f"{fmu_path}: initialisation returned status {status}: {h.messages}")
+    return h
+
+
+#: the FMUs timed side by side: label -> (which FMU, environment at instantiation)
+def _variants(baseline_fmu):
+    variants = {"FMU": ("built", {"ROTORBEARING_SHIM_BUFFER": "on"}),
+                "FMU, buffer off": ("built", {"ROTORBEARING_SHIM_BUFFER": "off"})}
+    if baseline_fmu is not None:
+        variants["baseline FMU"] = ("baseline", {})
+    return variants
+
+
+def bench_fmu_overhead(rig=TABLE_1, n=200, rounds=7, baseline_fmu=None, kernels=("compiled", "numpy")) -> dict:
+    """A JournalBearing.fmu set/doStep/get cycle against a direct evaluate of the same states, per
+    kernel, all interleaved in one run: through fmpy's ``FMU2Slave`` and through ctypes with
+    preallocated arrays; for this build's FMU with the shim's Real buffer on and off (every call
+    through pythonfmu, as before the buffer) and, if given, ``baseline_fmu`` (e.g. main's build);
+    the FMU layers alone (every bundled bearing returns a cached result); the instantiation time of
+    the FMU with a cold and a warm kernel cache."""
+    by_kernel = {}
     with tempfile.TemporaryDirectory(prefix="rotorbearing-bench-") as tmp:
         fmu_path, _ = build_fmu("JournalBearing", tmp)
         cache = Path(tmp) / "kernel-cache"
         cold = _instantiation_seconds(fmu_path, cache)
         warm = _instantiation_seconds(fmu_path, cache)
-        h = FmuHarness(fmu_path, "bench", logging_on=False)
-        h.initialize(**rig.bearing_kwargs())
-        fmu = h.fmu
-        inputs = [h.vars[k].valueReference for k in ("r_x", "r_y", "v_x", "v_y", "omega", "a_x", "a_y")]
-        outputs = [h.vars[k].valueReference for k in JournalBearing.OUTPUT_NAMES]
-        jb = JournalBearing.from_rig(rig)
-        r, v, omega = _orbit(jb.clearance, n)
-        rows = [[float(r[i, 0]), float(r[i, 1]), float(v[i, 0]), float(v[i, 1]), float(omega), 0.0, 0.0]
-                for i in range(n)]
+        paths = {"built": fmu_path, "baseline": baseline_fmu}
+        for kernel in kernels:
+            jb = JournalBearing.from_rig(rig, kernel=kernel)
+            n_k = n if kernel == "compiled" else max(20, n // 5)
+            r, v, omega = _orbit(jb.clearance, n_k)
+            rows = [[float(r[i, 0]), float(r[i, 1]), float(v[i, 0]), float(v[i, 1]), float(omega), 0.0, 0.0]
+                    for i in range(n_k)]
+            harnesses = {label: _instance(paths[which], f"bench-{kernel}-{label}", rig,
+                                          dict(env, ROTORBEARING_KERNEL=kernel))
+                         for label, (which, env) in _variants(baseline_fmu).items()}
 
-        def cycle(i):
-            fmu.setReal(inputs, rows[i % n])
-            fmu.doStep(0.0, 1e-3)
-            return fmu.getReal(outputs)
+            def direct(i, jb=jb, rows=rows):
+                x = rows[i % len(rows)]
+                return jb.evaluate((x[0], x[1]), (x[2], x[3]), x[4], (x[5], x[6]))
 
-        def direct(i):
-            x = rows[i % n]
-            return jb.evaluate((x[0], x[1]), (x[2], x[3]), x[4], (x[5], x[6]))
+            def direct_outputs(i, jb=jb, rows=rows):
+                return jb.evaluate_outputs(*rows[i % len(rows)])
 
-        def direct_outputs(i):
-            return jb.evaluate_outputs(*rows[i % n])
-
-        raw = _raw_fmi_calls(fmu, inputs, outputs, rows)
-        t = _per_call_medians({"direct evaluate": direct, "direct evaluate_outputs": direct_outputs,
-                               "FMU cycle": cycle, "FMU cycle, raw ctypes": raw}, n, rounds)
-        agree = float(np.abs(np.array(cycle(5)) - np.array(direct_outputs(5))).max())
-        bundled = _bundled_bearing_class()
-        cached = jb.evaluate_outputs(*rows[0])
-        solve = bundled.evaluate_outputs
-        bundled.evaluate_outputs = lambda self, *args: cached  # the layers alone: no bearing solve
-        try:
-            layers = _per_call_medians({"FMU layers": cycle, "FMU layers, raw ctypes": raw}, 10 * n, rounds)
-        finally:
-            bundled.evaluate_outputs = solve
-        t.update(layers)
-        h.close()
-    return dict(times_s=t, kernel=jb.kernel, cold_instantiation_s=cold["seconds"],
+            cases = {"direct evaluate": direct, "direct evaluate_outputs": direct_outputs}
+            for label, h in harnesses.items():
+                inputs = [h.vars[k].valueReference for k in ("r_x", "r_y", "v_x", "v_y", "omega", "a_x", "a_y")]
+                outputs = [h.vars[k].valueReference for k in JournalBearing.OUTPUT_NAMES]
+                cases[f"{label} cycle, fmpy"] = _fmpy_calls(h.fmu, inputs, outputs, rows)
+                cases[f"{label} cycle, raw ctypes"] = _raw_fmi_calls(h.fmu, inputs, outputs, rows)
+            t = _per_call_medians(cases, n_k, rounds)
+            agree = max(float(np.abs(np.array(cases[f"{label} cycle, fmpy"](5)) -
+                                     np.array(direct_outputs(5))).max()) for label in harnesses)
+            cached = jb.evaluate_outputs(*rows[0])
+            bundled = _bundled_bearing_classes()
+            solves = [c.evaluate_outputs for c in bundled]
+            for c in bundled:
+                c.evaluate_outputs = lambda self, *args: cached  # the layers alone: no bearing solve
+            try:
+                layers = _per_call_medians({f"{name} (layers)": fn for name, fn in cases.items()
+                                            if name.endswith(("fmpy", "raw ctypes"))}, 10 * n, rounds)
+            finally:
+                for c, solve in zip(bundled, solves):
+                    c.evaluate_outputs = solve
+            t.update(layers)
+            for h in harnesses.values():
+                h.close()
+            by_kernel[kernel] = dict(times_s=t, kernel=jb.kernel, fmu_minus_direct_max_abs=agree,
+                                     labels=list(harnesses))
+    return dict(kernels=by_kernel, cold_instantiation_s=cold["seconds"], baseline_fmu=baseline_fmu and str(baseline_fmu),
                 warm_instantiation_s=warm["seconds"], cold_process_cpu_s=cold["cpu_s"],
-                warm_process_cpu_s=warm["cpu_s"], fmu_minus_direct_max_abs=agree, load=_load())
+                warm_process_cpu_s=warm["cpu_s"], load=_load())
 
 
 def print_fmu_overhead(f: dict, out=sys.stdout) -> None:
-    t = f["times_s"]
-    d = t["direct evaluate"]
-    print(f"  JournalBearing.fmu ({f['kernel']} kernel), medians of single calls, load average {f['load']}:", file=out)
-    for name in ("direct evaluate", "direct evaluate_outputs", "FMU cycle", "FMU cycle, raw ctypes"):
-        print(f"    {name:26s} {t[name] * 1e6:8.1f} us  {t[name] / d:.3f}x direct evaluate "
-              f"({(t[name] - d) * 1e6:+.1f} us)", file=out)
-    print(f"    FMU layers alone (the bundled bearing returns a cached result): fmpy {t['FMU layers'] * 1e6:.1f} us, "
-          f"raw ctypes {t['FMU layers, raw ctypes'] * 1e6:.1f} us; FMU and direct outputs differ by at most "
-          f"{f['fmu_minus_direct_max_abs']:.1e}", file=out)
+    print(f"  JournalBearing.fmu set/doStep/get cycle, medians of single calls, interleaved; load average "
+          f"{f['load']}" + (f"; baseline FMU {f['baseline_fmu']}" if f["baseline_fmu"] else "")
+          + "; 'buffer off': this FMU with ROTORBEARING_SHIM_BUFFER=off (every call through pythonfmu):", file=out)
+    for kernel, k in f["kernels"].items():
+        t = k["times_s"]
+        d = t["direct evaluate"]
+        print(f"   {k['kernel']} kernel:", file=out)
+        names = ["direct evaluate", "direct evaluate_outputs"] + [
+            f"{label} cycle, {via}" for label in k["labels"] for via in ("fmpy", "raw ctypes")]
+        for name in names:
+            print(f"    {name:34s} {t[name] * 1e6:8.1f} us  {t[name] / d:.3f}x direct evaluate "
+                  f"({(t[name] - d) * 1e6:+.1f} us)", file=out)
+        layers = ", ".join(f"{name[:-len(' (layers)')]} {t[name] * 1e6:.1f} us" for name in t
+                           if name.endswith("(layers)"))
+        print(f"    FMU layers alone (the bundled bearing returns a cached result): {layers}; FMU and direct "
+              f"outputs differ by at most {k['fmu_minus_direct_max_abs']:.1e}", file=out)
     print(f"  FMU import + instantiate + initialise + 1 doStep in a fresh process: cold kernel cache "
           f"{f['cold_instantiation_s']:.2f} s, warm {f['warm_instantiation_s']:.2f} s (CPU time of the whole "
           f"process: {f['cold_process_cpu_s']:.2f} s, {f['warm_process_cpu_s']:.2f} s)", file=out)
