@@ -164,6 +164,29 @@ def test_journal_bearing_equals_core_bit_for_bit(host, fmus, elsewhere):
     np.testing.assert_array_equal(got, np.array(ref))
 
 
+def test_shim_buffer_in_a_c_host_gives_pythonfmus_values_bit_for_bit(host, fmus, elsewhere):
+    """Two bearing instances, set / get (computed on the read) / step / set / step / get: the shim's
+    Real buffer (fmus/_shim.py point 6) is in use in this host (its debug message, logging on) and
+    gives the values of pythonfmu's path (ROTORBEARING_SHIM_BUFFER=off) bit for bit."""
+    jb_fmu = fmus["JournalBearing"]
+    cmds = []
+    for k in range(2):
+        cmds += jb_fmu.load() + jb_fmu.set(**BEARING_POINTS[k]) + ["init"]
+    for k, point in enumerate(BEARING_POINTS):
+        cmds += ["use", str(k % 2)] + jb_fmu.set(**point) + jb_fmu.get(BEARING_OUTS) + ["step", "1e-3"]
+        cmds += jb_fmu.set(**BEARING_POINTS[-1 - k]) + ["step", "1e-3"] + jb_fmu.get(BEARING_OUTS)
+    runs = {}
+    for mode in ("on", "off"):
+        proc = run_host(host, cmds, elsewhere, ["FMI2_HOST_LOGGING_ON=1", f"ROTORBEARING_SHIM_BUFFER={mode}"])
+        assert proc.returncode == 0 and proc.stdout.rstrip().endswith("done"), (proc.stdout, proc.stderr)
+        assert "status " not in proc.stdout, proc.stdout
+        served = [line for line in proc.stdout.splitlines() if "served by the shim's buffer" in line]
+        assert len(served) == (2 if mode == "on" else 0), proc.stdout
+        runs[mode] = [line for line in proc.stdout.splitlines() if line.startswith("get ")]
+    assert len(runs["on"]) == 2 * len(BEARING_POINTS)
+    assert runs["on"] == runs["off"]
+
+
 # --------------------------------------------------------------------------- rotors
 def _bearing_inputs(step):
     """Bearing forces and interface Jacobians the host feeds the rotor at a step (varying)."""

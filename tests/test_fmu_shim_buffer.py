@@ -46,6 +46,10 @@ def instance(name, logging_on):
 
 
 a, b = instance("a", True), instance("b", False)  # a forwards its debug messages too
+n_log = len(log)
+unzipped = extract(path)  # c: another extraction of the FMU, a library of its own in this process
+c = instance("c", True)
+record.append(["instantiated c", 0, None, [m[:2] + [m[2]] for m in log[n_log:]]])
 dll = a.dll
 dll.fmi2SetReal.argtypes = dll.fmi2GetReal.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t,
                                                        ctypes.c_void_p]
@@ -168,8 +172,13 @@ set_real(a, inputs, states[1])
 step(a)
 get_real(a, outputs, "after reset")
 get_real(b, outputs, "b untouched")
+initialize(c)
+set_real(c, inputs, states[1])
+step(c)
+get_real(c, outputs, "c, the same calls as a after its reset")
 a.terminate(); a.freeInstance()
 b.terminate(); b.freeInstance()
+c.terminate(); c.freeInstance()
 print(json.dumps(record))
 """
 
@@ -182,10 +191,16 @@ def runs(built_fmus):
     return on, off
 
 
+SERVED = "served by the shim's buffer"  # the shim's debug message when a slave attaches
+
+
 def test_buffer_gives_pythonfmus_statuses_values_and_messages_bit_for_bit(runs):
     on, off = runs
     assert len(on) == len(off)
+    # c (logging on, its own extraction) attaches at its instantiation, a's new slave at the reset
+    assert [r[0] for r in on if any(SERVED in m[2] for m in r[3])] == ["instantiated c", "reset"]
     for got, want in zip(on, off):
+        got = got[:3] + [[m for m in got[3] if SERVED not in m[2]]]
         assert got == want
 
 
@@ -233,3 +248,9 @@ def test_errors_name_the_value_and_the_limit(runs):
     assert "r_x = nan is not finite" in bad[0][3][0][2]
     assert "reaches the clearance 0.00017 m" in bad[1][3][0][2]
     assert "viscosity" in bad[2][3][0][2] and "-1.0" in bad[2][3][0][2]
+
+
+def test_instances_of_two_extractions_and_a_reset_instance_agree(runs):
+    on, _ = runs
+    assert _entry(on, "c, the same calls")[1:3] == _entry(on, "after reset")[1:3]
+    assert _entry(on, "b untouched")[2] == _entry(on, "b ")[2]

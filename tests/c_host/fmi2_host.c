@@ -16,7 +16,8 @@
  *   exit             print "exit" and call exit(0) at once: no fmi2Terminate, no fmi2FreeInstance (a host
  *                    that quits with live instances)
  *
- * Every log message is printed as "log <instance> <status> <category>: <message>".  A call that
+ * Instances are created with loggingOn = fmi2False, or fmi2True if the environment variable
+ * FMI2_HOST_LOGGING_ON is 1.  Every log message is printed as "log <instance> <status> <category>: <message>".  A call that
  * returns a status other than fmi2OK prints "status <function> <status>"; fmi2Error or fmi2Fatal
  * ends the run with exit code 1.  fmi2Instantiate returning NULL prints
  * "fmi2Instantiate returned NULL" and exits with 3.  A complete run ends with fmi2Terminate and
@@ -137,7 +138,9 @@ static int load(const char *fmuDir, const char *modelIdentifier, const char *gui
     in->freeInstance = symbol(lib, "fmi2FreeInstance");
     snprintf(in->name, sizeof in->name, "%s_%d", modelIdentifier, nInstances);
     in->time = 0.0;
-    in->component = in->instantiate(in->name, 1 /* fmi2CoSimulation */, guid, resources, &callbacks, 0, 0);
+    const char *loggingOn = getenv("FMI2_HOST_LOGGING_ON");
+    in->component = in->instantiate(in->name, 1 /* fmi2CoSimulation */, guid, resources, &callbacks, 0,
+                                    loggingOn && strcmp(loggingOn, "1") == 0);
     if (!in->component) {
         printf("fmi2Instantiate returned NULL\n");
         exit(3);

@@ -227,6 +227,8 @@ class FmuSlave(Fmi2Slave):
     def _attach_shared(self):
         """Share the Real inputs and outputs with the shim, if this slave is being instantiated by one."""
         self._shared_header = self._shared_values = None
+        self._dict_behind = False  # the fast lane wrote held values the dict does not have yet
+        self._fast_lane = False
         vr_of = {var.name: vr for vr, var in self.vars.items()}
         held_inputs = tuple(v.name for v in self.variables if v.causality == "input" and v.type is float)
         held_outputs = tuple(v.name for v in self.variables if v.causality == "output" and v.type is float)
@@ -245,12 +247,20 @@ class FmuSlave(Fmi2Slave):
         self._outputs_offset = 8 * len(held_inputs)
         self._held_outputs_of = _tuple_getter(held_outputs)
         self._held_all_of = _tuple_getter(self._held_names)
+        self._fast_lane = (type(self).compute_outputs_in_order is not None and not self._dynamic
+                           and held_inputs == self._input_names and held_outputs == self._output_order)
         self._publish()
 
     def _pull_inputs(self):
-        """Take the inputs the shim set since the slave last saw them (they invalidate the outputs)."""
+        """Take the inputs the shim set since the slave last saw them (they invalidate the outputs),
+        and the outputs the fast lane computed."""
         header = self._shared_header
-        if header is not None and header.inputs_changed:
+        if header is None:
+            return
+        if self._dict_behind:
+            self._dict_behind = False
+            self._values.update(zip(self._held_names, self._held_all_struct.unpack_from(self._shared_values)))
+        if header.inputs_changed:
             header.inputs_changed = 0
             self._values.update(zip(self._held_inputs, self._held_inputs_struct.unpack_from(self._shared_values)))
             self._outputs_valid = False
@@ -270,8 +280,35 @@ class FmuSlave(Fmi2Slave):
     def _shim_code(self, failed: bool) -> int:
         return (1 if failed else 0) | (2 if self.log_queue else 0)
 
+    def _fast_outputs(self, t) -> bool:
+        """The fast lane: outputs of the held inputs from buffer to buffer through
+        :meth:`compute_outputs_in_order`, for an algebraic slave whose inputs and outputs are all held,
+        with its model built and its last computation fine.  False: nothing was changed (non-finite
+        inputs, an exception), the general path then computes again and reports as it always did."""
+        if self._params_dirty or self._model is None or self._problem is not None:
+            return False
+        buffer = self._shared_values
+        x = self._held_inputs_struct.unpack_from(buffer)
+        if not math.isfinite(sum(x)):
+            return False
+        try:
+            out = self.compute_outputs_in_order(self._model, x, t)
+            if len(out) != len(self._held_outputs):
+                return False
+            self._held_outputs_struct.pack_into(buffer, self._outputs_offset, *out)
+        except Exception:
+            return False
+        header = self._shared_header
+        header.inputs_changed = 0
+        header.outputs_current = 1
+        self._outputs_valid = True
+        self._dict_behind = True
+        return True
+
     def _shim_refresh(self) -> int:
         """The shim's fmi2GetReal of outputs that are not current: what :meth:`get_real` does."""
+        if self._fast_lane and self._fast_outputs(self._time):
+            return 2 if self.log_queue else 0
         try:
             self._pull_inputs()
             self._ensure_outputs()
@@ -283,6 +320,11 @@ class FmuSlave(Fmi2Slave):
     def _shim_step(self) -> int:
         """The shim's fmi2DoStep: :meth:`do_step` at the time and step the shim wrote."""
         header = self._shared_header
+        if self._fast_lane and not self._params_dirty and self._model is not None and self._problem is None:
+            t = header.time
+            if (self._outputs_valid and not header.inputs_changed) or self._fast_outputs(t):
+                self._time = t + header.step  # what the general path does for an algebraic slave
+                return 2 if self.log_queue else 0
         ok = False
         try:
             self._pull_inputs()
@@ -341,6 +383,11 @@ class FmuSlave(Fmi2Slave):
 
     def compute_outputs(self, model, u: Mapping[str, Any], t: float) -> Mapping[str, Any]:  # pragma: no cover
         raise NotImplementedError
+
+    #: optional, algebraic slaves: ``compute_outputs_in_order(model, x, t)`` with ``x`` the inputs as a
+    #: tuple in their declared order, returning the outputs as a tuple in theirs (what
+    #: ``compute_outputs`` returns for them); the shim's fast lane when every input and output is a Real
+    compute_outputs_in_order = None
 
     def advance(self, model, u: Mapping[str, Any], t: float, dt: float) -> None:
         """Integrate internal state over [t, t+dt] (algebraic models: nothing)."""

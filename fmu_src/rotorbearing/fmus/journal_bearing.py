@@ -72,3 +72,6 @@ class JournalBearingSlave(FmuSlave):
 
     def compute_outputs(self, jb, u, t):  # a tuple in the declared output order (JournalBearing.OUTPUT_NAMES)
         return jb.evaluate_outputs(u["r_x"], u["r_y"], u["v_x"], u["v_y"], u["omega"], u["a_x"], u["a_y"])
+
+    def compute_outputs_in_order(self, jb, x, t):  # x: the inputs in their declared order
+        return jb.evaluate_outputs(*x)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import math
 import os
 import subprocess
 import sys
@@ -46,22 +47,29 @@ def _instantiation_seconds(fmu_path, cache_dir):
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def _per_call_medians(cases, n, rounds) -> dict:
-    """Median seconds of single calls of each case, in interleaved rounds.
+def _per_call_medians(cases, n, rounds) -> tuple[dict, dict]:
+    """Median seconds of single calls of each case, in interleaved rounds: wall time and this
+    thread's CPU time (which excludes the time the thread was preempted).
 
     On a loaded machine a block of calls is often preempted, which inflates a block's mean by
     several times; the median of single calls is the uninterrupted cost."""
-    clock = time.perf_counter
+    wall, cpu = time.perf_counter, time.thread_time
     samples = {name: [] for name in cases}
+    cpu_samples = {name: [] for name in cases}
     for _ in range(rounds):
         for name, fn in cases.items():
             fn(0)
-            times = samples[name]
+            times, cpu_times = samples[name], cpu_samples[name]
             for i in range(n):
-                t0 = clock()
+                c0 = cpu()
+                t0 = wall()
                 fn(i)
-                times.append(clock() - t0)
-    return {name: float(np.median(t)) for name, t in samples.items()}
+                t1 = wall()
+                c1 = cpu()
+                times.append(t1 - t0)
+                cpu_times.append(c1 - c0)
+    return ({name: float(np.median(t)) for name, t in samples.items()},
+            {name: float(np.median(t)) for name, t in cpu_samples.items()})
 
 
 def _bundled_bearing_classes():
@@ -134,7 +142,8 @@ def _variants(baseline_fmu):
     return variants
 
 
-def bench_fmu_overhead(rig=TABLE_1, n=200, rounds=7, baseline_fmu=None, kernels=("compiled", "numpy")) -> dict:
+def bench_fmu_overhead(rig=TABLE_1, n=200, rounds=7, baseline_fmu=None, kernels=("compiled", "numpy"),
+                       instantiation=True) -> dict:
     """A JournalBearing.fmu set/doStep/get cycle against a direct evaluate of the same states, per
     kernel, all interleaved in one run: through fmpy's ``FMU2Slave`` and through ctypes with
     preallocated arrays; for this build's FMU with the shim's Real buffer on and off (every call
@@ -145,8 +154,9 @@ def bench_fmu_overhead(rig=TABLE_1, n=200, rounds=7, baseline_fmu=None, kernels=
     with tempfile.TemporaryDirectory(prefix="rotorbearing-bench-") as tmp:
         fmu_path, _ = build_fmu("JournalBearing", tmp)
         cache = Path(tmp) / "kernel-cache"
-        cold = _instantiation_seconds(fmu_path, cache)
-        warm = _instantiation_seconds(fmu_path, cache)
+        nothing = dict(seconds=math.nan, cpu_s=math.nan)
+        cold = _instantiation_seconds(fmu_path, cache) if instantiation else nothing
+        warm = _instantiation_seconds(fmu_path, cache) if instantiation else nothing
         paths = {"built": fmu_path, "baseline": baseline_fmu}
         for kernel in kernels:
             jb = JournalBearing.from_rig(rig, kernel=kernel)
@@ -165,13 +175,18 @@ def bench_fmu_overhead(rig=TABLE_1, n=200, rounds=7, baseline_fmu=None, kernels=
             def direct_outputs(i, jb=jb, rows=rows):
                 return jb.evaluate_outputs(*rows[i % len(rows)])
 
-            cases = {"direct evaluate": direct, "direct evaluate_outputs": direct_outputs}
+            # the clocks' own cost, subtracted from every median below
+            cases = {"empty call": lambda i: None, "direct evaluate": direct, "direct evaluate_outputs": direct_outputs}
             for label, h in harnesses.items():
                 inputs = [h.vars[k].valueReference for k in ("r_x", "r_y", "v_x", "v_y", "omega", "a_x", "a_y")]
                 outputs = [h.vars[k].valueReference for k in JournalBearing.OUTPUT_NAMES]
                 cases[f"{label} cycle, fmpy"] = _fmpy_calls(h.fmu, inputs, outputs, rows)
                 cases[f"{label} cycle, raw ctypes"] = _raw_fmi_calls(h.fmu, inputs, outputs, rows)
-            t = _per_call_medians(cases, n_k, rounds)
+            t, cpu = _per_call_medians(cases, n_k, rounds)
+            for medians in (t, cpu):
+                empty = medians.pop("empty call")
+                medians.update({name: value - empty for name, value in medians.items()})
+            del cases["empty call"]
             agree = max(float(np.abs(np.array(cases[f"{label} cycle, fmpy"](5)) -
                                      np.array(direct_outputs(5))).max()) for label in harnesses)
             cached = jb.evaluate_outputs(*rows[0])
@@ -180,15 +195,20 @@ def bench_fmu_overhead(rig=TABLE_1, n=200, rounds=7, baseline_fmu=None, kernels=
             for c in bundled:
                 c.evaluate_outputs = lambda self, *args: cached  # the layers alone: no bearing solve
             try:
-                layers = _per_call_medians({f"{name} (layers)": fn for name, fn in cases.items()
-                                            if name.endswith(("fmpy", "raw ctypes"))}, 10 * n, rounds)
+                layers, layers_cpu = _per_call_medians(
+                    {"empty call": lambda i: None, **{f"{name} (layers)": fn for name, fn in cases.items()
+                                                      if name.endswith(("fmpy", "raw ctypes"))}}, 10 * n, rounds)
+                for medians in (layers, layers_cpu):
+                    empty = medians.pop("empty call")
+                    medians.update({name: value - empty for name, value in medians.items()})
             finally:
                 for c, solve in zip(bundled, solves):
                     c.evaluate_outputs = solve
             t.update(layers)
+            cpu.update(layers_cpu)
             for h in harnesses.values():
                 h.close()
-            by_kernel[kernel] = dict(times_s=t, kernel=jb.kernel, fmu_minus_direct_max_abs=agree,
+            by_kernel[kernel] = dict(times_s=t, cpu_times_s=cpu, kernel=jb.kernel, fmu_minus_direct_max_abs=agree,
                                      labels=list(harnesses))
     return dict(kernels=by_kernel, cold_instantiation_s=cold["seconds"], baseline_fmu=baseline_fmu and str(baseline_fmu),
                 warm_instantiation_s=warm["seconds"], cold_process_cpu_s=cold["cpu_s"],
@@ -196,20 +216,21 @@ def bench_fmu_overhead(rig=TABLE_1, n=200, rounds=7, baseline_fmu=None, kernels=
 
 
 def print_fmu_overhead(f: dict, out=sys.stdout) -> None:
-    print(f"  JournalBearing.fmu set/doStep/get cycle, medians of single calls, interleaved; load average "
-          f"{f['load']}" + (f"; baseline FMU {f['baseline_fmu']}" if f["baseline_fmu"] else "")
+    print(f"  JournalBearing.fmu set/doStep/get cycle, medians of single calls (wall time; the thread's CPU "
+          f"time; the medians of an empty call subtracted), interleaved; load average {f['load']}"
+          + (f"; baseline FMU {f['baseline_fmu']}" if f["baseline_fmu"] else "")
           + "; 'buffer off': this FMU with ROTORBEARING_SHIM_BUFFER=off (every call through pythonfmu):", file=out)
     for kernel, k in f["kernels"].items():
-        t = k["times_s"]
-        d = t["direct evaluate"]
+        t, c = k["times_s"], k["cpu_times_s"]
+        d, dc = t["direct evaluate"], c["direct evaluate"]
         print(f"   {k['kernel']} kernel:", file=out)
         names = ["direct evaluate", "direct evaluate_outputs"] + [
             f"{label} cycle, {via}" for label in k["labels"] for via in ("fmpy", "raw ctypes")]
         for name in names:
-            print(f"    {name:34s} {t[name] * 1e6:8.1f} us  {t[name] / d:.3f}x direct evaluate "
-                  f"({(t[name] - d) * 1e6:+.1f} us)", file=out)
-        layers = ", ".join(f"{name[:-len(' (layers)')]} {t[name] * 1e6:.1f} us" for name in t
-                           if name.endswith("(layers)"))
+            print(f"    {name:34s} {t[name] * 1e6:8.1f} us  {t[name] / d:.3f}x direct ({(t[name] - d) * 1e6:+.1f} us);"
+                  f"  CPU {c[name] * 1e6:8.1f} us  {c[name] / dc:.3f}x ({(c[name] - dc) * 1e6:+.1f} us)", file=out)
+        layers = ", ".join(f"{name[:-len(' (layers)')]} {t[name] * 1e6:.1f} us (CPU {c[name] * 1e6:.1f})"
+                           for name in t if name.endswith("(layers)"))
         print(f"    FMU layers alone (the bundled bearing returns a cached result): {layers}; FMU and direct "
               f"outputs differ by at most {k['fmu_minus_direct_max_abs']:.1e}", file=out)
     print(f"  FMU import + instantiate + initialise + 1 doStep in a fresh process: cold kernel cache "
