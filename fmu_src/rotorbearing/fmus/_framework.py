@@ -139,7 +139,11 @@ def _synced(method):
         try:
             return method(self, *args)
         finally:
-            self._publish()
+            try:
+                self._publish()
+            except Exception as e:  # e.g. an output that is not a number: never an exception into pythonfmu
+                self._shared_header.outputs_current = 0  # the shim then asks the slave again
+                self.log(f"updating the shim's buffer failed: {type(e).__name__}: {e}", Fmi2Status.error)
 
     return entry
 
