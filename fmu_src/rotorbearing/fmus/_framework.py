@@ -647,7 +647,9 @@ class FmuSlave(Fmi2Slave):
                 "model_params": dict(self._model_params) if self._model_params is not None else None,
                 "model": self.save_model_state(self._model) if self._model is not None else None,
             }
-            return copy.deepcopy(state)
+            # no deepcopy of the whole: the values are scalars, the dicts are new and save_model_state
+            # copies the model's state (a deepcopy of the ~60 scalars cost as much as the model's state)
+            return state
         except Exception as e:
             self.log(f"fmi2GetFMUstate failed: {type(e).__name__}: {e}", Fmi2Status.error)
             return {"format": "invalid", "reason": f"fmi2GetFMUstate failed: {e}"}
@@ -663,12 +665,14 @@ class FmuSlave(Fmi2Slave):
                 self.log(f"fmi2SetFMUstate: state of {state['model_name']} build {state['build_id']} given to "
                          f"{self.modelName} build {type(self).build_id}", Fmi2Status.error)
                 return
-            state = copy.deepcopy(state)  # the importer may restore the same state again
+            # the importer may restore the same state again: restore_model_state copies the model's
+            # state, the values are scalars, the parameters are copied here
             self._values.update(state["values"])
             self._params_dirty = True
             self._time = state["time"]
             self._initialized = state["initialized"]
             saved_params, saved_model = state["model_params"], state["model"]
+            saved_params = dict(saved_params) if saved_params is not None else None
             if saved_model is None:
                 self._model, self._model_params = None, None
             else:
