@@ -35,6 +35,13 @@ What the framework takes care of, so a wrapper does not have to:
   into each FMU by :mod:`._build` makes the FMI function return the worst
   status logged during the call (so invalid parameters give ``fmi2Error`` from
   ``fmi2ExitInitializationMode`` / ``fmi2DoStep``).
+* **Real values without pythonfmu**: inside an FMU whose binary is the shim, the
+  slave shares its Real inputs and outputs with the shim (:mod:`._shared`): the
+  shim serves ``fmi2SetReal`` / ``fmi2GetReal`` of them from that buffer and calls
+  :meth:`FmuSlave._shim_refresh` / :meth:`FmuSlave._shim_step` itself.  Every
+  other entry point reads the inputs the shim holds first (:meth:`_pull_inputs`)
+  and leaves the buffer current (:meth:`_publish`), so FMU states, parameters and
+  errors behave exactly as without it.
 * **Model description**: causality/variability/initial, descriptions, SI units
   and the ModelStructure (output dependencies, InitialUnknowns) are derived from
   the declarations; :mod:`._build` writes them into the built FMU.
@@ -45,8 +52,11 @@ be bundled into an FMU under a content-hashed name (see :mod:`._build`).
 from __future__ import annotations
 
 import copy
+import functools
 import math
+import operator
 import pickle
+import struct
 import sys
 import traceback
 from dataclasses import dataclass
@@ -55,6 +65,8 @@ from typing import Any, ClassVar, Mapping, Sequence
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real
+
+from . import _shared
 
 __all__ = ["Variable", "parameter", "input_", "output", "FmuSlave", "STATE_FORMAT"]
 
@@ -115,6 +127,35 @@ def output(name, unit, description, *, depends_on=None, type=float) -> Variable:
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input, "output": Fmi2Causality.output}
 _VARIABILITY = {v.name: v for v in Fmi2Variability}
 _PY_TYPE = {float: Real, int: Integer, bool: Boolean}
+
+
+def _synced(method):
+    """An FMI entry point reached through pythonfmu: it sees the inputs the shim holds and leaves
+    the shim's buffer holding the slave's values (see :mod:`._shared`)."""
+
+    @functools.wraps(method)
+    def entry(self, *args):
+        self._pull_inputs()
+        try:
+            return method(self, *args)
+        finally:
+            try:
+                self._publish()
+            except Exception as e:  # e.g. an output that is not a number: never an exception into pythonfmu
+                self._shared_header.outputs_current = 0  # the shim then asks the slave again
+                self.log(f"updating the shim's buffer failed: {type(e).__name__}: {e}", Fmi2Status.error)
+
+    return entry
+
+
+def _tuple_getter(names):
+    """``f(mapping)`` -> the values of ``names`` as a tuple (itemgetter returns a bare value for one name)."""
+    if len(names) == 1:
+        name = names[0]
+        return lambda mapping: (mapping[name],)
+    if not names:
+        return lambda mapping: ()
+    return operator.itemgetter(*names)
 
 
 def _fmt(value) -> str:
@@ -184,6 +225,119 @@ class FmuSlave(Fmi2Slave):
                                              if name in self._parameter_names)
         self._output_types = {v.name: v.type for v in cls.variables if v.causality == "output"}
         self._outputs_all_real = all(t is float for t in self._output_types.values())
+        self._attach_shared()
+
+    # ------------------------------------------------------------------ the shim's Real buffer
+    def _attach_shared(self):
+        """Share the Real inputs and outputs with the shim, if this slave is being instantiated by one."""
+        self._shared_header = self._shared_values = None
+        self._dict_behind = False  # the fast lane wrote held values the dict does not have yet
+        self._fast_lane = False
+        vr_of = {var.name: vr for vr, var in self.vars.items()}
+        held_inputs = tuple(v.name for v in self.variables if v.causality == "input" and v.type is float)
+        held_outputs = tuple(v.name for v in self.variables if v.causality == "output" and v.type is float)
+        self._shim_methods = (self._shim_refresh, self._shim_step)  # borrowed by the shim
+        attached = _shared.attach(self.modelName, self.resources, [vr_of[n] for n in held_inputs],
+                                  [vr_of[n] for n in held_outputs], *self._shim_methods)
+        if attached is None:
+            return
+        self._held_inputs, self._held_outputs = held_inputs, held_outputs
+        self._held_names = held_inputs + held_outputs
+        self._shared_header, self._shared_values = attached
+        # struct and itemgetter: a third of the time of ctypes slices and list comprehensions
+        self._held_inputs_struct = struct.Struct(f"{len(held_inputs)}d")
+        self._held_outputs_struct = struct.Struct(f"{len(held_outputs)}d")
+        self._held_all_struct = struct.Struct(f"{len(self._held_names)}d")
+        self._outputs_offset = 8 * len(held_inputs)
+        self._held_outputs_of = _tuple_getter(held_outputs)
+        self._held_all_of = _tuple_getter(self._held_names)
+        self._fast_lane = (type(self).compute_outputs_in_order is not None and not self._dynamic
+                           and held_inputs == self._input_names and held_outputs == self._output_order)
+        self._publish()
+
+    def _pull_inputs(self):
+        """Take the inputs the shim set since the slave last saw them (they invalidate the outputs),
+        and the outputs the fast lane computed."""
+        header = self._shared_header
+        if header is None:
+            return
+        if self._dict_behind:
+            self._dict_behind = False
+            self._values.update(zip(self._held_names, self._held_all_struct.unpack_from(self._shared_values)))
+        if header.inputs_changed:
+            header.inputs_changed = 0
+            self._values.update(zip(self._held_inputs, self._held_inputs_struct.unpack_from(self._shared_values)))
+            self._outputs_valid = False
+
+    def _publish(self):
+        """Write every held value and whether the outputs are current into the shim's buffer."""
+        header = self._shared_header
+        if header is not None:
+            self._held_all_struct.pack_into(self._shared_values, 0, *self._held_all_of(self._values))
+            header.outputs_current = 1 if self._outputs_valid else 0
+
+    def _publish_outputs(self):
+        self._held_outputs_struct.pack_into(self._shared_values, self._outputs_offset,
+                                            *self._held_outputs_of(self._values))
+        self._shared_header.outputs_current = 1 if self._outputs_valid else 0
+
+    def _shim_code(self, failed: bool) -> int:
+        return (1 if failed else 0) | (2 if self.log_queue else 0)
+
+    def _fast_outputs(self, t) -> bool:
+        """The fast lane: outputs of the held inputs from buffer to buffer through
+        :meth:`compute_outputs_in_order`, for an algebraic slave whose inputs and outputs are all held,
+        with its model built and its last computation fine.  False: nothing was changed (non-finite
+        inputs, an exception), the general path then computes again and reports as it always did."""
+        if self._params_dirty or self._model is None or self._problem is not None:
+            return False
+        buffer = self._shared_values
+        x = self._held_inputs_struct.unpack_from(buffer)
+        if not math.isfinite(sum(x)):
+            return False
+        try:
+            out = self.compute_outputs_in_order(self._model, x, t)
+            if len(out) != len(self._held_outputs):
+                return False
+            self._held_outputs_struct.pack_into(buffer, self._outputs_offset, *out)
+        except Exception:
+            return False
+        header = self._shared_header
+        header.inputs_changed = 0
+        header.outputs_current = 1
+        self._outputs_valid = True
+        self._dict_behind = True
+        return True
+
+    def _shim_refresh(self) -> int:
+        """The shim's fmi2GetReal of outputs that are not current: what :meth:`get_real` does."""
+        if self._fast_lane and self._fast_outputs(self._time):
+            return 2 if self.log_queue else 0
+        try:
+            self._pull_inputs()
+            self._ensure_outputs()
+            self._publish_outputs()
+        except Exception as e:
+            self.log(f"computing the outputs failed: {type(e).__name__}: {e}", Fmi2Status.error)
+        return self._shim_code(False)
+
+    def _shim_step(self) -> int:
+        """The shim's fmi2DoStep: :meth:`do_step` at the time and step the shim wrote."""
+        header = self._shared_header
+        if self._fast_lane and not self._params_dirty and self._model is not None and self._problem is None:
+            t = header.time
+            if (self._outputs_valid and not header.inputs_changed) or self._fast_outputs(t):
+                self._time = t + header.step  # what the general path does for an algebraic slave
+                return 2 if self.log_queue else 0
+        ok = False
+        try:
+            self._pull_inputs()
+            ok = self._do_step(header.time, header.step)
+            self._publish_outputs()
+        except Exception as e:
+            self.log(f"fmi2DoStep failed: {type(e).__name__}: {e}", Fmi2Status.error)
+            ok = False
+        return self._shim_code(not ok)
 
     # ------------------------------------------------------------------ variables
     def _register(self, v: Variable):
@@ -207,13 +361,17 @@ class FmuSlave(Fmi2Slave):
         if name in self._parameter_names:
             self._params_dirty = True
 
-    def _get_output(self, name):
+    def _ensure_outputs(self):
+        """Compute the outputs if an input or parameter changed since (warn once if that failed)."""
         if not self._outputs_valid:
             self._refresh()
             if self._problem is not None:
                 status, msg = self._problem
                 # the doStep that follows reports the failure with its status
                 self.log(f"{msg}; outputs are NaN", Fmi2Status.warning)
+
+    def _get_output(self, name):
+        self._ensure_outputs()
         return self._values[name]
 
     def parameters(self) -> dict:
@@ -229,6 +387,11 @@ class FmuSlave(Fmi2Slave):
 
     def compute_outputs(self, model, u: Mapping[str, Any], t: float) -> Mapping[str, Any]:  # pragma: no cover
         raise NotImplementedError
+
+    #: optional, algebraic slaves: ``compute_outputs_in_order(model, x, t)`` with ``x`` the inputs as a
+    #: tuple in their declared order, returning the outputs as a tuple in theirs (what
+    #: ``compute_outputs`` returns for them); the shim's fast lane when every input and output is a Real
+    compute_outputs_in_order = None
 
     def advance(self, model, u: Mapping[str, Any], t: float, dt: float) -> None:
         """Integrate internal state over [t, t+dt] (algebraic models: nothing)."""
@@ -340,9 +503,11 @@ class FmuSlave(Fmi2Slave):
         self.log(f"{where}: {msg}", status)
 
     # ------------------------------------------------------------------ FMI entry points
+    @_synced
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._time = float(start_time)
 
+    @_synced
     def exit_initialization_mode(self):
         try:
             self._initialized = True
@@ -355,7 +520,7 @@ class FmuSlave(Fmi2Slave):
         except Exception as e:
             self.log(f"fmi2ExitInitializationMode failed: {type(e).__name__}: {e}", Fmi2Status.error)
 
-    def do_step(self, current_time, step_size):
+    def _do_step(self, current_time, step_size):
         try:
             self._time = float(current_time)
             if not self._ensure_model():
@@ -387,6 +552,8 @@ class FmuSlave(Fmi2Slave):
             self.log(f"fmi2DoStep failed: {type(e).__name__}: {e}\n{traceback.format_exc()}", Fmi2Status.error)
             return False
 
+    do_step = _synced(_do_step)
+
     # getters/setters: never let an exception reach pythonfmu (fatal + freed instance)
     def _guard_get(self, method, vrs, fill):
         try:
@@ -402,6 +569,7 @@ class FmuSlave(Fmi2Slave):
             self.log(f"set of value references {list(vrs)} to {list(values)} failed: {type(e).__name__}: {e}",
                      Fmi2Status.error)
 
+    @_synced
     def get_real(self, vrs):
         try:
             names = [self._real_names[vr] for vr in vrs]
@@ -411,7 +579,7 @@ class FmuSlave(Fmi2Slave):
             if not self._outputs_valid:
                 for name in names:
                     if name in self._output_names:
-                        self._get_output(name)  # refresh once (and log a failure once)
+                        self._ensure_outputs()  # refresh once (and log a failure once)
                         break
             values = self._values
             return [float(values[name]) for name in names]
@@ -419,15 +587,19 @@ class FmuSlave(Fmi2Slave):
             self.log(f"get of value references {list(vrs)} failed: {type(e).__name__}: {e}", Fmi2Status.error)
             return [math.nan] * len(vrs)
 
+    @_synced
     def get_integer(self, vrs):
         return self._guard_get(Fmi2Slave.get_integer, vrs, 0)
 
+    @_synced
     def get_boolean(self, vrs):
         return self._guard_get(Fmi2Slave.get_boolean, vrs, False)
 
+    @_synced
     def get_string(self, vrs):
         return self._guard_get(Fmi2Slave.get_string, vrs, "")
 
+    @_synced
     def set_real(self, vrs, values):
         settable = self._real_settable
         if not settable.keys() >= set(vrs):  # outputs or other types: pythonfmu's path reports them
@@ -443,12 +615,15 @@ class FmuSlave(Fmi2Slave):
             self.log(f"set of value references {list(vrs)} to {list(values)} failed: {type(e).__name__}: {e}",
                      Fmi2Status.error)
 
+    @_synced
     def set_integer(self, vrs, values):
         self._guard_set(Fmi2Slave.set_integer, vrs, values)
 
+    @_synced
     def set_boolean(self, vrs, values):
         self._guard_set(Fmi2Slave.set_boolean, vrs, values)
 
+    @_synced
     def set_string(self, vrs, values):
         self._guard_set(Fmi2Slave.set_string, vrs, values)
 
@@ -457,6 +632,7 @@ class FmuSlave(Fmi2Slave):
     # fmi2FMUstate (a new reference, freed by fmi2FreeFMUstate), passes it back
     # unchanged to _set_fmu_state, and calls the *class* attributes
     # _fmu_state_to_bytes / _fmu_state_from_bytes for (de)serialisation.
+    @_synced
     def _get_fmu_state(self):
         try:
             state = {
@@ -471,11 +647,14 @@ class FmuSlave(Fmi2Slave):
                 "model_params": dict(self._model_params) if self._model_params is not None else None,
                 "model": self.save_model_state(self._model) if self._model is not None else None,
             }
-            return copy.deepcopy(state)
+            # no deepcopy of the whole: the values are scalars, the dicts are new and save_model_state
+            # copies the model's state (a deepcopy of the ~60 scalars cost as much as the model's state)
+            return state
         except Exception as e:
             self.log(f"fmi2GetFMUstate failed: {type(e).__name__}: {e}", Fmi2Status.error)
             return {"format": "invalid", "reason": f"fmi2GetFMUstate failed: {e}"}
 
+    @_synced
     def _set_fmu_state(self, state):
         try:
             if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
@@ -486,12 +665,14 @@ class FmuSlave(Fmi2Slave):
                 self.log(f"fmi2SetFMUstate: state of {state['model_name']} build {state['build_id']} given to "
                          f"{self.modelName} build {type(self).build_id}", Fmi2Status.error)
                 return
-            state = copy.deepcopy(state)  # the importer may restore the same state again
+            # the importer may restore the same state again: restore_model_state copies the model's
+            # state, the values are scalars, the parameters are copied here
             self._values.update(state["values"])
             self._params_dirty = True
             self._time = state["time"]
             self._initialized = state["initialized"]
             saved_params, saved_model = state["model_params"], state["model"]
+            saved_params = dict(saved_params) if saved_params is not None else None
             if saved_model is None:
                 self._model, self._model_params = None, None
             else:
