@@ -349,3 +349,37 @@ def test_orbit_state_origin_does_not_change_the_orbit(fluid):
     size = np.ptp(orbits[0], axis=0).max()
     assert size > 1e-6  # a real orbit ...
     np.testing.assert_allclose(orbits[1], orbits[0], rtol=0, atol=1e-4 * size)  # ... the same in both
+
+
+def test_periodic_orbit_equals_the_time_integration_after_its_transient():
+    """Trigonometric collocation and Radau solve the same A1 equations by different methods: with a tilt
+    (no mirror shortcut, both films evaluated) and a 3X force next to the unbalance, the collocated
+    periodic orbit agrees with a tight time integration's last revolution (long transient, decay 1e-9),
+    each harmonic (1X, 2X, 3X, forward and backward) and the mean, to a small fraction of the orbit."""
+    from rotorbearing.harmonics import orbit_harmonics
+    from rotorbearing.models import periodic_orbit, unbalance_force
+
+    effects = {"angular_misalignment": dict(tilt_x_rad=0.0, tilt_y_rad=2e-3)}
+    rig = RIG.replace(unbalance_kg_m=1.5e-5)
+
+    def third(t):
+        f = 0.3 * np.exp(3j * W21 * t) - 3.0 * np.exp(-3j * W21 * t)
+        return np.array([f.real, f.imag])
+
+    system = build_model(rig, "laval", A_PAPER, effects=effects, speed_rps=21.0).system()
+    assert system.force_sources == (0, 1)
+    eq = equilibrium(system)
+    F = unbalance_force(rig, W21, third)
+    po = periodic_orbit(system, eq, F, samples_per_revolution=64)
+    assert po.n_bearing_evaluations == 2 * 64 * po.iterations and po.iterations <= 6
+    td = simulate_orbit("A1", rig, A_PAPER, 21.0, system=system, eq=eq, n_revolutions_record=1,
+                        samples_per_revolution=64, extra_force=third, transient_decay=1e-9, rtol=1e-9, atol_rel=1e-10)
+    assert np.allclose(td.times, po.times, rtol=0, atol=1e-12)
+    h_po = orbit_harmonics(po.times, po.disk, W21, (1, 2, 3))
+    h_td = orbit_harmonics(td.times, td.disk, W21, (1, 2, 3))
+    size = abs(h_td[1][0]) + abs(h_td[1][1]) + abs(h_td[3][0]) + abs(h_td[3][1])
+    assert abs(h_td[2][0]) + abs(h_td[2][1]) > 1e-3 * size  # a nonlinear 2X to compare, not zero on both sides
+    for n in (1, 2, 3):
+        for a, b in zip(h_po[n], h_td[n]):
+            assert abs(a - b) < 5e-4 * size, (n, abs(a - b) / size)  # measured: <= 1.2e-4
+    assert abs(h_po["mean"] - h_td["mean"]) < 5e-4 * size

@@ -43,6 +43,10 @@ virtual rig's truth model, the diagnosis model and the start equilibrium of the 
 bearings come from :func:`build_bearings`, its disk forces (unbalance and the effects' external
 forces) from :func:`unbalance_force`, and all of them solve with the one Newton (:func:`equilibrium`)
 and integrate the one ODE (:class:`OrbitODE`, :func:`integrate_orbit`).
+
+Periodic orbits (:func:`periodic_orbit`): the steady orbit of the same equations under a force of the
+rotor's period, solved directly by trigonometric collocation (harmonic balance on sampled states:
+spectral time derivatives, Newton with the bearings' K_f, D_f at every sample), without a transient.
 """
 from __future__ import annotations
 
@@ -82,6 +86,8 @@ __all__ = [
     "OrbitResult",
     "integrate_orbit",
     "simulate_orbit",
+    "PeriodicOrbit",
+    "periodic_orbit",
 ]
 
 MODEL_NAMES = ("A1", "A2", "B1", "B2")
@@ -726,3 +732,86 @@ def simulate_orbit(model_name: str, rig: RigParameters = TABLE_1, misalignment_m
         samples_per_revolution=samples_per_revolution, periodicity_error=periodicity, method=method, start=start,
         transient_estimate_revolutions=estimate, message=sol.message,
     )
+
+
+# ----------------------------------------------------------------------------- periodic orbits
+@dataclass
+class PeriodicOrbit:
+    """Steady periodic orbit of model A1/B1 at the samples ``times`` of one revolution (t = 0: the force's
+    own time origin, e.g. the unbalance along +x)."""
+
+    times: np.ndarray  # (n,) s, uniform over one revolution, endpoint excluded
+    q: np.ndarray  # (n, n_q) generalised coordinates
+    disk: np.ndarray  # (n, 2) disk centre, m
+    iterations: int  # Newton iterations
+    n_bearing_evaluations: int  # bearing solves (each with K_f, D_f)
+    step_norm: float  # last Newton step, largest over samples and coordinates, in clearances
+
+
+def spectral_derivative_matrices(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(D1, D2): exact first and second derivatives, per unit of the angle Omega t, of the trigonometric
+    interpolant through ``n`` uniform samples of one period (the odd-derivative Nyquist term dropped)."""
+    k = np.fft.fftfreq(n, 1.0 / n)
+    ik = 1j * k
+    if n % 2 == 0:
+        ik[n // 2] = 0.0
+    E = np.fft.fft(np.eye(n), axis=0)
+    return np.real(np.fft.ifft(ik[:, None] * E, axis=0)), np.real(np.fft.ifft(-(k**2)[:, None] * E, axis=0))
+
+
+def periodic_orbit(system: RotorBearingSystem, eq: EquilibriumResult, F_ext: Callable, *,
+                   samples_per_revolution: int = 64, tol: float = 1e-8, max_iter: int = 20) -> PeriodicOrbit:
+    """The steady orbit of the nonlinear model (A1/B1: ``M q'' + C q = sum T^T F_k + T_d^T F_ext(t)``, eqs. 14,
+    19) when ``F_ext`` has the rotor's period 2 pi / Omega (1X and its harmonics): trigonometric collocation.
+
+    The unknowns are q at ``samples_per_revolution`` uniform instants of one revolution; q' and q'' are the
+    spectral derivatives of their trigonometric interpolant, and the equations of motion hold at every
+    sample. Newton from the linearised model's steady response (eq. 18 / 20), with the Jacobian from each
+    sample's K_f, D_f (the frozen cavitation set's exact derivatives); converged when no coordinate moves by
+    more than ``tol`` clearances. What a time integration of the same equations approaches after its
+    transient, without the transient: the cost is ``samples_per_revolution`` bearing solves per iteration.
+    Raises :class:`EquilibriumError` if Newton does not converge, ``BearingInputError`` if a film closes.
+    """
+    n_s = int(samples_per_revolution)
+    if n_s < 8:
+        raise ValueError(f"samples_per_revolution must be >= 8, got {samples_per_revolution}")
+    rotor = system.rotor
+    n = rotor.n_q
+    W = system.omega
+    times = 2 * math.pi / W * np.arange(n_s) / n_s
+    D1, D2 = spectral_derivative_matrices(n_s)
+    D1, D2 = W * D1, W**2 * D2
+    M, C = np.asarray(rotor.mass_matrix), np.asarray(rotor.stiffness_matrix)
+    f0 = rotor.generalized_force(eq.forces)  # = C q_bar up to the equilibrium's residual
+    f_ext = np.stack([rotor.disk_port.T @ np.asarray(F_ext(t), float) for t in times])
+    eye_s = np.eye(n_s)
+    inertia = np.kron(D2, M) + np.kron(eye_s, C)
+    velocity = np.kron(D1, np.eye(n))
+    linear = inertia + np.kron(eye_s, eq.stiffness_q) + np.kron(eye_s, eq.damping_q) @ velocity
+    Y = np.linalg.solve(linear, f_ext.ravel()).reshape(n_s, n)  # q - q_bar of the linearised model
+    evaluations0 = system.n_force_evaluations
+    step = math.inf
+    for it in range(1, max_iter + 1):
+        Yd = D1 @ Y
+        R = (D2 @ Y) @ M.T + Y @ C.T - f_ext
+        Kb = np.zeros((n_s * n, n_s * n))
+        Db = np.zeros_like(Kb)
+        for k in range(n_s):
+            res = system.bearing_results(eq.q + Y[k], Yd[k], linearize=True)
+            R[k] -= system.generalized_fluid_force(res) - f0
+            sl = slice(k * n, (k + 1) * n)
+            Kb[sl, sl], Db[sl, sl] = system.fluid_matrices(res)
+        try:
+            dY = np.linalg.solve(inertia + Kb + Db @ velocity, -R.ravel()).reshape(n_s, n)
+        except np.linalg.LinAlgError as exc:
+            raise EquilibriumError(f"periodic orbit: singular collocation Jacobian at iteration {it}: {exc}") from exc
+        Y = Y + dY
+        step = float(np.max(np.abs(dY))) / system.clearance
+        if step <= tol:
+            break
+    else:
+        raise EquilibriumError(f"periodic orbit: Newton did not converge in {max_iter} iterations (last step "
+                               f"{step:.3e} clearances) for {system!r}")
+    q = eq.q + Y
+    return PeriodicOrbit(times=times, q=q, disk=q @ rotor.disk_port.T, iterations=it,
+                         n_bearing_evaluations=system.n_force_evaluations - evaluations0, step_norm=step)

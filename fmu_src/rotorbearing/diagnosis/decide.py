@@ -490,8 +490,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         noise=dict(noise_position_m=folder.rig.noise_position_m, noise_coefficient_rel=folder.rig.noise_coefficient_rel,
                    estimated=obs.estimated),
         baseline_held_out_chi2=baseline_ho, notes=notes, runtime_s=time.perf_counter() - t0,
-        model_evaluations=problem.nfev, bearing_solves=problem.model.n_force_evaluations
-        + (problem.fine.n_force_evaluations if problem.fine else 0) + sum(x["bearing_solves"] for x in searched),
+        model_evaluations=problem.nfev, bearing_solves=problem.bearing_solves + sum(x["bearing_solves"] for x in searched),
         search=searched,
     )
     internals = dict(obs=obs, problem=problem, base=base, final=final, gap0=gap0, gap_final=gap_final, fits=fits,

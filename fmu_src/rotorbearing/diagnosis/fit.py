@@ -24,15 +24,17 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
 
 from .. import effects as effect_registry
+from ..bearing import BearingInputError
 from ..datafolder import mean_coefficients
 from ..harmonics import orbit_harmonics
-from ..models import RotorBearingSystem, simulate_orbit
+from ..models import RotorBearingSystem, equilibrium, periodic_orbit, simulate_orbit, unbalance_force
 from ..rotors import LavalRotor
 from .effects import NONLINEAR, DiagnosisModel, EquilibriumFailure
 
@@ -49,6 +51,13 @@ _COEF_INDEX = {"K": 0, "k": 1, "D": 2, "d": 3}
 #: harmonic far below the orbit noise, and the run is shorter by every revolution it does not integrate
 #: (measured in docs/performance.md, "Diagnosis")
 ORBIT_TRANSIENT_DECAY = 1e-3
+#: how the nonlinear orbit correction solves the steady orbit: "collocation" (the periodic orbit directly,
+#: :func:`rotorbearing.models.periodic_orbit`) or "time-domain" (Radau through the start transient, the
+#: earlier path; also the fallback). ``ROTORBEARING_ORBIT_METHOD`` chooses it, for side-by-side benchmarks.
+ORBIT_METHOD = os.environ.get("ROTORBEARING_ORBIT_METHOD", "collocation").strip().lower()
+#: collocation points per revolution of the periodic orbit (the recorded revolution of the time-domain run
+#: has as many samples)
+ORBIT_SAMPLES = 64
 
 
 @dataclass(frozen=True)
@@ -332,6 +341,11 @@ class Problem:
         return other, bool(grown.any())
 
     def _nonlinear_harmonics(self, theta, u, ff, fb):
+        """Harmonics 1-3 (Re f, Im f, Re b, Im b) of the nonlinear model's (A1, coarse mesh) steady orbit at the
+        orbit speed under the unbalance ``u`` and the 3X forces ``ff``, ``fb``: the periodic orbit by
+        trigonometric collocation (:func:`rotorbearing.models.periodic_orbit`, :data:`ORBIT_SAMPLES` per
+        revolution); if its Newton fails, a time-domain run (Radau) through its start transient. Its bearing
+        solves are counted in :attr:`bearing_solves`."""
         rig = self.rig
         speed = self.obs.orbit_speed
         omega = 2 * math.pi * speed
@@ -343,11 +357,31 @@ class Problem:
             f = u * omega**2 * np.exp(1j * omega * t) + ff * np.exp(3j * omega * t) + fb * np.exp(-3j * omega * t)
             return np.array([f.real, f.imag])
 
-        res = simulate_orbit("A1", rig.replace(unbalance_kg_m=0.0), speed_rps=speed, n_revolutions_record=1,
-                             samples_per_revolution=64, extra_force=extra, system=system,
-                             transient_decay=ORBIT_TRANSIENT_DECAY)
-        h = orbit_harmonics(res.times, res.disk, omega, (1, 2, 3))
+        rig0 = rig.replace(unbalance_kg_m=0.0)
+        try:
+            if ORBIT_METHOD != "collocation":
+                raise EquilibriumFailure("time-domain orbit correction chosen")
+            eq = equilibrium(system)
+            orbit = periodic_orbit(system, eq, unbalance_force(rig0, omega, extra), samples_per_revolution=ORBIT_SAMPLES)
+            times, disk = orbit.times, orbit.disk
+        except (EquilibriumFailure, np.linalg.LinAlgError, BearingInputError) as exc:
+            if ORBIT_METHOD == "collocation":
+                self.correction_log.append(f"periodic orbit failed ({exc}); time-domain run instead")
+            res = simulate_orbit("A1", rig0, speed_rps=speed, n_revolutions_record=1, samples_per_revolution=64,
+                                 extra_force=extra, system=system, transient_decay=ORBIT_TRANSIENT_DECAY)
+            times, disk = res.times, res.disk
+        finally:
+            self._shared["orbit_solves"] = self._shared.get("orbit_solves", 0) + system.n_force_evaluations
+        h = orbit_harmonics(times, disk, omega, (1, 2, 3))
         return {n: np.array([h[n][0].real, h[n][0].imag, h[n][1].real, h[n][1].imag]) for n in (1, 2, 3)}
+
+    @property
+    def bearing_solves(self) -> int:
+        """Bearing solves of this problem and every problem derived from it: the coarse, fine and check
+        meshes' models and the nonlinear orbit correction's runs."""
+        return (self.model.n_force_evaluations + (self.fine.n_force_evaluations if self.fine is not None else 0)
+                + (self.check.n_force_evaluations if self.check is not None else 0)
+                + self._shared.get("orbit_solves", 0))
 
     # ------------------------------------------------------------------ fitting
     def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3, covariance=True,

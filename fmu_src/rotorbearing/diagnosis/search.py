@@ -382,7 +382,7 @@ def _rebuild(spec, fine):
 
 
 def _solves(problem):
-    return problem.model.n_force_evaluations + (problem.fine.n_force_evaluations if problem.fine else 0)
+    return problem.bearing_solves
 
 
 #: errors that end a brief fit from a start without an end point (the model has no equilibrium there, the
