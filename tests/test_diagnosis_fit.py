@@ -83,3 +83,40 @@ def test_mesh_uncertainty_returns_a_new_problem(problem_and_start):
     assert grown == bool(np.any(widened.obs.sigma_model > sigma_before))
     widened.fit((), base.theta, max_iter=1, covariance=False)
     assert problem.nfev > n_before  # derived problems count into the same evaluation counter
+
+
+@pytest.fixture(scope="module")
+def shipped_problem():
+    from pathlib import Path
+
+    from rotorbearing.datafolder import read_folder
+    from rotorbearing.diagnosis.fit import Problem
+    from rotorbearing.diagnosis.gap import build_observations
+
+    folder = read_folder(Path(__file__).resolve().parents[1] / "models" / "rig_paper_synthetic")
+    return Problem(build_observations(folder), folder.rig, fine_mesh=None)
+
+
+@pytest.mark.parametrize("effects, theta", [
+    ((), {}),
+    (("angular_misalignment", "third_harmonic_excitation"), dict(tilt_x=2e-4, tilt_y=2e-3)),
+    (("viscosity_change", "groove_pressure"), dict(factor=1.1, pressure=3e4)),
+])
+def test_jacobian_from_the_equilibria_agrees_with_full_finite_differences(shipped_problem, effects, theta):
+    """The fits' Jacobian from one Newton step per column and speed (implicit function theorem, then the
+    secant K, D at the stepped equilibrium) against the finite difference of full solves (Newton to its
+    tolerance at every column): a second method. Both are one-sided differences of the same step, so they
+    differ by O(step) (measured up to 8 % of a column's norm where a cavitation boundary moves, most
+    columns < 2 %); every observation kind (equilibria, K, k, D, d, orbit harmonics with the linear
+    amplitudes solved at each point) is in the rows."""
+    problem = shipped_problem
+    theta = dict(a_x=-150e-6, a_y=70e-6, **theta)
+    J_sens, names = problem.parameter_jacobian(effects, theta)
+    J_full, names_full = problem.parameter_jacobian(effects, theta, sensitivities=False)
+    assert names == names_full and J_sens.shape == J_full.shape == (problem.obs.n, len(names))
+    for j, name in enumerate(names):
+        norm = np.linalg.norm(J_full[:, j])
+        assert norm > 0
+        assert np.linalg.norm(J_sens[:, j] - J_full[:, j]) < 0.12 * norm, name
+        kinds = {k for k, row in zip(problem.obs.kind, J_full[:, j]) if row != 0}
+        assert {"eq", "coef", "orbit"} <= kinds

@@ -303,6 +303,26 @@ class JournalBearing:
         """Only the fluid force F_f (eq. 13), N."""
         return self.evaluate(r, v, omega, a, linearize=False).force
 
+    def forces(self, r_points, v_points, omega, a=(0.0, 0.0)) -> np.ndarray:
+        """Fluid forces F_f (eq. 13) at several journal states, one after the other (each LCP warm-started
+        from the previous one's set, as consecutive :meth:`force` calls): ``(n, 2)`` N, the same numbers bit
+        for bit. For callers that need many force-only solves at once (the diagnosis's secant K, D): with
+        the compiled kernel it builds no result objects."""
+        r_points = np.asarray(r_points, dtype=float).reshape(-1, 2)
+        v_points = np.asarray(v_points, dtype=float).reshape(-1, 2)
+        if r_points.shape != v_points.shape:
+            raise BearingInputError(f"r_points and v_points differ in shape: {r_points.shape}, {v_points.shape}")
+        out = np.empty((r_points.shape[0], 2))
+        if self.kernel != "compiled":
+            for i, (r, v) in enumerate(zip(r_points, v_points)):
+                out[i] = self.evaluate(r, v, omega, a, linearize=False).force
+            return out
+        for i, (r, v) in enumerate(zip(r_points, v_points)):
+            r_, v_, omega_, a_ = self._validated(r, v, omega, a)
+            _, e0 = self._check_film(r_, a_)
+            out[i] = self._run_compiled_kernel(e0, v_, omega_, False)[5]
+        return out
+
     #: names of :meth:`evaluate_outputs`' values, in its order (the JournalBearing FMU's outputs)
     OUTPUT_NAMES = ("F_x", "F_y", "K_xx", "K_xy", "K_yx", "K_yy", "D_xx", "D_xy", "D_yx", "D_yy",
                     "eccentricity_ratio", "h_min", "p_max")

@@ -192,6 +192,24 @@ class RotorBearingSystem:
     def fluid_forces(self, q, qdot=None) -> list[np.ndarray]:
         return [res.force for res in self.bearing_results(q, qdot, linearize=False)]
 
+    def generalized_fluid_forces(self, q_points, qdot_points) -> np.ndarray:
+        """``sum_k T_k^T F_k`` at several states (rows of ``q_points``, ``qdot_points``), each bearing's
+        solves one after the other (:meth:`JournalBearing.forces`; the mirror shortcut as in
+        :meth:`bearing_results`): ``(n, n_q)``, the same numbers as :meth:`fluid_forces` state by state."""
+        q_points = np.asarray(q_points, dtype=float).reshape(-1, self.n_q)
+        qdot_points = np.asarray(qdot_points, dtype=float).reshape(q_points.shape)
+        forces = []
+        total = np.zeros_like(q_points)
+        for k, T in enumerate(self.rotor.bearing_ports):
+            s = self._source[k]
+            if s == k:
+                forces.append(self.bearings[k].forces(q_points @ T.T, qdot_points @ T.T, self.omega, self.a))
+                self.n_force_evaluations += q_points.shape[0]
+            else:
+                forces.append(forces[s])
+            total += forces[k] @ T
+        return total
+
     def generalized_fluid_force(self, results) -> np.ndarray:
         return self.rotor.generalized_force([res.force for res in results])
 

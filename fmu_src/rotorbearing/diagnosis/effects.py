@@ -80,10 +80,14 @@ NEWTON_RESIDUAL_RTOL = 1e-5
 
 
 class ModelState:
-    """Equilibria of one parameter set: per speed r (2,), pair stiffness K (2, 2), pair damping D (2, 2)."""
+    """Equilibria of one parameter set: per speed r (2,), pair stiffness K (2, 2), pair damping D (2, 2) (the
+    model's linearisation at ``coefficient_speeds``, the tangent elsewhere), and the equilibrium Newton's
+    tangent pair stiffness ``K_tangent`` (its Jacobian is ``c + K_tangent``) per speed."""
 
-    def __init__(self, theta, r, K, D):
+    def __init__(self, theta, r, K, D, K_tangent=None, coefficient_speeds=None):
         self.theta, self.r, self.K, self.D = dict(theta), r, K, D
+        self.K_tangent = K_tangent if K_tangent is not None else {}
+        self.coefficient_speeds = frozenset(r) if coefficient_speeds is None else frozenset(coefficient_speeds)
 
 
 def reuse_enabled() -> bool:
@@ -185,17 +189,17 @@ class DiagnosisModel:
         system = self.system(theta, omega)
         h_r = self.secant_step * self.rig.radial_clearance_m
         h_v = h_r * max(abs(omega), 1.0)
-        K = np.zeros((2, 2))
-        D = np.zeros((2, 2))
-        zero = np.zeros(2)
+        # the 8 states in the order (+r_x, -r_x, +v_x, -v_x, +r_y, -r_y, +v_y, -v_y), one batch per bearing
+        q, qd = [], []
         for j in range(2):
             e = np.zeros(2)
             e[j] = 1.0
-            for M, dr, dv, h in ((K, e * h_r, zero, h_r), (D, zero, e * h_v, h_v)):
-                Fp = sum(system.fluid_forces(r + dr, dv))
-                Fm = sum(system.fluid_forces(r - dr, -dv))
-                M[:, j] = -(Fp - Fm) / (2 * h)
+            q += [r + e * h_r, r - e * h_r, r, r]
+            qd += [np.zeros(2), np.zeros(2), e * h_v, -e * h_v]
+        F = system.generalized_fluid_forces(np.array(q), np.array(qd)).reshape(2, 4, 2)
         self.n_force_evaluations += system.n_force_evaluations
+        K = -np.column_stack([(F[j, 0] - F[j, 1]) / (2 * h_r) for j in range(2)])
+        D = -np.column_stack([(F[j, 2] - F[j, 3]) / (2 * h_v) for j in range(2)])
         return K, D
 
     # -- equilibria ----------------------------------------------------------------------------
@@ -266,7 +270,7 @@ class DiagnosisModel:
         return state
 
     def _solve(self, theta, speeds, coefficient_speeds) -> ModelState:
-        r_out, K_out, D_out = {}, {}, {}
+        r_out, K_out, D_out, Kt_out = {}, {}, {}, {}
         prev = None
         a = np.array([theta["a_x"], theta["a_y"]])
         for s in sorted(set(float(x) for x in speeds), reverse=True):
@@ -285,13 +289,41 @@ class DiagnosisModel:
             self._guess[s] = r
             self._keep_warm_start(theta, s)
             prev = r
+            Kt_out[s] = K
             if self.linearization == "secant" and s in coefficient_speeds:
                 try:
                     K, D = self.secant_coefficients(theta, r, omega)
                 except BearingInputError:  # within the step of the wall: keep the tangent ones
                     pass
             r_out[s], K_out[s], D_out[s] = r, K, D
-        return ModelState(theta, r_out, K_out, D_out)
+        return ModelState(theta, r_out, K_out, D_out, Kt_out, set(coefficient_speeds) & set(r_out))
+
+    # -- parameter sensitivities ------------------------------------------------------------------
+    def perturbed_state(self, state: ModelState, theta) -> ModelState:
+        """The state at the nearby parameters ``theta`` from ``state``'s equilibria, without a Newton solve
+        of its own: at every speed one Newton step of the equilibrium at ``theta`` from ``state``'s r,
+        with ``state``'s Jacobian (the implicit function theorem, first order:
+        ``r' = r - (c + K_t)^-1 (c r - F(r; theta))``, one force solve per bearing), then K, D at r' by the
+        model's linearisation (the secant's 8 force solves at ``state``'s coefficient speeds, the tangent
+        elsewhere). For the fits' parameter Jacobian (:meth:`.fit.Problem.fit`): a column
+        ``(prediction(perturbed_state) - prediction(state)) / h`` differs from a finite difference of full
+        solves by O(h) (the r of a full solve and r' differ by O(h^2)), as the finite difference differs
+        from the derivative; it needs no Newton iterations. Raises ``BearingInputError`` if a film closes.
+        """
+        r_out, K_out, D_out = {}, {}, {}
+        eye = np.eye(2)
+        for s in sorted(state.r, reverse=True):
+            omega = 2 * math.pi * s
+            r = state.r[s]
+            self._set_warm_start(theta, s)
+            F, _, _ = self.fluid(theta, r, omega, linearize=False)
+            r_new = r - np.linalg.solve(self.c * eye + state.K_tangent[s], self.c * r - F)
+            if self.linearization == "secant" and s in state.coefficient_speeds:
+                K, D = self.secant_coefficients(theta, r_new, omega)
+            else:
+                _, K, D = self.fluid(theta, r_new, omega)
+            r_out[s], K_out[s], D_out[s] = r_new, K, D
+        return ModelState(theta, r_out, K_out, D_out, None, state.coefficient_speeds)
 
     # -- linear orbit response -----------------------------------------------------------------
     def dynamic_stiffness(self, state: ModelState, speed, order=1):

@@ -55,6 +55,11 @@ ORBIT_TRANSIENT_DECAY = 1e-3
 #: :func:`rotorbearing.models.periodic_orbit`) or "time-domain" (Radau through the start transient, the
 #: earlier path; also the fallback). ``ROTORBEARING_ORBIT_METHOD`` chooses it, for side-by-side benchmarks.
 ORBIT_METHOD = os.environ.get("ROTORBEARING_ORBIT_METHOD", "collocation").strip().lower()
+#: the fits' parameter Jacobian from the base state's equilibria (one Newton step per column and speed,
+#: :meth:`.effects.DiagnosisModel.perturbed_state`) instead of a full solve per column;
+#: ``ROTORBEARING_DIAGNOSIS_SENSITIVITIES=0`` gives the full finite differences, for side-by-side benchmarks
+JACOBIAN_FROM_SENSITIVITIES = os.environ.get("ROTORBEARING_DIAGNOSIS_SENSITIVITIES", "1").strip().lower() not in (
+    "0", "false", "no", "off")
 #: collocation points per revolution of the periodic orbit (the recorded revolution of the time-domain run
 #: has as many samples)
 ORBIT_SAMPLES = 64
@@ -245,6 +250,12 @@ class Problem:
         mask = np.ones(obs.n, bool) if mask is None else mask
         state = self.model.solve(theta, obs.speeds_needed(mask), obs.coefficient_speeds_needed(mask))
         self.nfev += 1
+        return self._evaluation(state, effects, mask, lin_fixed, solve_lin)
+
+    def _evaluation(self, state, effects, mask, lin_fixed=None, solve_lin=True) -> Evaluation:
+        """Predictions, residuals and chi^2 of the masked observations from a model state (the linear
+        parameters solved in it unless ``solve_lin`` is False and ``lin_fixed`` given)."""
+        obs = self.obs
         pred, B1, B3 = self._predict_state(self.model, state, mask)
         pred = pred + self.corr
         lnames = lin_names(effects, obs.has_orbit())
@@ -288,7 +299,9 @@ class Problem:
         state_c = self.model.solve(theta, obs.speeds_needed(full), obs.coefficient_speeds_needed(full))
         pc, B1c, B3c = self._predict_state(self.model, state_c, full)
         if self.fine is not None:
+            self._predict_fine_guesses(state_c)
             state_f = self.fine.solve(theta, obs.speeds_needed(full))
+            self._shared["fine_anchor"] = (dict(state_c.r), dict(state_f.r))
             pf, B1f, B3f = self._predict_state(self.fine, state_f, full)
             self._shared["fine_prediction"] = (_theta_key(theta), pf)
             nonorb = np.array([k != "orbit" for k in obs.kind])
@@ -311,6 +324,32 @@ class Problem:
                     corr[i] = h_nl[n][j] - lin_h[n][j]
         self.correction_log.append(f"corrections refreshed at {_fmt_theta(theta)} ({'+'.join(effects) or 'baseline'})")
         return Corrections(corr, dB1, dB3)
+
+    def _predict_fine_guesses(self, state_c):
+        """Start the fine mesh's Newton at every speed from its equilibrium at the last correction moved by as
+        much as the coarse mesh's equilibrium moved since (the meshes' difference changes slowly with the
+        parameters): one Newton step fewer than from the last fine equilibrium itself. Changes where Newton
+        starts, not where it ends (:data:`.effects.NEWTON_TOL_M`)."""
+        anchor = self._shared.get("fine_anchor")
+        if anchor is None or not self.fine.reuse:
+            return
+        coarse_r, fine_r = anchor
+        self.fine.set_guesses(dict(r={repr(s): (fine_r[s] + state_c.r[s] - coarse_r[s]).tolist()
+                                      for s in state_c.r if s in coarse_r and s in fine_r}))
+
+    def fine_anchor(self):
+        """Plain data of the last correction's (coarse, fine) equilibria per speed, for :meth:`set_fine_anchor`."""
+        anchor = self._shared.get("fine_anchor")
+        if anchor is None:
+            return None
+        return [{repr(s): [float(x) for x in r] for s, r in part.items()} for part in anchor]
+
+    def set_fine_anchor(self, data):
+        """The anchor of :meth:`_predict_fine_guesses` from :meth:`fine_anchor` (e.g. of the problem a search
+        task was made from)."""
+        if data:
+            self._shared["fine_anchor"] = tuple({float(s): np.asarray(r, float) for s, r in part.items()}
+                                                for part in data)
 
     def with_mesh_uncertainty(self, theta) -> tuple["Problem", bool]:
         """Carry the fine mesh's discretisation error as a stated model uncertainty.
@@ -443,12 +482,28 @@ class Problem:
 
         jacobians = {"n": 0}
 
+        def column(xv, base):
+            """The evaluation at the Jacobian's column point ``xv`` from the base evaluation's state
+            (:meth:`.effects.DiagnosisModel.perturbed_state`); a full solve where that is not possible."""
+            if not JACOBIAN_FROM_SENSITIVITIES or base.state is None:
+                return ev(xv)
+            try:
+                state = self.model.perturbed_state(base.state, th(xv))
+            except (BearingInputError, EquilibriumFailure, np.linalg.LinAlgError):
+                return ev(xv)
+            self.nfev += 1
+            try:
+                return self._evaluation(state, effects, mask_, lin0)
+            except np.linalg.LinAlgError:
+                return ev(xv)
+
         def jacobian(xv):
             if jacobians["n"] >= max_iter and not covariance:  # max_iter steps accepted, nobody needs J here
                 raise _BudgetSpent(None)
             jacobians["n"] += 1
             base = last["ev"] if np.array_equal(last["x"], xv) else ev(xv)
-            J = finite_difference_jacobian(self, ev, np.asarray(xv, float), base, steps, lo, hi, mask_)
+            J = finite_difference_jacobian(self, lambda xp: column(xp, base), np.asarray(xv, float), base, steps,
+                                           lo, hi, mask_)
             if jacobians["n"] > max_iter:  # max_iter steps accepted: this is the covariance's Jacobian
                 raise _BudgetSpent(J)
             return J
@@ -475,7 +530,7 @@ class Problem:
         cov = None
         if covariance:
             if J_end is None:
-                J_end = finite_difference_jacobian(self, ev, x_end, cur, steps, lo, hi, mask_)
+                J_end = finite_difference_jacobian(self, lambda xp: column(xp, cur), x_end, cur, steps, lo, hi, mask_)
             try:
                 cov = np.linalg.inv(J_end.T @ J_end)
             except np.linalg.LinAlgError:
@@ -488,6 +543,32 @@ class Problem:
                          n_obs=int(mask_.sum()), nfev=self.nfev - nfev0, iterations=it, mask=mask,
                          corrections=self.corrections,
                          success=status > 0, message=msg, status=status)
+
+    def parameter_jacobian(self, effects, theta, mask=None, sensitivities=True):
+        """d z / d x of ``effects``' nonlinear parameters at ``theta`` (their :func:`nl_spec` order, x as in
+        :meth:`fit`), the linear parameters solved at every point: columns from the base state's equilibria
+        (:meth:`.effects.DiagnosisModel.perturbed_state`, what :meth:`fit` uses) or, with
+        ``sensitivities=False``, from full solves. Returns (J, names)."""
+        spec = nl_spec(tuple(effects))
+        names = [s_[0] for s_ in spec]
+        steps = np.array([s_[2] for s_ in spec])
+        lo = np.array([-np.inf if s_[3] is None else s_[3] for s_ in spec])
+        hi = np.array([np.inf if s_[4] is None else s_[4] for s_ in spec])
+        mask = np.ones(self.obs.n, bool) if mask is None else mask
+        full = {**{s_[0]: s_[1] for s_ in spec}, **theta}
+        x = np.array([full[n] for n in names], float)
+
+        def th(xv):
+            return {**full, **dict(zip(names, map(float, xv)))}
+
+        base = self.evaluate(th(x), effects, mask)
+
+        def column(xv):
+            if not sensitivities:
+                return self.evaluate(th(xv), effects, mask)
+            return self._evaluation(self.model.perturbed_state(base.state, th(xv)), effects, mask)
+
+        return self._jacobian(column, x, base, steps, lo, hi, mask), names
 
     def _jacobian(self, ev, x, cur, steps, lo, hi, mask):
         """d z / d x by one-sided differences of ``steps`` (the other side at a bound or without equilibrium)."""

@@ -358,7 +358,8 @@ def problem_spec(problem, folder_path):
                 nonlinear_orbit=bool(problem.nonlinear_orbit), linearization=problem.model.linearization,
                 sigma_noise=problem.obs.sigma_noise.copy(), sigma_model=problem.obs.sigma_model.copy(),
                 corr=corr, dB1=dB1, dB3=dB3, guesses=problem.model.guesses(),
-                fine_guesses=problem.fine.guesses() if problem.fine is not None else None)
+                fine_guesses=problem.fine.guesses() if problem.fine is not None else None,
+                fine_anchor=problem.fine_anchor() if problem.fine is not None and problem.fine.reuse else None)
 
 
 def _rebuild(spec, fine):
@@ -378,6 +379,7 @@ def _rebuild(spec, fine):
     problem.model.set_guesses(spec.get("guesses"))  # warm starts: equilibria and cavitation sets per speed
     if problem.fine is not None:
         problem.fine.set_guesses(spec.get("fine_guesses"))
+        problem.set_fine_anchor(spec.get("fine_anchor"))
     return problem
 
 
