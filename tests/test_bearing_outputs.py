@@ -100,3 +100,23 @@ def test_a_tuple_of_the_wrong_length_is_an_error_not_a_crash():
     assert slave.do_step(0.0, 1e-3) is False
     messages = [m.msg for m in slave.log_queue]
     assert any("returned 12 values for 13 outputs" in m for m in messages), messages
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("options", [dict(), dict(tilt_x=5e-4, tilt_y=-2.5e-4, z_offset=0.015, p_end_2=5e4)],
+                         ids=["aligned", "tilted, end pressure"])
+def test_forces_batch_equals_consecutive_force_calls_bit_for_bit(kernel, options):
+    """JournalBearing.forces (one call for many states, the diagnosis's secant K, D) against one force call
+    per state on a twin bearing: the same forces and the same warm start after the batch; a closed film
+    in the batch is a BearingInputError."""
+    one, batch = JournalBearing(kernel=kernel, **options), JournalBearing(kernel=kernel, **options)
+    states = [s for s in path(one.clearance) if s[4] != 0.0]
+    a = (states[0][5], states[0][6])
+    r = np.array([s[:2] for s in states])
+    v = np.array([s[2:4] for s in states])
+    expected = np.array([one.force(ri, vi, OMEGA, a) for ri, vi in zip(r, v)])
+    got = batch.forces(r, v, OMEGA, a)
+    assert got.shape == (len(states), 2) and np.array_equal(got, expected)
+    assert np.array_equal(batch.warm_start, one.warm_start)
+    with pytest.raises(BearingInputError, match="film thickness"):
+        batch.forces([[0.0, 0.0], [2 * one.clearance, 0.0]], [[0.0, 0.0], [0.0, 0.0]], OMEGA)
