@@ -480,7 +480,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         rounds=tuple(Round(on_top_of=r["on_top_of"], tried=r["tried"], backward=r["backward"]) for r in rounds),
         model=dict(rotor="Laval (model A), two JournalBearings at their axial positions", mesh=list(mesh),
                    correction_mesh=list(fine_mesh) if fine_mesh else None,
-                   orbit="linearised harmonic response + frozen nonlinear correction from one A1 time-domain run"
+                   orbit="linearised harmonic response + frozen nonlinear correction from the A1 model's steady orbit"
                    if nonlinear_orbit else "linearised harmonic response",
                    model_form_floor=MODEL_FLOOR, decision=dict(selection="stepwise (forward, backward elimination)", alpha_familywise=alpha,
                                                               bic_threshold=BIC_THRESHOLD, neutral_se=NEUTRAL_SE,

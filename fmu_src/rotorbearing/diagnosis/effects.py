@@ -14,8 +14,8 @@ with F_x + i F_y = ff e^{3 i Omega t} + fb e^{-3 i Omega t} (ff = Ff e^{i phi_f}
 Orbit harmonics come from the linearised rotor model at the orbit speed (the paper's A2,
 ``(c + K - w^2 m + i w D) r_hat = F_hat`` with the pair's K, D), which is exact for the response
 that is linear in the force; what the nonlinear film adds (2X, mean shift, a little 1X/3X) is taken
-from one time-domain run of the nonlinear model (A1) at the calibrated parameters and kept as a
-frozen correction (see :mod:`.fit`).
+from the nonlinear model's (A1) steady orbit at the calibrated parameters and kept as a frozen
+correction (see :mod:`.fit`).
 """
 from __future__ import annotations
 

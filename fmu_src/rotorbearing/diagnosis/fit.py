@@ -1,5 +1,6 @@
-"""Fitting: predictions of every observation, frozen corrections, ``scipy.optimize.least_squares`` with a
-finite-difference Jacobian over the few nonlinear parameters, weighted linear least squares for the linear ones.
+"""Fitting: predictions of every observation, frozen corrections, ``scipy.optimize.least_squares`` over the few
+nonlinear parameters (its Jacobian by one-sided differences whose columns come from the base point's equilibria,
+see :meth:`.effects.DiagnosisModel.perturbed_state`), weighted linear least squares for the linear ones.
 
 Discretisation. The fits run on a coarse Reynolds mesh (default 16 x 3) plus a frozen correction
 ``prediction(fine mesh) - prediction(coarse mesh)`` computed at the current parameters on a fine mesh
@@ -16,8 +17,10 @@ candidate changes the coarse mesh's error (a tilt changes D), so every candidate
 correction at its own fit before it is compared.
 
 Orbit. Linearised response at the orbit speed (exact in the linear force terms) plus a frozen nonlinear
-correction: one time-domain run of the nonlinear Laval model (A1, coarse mesh, Radau) at the current
-parameters, harmonics minus the linearised harmonics of the same mesh.
+correction: the steady orbit of the nonlinear Laval model (A1, coarse mesh, eq. 14) at the current
+parameters, harmonics minus the linearised harmonics of the same mesh. The steady orbit is solved directly
+as a periodic orbit (trigonometric collocation, :func:`rotorbearing.models.periodic_orbit`); a time-domain
+run (Radau through the start transient) is the fallback and the earlier path (:data:`ORBIT_METHOD`).
 """
 from __future__ import annotations
 
