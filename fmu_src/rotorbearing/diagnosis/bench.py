@@ -1,8 +1,9 @@
 """`rotorbearing bench diagnosis`: seconds and bearing solves of one diagnosis, per bearing kernel and path.
 
 Each diagnosis runs in a fresh interpreter of its own (the bearing kernel is chosen per process with
-``ROTORBEARING_KERNEL``, the reuse of warm starts with ``ROTORBEARING_DIAGNOSIS_REUSE``; "old path" is
-the diagnosis without it), one after the other on the same folder, so the printed ratios are measured
+``ROTORBEARING_KERNEL``, the reuse of warm starts with ``ROTORBEARING_DIAGNOSIS_REUSE``, the fits' Jacobian
+with ``ROTORBEARING_DIAGNOSIS_SENSITIVITIES``, the orbit correction with ``ROTORBEARING_ORBIT_METHOD``; "old
+path" is the diagnosis without the first three), one after the other on the same folder, so the printed ratios are measured
 side by side in one run. Nothing here is asserted: speed targets are read off this output.
 """
 from __future__ import annotations
@@ -27,13 +28,20 @@ print(json.dumps(dict(wall_s=time.perf_counter() - t0, cpu_s=usage.ru_utime + us
 """
 
 
-#: (label, bearing kernel, reuse of warm starts) of every row, the first the reference of the ratios
-PATHS = (("compiled", "compiled", True), ("compiled, old path", "compiled", False), ("numpy", "numpy", True))
+#: (label, bearing kernel, reuse of warm starts[, further environment]) of every row, the first the reference
+#: of the ratios; "before 2026-12-18": the fits' Jacobian by full finite differences and the orbit correction
+#: by a time-domain run (docs/performance.md, "Diagnosis")
+PATHS = (("compiled", "compiled", True),
+         ("compiled, before 2026-12-18", "compiled", True,
+          dict(ROTORBEARING_DIAGNOSIS_SENSITIVITIES="0", ROTORBEARING_ORBIT_METHOD="time-domain")),
+         ("compiled, old path", "compiled", False,
+          dict(ROTORBEARING_DIAGNOSIS_SENSITIVITIES="0", ROTORBEARING_ORBIT_METHOD="time-domain")),
+         ("numpy", "numpy", True))
 
 
-def _one(folder, kernel: str, reuse: bool = True) -> dict:
+def _one(folder, kernel: str, reuse: bool = True, extra_env: dict | None = None) -> dict:
     env = dict(os.environ, ROTORBEARING_KERNEL=kernel, ROTORBEARING_BLAS_THREADS="1", OPENBLAS_NUM_THREADS="1",
-               ROTORBEARING_DIAGNOSIS_REUSE="1" if reuse else "0")
+               ROTORBEARING_DIAGNOSIS_REUSE="1" if reuse else "0", **(extra_env or {}))
     with tempfile.TemporaryDirectory() as cwd:
         proc = subprocess.run([sys.executable, "-c", _ONE_DIAGNOSIS, str(folder)], capture_output=True, text=True,
                               env=env, cwd=cwd)
@@ -47,19 +55,19 @@ def bench_diagnosis(folders, paths=PATHS, out=sys.stdout) -> list[dict]:
     solves, verdicts, and every row's time relative to the first path's."""
     rows = []
     print(f"diagnosis benchmark, one core per diagnosis, load average before {os.getloadavg()}", file=out, flush=True)
-    print(f"{'folder':30} {'path':19} {'diagnosis [s]':>13} {'CPU [s]':>8} {'bearing solves':>15}  verdict",
+    print(f"{'folder':30} {'path':27} {'diagnosis [s]':>13} {'CPU [s]':>8} {'bearing solves':>15}  verdict",
           file=out, flush=True)
     for folder in folders:
         done = []
         name = os.path.basename(os.path.normpath(str(folder)))[:30]
-        for label, kernel, reuse in paths:
-            r = _one(folder, kernel, reuse)
+        for label, kernel, reuse, *extra in paths:
+            r = _one(folder, kernel, reuse, extra[0] if extra else None)
             rows.append(dict(folder=str(folder), path=label, kernel=kernel, reuse=reuse, **r))
             if "error" in r:
-                print(f"{name:30} {label:19} failed: {r['error']}", file=out, flush=True)
+                print(f"{name:30} {label:27} failed: {r['error']}", file=out, flush=True)
                 continue
             done.append((label, r))
-            print(f"{name:30} {label:19} {r['diagnosis_s']:13.1f} {r['cpu_s']:8.1f} {r['bearing_solves']:15d}  "
+            print(f"{name:30} {label:27} {r['diagnosis_s']:13.1f} {r['cpu_s']:8.1f} {r['bearing_solves']:15d}  "
                   f"{r['status']} ({', '.join(r['effects']) or '-'})", file=out, flush=True)
         for label, r in done[1:]:
             ref_label, ref = done[0]
