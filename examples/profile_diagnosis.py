@@ -5,7 +5,8 @@ refinement, the selection's own fits), with the wall and CPU seconds spent insid
 
     python examples/profile_diagnosis.py FOLDER [--json OUT]
 
-Prints a table; the counts include the orbit correction's copies of the bearings (which the diagnosis's
+Prints a table (``JournalBearing.evaluate`` and, where it exists, ``JournalBearing.forces``, one solve per
+state); the counts include the orbit correction's copies of the bearings (which the diagnosis's
 ``bearing_solves`` counted only from 2026-12-18 on).
 """
 from __future__ import annotations
@@ -41,21 +42,24 @@ def main(argv=None):
     args = ap.parse_args(argv)
     counts = defaultdict(lambda: [0, 0.0, 0.0])
     phases = defaultdict(lambda: [0, 0.0, 0.0])
-    original = bearing_module.JournalBearing.evaluate
+    def wrap(original, n_solves):
+        def counted(self, *a, **k):
+            w0, c0 = time.perf_counter(), time.process_time()
+            try:
+                return original(self, *a, **k)
+            finally:
+                dw, dc = time.perf_counter() - w0, time.process_time() - c0
+                caller, phase = classify(sys._getframe(1))
+                for d, key in ((counts, caller), (phases, phase)):
+                    d[key][0] += n_solves(*a, **k)
+                    d[key][1] += dw
+                    d[key][2] += dc
+        return counted
 
-    def counted(self, *a, **k):
-        w0, c0 = time.perf_counter(), time.process_time()
-        try:
-            return original(self, *a, **k)
-        finally:
-            dw, dc = time.perf_counter() - w0, time.process_time() - c0
-            caller, phase = classify(sys._getframe(1))
-            for d, key in ((counts, caller), (phases, phase)):
-                d[key][0] += 1
-                d[key][1] += dw
-                d[key][2] += dc
-
-    bearing_module.JournalBearing.evaluate = counted
+    JB = bearing_module.JournalBearing
+    JB.evaluate = wrap(JB.evaluate, lambda *a, **k: 1)
+    if hasattr(JB, "forces"):  # the batch of force solves (2026-12-18 on): one solve per state
+        JB.forces = wrap(JB.forces, lambda r_points, *a, **k: len(r_points))
     from rotorbearing.diagnosis import diagnose
 
     w0, c0 = time.perf_counter(), time.process_time()
