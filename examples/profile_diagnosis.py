@@ -38,7 +38,8 @@ def classify(frame):
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("folder")
-    ap.add_argument("--json")
+    ap.add_argument("--json", help="write the tables' numbers here")
+    ap.add_argument("--result", help="write the diagnosis's diagnosis.json content here")
     args = ap.parse_args(argv)
     counts = defaultdict(lambda: [0, 0.0, 0.0])
     phases = defaultdict(lambda: [0, 0.0, 0.0])
@@ -62,10 +63,11 @@ def main(argv=None):
         JB.forces = wrap(JB.forces, lambda r_points, *a, **k: len(r_points))
     from rotorbearing.diagnosis import diagnose
 
+    import os
+    load0 = list(os.getloadavg())
     w0, c0 = time.perf_counter(), time.process_time()
     r = diagnose(args.folder, None, plots=False, log=False)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
-    import os
     total = sum(v[0] for v in counts.values())
     print(f"verdict: {r.verdict.status} ({', '.join(r.verdict.effects) or '-'}); wall {wall:.1f} s, CPU {cpu:.1f} s; "
           f"bearing_solves reported {r.bearing_solves}, evaluations counted {total}; load {os.getloadavg()}")
@@ -74,6 +76,9 @@ def main(argv=None):
         print("|---|---|---|---|---|")
         for key, (n, w, c) in sorted(d.items(), key=lambda kv: -kv[1][2]):
             print(f"| {key} | {n:,} | {100 * n / max(total, 1):.1f} % | {c:.1f} s | {100 * c / cpu:.1f} % |")
+    if args.result:
+        with open(args.result, "w") as f:
+            json.dump({**r.to_json(), "_cpu_s": cpu, "_wall_s": wall, "_load": [load0, list(os.getloadavg())]}, f)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(dict(wall=wall, cpu=cpu, reported=r.bearing_solves, status=r.verdict.status,
