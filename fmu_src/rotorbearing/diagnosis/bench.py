@@ -29,11 +29,11 @@ print(json.dumps(dict(wall_s=time.perf_counter() - t0, cpu_s=usage.ru_utime + us
 
 
 #: (label, bearing kernel, reuse of warm starts[, further environment]) of every row, the first the reference
-#: of the ratios; "before 2026-12-18": the fits' Jacobian by full finite differences and the orbit correction
-#: by a time-domain run (docs/performance.md, "Diagnosis")
+#: of the ratios; "Jacobian from equilibria": the option ROTORBEARING_DIAGNOSIS_SENSITIVITIES=1; "before
+#: 2026-12-18": the orbit correction by a time-domain run (docs/performance.md, "Diagnosis")
 PATHS = (("compiled", "compiled", True),
-         ("compiled, before 2026-12-18", "compiled", True,
-          dict(ROTORBEARING_DIAGNOSIS_SENSITIVITIES="0", ROTORBEARING_ORBIT_METHOD="time-domain")),
+         ("compiled, Jacobian from equilibria", "compiled", True, dict(ROTORBEARING_DIAGNOSIS_SENSITIVITIES="1")),
+         ("compiled, before 2026-12-18", "compiled", True, dict(ROTORBEARING_ORBIT_METHOD="time-domain")),
          ("compiled, old path", "compiled", False,
           dict(ROTORBEARING_DIAGNOSIS_SENSITIVITIES="0", ROTORBEARING_ORBIT_METHOD="time-domain")),
          ("numpy", "numpy", True))
@@ -55,7 +55,7 @@ def bench_diagnosis(folders, paths=PATHS, out=sys.stdout) -> list[dict]:
     solves, verdicts, and every row's time relative to the first path's."""
     rows = []
     print(f"diagnosis benchmark, one core per diagnosis, load average before {os.getloadavg()}", file=out, flush=True)
-    print(f"{'folder':30} {'path':27} {'diagnosis [s]':>13} {'CPU [s]':>8} {'bearing solves':>15}  verdict",
+    print(f"{'folder':30} {'path':34} {'diagnosis [s]':>13} {'CPU [s]':>8} {'bearing solves':>15}  verdict",
           file=out, flush=True)
     for folder in folders:
         done = []
@@ -64,10 +64,10 @@ def bench_diagnosis(folders, paths=PATHS, out=sys.stdout) -> list[dict]:
             r = _one(folder, kernel, reuse, extra[0] if extra else None)
             rows.append(dict(folder=str(folder), path=label, kernel=kernel, reuse=reuse, **r))
             if "error" in r:
-                print(f"{name:30} {label:27} failed: {r['error']}", file=out, flush=True)
+                print(f"{name:30} {label:34} failed: {r['error']}", file=out, flush=True)
                 continue
             done.append((label, r))
-            print(f"{name:30} {label:27} {r['diagnosis_s']:13.1f} {r['cpu_s']:8.1f} {r['bearing_solves']:15d}  "
+            print(f"{name:30} {label:34} {r['diagnosis_s']:13.1f} {r['cpu_s']:8.1f} {r['bearing_solves']:15d}  "
                   f"{r['status']} ({', '.join(r['effects']) or '-'})", file=out, flush=True)
         for label, r in done[1:]:
             ref_label, ref = done[0]

@@ -58,11 +58,14 @@ ORBIT_TRANSIENT_DECAY = 1e-3
 #: :func:`rotorbearing.models.periodic_orbit`) or "time-domain" (Radau through the start transient, the
 #: earlier path; also the fallback). ``ROTORBEARING_ORBIT_METHOD`` chooses it, for side-by-side benchmarks.
 ORBIT_METHOD = os.environ.get("ROTORBEARING_ORBIT_METHOD", "collocation").strip().lower()
-#: the fits' parameter Jacobian from the base state's equilibria (one Newton step per column and speed,
-#: :meth:`.effects.DiagnosisModel.perturbed_state`) instead of a full solve per column;
-#: ``ROTORBEARING_DIAGNOSIS_SENSITIVITIES=0`` gives the full finite differences, for side-by-side benchmarks
-JACOBIAN_FROM_SENSITIVITIES = os.environ.get("ROTORBEARING_DIAGNOSIS_SENSITIVITIES", "1").strip().lower() not in (
-    "0", "false", "no", "off")
+#: ``ROTORBEARING_DIAGNOSIS_SENSITIVITIES=1``: the fits' parameter Jacobian from the base state's equilibria (one
+#: Newton step per column and speed, :meth:`.effects.DiagnosisModel.perturbed_state`) instead of a full solve per
+#: column. Off by default: on the test suite's large groove pressure (0.6 bar, five speeds) the baseline's
+#: misalignment fit near the bearing centre, where the objective is rough on the scale of the step (both
+#: one-sided Jacobians differ from a central one by ~100 %), ends elsewhere with it (chi2 24888 against 20345)
+#: and the case is lost (docs/performance.md, "Diagnosis", 2026-12-18)
+JACOBIAN_FROM_SENSITIVITIES = os.environ.get("ROTORBEARING_DIAGNOSIS_SENSITIVITIES", "0").strip().lower() in (
+    "1", "true", "yes", "on")
 #: collocation points per revolution of the periodic orbit (the recorded revolution of the time-domain run
 #: has as many samples)
 ORBIT_SAMPLES = 64
