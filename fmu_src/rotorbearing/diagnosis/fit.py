@@ -1,5 +1,6 @@
-"""Fitting: predictions of every observation, frozen corrections, ``scipy.optimize.least_squares`` with a
-finite-difference Jacobian over the few nonlinear parameters, weighted linear least squares for the linear ones.
+"""Fitting: predictions of every observation, frozen corrections, ``scipy.optimize.least_squares`` over the few
+nonlinear parameters (its Jacobian by one-sided differences whose columns come from the base point's equilibria,
+see :meth:`.effects.DiagnosisModel.perturbed_state`), weighted linear least squares for the linear ones.
 
 Discretisation. The fits run on a coarse Reynolds mesh (default 16 x 3) plus a frozen correction
 ``prediction(fine mesh) - prediction(coarse mesh)`` computed at the current parameters on a fine mesh
@@ -16,23 +17,27 @@ candidate changes the coarse mesh's error (a tilt changes D), so every candidate
 correction at its own fit before it is compared.
 
 Orbit. Linearised response at the orbit speed (exact in the linear force terms) plus a frozen nonlinear
-correction: one time-domain run of the nonlinear Laval model (A1, coarse mesh, Radau) at the current
-parameters, harmonics minus the linearised harmonics of the same mesh.
+correction: the steady orbit of the nonlinear Laval model (A1, coarse mesh, eq. 14) at the current
+parameters, harmonics minus the linearised harmonics of the same mesh. The steady orbit is solved directly
+as a periodic orbit (trigonometric collocation, :func:`rotorbearing.models.periodic_orbit`); a time-domain
+run (Radau through the start transient) is the fallback and the earlier path (:data:`ORBIT_METHOD`).
 """
 from __future__ import annotations
 
 import copy
 import dataclasses
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
 
 from .. import effects as effect_registry
+from ..bearing import BearingInputError
 from ..datafolder import mean_coefficients
 from ..harmonics import orbit_harmonics
-from ..models import RotorBearingSystem, simulate_orbit
+from ..models import RotorBearingSystem, equilibrium, periodic_orbit, simulate_orbit, unbalance_force
 from ..rotors import LavalRotor
 from .effects import NONLINEAR, DiagnosisModel, EquilibriumFailure
 
@@ -49,6 +54,21 @@ _COEF_INDEX = {"K": 0, "k": 1, "D": 2, "d": 3}
 #: harmonic far below the orbit noise, and the run is shorter by every revolution it does not integrate
 #: (measured in docs/performance.md, "Diagnosis")
 ORBIT_TRANSIENT_DECAY = 1e-3
+#: how the nonlinear orbit correction solves the steady orbit: "collocation" (the periodic orbit directly,
+#: :func:`rotorbearing.models.periodic_orbit`) or "time-domain" (Radau through the start transient, the
+#: earlier path; also the fallback). ``ROTORBEARING_ORBIT_METHOD`` chooses it, for side-by-side benchmarks.
+ORBIT_METHOD = os.environ.get("ROTORBEARING_ORBIT_METHOD", "collocation").strip().lower()
+#: ``ROTORBEARING_DIAGNOSIS_SENSITIVITIES=1``: the fits' parameter Jacobian from the base state's equilibria (one
+#: Newton step per column and speed, :meth:`.effects.DiagnosisModel.perturbed_state`) instead of a full solve per
+#: column. Off by default: on the test suite's large groove pressure (0.6 bar, five speeds) the baseline's
+#: misalignment fit near the bearing centre, where the objective is rough on the scale of the step (both
+#: one-sided Jacobians differ from a central one by ~100 %), ends elsewhere with it (chi2 24888 against 20345)
+#: and the case is lost (docs/performance.md, "Diagnosis", 2026-12-18)
+JACOBIAN_FROM_SENSITIVITIES = os.environ.get("ROTORBEARING_DIAGNOSIS_SENSITIVITIES", "0").strip().lower() in (
+    "1", "true", "yes", "on")
+#: collocation points per revolution of the periodic orbit (the recorded revolution of the time-domain run
+#: has as many samples)
+ORBIT_SAMPLES = 64
 
 
 @dataclass(frozen=True)
@@ -236,6 +256,12 @@ class Problem:
         mask = np.ones(obs.n, bool) if mask is None else mask
         state = self.model.solve(theta, obs.speeds_needed(mask), obs.coefficient_speeds_needed(mask))
         self.nfev += 1
+        return self._evaluation(state, effects, mask, lin_fixed, solve_lin)
+
+    def _evaluation(self, state, effects, mask, lin_fixed=None, solve_lin=True) -> Evaluation:
+        """Predictions, residuals and chi^2 of the masked observations from a model state (the linear
+        parameters solved in it unless ``solve_lin`` is False and ``lin_fixed`` given)."""
+        obs = self.obs
         pred, B1, B3 = self._predict_state(self.model, state, mask)
         pred = pred + self.corr
         lnames = lin_names(effects, obs.has_orbit())
@@ -279,7 +305,9 @@ class Problem:
         state_c = self.model.solve(theta, obs.speeds_needed(full), obs.coefficient_speeds_needed(full))
         pc, B1c, B3c = self._predict_state(self.model, state_c, full)
         if self.fine is not None:
+            self._predict_fine_guesses(state_c)
             state_f = self.fine.solve(theta, obs.speeds_needed(full))
+            self._shared["fine_anchor"] = (dict(state_c.r), dict(state_f.r))
             pf, B1f, B3f = self._predict_state(self.fine, state_f, full)
             self._shared["fine_prediction"] = (_theta_key(theta), pf)
             nonorb = np.array([k != "orbit" for k in obs.kind])
@@ -302,6 +330,32 @@ class Problem:
                     corr[i] = h_nl[n][j] - lin_h[n][j]
         self.correction_log.append(f"corrections refreshed at {_fmt_theta(theta)} ({'+'.join(effects) or 'baseline'})")
         return Corrections(corr, dB1, dB3)
+
+    def _predict_fine_guesses(self, state_c):
+        """Start the fine mesh's Newton at every speed from its equilibrium at the last correction moved by as
+        much as the coarse mesh's equilibrium moved since (the meshes' difference changes slowly with the
+        parameters): one Newton step fewer than from the last fine equilibrium itself. Changes where Newton
+        starts, not where it ends (:data:`.effects.NEWTON_TOL_M`)."""
+        anchor = self._shared.get("fine_anchor")
+        if anchor is None or not self.fine.reuse:
+            return
+        coarse_r, fine_r = anchor
+        self.fine.set_guesses(dict(r={repr(s): (fine_r[s] + state_c.r[s] - coarse_r[s]).tolist()
+                                      for s in state_c.r if s in coarse_r and s in fine_r}))
+
+    def fine_anchor(self):
+        """Plain data of the last correction's (coarse, fine) equilibria per speed, for :meth:`set_fine_anchor`."""
+        anchor = self._shared.get("fine_anchor")
+        if anchor is None:
+            return None
+        return [{repr(s): [float(x) for x in r] for s, r in part.items()} for part in anchor]
+
+    def set_fine_anchor(self, data):
+        """The anchor of :meth:`_predict_fine_guesses` from :meth:`fine_anchor` (e.g. of the problem a search
+        task was made from)."""
+        if data:
+            self._shared["fine_anchor"] = tuple({float(s): np.asarray(r, float) for s, r in part.items()}
+                                                for part in data)
 
     def with_mesh_uncertainty(self, theta) -> tuple["Problem", bool]:
         """Carry the fine mesh's discretisation error as a stated model uncertainty.
@@ -332,6 +386,11 @@ class Problem:
         return other, bool(grown.any())
 
     def _nonlinear_harmonics(self, theta, u, ff, fb):
+        """Harmonics 1-3 (Re f, Im f, Re b, Im b) of the nonlinear model's (A1, coarse mesh) steady orbit at the
+        orbit speed under the unbalance ``u`` and the 3X forces ``ff``, ``fb``: the periodic orbit by
+        trigonometric collocation (:func:`rotorbearing.models.periodic_orbit`, :data:`ORBIT_SAMPLES` per
+        revolution); if its Newton fails, a time-domain run (Radau) through its start transient. Its bearing
+        solves are counted in :attr:`bearing_solves`."""
         rig = self.rig
         speed = self.obs.orbit_speed
         omega = 2 * math.pi * speed
@@ -343,11 +402,31 @@ class Problem:
             f = u * omega**2 * np.exp(1j * omega * t) + ff * np.exp(3j * omega * t) + fb * np.exp(-3j * omega * t)
             return np.array([f.real, f.imag])
 
-        res = simulate_orbit("A1", rig.replace(unbalance_kg_m=0.0), speed_rps=speed, n_revolutions_record=1,
-                             samples_per_revolution=64, extra_force=extra, system=system,
-                             transient_decay=ORBIT_TRANSIENT_DECAY)
-        h = orbit_harmonics(res.times, res.disk, omega, (1, 2, 3))
+        rig0 = rig.replace(unbalance_kg_m=0.0)
+        try:
+            if ORBIT_METHOD != "collocation":
+                raise EquilibriumFailure("time-domain orbit correction chosen")
+            eq = equilibrium(system)
+            orbit = periodic_orbit(system, eq, unbalance_force(rig0, omega, extra), samples_per_revolution=ORBIT_SAMPLES)
+            times, disk = orbit.times, orbit.disk
+        except (EquilibriumFailure, np.linalg.LinAlgError, BearingInputError) as exc:
+            if ORBIT_METHOD == "collocation":
+                self.correction_log.append(f"periodic orbit failed ({exc}); time-domain run instead")
+            res = simulate_orbit("A1", rig0, speed_rps=speed, n_revolutions_record=1, samples_per_revolution=64,
+                                 extra_force=extra, system=system, transient_decay=ORBIT_TRANSIENT_DECAY)
+            times, disk = res.times, res.disk
+        finally:
+            self._shared["orbit_solves"] = self._shared.get("orbit_solves", 0) + system.n_force_evaluations
+        h = orbit_harmonics(times, disk, omega, (1, 2, 3))
         return {n: np.array([h[n][0].real, h[n][0].imag, h[n][1].real, h[n][1].imag]) for n in (1, 2, 3)}
+
+    @property
+    def bearing_solves(self) -> int:
+        """Bearing solves of this problem and every problem derived from it: the coarse, fine and check
+        meshes' models and the nonlinear orbit correction's runs."""
+        return (self.model.n_force_evaluations + (self.fine.n_force_evaluations if self.fine is not None else 0)
+                + (self.check.n_force_evaluations if self.check is not None else 0)
+                + self._shared.get("orbit_solves", 0))
 
     # ------------------------------------------------------------------ fitting
     def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3, covariance=True,
@@ -409,12 +488,28 @@ class Problem:
 
         jacobians = {"n": 0}
 
+        def column(xv, base):
+            """The evaluation at the Jacobian's column point ``xv`` from the base evaluation's state
+            (:meth:`.effects.DiagnosisModel.perturbed_state`); a full solve where that is not possible."""
+            if not JACOBIAN_FROM_SENSITIVITIES or base.state is None:
+                return ev(xv)
+            try:
+                state = self.model.perturbed_state(base.state, th(xv))
+            except (BearingInputError, EquilibriumFailure, np.linalg.LinAlgError):
+                return ev(xv)
+            self.nfev += 1
+            try:
+                return self._evaluation(state, effects, mask_, lin0)
+            except np.linalg.LinAlgError:
+                return ev(xv)
+
         def jacobian(xv):
             if jacobians["n"] >= max_iter and not covariance:  # max_iter steps accepted, nobody needs J here
                 raise _BudgetSpent(None)
             jacobians["n"] += 1
             base = last["ev"] if np.array_equal(last["x"], xv) else ev(xv)
-            J = finite_difference_jacobian(self, ev, np.asarray(xv, float), base, steps, lo, hi, mask_)
+            J = finite_difference_jacobian(self, lambda xp: column(xp, base), np.asarray(xv, float), base, steps,
+                                           lo, hi, mask_)
             if jacobians["n"] > max_iter:  # max_iter steps accepted: this is the covariance's Jacobian
                 raise _BudgetSpent(J)
             return J
@@ -441,7 +536,7 @@ class Problem:
         cov = None
         if covariance:
             if J_end is None:
-                J_end = finite_difference_jacobian(self, ev, x_end, cur, steps, lo, hi, mask_)
+                J_end = finite_difference_jacobian(self, lambda xp: column(xp, cur), x_end, cur, steps, lo, hi, mask_)
             try:
                 cov = np.linalg.inv(J_end.T @ J_end)
             except np.linalg.LinAlgError:
@@ -454,6 +549,32 @@ class Problem:
                          n_obs=int(mask_.sum()), nfev=self.nfev - nfev0, iterations=it, mask=mask,
                          corrections=self.corrections,
                          success=status > 0, message=msg, status=status)
+
+    def parameter_jacobian(self, effects, theta, mask=None, sensitivities=True):
+        """d z / d x of ``effects``' nonlinear parameters at ``theta`` (their :func:`nl_spec` order, x as in
+        :meth:`fit`), the linear parameters solved at every point: columns from the base state's equilibria
+        (:meth:`.effects.DiagnosisModel.perturbed_state`, what :meth:`fit` uses) or, with
+        ``sensitivities=False``, from full solves. Returns (J, names)."""
+        spec = nl_spec(tuple(effects))
+        names = [s_[0] for s_ in spec]
+        steps = np.array([s_[2] for s_ in spec])
+        lo = np.array([-np.inf if s_[3] is None else s_[3] for s_ in spec])
+        hi = np.array([np.inf if s_[4] is None else s_[4] for s_ in spec])
+        mask = np.ones(self.obs.n, bool) if mask is None else mask
+        full = {**{s_[0]: s_[1] for s_ in spec}, **theta}
+        x = np.array([full[n] for n in names], float)
+
+        def th(xv):
+            return {**full, **dict(zip(names, map(float, xv)))}
+
+        base = self.evaluate(th(x), effects, mask)
+
+        def column(xv):
+            if not sensitivities:
+                return self.evaluate(th(xv), effects, mask)
+            return self._evaluation(self.model.perturbed_state(base.state, th(xv)), effects, mask)
+
+        return self._jacobian(column, x, base, steps, lo, hi, mask), names
 
     def _jacobian(self, ev, x, cur, steps, lo, hi, mask):
         """d z / d x by one-sided differences of ``steps`` (the other side at a bound or without equilibrium)."""
