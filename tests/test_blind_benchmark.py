@@ -267,6 +267,25 @@ def test_detection_run_writes_the_table(tmp_path, monkeypatch):
     assert stored["detection"]["limit"] == 1.0 and len(stored["cases"]) == 9
     md = (tmp_path / "d" / "detection_limits.md").read_text()
     assert f"--detection-limits {name} --sizes 0.5,1.0,2.0 --cases 3 --seed 1000" in md and "between" in md
+    assert "Noise 1 um on positions, 3 % on coefficients; speeds 3, 4, 5," in md
+
+
+def test_detection_run_records_its_noise_and_speeds(tmp_path, monkeypatch):
+    """A detection-limit run at noise x 2 on 5 speeds says so in detection_limits.md (its command and its noise in
+    words), so its limits are not read as limits at the rig's noise."""
+    name = registry.benchmark_effects()[0]
+
+    def fake_case(task, rng):
+        effects, a = blind.draw_case(task["seed"], task["index"], task["types"], size=task["size"])
+        return dict(index=task["index"], seed=task["seed"], truth=effects, truth_misalignment_m=list(a), error=None,
+                    size=task["size"], status="none", effects=[], parameters={}, diagnose_s=0.0, generate_s=0.0)
+
+    monkeypatch.setattr(blind, "_case_task", fake_case)
+    blind.run_detection_limits(name, [1e-3], 1, 1000, tmp_path / "d", log=lambda *_: None, workers=1,
+                               generate_kwargs=blind.generation_options(2.0, 5))
+    md = (tmp_path / "d" / "detection_limits.md").read_text()
+    assert "--cases 1 --seed 1000 --noise-scale 2 --speeds 5`" in md
+    assert "Noise 2 um on positions, 6 % on coefficients; speeds 3, 8, 15, 30, 100 rev/s." in md
 
 
 def test_harder_benchmark_run_records_its_settings(tmp_path, monkeypatch):

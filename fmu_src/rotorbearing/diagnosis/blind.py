@@ -485,6 +485,26 @@ def _parse_sizes(text, effect):
     return sorted(sizes)
 
 
+def _generation_flags(generate_kwargs) -> str:
+    """The command-line flags (``--noise-scale``, ``--speeds``) that :func:`generation_options` turned into
+    ``generate_kwargs`` ('' for the defaults)."""
+    gk = generate_kwargs or {}
+    flags = ""
+    if "noise_position_m" in gk:
+        flags += f" --noise-scale {gk['noise_position_m'] / NOISE_POSITION_M:g}"
+    if "speeds" in gk:
+        flags += f" --speeds {len(gk['speeds'])}"
+    return flags
+
+
+def _generation_text(generate_kwargs) -> str:
+    """The noise levels and speeds a run's folders were generated with, in words."""
+    gk = generate_kwargs or {}
+    pos, rel = gk.get("noise_position_m", NOISE_POSITION_M), gk.get("noise_coefficient_rel", NOISE_COEFFICIENT_REL)
+    return (f"Noise {pos * 1e6:g} um on positions, {rel * 100:g} % on coefficients; speeds "
+            f"{', '.join(map(str, gk.get('speeds', GEN_SPEEDS)))} rev/s.")
+
+
 def run_detection_limits(effect: str, sizes, n_cases: int, seed: int, out_dir, log=print, generate_kwargs=None,
                          workers=None, scheduler=None, share: float = 0.9):
     """``n_cases`` cases of ``effect`` alone at every size of ``sizes`` (case k of every size: seed S + k), diagnosed
@@ -514,8 +534,9 @@ def run_detection_limits(effect: str, sizes, n_cases: int, seed: int, out_dir, l
                            wall_s=sweep.wall_s, n_workers=sweep.n_workers)
     (out / "detection.json").write_text(json.dumps({"detection": det, "cases": cases}, indent=2, default=float) + "\n")
     cmd = (f"rotorbearing blind-benchmark --detection-limits {effect} --sizes {','.join(map(repr, sizes))} "
-           f"--cases {n_cases} --seed {seed}")
-    (out / "detection_limits.md").write_text(f"# Detection limit of {effect}\n\n`{cmd}`\n\n" + detection_table(det) + "\n")
+           f"--cases {n_cases} --seed {seed}" + _generation_flags(generate_kwargs))
+    (out / "detection_limits.md").write_text(f"# Detection limit of {effect}\n\n`{cmd}`\n\n"
+                                             f"{_generation_text(generate_kwargs)}\n\n" + detection_table(det) + "\n")
     return det, cases
 
 
