@@ -318,3 +318,14 @@ def test_harder_benchmark_run_records_its_settings(tmp_path, monkeypatch):
     assert "seed 77 (not recorded in SEED_ROLES)" in md
     rescored, _ = blind.rescore(tmp_path / "b")  # the settings survive a rescore
     assert json.loads((tmp_path / "b" / "benchmark.json").read_text())["settings"]["size_scale"] == 0.5
+
+
+@pytest.mark.parametrize("name", registry.benchmark_effects())
+def test_detection_table_rows_have_as_many_cells_as_its_header(name):
+    """A size measure holding '|' (|tilt|, |factor - 1|) is escaped, so the markdown table keeps its columns."""
+    det = dict(effect=name, share=0.9, limit=None, below=1.0, wrong_effect_cases=0,
+               rows=[dict(size=1.0, n=2, found=1, found_share=0.5, wrong_effect=0, none=1, unexplained_nothing_named=0,
+                          failed=0, median_parameter_error_rel=0.1)])
+    lines = [line for line in blind.detection_table(det).splitlines() if line.startswith("|")]
+    cells = [len(re.split(r"(?<!\\)\|", line)) for line in lines]
+    assert len(lines) == 3 and len(set(cells)) == 1, lines

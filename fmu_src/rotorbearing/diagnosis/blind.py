@@ -442,7 +442,8 @@ def score_detection(cases, effect: str, share: float = 0.9) -> dict:
 def detection_table(det: dict) -> str:
     """The detection-limit table in markdown, with the limit in words under it."""
     b = _benchmark(det["effect"])
-    L = [f"| {b.measure} | cases | found | share | wrong effect named | `none` | `unexplained`, none named | failed "
+    measure = b.measure.replace("|", "\\|")  # a measure such as |tilt| must not split the header's cells
+    L = [f"| {measure} | cases | found | share | wrong effect named | `none` | `unexplained`, none named | failed "
          "| median parameter error |", "|---|---|---|---|---|---|---|---|---|"]
     for r in det["rows"]:
         L.append(f"| {b.shown(r['size'])} | {r['n']} | {r['found']} | {r['found_share']:.2f} | {r['wrong_effect']} "
