@@ -329,3 +329,10 @@ def test_detection_table_rows_have_as_many_cells_as_its_header(name):
     lines = [line for line in blind.detection_table(det).splitlines() if line.startswith("|")]
     cells = [len(re.split(r"(?<!\\)\|", line)) for line in lines]
     assert len(lines) == 3 and len(set(cells)) == 1, lines
+
+
+def test_detection_table_without_a_finished_case_says_so():
+    """An interrupted run whose tasks all failed still gets its table (no size, the limit in words), not a crash."""
+    det = blind.score_detection([], registry.benchmark_effects()[0])
+    assert det["limit"] is None and det["below"] is None
+    assert "no finished case" in blind.detection_table(det)

@@ -449,7 +449,9 @@ def detection_table(det: dict) -> str:
         L.append(f"| {b.shown(r['size'])} | {r['n']} | {r['found']} | {r['found_share']:.2f} | {r['wrong_effect']} "
                  f"| {r['none']} | {r['unexplained_nothing_named']} | {r['failed']} | {_fmt(r['median_parameter_error_rel'], '.3f')} |")
     pct = f"{det['share'] * 100:.0f} %"
-    if det["limit"] is None:
+    if not det["rows"]:
+        words = "no finished case (every task failed or none has run yet)"
+    elif det["limit"] is None:
         words = f"not found in >= {pct} of the cases at any tested size: the limit is above {b.shown(det['below'])}"
     elif det["below"] is None:
         words = (f"<= {b.shown(det['limit'])} (found in >= {pct} of the cases at every tested size; "
