@@ -442,13 +442,16 @@ def score_detection(cases, effect: str, share: float = 0.9) -> dict:
 def detection_table(det: dict) -> str:
     """The detection-limit table in markdown, with the limit in words under it."""
     b = _benchmark(det["effect"])
-    L = [f"| {b.measure} | cases | found | share | wrong effect named | `none` | `unexplained`, none named | failed "
+    measure = b.measure.replace("|", "\\|")  # a measure such as |tilt| must not split the header's cells
+    L = [f"| {measure} | cases | found | share | wrong effect named | `none` | `unexplained`, none named | failed "
          "| median parameter error |", "|---|---|---|---|---|---|---|---|---|"]
     for r in det["rows"]:
         L.append(f"| {b.shown(r['size'])} | {r['n']} | {r['found']} | {r['found_share']:.2f} | {r['wrong_effect']} "
                  f"| {r['none']} | {r['unexplained_nothing_named']} | {r['failed']} | {_fmt(r['median_parameter_error_rel'], '.3f')} |")
     pct = f"{det['share'] * 100:.0f} %"
-    if det["limit"] is None:
+    if not det["rows"]:
+        words = "no finished case (every task failed or none has run yet)"
+    elif det["limit"] is None:
         words = f"not found in >= {pct} of the cases at any tested size: the limit is above {b.shown(det['below'])}"
     elif det["below"] is None:
         words = (f"<= {b.shown(det['limit'])} (found in >= {pct} of the cases at every tested size; "
@@ -485,6 +488,26 @@ def _parse_sizes(text, effect):
     return sorted(sizes)
 
 
+def _generation_flags(generate_kwargs) -> str:
+    """The command-line flags (``--noise-scale``, ``--speeds``) that :func:`generation_options` turned into
+    ``generate_kwargs`` ('' for the defaults)."""
+    gk = generate_kwargs or {}
+    flags = ""
+    if "noise_position_m" in gk:
+        flags += f" --noise-scale {gk['noise_position_m'] / NOISE_POSITION_M:g}"
+    if "speeds" in gk:
+        flags += f" --speeds {len(gk['speeds'])}"
+    return flags
+
+
+def _generation_text(generate_kwargs) -> str:
+    """The noise levels and speeds a run's folders were generated with, in words."""
+    gk = generate_kwargs or {}
+    pos, rel = gk.get("noise_position_m", NOISE_POSITION_M), gk.get("noise_coefficient_rel", NOISE_COEFFICIENT_REL)
+    return (f"Noise {pos * 1e6:g} um on positions, {rel * 100:g} % on coefficients; speeds "
+            f"{', '.join(map(str, gk.get('speeds', GEN_SPEEDS)))} rev/s.")
+
+
 def run_detection_limits(effect: str, sizes, n_cases: int, seed: int, out_dir, log=print, generate_kwargs=None,
                          workers=None, scheduler=None, share: float = 0.9):
     """``n_cases`` cases of ``effect`` alone at every size of ``sizes`` (case k of every size: seed S + k), diagnosed
@@ -514,8 +537,9 @@ def run_detection_limits(effect: str, sizes, n_cases: int, seed: int, out_dir, l
                            wall_s=sweep.wall_s, n_workers=sweep.n_workers)
     (out / "detection.json").write_text(json.dumps({"detection": det, "cases": cases}, indent=2, default=float) + "\n")
     cmd = (f"rotorbearing blind-benchmark --detection-limits {effect} --sizes {','.join(map(repr, sizes))} "
-           f"--cases {n_cases} --seed {seed}")
-    (out / "detection_limits.md").write_text(f"# Detection limit of {effect}\n\n`{cmd}`\n\n" + detection_table(det) + "\n")
+           f"--cases {n_cases} --seed {seed}" + _generation_flags(generate_kwargs))
+    (out / "detection_limits.md").write_text(f"# Detection limit of {effect}\n\n`{cmd}`\n\n"
+                                             f"{_generation_text(generate_kwargs)}\n\n" + detection_table(det) + "\n")
     return det, cases
 
 
