@@ -591,7 +591,14 @@ def test_remaining_gap_described_in_physical_units():
     diff = h3 * np.exp(-3j * w * t)  # the backward 3X part of z = x + i y
     assert sh["before"]["orbit_rms_m"] == pytest.approx(float(np.sqrt(np.mean(np.abs(diff) ** 2))), rel=1e-9)
     assert sh["after"]["orbit_rms_m"] == 0.0
-    assert "um" in sh["words"] and "% of the direct coefficient" in sh["words"]
+    assert "um" in sh["words"] and "% of the coefficient pair's size" in sh["words"]
+    # the coefficients' rms is relative to the pair's size hypot(direct, cross), computed here from the model
+    coef = [i for i in range(obs.n) if obs.kind[i] == "coef"]
+    sizes = np.array([math.hypot(2e6 * (1 + obs.component[i][0] / 100), 5e5) if obs.observable[i] in "Kk"
+                      else math.hypot(3e3, 1e2) for i in coef])
+    expected = float(np.sqrt(np.mean(((obs.values[coef] - pred[coef]) / sizes) ** 2)))
+    assert expected > 0 and sh["before"]["coefficient_rms_rel"] == pytest.approx(expected, rel=1e-12)
+    assert sh["after"]["coefficient_rms_rel"] == 0.0
 
 
 def test_withheld_effect_scoring():

@@ -28,12 +28,22 @@ import numpy as np
 __all__ = ["describe_remaining", "shrinkage", "characterised_prediction"]
 
 _DIRECT = {"K": "K", "k": "K", "D": "D", "d": "D"}
+_CROSS = {"K": "k", "k": "k", "D": "d", "d": "d"}
 
 
 def _direct_values(obs, pred, idx):
     """The model's direct coefficient (K or D) at the speed of every coefficient observation in ``idx``."""
     where = {obs.component[i]: i for i in range(obs.n) if obs.kind[i] == "coef"}
     return np.array([pred[where[(obs.component[i][0], _DIRECT[obs.observable[i]])]] for i in idx])
+
+
+def _pair_sizes(obs, pred, idx):
+    """hypot(direct, cross) of the model's coefficient pair (K, k or D, d) at the speed of every coefficient
+    observation in ``idx``: the scale of the model floor (:data:`.gap.MODEL_FLOOR`), which stays finite where
+    the direct coefficient passes through zero (a full film at the bearing centre has K = 0)."""
+    where = {obs.component[i]: i for i in range(obs.n) if obs.kind[i] == "coef"}
+    return np.array([math.hypot(pred[where[(obs.component[i][0], _DIRECT[obs.observable[i]])]],
+                                pred[where[(obs.component[i][0], _CROSS[obs.observable[i]])]]) for i in idx])
 
 
 def _wls_scale(r, basis, sigma):
@@ -153,7 +163,8 @@ def characterised_prediction(obs, pred, gap):
 
 
 def _rms_physical(obs, pred):
-    """rms residual of equilibria (m), of coefficients (fraction of the direct one), orbit rms difference (m)."""
+    """rms residual of equilibria (m), of coefficients (fraction of their pair's size, hypot(direct, cross)),
+    orbit rms difference (m)."""
     eq = [i for i in range(obs.n) if obs.kind[i] == "eq"]
     co = [i for i in range(obs.n) if obs.kind[i] == "coef"]
     orb = [i for i in range(obs.n) if obs.kind[i] == "orbit"]
@@ -161,7 +172,7 @@ def _rms_physical(obs, pred):
     if eq:
         out["equilibrium_rms_m"] = float(np.sqrt(np.mean((obs.values[eq] - pred[eq]) ** 2)))
     if co:
-        rel = (obs.values[co] - pred[co]) / np.abs(_direct_values(obs, pred, co))
+        rel = (obs.values[co] - pred[co]) / _pair_sizes(obs, pred, co)
         out["coefficient_rms_rel"] = float(np.sqrt(np.mean(rel**2)))
     if orb:
         blocks = sorted({obs.component[i][0] for i in orb})
@@ -189,7 +200,7 @@ def shrinkage(obs, base, final, gap0, gap_final):
                      f"{after['equilibrium_rms_m'] * 1e6:.2f} um")
     if "coefficient_rms_rel" in before:
         parts.append(f"coefficients rms residual {before['coefficient_rms_rel'] * 100:.1f} -> "
-                     f"{after['coefficient_rms_rel'] * 100:.1f} % of the direct coefficient")
+                     f"{after['coefficient_rms_rel'] * 100:.1f} % of the coefficient pair's size (hypot of direct and cross)")
     if "orbit_rms_m" in before:
         parts.append(f"orbit (1X-3X) rms difference over a revolution {before['orbit_rms_m'] * 1e6:.2f} -> "
                      f"{after['orbit_rms_m'] * 1e6:.2f} um")
