@@ -403,20 +403,21 @@ class Problem:
             return np.array([f.real, f.imag])
 
         rig0 = rig.replace(unbalance_kg_m=0.0)
+        orbit = None
         try:
-            if ORBIT_METHOD != "collocation":
-                raise EquilibriumFailure("time-domain orbit correction chosen")
-            eq = equilibrium(system)
-            orbit = periodic_orbit(system, eq, unbalance_force(rig0, omega, extra), samples_per_revolution=ORBIT_SAMPLES)
-            times, disk = orbit.times, orbit.disk
-        except (EquilibriumFailure, np.linalg.LinAlgError, BearingInputError) as exc:
             if ORBIT_METHOD == "collocation":
-                self.correction_log.append(f"periodic orbit failed ({exc}); time-domain run instead")
-            res = simulate_orbit("A1", rig0, speed_rps=speed, n_revolutions_record=1, samples_per_revolution=64,
-                                 extra_force=extra, system=system, transient_decay=ORBIT_TRANSIENT_DECAY)
-            times, disk = res.times, res.disk
+                try:
+                    orbit = periodic_orbit(system, equilibrium(system), unbalance_force(rig0, omega, extra),
+                                           samples_per_revolution=ORBIT_SAMPLES)
+                except (EquilibriumFailure, np.linalg.LinAlgError, BearingInputError) as exc:
+                    self.correction_log.append(f"periodic orbit failed ({exc}); time-domain run instead")
+            if orbit is None:
+                orbit = simulate_orbit("A1", rig0, speed_rps=speed, n_revolutions_record=1,
+                                       samples_per_revolution=64, extra_force=extra, system=system,
+                                       transient_decay=ORBIT_TRANSIENT_DECAY)
         finally:
             self._shared["orbit_solves"] = self._shared.get("orbit_solves", 0) + system.n_force_evaluations
+        times, disk = orbit.times, orbit.disk
         h = orbit_harmonics(times, disk, omega, (1, 2, 3))
         return {n: np.array([h[n][0].real, h[n][0].imag, h[n][1].real, h[n][1].imag]) for n in (1, 2, 3)}
 
@@ -446,13 +447,7 @@ class Problem:
                                                           tol=tol, covariance=covariance)
         effects = tuple(effects)
         spec = nl_spec(effects)
-        names = [s[0] for s in spec]
-        steps = np.array([s[2] for s in spec])
-        lo = np.array([-np.inf if s[3] is None else s[3] for s in spec])
-        hi = np.array([np.inf if s[4] is None else s[4] for s in spec])
-        if names[:2] == ["a_x", "a_y"]:
-            c = self.rig.radial_clearance_m
-            lo[:2], hi[:2] = -0.995 * c, 0.995 * c
+        names, steps, lo, hi = self._parameter_space(spec)
         theta = dict(theta0)
         for s in spec:
             if s[0] not in theta:
@@ -556,10 +551,7 @@ class Problem:
         (:meth:`.effects.DiagnosisModel.perturbed_state`, what :meth:`fit` uses) or, with
         ``sensitivities=False``, from full solves. Returns (J, names)."""
         spec = nl_spec(tuple(effects))
-        names = [s_[0] for s_ in spec]
-        steps = np.array([s_[2] for s_ in spec])
-        lo = np.array([-np.inf if s_[3] is None else s_[3] for s_ in spec])
-        hi = np.array([np.inf if s_[4] is None else s_[4] for s_ in spec])
+        names, steps, lo, hi = self._parameter_space(spec)
         mask = np.ones(self.obs.n, bool) if mask is None else mask
         full = {**{s_[0]: s_[1] for s_ in spec}, **theta}
         x = np.array([full[n] for n in names], float)
@@ -575,6 +567,18 @@ class Problem:
             return self._evaluation(self.model.perturbed_state(base.state, th(xv)), effects, mask)
 
         return self._jacobian(column, x, base, steps, lo, hi, mask), names
+
+    def _parameter_space(self, spec):
+        """(names, finite-difference steps, lower and upper bounds) of the nonlinear parameters of ``spec``
+        (:func:`nl_spec`); the misalignment is bounded to 0.995 of the radial clearance."""
+        names = [s[0] for s in spec]
+        steps = np.array([s[2] for s in spec])
+        lo = np.array([-np.inf if s[3] is None else s[3] for s in spec])
+        hi = np.array([np.inf if s[4] is None else s[4] for s in spec])
+        if names[:2] == ["a_x", "a_y"]:
+            c = self.rig.radial_clearance_m
+            lo[:2], hi[:2] = -0.995 * c, 0.995 * c
+        return names, steps, lo, hi
 
     def _jacobian(self, ev, x, cur, steps, lo, hi, mask):
         """d z / d x by one-sided differences of ``steps`` (the other side at a bound or without equilibrium)."""
