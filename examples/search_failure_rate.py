@@ -25,7 +25,7 @@ from rotorbearing.datafolder import read_folder, read_truth, truth_effects
 from rotorbearing.diagnosis import decide, limit_blas_threads
 from rotorbearing.diagnosis.fit import Problem
 from rotorbearing.diagnosis.gap import build_observations
-from rotorbearing.diagnosis.search import SPACES, search_candidate
+from rotorbearing.diagnosis.search import SPACES, corrected_fit, search_candidate
 
 TO_MODEL = {"tilt_x_rad": "tilt_x", "tilt_y_rad": "tilt_y", "factor": "factor", "pressure_Pa": "pressure"}
 
@@ -34,9 +34,9 @@ def baseline(folder):
     obs = build_observations(folder)
     problem = Problem(obs, folder.rig)
     base = problem.fit((), decide._initial_theta(obs, folder.rig), max_iter=15, covariance=False)
-    problem = problem.with_corrections(problem.corrections_at(base.theta, base.lin, ()))
-    base = problem.fit((), base.theta, max_iter=6)
+    base = corrected_fit(problem, (), base, max_iter=6, covariance=True)
     problem, grown = problem.with_mesh_uncertainty(base.theta)
+    problem = problem.with_corrections(base.corrections)
     if grown:
         base = problem.fit((), base.theta, max_iter=4)
     return problem, base

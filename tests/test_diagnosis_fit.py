@@ -120,3 +120,35 @@ def test_jacobian_from_the_equilibria_agrees_with_full_finite_differences(shippe
         assert np.linalg.norm(J_sens[:, j] - J_full[:, j]) < 0.12 * norm, name
         kinds = {k for k, row in zip(problem.obs.kind, J_full[:, j]) if row != 0}
         assert {"eq", "coef", "orbit"} <= kinds
+
+
+def test_correction_cycles_approach_the_fine_models_own_fit(problem_and_start):
+    """The coarse model plus frozen fine-minus-coarse corrections, refreshed cycle after cycle
+    (search.corrected_fit), against a second method: the same fit on the fine mesh itself (no corrections).
+    The cycles converge linearly (each move a fraction of the one before), towards the fine model's own
+    optimum: three cycles end closer than one and with nearly its chi^2. The fixed point is not that optimum
+    exactly (there the coarse model's slopes, not the fine one's, are zero against the data): measured
+    0.68 SE away on this four-speed folder, chi^2 13.97 against 13.43."""
+    from rotorbearing.diagnosis.fit import Problem
+    from rotorbearing.diagnosis.search import corrected_fit
+
+    problem, start = problem_and_start
+    coarse = problem.fit((), start, max_iter=15, covariance=False)
+    fine_problem = Problem(problem.obs, problem.rig, mesh=(24, 4), fine_mesh=None, linearization="tangent")
+    fine = fine_problem.fit((), coarse.theta, max_iter=15, covariance=True)
+    se = fine.stderr()
+
+    def distance(f, g):
+        return max(abs(f.theta[k] - g.theta[k]) / se[k] for k in ("a_x", "a_y"))
+
+    fits = [coarse]
+    for _ in range(3):
+        fits.append(corrected_fit(problem, (), fits[-1], cycles=1, max_iter=6, covariance=False))
+    moves = [distance(a, b) for a, b in zip(fits[1:], fits[2:])]
+    assert moves[1] < 0.7 * moves[0], moves  # linear convergence
+    assert distance(fits[3], fine) < distance(fits[1], fine) - 0.1, [distance(f, fine) for f in fits]
+    assert distance(fits[3], fine) < 1.0
+    assert fine.chi2 - 0.1 < fits[3].chi2 < fine.chi2 + 1.0, (fits[3].chi2, fine.chi2)
+    # the same three cycles in one call
+    three = corrected_fit(problem, (), coarse, cycles=3, max_iter=6, covariance=False, stop_early=False)
+    assert distance(three, fits[3]) < 1e-3

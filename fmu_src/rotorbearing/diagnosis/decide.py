@@ -35,7 +35,7 @@ from .. import effects as effect_registry
 from .effects import NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, gap_map
-from .search import fit_candidate
+from .search import corrected_fit, fit_candidate
 from .result import DiagnosisResult, Round, Verdict
 from .remaining import characterised_prediction, describe_remaining, shrinkage
 from .selection import (BIC_THRESHOLD, COLLINEAR, CONFOUND_BIC, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z,
@@ -204,20 +204,13 @@ def _collinear(fit, current, c, limit=COLLINEAR):
     return None
 
 
-def _refit_corrected(problem, effects, fit, max_iter=3, covariance=True):
-    """Corrections computed at ``fit`` and a refit with them: the candidate at fine-mesh accuracy."""
-    return problem.fit(effects, fit.theta, max_iter=max_iter, covariance=covariance,
-                       corrections=problem.corrections_at(fit.theta, fit.lin, effects))
-
-
 def _accept(problem, current, fits, held_out_of, say):
-    """The accepted model ``current``: one more correction cycle at its fit (so that the next candidates do
-    not gain from it), the mesh uncertainty there, a refit with covariance, its held-out chi^2. Returns
-    (the problem with the widened sigmas, the fit, its held-out chi^2)."""
+    """The accepted model ``current``: the mesh uncertainty at its fit, its correction cycles to the fixed
+    point (so that the next candidates do not gain from them, :func:`.search.corrected_fit`) with the
+    covariance, its held-out chi^2. Returns (the problem with the widened sigmas, the fit, its held-out chi^2)."""
     cur = fits[current]
-    corrections = problem.corrections_at(cur.theta, cur.lin, current)
     problem, _ = problem.with_mesh_uncertainty(cur.theta)
-    cur = problem.fit(current, cur.theta, max_iter=3, corrections=corrections)
+    cur = corrected_fit(problem, current, cur, max_iter=3, covariance=True)
     fits[current] = cur
     held_out_of[current] = _held_out(problem, current, cur, say)
     return problem, cur, held_out_of[current]
@@ -233,7 +226,7 @@ def _backward_test(problem, current, cur, cur_ho, e, fits, held_out_of, say):
     try:
         start = {k: v for k, v in cur.theta.items() if k not in own}
         f = problem.fit(reduced, start, max_iter=4, covariance=False, corrections=cur.corrections)
-        f = _refit_corrected(problem, reduced, f)
+        f = corrected_fit(problem, reduced, f, max_iter=3, covariance=True)
         ho = _held_out(problem, reduced, f, say)
     except Exception as exc:  # noqa: BLE001 - the reduced model has no equilibrium: e is needed, keep it
         say(f"  without {e}: failed ({exc}); kept")
@@ -277,9 +270,9 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     cands = candidate_names(offered, obs.has_orbit())
     notes += [f"{c} not tried: no orbit" for c in offered if c not in cands]
 
-    # 1. baseline calibration (coarse, then with fine-mesh and nonlinear-orbit corrections, twice)
+    # 1. baseline calibration (coarse, then with fine-mesh and nonlinear-orbit corrections to their fixed point)
     base = problem.fit((), _initial_theta(obs, rig), max_iter=15, covariance=False)
-    base = _refit_corrected(problem, (), base, max_iter=6)
+    base = corrected_fit(problem, (), base, max_iter=6, covariance=True)
     if "noise_coefficient_rel" in obs.estimated:
         co = [i for i in range(obs.n) if obs.kind[i] == "coef"]
         if co:

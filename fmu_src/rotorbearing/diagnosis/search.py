@@ -424,12 +424,8 @@ def refine_fit_task(task, rng):
     theta = dict(task["start"])
     try:
         f = problem.fit(effects, theta, max_iter=1, covariance=False)  # the linear parameters at the start
-        for _ in range(task.get("cycles", 2)):
-            before = f.theta
-            f = problem.fit(effects, f.theta, max_iter=task.get("max_iter", 3), covariance=False,
-                            corrections=problem.corrections_at(f.theta, f.lin, effects))
-            if problem.model.reuse and _settled(before, f.theta, effects):
-                break
+        f = corrected_fit(problem, effects, f, cycles=task.get("cycles", 2), max_iter=task.get("max_iter", 3),
+                          stop_early=problem.model.reuse)
     except DEAD_START_ERRORS as exc:  # the fine model has no end point from this basin: not refined
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=_solves(problem))
@@ -439,9 +435,28 @@ def refine_fit_task(task, rng):
                 bearing_solves=_solves(problem))
 
 
+#: correction cycles (corrections refreshed at the fit, refit) of every fit the selection compares: the
+#: refined basins, the baseline and each accepted model (:func:`corrected_fit`)
+CORRECTION_CYCLES = 3
 #: a refinement cycle whose refit moves every nonlinear parameter by less than this fraction of its
 #: finite-difference step (0.04 um of misalignment; far below every reported standard error) ends the cycles
 SETTLED_FRACTION = 0.1
+
+
+def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3, covariance=False, stop_early=True):
+    """``fit`` at fine-mesh accuracy: up to ``cycles`` times the corrections refreshed at the fit's point
+    (:meth:`.fit.Problem.corrections_at`) and a refit with them; with ``stop_early`` it stops at the fixed
+    point (:func:`_settled`). The fixed-point iteration converges linearly (the coarse and the fine model's
+    slopes differ), so one cycle leaves part of the correction's shift to the next fit: every fit that is
+    compared with another (the baseline, each accepted model, each refined basin) gets the same cycles, so
+    that a candidate does not gain from a cycle the model it is compared with did not get."""
+    for _ in range(cycles):
+        before = fit.theta
+        fit = problem.fit(effects, fit.theta, max_iter=max_iter, covariance=covariance,
+                          corrections=problem.corrections_at(fit.theta, fit.lin, effects))
+        if stop_early and _settled(before, fit.theta, effects):
+            break
+    return fit
 
 
 def _settled(before, after, effects):
@@ -453,7 +468,7 @@ def _settled(before, after, effects):
 
 
 def search_candidate(problem, folder_path, effects, candidate, theta, *, space=None, n_refine=2, workers=1,
-                     max_iter=3, cycles=3, include_current=True, progress=False, nuisance_starts=(),
+                     max_iter=3, cycles=CORRECTION_CYCLES, include_current=True, progress=False, nuisance_starts=(),
                      profile_first=True, strategy="grid", strategy_options=None):
     """Global search of ``candidate``'s parameters on top of ``effects`` (the accepted ones; ``candidate``
     is appended) from the current fit's parameters ``theta`` (their misalignment and accepted effects
@@ -492,8 +507,7 @@ def fit_candidate(problem, folder_path, effects, candidate, theta, *, workers=1,
     eff = tuple(effects) + (candidate,) if candidate not in effects else tuple(effects)
     if candidate not in SPACES:
         f = problem.fit(eff, theta, max_iter=6, covariance=False)
-        return problem.fit(eff, f.theta, max_iter=3, covariance=covariance,
-                           corrections=problem.corrections_at(f.theta, f.lin, eff)), None
+        return corrected_fit(problem, eff, f, max_iter=3, covariance=covariance), None
     res = search_candidate(problem, folder_path, effects, candidate, theta, workers=workers, **options)
     if not res.success:
         raise EquilibriumFailure(f"global search of {candidate}: {res.message}")
