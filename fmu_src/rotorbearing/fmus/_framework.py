@@ -284,12 +284,17 @@ class FmuSlave(Fmi2Slave):
     def _shim_code(self, failed: bool) -> int:
         return (1 if failed else 0) | (2 if self.log_queue else 0)
 
+    def _fast_lane_open(self) -> bool:
+        """The fast lane applies: an algebraic slave whose inputs and outputs are all held, with its
+        parameters applied, its model built and its last computation fine."""
+        return self._fast_lane and not self._params_dirty and self._model is not None and self._problem is None
+
     def _fast_outputs(self, t) -> bool:
         """The fast lane: outputs of the held inputs from buffer to buffer through
-        :meth:`compute_outputs_in_order`, for an algebraic slave whose inputs and outputs are all held,
-        with its model built and its last computation fine.  False: nothing was changed (non-finite
-        inputs, an exception), the general path then computes again and reports as it always did."""
-        if self._params_dirty or self._model is None or self._problem is not None:
+        :meth:`compute_outputs_in_order` (where :meth:`_fast_lane_open`).  False: nothing was changed
+        (the lane closed, non-finite inputs, an exception), the general path then computes again and
+        reports as it always did."""
+        if not self._fast_lane_open():
             return False
         buffer = self._shared_values
         x = self._held_inputs_struct.unpack_from(buffer)
@@ -311,8 +316,8 @@ class FmuSlave(Fmi2Slave):
 
     def _shim_refresh(self) -> int:
         """The shim's fmi2GetReal of outputs that are not current: what :meth:`get_real` does."""
-        if self._fast_lane and self._fast_outputs(self._time):
-            return 2 if self.log_queue else 0
+        if self._fast_outputs(self._time):
+            return self._shim_code(False)
         try:
             self._pull_inputs()
             self._ensure_outputs()
@@ -324,11 +329,11 @@ class FmuSlave(Fmi2Slave):
     def _shim_step(self) -> int:
         """The shim's fmi2DoStep: :meth:`do_step` at the time and step the shim wrote."""
         header = self._shared_header
-        if self._fast_lane and not self._params_dirty and self._model is not None and self._problem is None:
+        if self._fast_lane_open():
             t = header.time
             if (self._outputs_valid and not header.inputs_changed) or self._fast_outputs(t):
                 self._time = t + header.step  # what the general path does for an algebraic slave
-                return 2 if self.log_queue else 0
+                return self._shim_code(False)
         ok = False
         try:
             self._pull_inputs()
