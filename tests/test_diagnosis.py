@@ -168,14 +168,14 @@ def test_foreign_simulator_no_effect_gives_none(diagnosed):
     """No effect, written by another simulator: model-form differences (another mesh, LCP solver,
     coefficient identification, integrator, noise distribution) are not an effect, so the significance
     test must not fire on them, and every candidate is tried and none qualifies."""
-    from rotorbearing.diagnosis.effects import CANDIDATES
+    from rotorbearing import effects as effect_registry
 
     _, results = diagnosed
     res = results[NONE_CASE]
     assert res.verdict.status == "none", res.verdict.summary
     assert res.verdict.effects == []
     assert np.hypot(*(np.array(res.baseline["misalignment_m"]) - np.array(A))) < 3e-6
-    assert {c["name"] for c in res.candidates} == set(CANDIDATES)
+    assert {c["name"] for c in res.candidates} == set(effect_registry.names())
     assert not any(c["qualifies"] for c in res.candidates)
 
 

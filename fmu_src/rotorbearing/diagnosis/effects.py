@@ -32,12 +32,8 @@ from ..models import EquilibriumError, RotorBearingSystem, build_model, equilibr
 from ..rotors import LavalRotor
 from ..rig import RigParameters
 
-__all__ = ["CANDIDATES", "EFFECT_PARAMETERS", "NONLINEAR", "DiagnosisModel", "ModelState", "harmonic_basis",
+__all__ = ["NONLINEAR", "DiagnosisModel", "ModelState", "harmonic_basis",
            "contract_parameters", "EquilibriumFailure", "reuse_enabled"]
-
-#: contract parameter names of each candidate effect (the registry's vocabulary at import time)
-EFFECT_PARAMETERS = {e.name: tuple(p.name for p in e.parameters) for e in effect_registry.REGISTRY.values()}
-CANDIDATES = tuple(EFFECT_PARAMETERS)
 
 #: the fitted misalignment, the one nonlinear parameter set every model has (m)
 BASELINE = (("a_x", None, 0.4e-6, None, None), ("a_y", None, 0.4e-6, None, None))
