@@ -53,6 +53,43 @@ def test_size_search_finds_global_basin_and_reports_both():
     assert res.n_refined == 2 and res.best is res.basins[0]
 
 
+
+def _brief_fit_misranking(task, rng):
+    """A brief fit on a proxy that ranks the two wells the wrong way round (what the coarse model with the
+    corrections frozen without the candidate did to a near-limit tilt's directions): same minima, the
+    depths swapped."""
+    def proxy(p):
+        u = math.log(max(p, 1e-12))
+        return min((u - math.log(SHALLOW)) ** 2, 1.0 + (u - math.log(DEEP)) ** 2)
+
+    r = scipy.optimize.minimize(lambda u: proxy(math.exp(u[0])), [math.log(task["start"]["p"])],
+                                method="Nelder-Mead", options=dict(maxiter=task["max_iter"]))
+    return dict(x={"p": float(math.exp(r.x[0]))}, fun=float(r.fun), evaluations=int(r.nfev), bearing_solves=0)
+
+
+def test_screening_reranks_basins_that_the_coarse_proxy_misranks():
+    """With one basin to refine, the coarse ranking alone refines the proxy's best (the shallow well of the
+    true objective); screening every basin by one refinement stage ranks them on the true objective and the
+    global well wins. The refinement stage resumes from the screening's result."""
+    space = Space((Size("p", 1e-3, 1e3, n=7),))
+    seen = []
+
+    def refine(task, rng):
+        seen.append((task.get("cycles"), task.get("resume") is not None))
+        return _refine(task, rng)
+
+    coarse_only = global_search(_brief_fit_misranking, refine, {"max_iter": 40, "cycles": 3}, space, n_refine=1,
+                                n_screen=0)
+    assert abs(math.log(coarse_only.x["p"] / SHALLOW)) < 1e-3 and coarse_only.fun == pytest.approx(1.0, abs=1e-6)
+    assert seen == [(3, False)]  # the base task's cycles, all in one stage
+    seen.clear()
+    screened = global_search(_brief_fit_misranking, refine, {"max_iter": 40, "cycles": 3}, space, n_refine=1,
+                             n_screen=4)
+    assert abs(math.log(screened.x["p"] / DEEP)) < 1e-3 and screened.fun < 1e-8
+    assert len(screened.basins) == 2 and all(b.screened_fun is not None for b in screened.basins)
+    assert screened.n_refined == 1 and screened.best.refined_fun < 1e-8
+    assert seen == [(1, False), (1, False), (2, True)]
+
 # a polar pair with the tilt's symmetry: f(t) = f(-t); global well at direction 100 deg, a shallow one at
 # 10 deg (both mod 180), magnitude 1.5 in both
 TRUE_DIR, FALSE_DIR, MAG = math.radians(100.0), math.radians(10.0), 1.5
@@ -135,7 +172,7 @@ def test_a_task_that_raises_fails_the_search_and_is_not_counted_as_a_dead_start(
     def broken_refine(task, rng):
         raise TypeError("not plain data")
 
-    with pytest.raises(RuntimeError, match=r"(?s)search refinement task.*TypeError"):
+    with pytest.raises(RuntimeError, match=r"(?s)search (refine|screen) task.*TypeError"):
         global_search(_brief_fit, broken_refine, {"max_iter": 40}, Space((Size("p", 1e-3, 1e3, n=7),)), n_refine=1)
 
 

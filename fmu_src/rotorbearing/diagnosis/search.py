@@ -19,8 +19,13 @@ groove pressure pulls the baseline's misalignment far from the truth. Instead of
    inside a sweep worker);
 3. **basins**: the end points clustered by :meth:`Space.distance` (sizes on a log scale, directions
    modulo the symmetry period), best first;
-4. **refinement** of the best ``n_refine`` basins on the fine model: each gets its own fine-mesh and
-   nonlinear-orbit corrections at its own point and a refit (independent tasks again), so basins are
+4. **screening** of up to ``n_screen`` basins (best first on the coarse model): one correction cycle each on
+   the fine model (its own fine-mesh and nonlinear-orbit corrections at its own point, a refit; independent
+   tasks again), which ranks them anew. The coarse ranking alone is not enough: the corrections frozen at the
+   search's start were made without the candidate, and near a detection limit the candidate's effect is of
+   the coarse mesh's error's size (a 0.8 mrad tilt: its right direction ranked fourth of eight basins on the
+   coarse model, 236 against 148, and first after one cycle, 109 against 128);
+5. **refinement** of the best ``n_refine`` screened basins: the remaining correction cycles, so basins are
    compared at fine-mesh accuracy; the best refined one is the result.
 
 The generic part (:func:`global_search`) knows no bearing: it takes two task functions
@@ -45,7 +50,7 @@ from ..sweep import run_sweep
 from .effects import EquilibriumFailure
 
 __all__ = ["Size", "Polar", "Space", "Basin", "SearchResult", "global_search", "cluster", "SPACES", "space_for",
-           "START_STRATEGIES", "register_start_strategy", "start_points", "grid_starts", "halton_starts",
+           "START_STRATEGIES", "SCREEN_BASINS", "register_start_strategy", "start_points", "grid_starts", "halton_starts",
            "search_candidate", "coarse_fit_task", "refine_fit_task", "problem_spec"]
 
 
@@ -239,6 +244,8 @@ class Basin:
     x: dict  # the best end point's parameters (all of them: searched and nuisance)
     fun: float  # its objective on the coarse model
     members: list  # indices of the starts that ended here
+    screened_fun: float | None = None  # its objective after one correction cycle (the screening)
+    screened: dict | None = None  # the screening task's whole result
     refined_x: dict | None = None
     refined_fun: float | None = None
     refined: dict | None = None  # the refine task's whole result (e.g. the corrections at the basin)
@@ -269,8 +276,9 @@ class SearchResult:
         lines = [f"{self.message}: {len(self.basins)} basin(s) from {self.n_fits}/{self.n_starts} starts, "
                  f"{self.n_refined} refined, {self.bearing_solves} bearing solves, {self.runtime_s:.1f} s"]
         for b in self.basins:
+            scr = f", screened {b.screened_fun:.1f}" if b.screened_fun is not None else ""
             ref = f", refined {b.refined_fun:.1f}" if b.refined_fun is not None else ""
-            lines.append(f"  basin of {b.n_members} start(s): coarse {b.fun:.1f}{ref}")
+            lines.append(f"  basin of {b.n_members} start(s): coarse {b.fun:.1f}{scr}{ref}")
         return "\n".join(lines)
 
 
@@ -289,12 +297,16 @@ def cluster(points, values, distance, radius=1.0):
     return basins
 
 
-def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, radius=1.0, workers=1, progress=False,
-                  extra_starts=(), strategy="grid", strategy_options=None):
+def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_screen=None, radius=1.0, workers=1,
+                  progress=False, extra_starts=(), strategy="grid", strategy_options=None):
     """Multi-start search (module docstring). ``base_task``: plain data common to every task; a task is
     ``{**base_task, "start": point}``. ``strategy``: how the starts are placed in ``space``, a name of
     :data:`START_STRATEGIES` (``"grid"``, ``"halton"``, ...) with its ``strategy_options`` (``n``, ``seed``).
-    ``extra_starts``: further points (e.g. the current fit's) added to them. Returns a :class:`SearchResult`."""
+    ``extra_starts``: further points (e.g. the current fit's) added to them. ``n_screen``: basins screened
+    by one refinement cycle before the best ``n_refine`` of them are refined (None: :data:`SCREEN_BASINS`;
+    0 or at most ``n_refine``: no screening, the coarse ranking decides; then ``refine_task`` is called once per
+    basin with ``base_task``'s cycles). ``refine_task`` takes ``"cycles"`` and an optional ``"resume"`` (an
+    earlier result of its own at the start) in its task. Returns a :class:`SearchResult`."""
     t0 = time.perf_counter()
     starts = start_points(space, strategy, **(strategy_options or {})) + [dict(s) for s in extra_starts]
     tasks = [{**base_task, "id": i, "start": s} for i, s in enumerate(starts)]
@@ -318,17 +330,22 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, radius
         return SearchResult(x=None, fun=math.inf, basins=[], best=None, n_starts=len(starts), n_fits=0, n_refined=0,
                             bearing_solves=solves, evaluations=evals, success=False,
                             message="no start had a solution", runtime_s=time.perf_counter() - t0, failures=failures)
-    top = basins[:max(1, n_refine)]
-    rt = [{**base_task, "id": k, "start": b.x} for k, b in enumerate(top)]
-    sr = run_sweep(refine_task, rt, workers=workers, progress=progress, desc="search refine")
-    _raise_on_broken_tasks(sr, "search refinement")
-    for k in sr.ids:
-        r = sr.results[k]
-        solves += int(r.get("bearing_solves", 0))
-        evals += int(r.get("evaluations", 0))
-        if r.get("x") is not None and np.isfinite(r.get("fun", np.inf)):
-            top[k].refined_x, top[k].refined_fun, top[k].refined = r["x"], float(r["fun"]), r
-    failures += [f"refine {k}: {sr.results[k]['error']}" for k in sr.ids if sr.results[k].get("error")]
+    n_refine = max(1, n_refine)
+    n_screen = SCREEN_BASINS if n_screen is None else int(n_screen)
+    cycles = int(base_task.get("cycles", 2))
+    if n_screen > n_refine and cycles > 1:
+        screened = basins[:n_screen]
+        counts = _refine_stage(refine_task, base_task, screened, workers, progress, failures, "search screen",
+                               lambda b: {"start": b.x, "cycles": 1}, "screened")
+        solves, evals = solves + counts[0], evals + counts[1]
+        ranked = sorted((b for b in screened if b.screened_fun is not None), key=lambda b: b.screened_fun)
+        top = ranked[:n_refine]
+        rest = lambda b: {"start": b.screened["x"], "cycles": cycles - 1, "resume": b.screened}
+    else:
+        top = basins[:n_refine]
+        rest = lambda b: {"start": b.x}
+    counts = _refine_stage(refine_task, base_task, top, workers, progress, failures, "search refine", rest, "refined")
+    solves, evals = solves + counts[0], evals + counts[1]
     done = [b for b in top if b.refined_fun is not None]
     best = min(done, key=lambda b: b.refined_fun) if done else None
     msg = (f"best of {len(done)} refined basin(s)" if best is not None else "no basin could be refined")
@@ -336,6 +353,34 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, radius
                         basins=basins, best=best, n_starts=len(starts), n_fits=len(ends), n_refined=len(done),
                         bearing_solves=solves, evaluations=evals, success=best is not None, message=msg,
                         runtime_s=time.perf_counter() - t0, failures=failures)
+
+
+#: basins screened by one correction cycle before the best n_refine are refined (global_search): the coarse
+#: ranking is unreliable where the candidate's effect is of the coarse mesh error's size; each screened basin
+#: costs one fine-mesh correction and a brief refit
+SCREEN_BASINS = 6
+
+
+def _refine_stage(refine_task, base_task, basins, workers, progress, failures, desc, task_of, field_name):
+    """One stage of fine-model tasks, one per basin (``task_of(basin)`` its task's own entries); each
+    result is stored on its basin as ``<field_name>_fun`` and ``<field_name>`` (and ``refined_x``).
+    Returns (bearing solves, evaluations)."""
+    tasks = [{**base_task, "id": k, **task_of(b)} for k, b in enumerate(basins)]
+    sr = run_sweep(refine_task, tasks, workers=workers, progress=progress, desc=desc)
+    _raise_on_broken_tasks(sr, desc)
+    solves = evals = 0
+    for k in sr.ids:
+        r = sr.results[k]
+        solves += int(r.get("bearing_solves", 0))
+        evals += int(r.get("evaluations", 0))
+        if r.get("x") is not None and np.isfinite(r.get("fun", np.inf)):
+            setattr(basins[k], f"{field_name}_fun", float(r["fun"]))
+            setattr(basins[k], field_name, r)
+            if field_name == "refined":
+                basins[k].refined_x = r["x"]
+        elif r.get("error"):
+            failures.append(f"{desc} {k}: {r['error']}")
+    return solves, evals
 
 
 def _raise_on_broken_tasks(sweep_result, what):
@@ -419,11 +464,16 @@ def refine_fit_task(task, rng):
     refreshed at the point, refit; stops early at the fixed point (:func:`_settled`: the refit moved no
     parameter, so a further refresh would be made where this one was). Returns the point, chi2 and the
     corrections there."""
+    from .fit import Corrections
+
     problem = _rebuild(task["problem"], fine=True)
     effects = tuple(task["effects"])
     theta = dict(task["start"])
+    resume = task.get("resume")  # an earlier cycle's result at the start: its corrections hold there
+    corrections = Corrections(resume["corr"], resume["dB1"], resume["dB3"]) if resume else None
     try:
-        f = problem.fit(effects, theta, max_iter=1, covariance=False)  # the linear parameters at the start
+        # the linear parameters at the start
+        f = problem.fit(effects, theta, max_iter=1, covariance=False, corrections=corrections)
         f = corrected_fit(problem, effects, f, cycles=task.get("cycles", 2), max_iter=task.get("max_iter", 3),
                           stop_early=problem.model.reuse)
     except DEAD_START_ERRORS as exc:  # the fine model has no end point from this basin: not refined
