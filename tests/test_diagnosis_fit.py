@@ -120,3 +120,59 @@ def test_jacobian_from_the_equilibria_agrees_with_full_finite_differences(shippe
         assert np.linalg.norm(J_sens[:, j] - J_full[:, j]) < 0.12 * norm, name
         kinds = {k for k, row in zip(problem.obs.kind, J_full[:, j]) if row != 0}
         assert {"eq", "coef", "orbit"} <= kinds
+
+
+def test_broyden_update_satisfies_the_secant_condition_and_leaves_other_directions():
+    """Broyden's rank-one update: J_new dx = dz exactly (the secant condition), and J_new v = J v for every v
+    orthogonal to dx in the metric scaled by the fit's x_scale; a zero step changes nothing."""
+    from rotorbearing.diagnosis.fit import broyden_update
+
+    rng = np.random.default_rng(1)
+    J = rng.normal(size=(7, 3))
+    scale = np.array([0.4e-6, 0.4e-6, 1e-4])
+    dx = rng.normal(size=3) * scale
+    dz = rng.normal(size=7)
+    Jn = broyden_update(J, dx, dz, scale)
+    np.testing.assert_allclose(Jn @ dx, dz, rtol=1e-12, atol=1e-12 * np.abs(dz).max())
+    s = dx / scale
+    v_scaled = np.cross(s, rng.normal(size=3))  # orthogonal to s in scaled variables
+    v = v_scaled * scale
+    np.testing.assert_allclose(Jn @ v, J @ v, rtol=1e-10, atol=1e-10 * np.abs(J @ v).max())
+    assert broyden_update(J, np.zeros(3), dz, scale) is J
+    # on a linear map z = A x, updates along the steps of a sequence make J exact on their span
+    A = rng.normal(size=(7, 3))
+    Jk = np.zeros((7, 3))
+    for dx_k in np.eye(3) * scale:
+        Jk = broyden_update(Jk, dx_k, A @ dx_k, scale)
+    np.testing.assert_allclose(Jk, A, rtol=1e-12, atol=1e-12 * np.abs(A).max())
+
+
+def test_broyden_fit_reaches_the_full_jacobian_fits_minimum(problem_and_start, monkeypatch):
+    """A fit with Broyden updates between finite-difference Jacobians (the search's brief fits) converges to
+    the same minimum as the fit with a finite-difference Jacobian at every step (a second method of the same
+    least-squares problem), with fewer finite-difference Jacobians than steps; its covariance comes from a
+    finite-difference Jacobian, never from an updated one (the same standard errors)."""
+    from rotorbearing.diagnosis import fit as fit_module
+
+    problem, start = problem_and_start
+    full = problem.fit((), start, max_iter=30)
+    calls = {"n": 0}
+    fd = fit_module.finite_difference_jacobian
+
+    def counting(*args, **kwargs):
+        calls["n"] += 1
+        return fd(*args, **kwargs)
+
+    monkeypatch.setattr(fit_module, "finite_difference_jacobian", counting)
+    broyden = problem.fit((), start, max_iter=30, jacobian_updates="broyden")
+    assert broyden.success and broyden.status > 0, broyden.message
+    # fewer finite-difference Jacobians than accepted steps (a restart from a full one wherever least_squares
+    # declared convergence on an updated one, and the covariance's)
+    assert 2 <= calls["n"] < broyden.iterations
+    se = full.stderr()
+    assert broyden.chi2 == pytest.approx(full.chi2, abs=0.05)
+    for name in ("a_x", "a_y"):
+        assert abs(broyden.theta[name] - full.theta[name]) < 0.2 * se[name]
+        assert broyden.stderr()[name] == pytest.approx(se[name], rel=0.05)
+    with pytest.raises(ValueError, match="jacobian_updates"):
+        problem.fit((), start, jacobian_updates="bfgs")

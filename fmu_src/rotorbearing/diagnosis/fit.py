@@ -431,7 +431,7 @@ class Problem:
 
     # ------------------------------------------------------------------ fitting
     def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3, covariance=True,
-            corrections: Corrections | None = None) -> FitResult:
+            corrections: Corrections | None = None, jacobian_updates="full") -> FitResult:
         """Weighted least squares of ``effects`` from ``theta0``: the nonlinear parameters by
         ``scipy.optimize.least_squares`` (trust-region reflective within the parameters' bounds, ``x_scale``
         their finite-difference steps, the Jacobian :func:`finite_difference_jacobian`), the linear ones
@@ -441,10 +441,18 @@ class Problem:
         budget is not a success). The covariance
         ``(J^T J)^-1`` uses the Jacobian at the solution that least_squares computed last;
         ``covariance=False`` leaves it None. ``corrections``: the frozen corrections to fit with (None:
-        this problem's); the result records them."""
+        this problem's); the result records them.
+
+        ``jacobian_updates``: ``"full"`` (a finite-difference Jacobian at every accepted step) or
+        ``"broyden"`` (one at the start, then rank-one updates from each accepted step,
+        :func:`broyden_update`; for the brief fits of the search, which need a few descent steps, not the
+        Jacobian at the optimum; the covariance's Jacobian is always a full one)."""
+        if jacobian_updates not in JACOBIAN_UPDATES:
+            raise ValueError(f"jacobian_updates must be one of {JACOBIAN_UPDATES}, got {jacobian_updates!r}")
         if corrections is not None and corrections is not self.corrections:
             return self.with_corrections(corrections).fit(effects, theta0, mask=mask, max_iter=max_iter, lin0=lin0,
-                                                          tol=tol, covariance=covariance)
+                                                          tol=tol, covariance=covariance,
+                                                          jacobian_updates=jacobian_updates)
         effects = tuple(effects)
         spec = nl_spec(effects)
         names, steps, lo, hi = self._parameter_space(spec)
@@ -481,7 +489,7 @@ class Problem:
             last["x"], last["ev"] = np.array(xv, float), e
             return e.z[mask_]
 
-        jacobians = {"n": 0}
+        jacobians = {"n": 0, "x": None, "z": None, "J": None, "updated": False}  # the last Jacobian, its point
 
         def column(xv, base):
             """The evaluation at the Jacobian's column point ``xv`` from the base evaluation's state
@@ -503,8 +511,14 @@ class Problem:
                 raise _BudgetSpent(None)
             jacobians["n"] += 1
             base = last["ev"] if np.array_equal(last["x"], xv) else ev(xv)
-            J = finite_difference_jacobian(self, lambda xp: column(xp, base), np.asarray(xv, float), base, steps,
-                                           lo, hi, mask_)
+            xv = np.asarray(xv, float)
+            z = base.z[mask_]
+            updated = jacobian_updates == "broyden" and jacobians["J"] is not None and jacobians["n"] <= max_iter
+            if updated:
+                J = broyden_update(jacobians["J"], xv - jacobians["x"], z - jacobians["z"], steps)
+            else:  # the first one, and the covariance's
+                J = finite_difference_jacobian(self, lambda xp: column(xp, base), xv, base, steps, lo, hi, mask_)
+            jacobians.update(x=xv.copy(), z=z.copy(), J=J, updated=updated)
             if jacobians["n"] > max_iter:  # max_iter steps accepted: this is the covariance's Jacobian
                 raise _BudgetSpent(J)
             return J
@@ -515,13 +529,22 @@ class Problem:
         # steps cost one evaluation each and are not counted, max_nfev only bounds them). ftol: chi^2
         # units, the decisions work on differences of ~10 (BIC) and ~9 (held-out), so a relative decrease
         # below tol / 10 changes no verdict.
-        try:
-            res = scipy.optimize.least_squares(residuals, x, jac=jacobian, bounds=(lo, hi), method="trf",
-                                               x_scale=steps, max_nfev=20 * (max_iter + 1), ftol=0.1 * tol,
-                                               xtol=1e-8, gtol=1e-10)
-            x_end, status, msg, J_end = res.x, int(res.status), res.message, res.jac
-        except _BudgetSpent as spent:  # max_iter steps accepted: stop at the last accepted point
-            x_end, status, msg, J_end = last["x"].copy(), 0, f"{max_iter} accepted steps (the budget)", spent.args[0]
+        x_start = x
+        while True:
+            try:
+                res = scipy.optimize.least_squares(residuals, x_start, jac=jacobian, bounds=(lo, hi), method="trf",
+                                                   x_scale=steps, max_nfev=20 * (max_iter + 1), ftol=0.1 * tol,
+                                                   xtol=1e-8, gtol=1e-10)
+                x_end, status, msg, J_end = res.x, int(res.status), res.message, res.jac
+            except _BudgetSpent as spent:  # max_iter steps accepted: stop at the last accepted point
+                x_end, status, msg, J_end = last["x"].copy(), 0, f"{max_iter} accepted steps (the budget)", spent.args[0]
+                break
+            if not jacobians["updated"]:
+                break
+            # converged on a rank-one update: a termination test is trusted only on a finite-difference
+            # Jacobian, so go on from there with one (the same point: no accepted step, the budget unchanged)
+            jacobians.update(J=None, n=jacobians["n"] - 1)
+            x_start = x_end
         x = np.clip(x_end, lo, hi)
         if not np.array_equal(last["x"], x_end):
             last["ev"] = ev(x_end)
@@ -530,6 +553,8 @@ class Problem:
         it = min(jacobians["n"], max_iter)
         cov = None
         if covariance:
+            if jacobians["updated"]:  # least_squares converged on a rank-one update: no covariance from that
+                J_end = None
             if J_end is None:
                 J_end = finite_difference_jacobian(self, lambda xp: column(xp, cur), x_end, cur, steps, lo, hi, mask_)
             try:
@@ -602,6 +627,22 @@ class Problem:
 
 class _BudgetSpent(Exception):
     """Raised from the Jacobian callback to stop least_squares after the fit's budget of accepted steps."""
+
+
+#: how a fit's Jacobian follows its accepted steps (:meth:`Problem.fit`)
+JACOBIAN_UPDATES = ("full", "broyden")
+
+
+def broyden_update(J, dx, dz, scale):
+    """Broyden's rank-one update of the Jacobian ``J`` (d z / d x) after the step ``dx`` changed the residuals
+    by ``dz``: the least change of ``J`` (Frobenius norm, in the variables scaled by ``scale``, the fit's
+    ``x_scale``) that satisfies the secant condition ``J_new dx = dz``; ``J_new v = J v`` for every ``v``
+    orthogonal to ``dx`` in the scaled metric. Returns ``J`` itself for a zero step."""
+    s = np.asarray(dx, float) / scale
+    ss = float(s @ s)
+    if ss == 0.0 or not np.isfinite(ss):
+        return J
+    return J + np.outer(np.asarray(dz, float) - J @ dx, s / scale) / ss
 
 
 def finite_difference_jacobian(problem, ev, x, cur, steps, lo, hi, mask):

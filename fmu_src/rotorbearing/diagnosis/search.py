@@ -32,6 +32,7 @@ folder's path, the observations' sigmas, the frozen corrections) as the sweep co
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -393,6 +394,13 @@ DEAD_START_ERRORS = (EquilibriumFailure, EquilibriumError, BearingInputError, np
                      FloatingPointError)
 
 
+#: how the brief fits of the search's starts update their Jacobian (:meth:`.fit.Problem.fit`'s
+#: ``jacobian_updates``): ``"broyden"`` (one finite-difference Jacobian per fit, then rank-one updates) or
+#: ``"full"`` (a finite-difference one at every accepted step, the earlier path);
+#: ``ROTORBEARING_SEARCH_JACOBIAN`` chooses it, for side-by-side benchmarks
+SEARCH_JACOBIAN_UPDATES = os.environ.get("ROTORBEARING_SEARCH_JACOBIAN", "broyden").strip().lower()
+
+
 def coarse_fit_task(task, rng):
     """Sweep task: a brief least-squares fit of ``task["effects"]`` from ``task["theta"]`` updated by ``task["start"]``
     on the coarse model with the frozen corrections of ``task["problem"]``."""
@@ -404,10 +412,12 @@ def coarse_fit_task(task, rng):
         problem = problem.with_corrections(Corrections.zero(problem.obs.n))
     theta = {**task["theta"], **start}
     effects = tuple(task["effects"])
+    updates = task.get("jacobian_updates", "full")
     try:
         if task.get("profile_first"):  # the other parameters first, at the start's values of the candidate's
-            theta = problem.fit(effects[:-1], theta, max_iter=task.get("max_iter", 3), covariance=False).theta
-        f = problem.fit(effects, theta, max_iter=task.get("max_iter", 3), covariance=False)
+            theta = problem.fit(effects[:-1], theta, max_iter=task.get("max_iter", 3), covariance=False,
+                                jacobian_updates=updates).theta
+        f = problem.fit(effects, theta, max_iter=task.get("max_iter", 3), covariance=False, jacobian_updates=updates)
     except DEAD_START_ERRORS as exc:  # e.g. the film closes at this start: no end point, counted
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=_solves(problem))
@@ -468,7 +478,8 @@ def search_candidate(problem, folder_path, effects, candidate, theta, *, space=N
     space = space or SPACES[candidate]
     eff = tuple(effects) + (candidate,) if candidate not in effects else tuple(effects)
     base = dict(problem=problem_spec(problem, folder_path), effects=list(eff), theta=dict(theta),
-                max_iter=max_iter, cycles=cycles, profile_first=bool(profile_first))
+                max_iter=max_iter, cycles=cycles, profile_first=bool(profile_first),
+                jacobian_updates=SEARCH_JACOBIAN_UPDATES)
     extra = []
     if include_current and all(n in theta for n in space.names):
         extra.append({n: theta[n] for n in space.names})

@@ -1,0 +1,64 @@
+"""Diagnose one folder and write its verdict as JSON (status, effects, parameters with their standard errors,
+misalignment, bearing solves, CPU seconds), for the fixed verdict set's side-by-side comparison of two code
+versions (docs/performance.md, "Diagnosis"); ``--compare A.json B.json`` prints how far B moved from A in
+units of A's standard errors.
+
+    python examples/verdict_set.py run FOLDER OUT.json
+    python examples/verdict_set.py compare A.json B.json
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+
+def run(folder, out):
+    from rotorbearing.diagnosis import diagnose
+
+    load0 = os.getloadavg()
+    c0, t0 = time.process_time(), time.perf_counter()
+    r = diagnose(folder, None, plots=False, log=False)
+    cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+    v = r.verdict
+    params = {}
+    for d in v.details:
+        for name, value in d["parameters"].items():
+            ci = d["parameters_ci95"].get(name)
+            params[f"{d['name']}.{name}"] = (value, None if ci is None else ci / 1.96)
+    for k, name in enumerate(("a_x", "a_y")):
+        ci = r.final_misalignment_ci95_m[k]
+        params[name] = (r.final_misalignment_m[k], None if ci is None else ci / 1.96)
+    rec = dict(folder=str(folder), status=v.status, effects=list(v.effects), parameters=params,
+               bearing_solves=r.bearing_solves, model_evaluations=r.model_evaluations, cpu_s=cpu, wall_s=wall,
+               load_before=load0, load_after=os.getloadavg())
+    with open(out, "w") as f:
+        json.dump(rec, f, indent=1)
+    print(json.dumps(rec))
+
+
+def compare(a_path, b_path):
+    a, b = (json.load(open(p)) for p in (a_path, b_path))
+    same = (a["status"], sorted(a["effects"])) == (b["status"], sorted(b["effects"]))
+    print(f"{os.path.basename(a['folder'])}: {a['status']} {a['effects']} -> {b['status']} {b['effects']}; "
+          f"same status and effects: {same}")
+    worst = 0.0
+    for name, (va, sa) in a["parameters"].items():
+        if name not in b["parameters"]:
+            print(f"  {name}: missing in B")
+            continue
+        vb, _ = b["parameters"][name]
+        n_se = abs(vb - va) / sa if sa else float("nan")
+        worst = max(worst, n_se) if n_se == n_se else worst
+        print(f"  {name}: {va:.6g} -> {vb:.6g} (SE {sa:.3g}): {n_se:.2f} SE")
+    print(f"  largest move {worst:.2f} SE; solves {a['bearing_solves']} -> {b['bearing_solves']} "
+          f"({b['bearing_solves'] / a['bearing_solves']:.3f}); CPU {a['cpu_s']:.0f} s -> {b['cpu_s']:.0f} s "
+          f"({a['cpu_s'] / b['cpu_s']:.2f}x faster)")
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "run":
+        run(sys.argv[2], sys.argv[3])
+    else:
+        compare(sys.argv[2], sys.argv[3])
