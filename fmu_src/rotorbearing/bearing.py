@@ -317,8 +317,14 @@ class JournalBearing:
             for i, (r, v) in enumerate(zip(r_points, v_points)):
                 out[i] = self.evaluate(r, v, omega, a, linearize=False).force
             return out
-        for i, (r, v) in enumerate(zip(r_points, v_points)):
-            r_, v_, omega_, a_ = self._validated(r, v, omega, a)
+        if not (np.all(np.isfinite(r_points)) and np.all(np.isfinite(v_points))):
+            for i, (r, v) in enumerate(zip(r_points, v_points)):  # names the first bad value, as force() would
+                r_, v_, omega_, a_ = self._validated(r, v, omega, a)
+                _, e0 = self._check_film(r_, a_)
+                out[i] = self._run_compiled_kernel(e0, v_, omega_, False)[5]
+            return out
+        _, _, omega_, a_ = self._validated((0.0, 0.0), (0.0, 0.0), omega, a)
+        for i, (r_, v_) in enumerate(zip(r_points.tolist(), v_points.tolist())):  # float pairs, checked above
             _, e0 = self._check_film(r_, a_)
             out[i] = self._run_compiled_kernel(e0, v_, omega_, False)[5]
         return out

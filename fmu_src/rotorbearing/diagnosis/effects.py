@@ -132,6 +132,11 @@ class DiagnosisModel:
         self.positions = tuple(float(z) for z in rig.bearing_axial_positions_m)
         self.rotor = LavalRotor(rig)
         self._bearings: OrderedDict = OrderedDict()
+        # memos of the Python around every bearing call (a diagnosis asks for a system ~10^5 times):
+        # theta's effect values -> the key of _bearings, and (model, omega, a) -> its RotorBearingSystem
+        self._effects_keys: dict = {}
+        self._parameter_names: tuple = ((), ())
+        self._systems: OrderedDict = OrderedDict()
         self._guess: dict = {}
         self._active: dict = {}  # per speed: each bearing's cavitation set at the last equilibrium there
         self.reuse = reuse_enabled()
@@ -150,15 +155,32 @@ class DiagnosisModel:
                     p.name: p.clip(float(theta.get(p.model_name, p.neutral))) for p in effect.nonlinear}}
         return out
 
+    def _effects_key(self, theta):
+        """The key of :attr:`_bearings` for ``theta``: its effects' contract parameters
+        (:meth:`effect_parameters`), memoised on ``theta``'s values of the registry's nonlinear parameters."""
+        registered = tuple(effect_registry.REGISTRY)
+        if self._parameter_names[0] != registered:
+            self._parameter_names = (registered, tuple(p.model_name for e in effect_registry.REGISTRY.values()
+                                                       for p in e.nonlinear))
+            self._effects_keys.clear()
+        values = tuple(theta.get(n) for n in self._parameter_names[1])
+        key = self._effects_keys.get(values)
+        if key is None:
+            effects = self.effect_parameters(theta)
+            key = tuple((name, tuple(p.values())) for name, p in effects.items())
+            if len(self._effects_keys) > 4096:
+                self._effects_keys.clear()
+            self._effects_keys[values] = key
+        return key
+
     def _model(self, theta):
         """(the models' builder's Laval model with ``theta``'s effects, True if its bearings are mirror
         images), cached."""
-        effects = self.effect_parameters(theta)
-        key = tuple((name, tuple(p.values())) for name, p in effects.items())
+        key = self._effects_key(theta)
         if key in self._bearings:
             self._bearings.move_to_end(key)
             return self._bearings[key]
-        model = build_model(self.rig, self.rotor, effects=effects, mesh=self.mesh)
+        model = build_model(self.rig, self.rotor, effects=self.effect_parameters(theta), mesh=self.mesh)
         mirror = model.system(0.0).force_sources == (0, 0)
         self._bearings[key] = (model, mirror)
         while len(self._bearings) > 12:
@@ -171,8 +193,21 @@ class DiagnosisModel:
         return model.bearings, mirror
 
     def system(self, theta, omega) -> RotorBearingSystem:
-        """The Laval rotor on ``theta``'s bearings at misalignment (a_x, a_y), speed ``omega`` (rad/s)."""
-        return self._model(theta)[0].system(omega, (theta["a_x"], theta["a_y"]))
+        """The Laval rotor on ``theta``'s bearings at misalignment (a_x, a_y), speed ``omega`` (rad/s); the same
+        object for the same model, speed and misalignment (a system holds no state but its counter
+        ``n_force_evaluations``, which is zeroed here: callers read it after their solves)."""
+        model = self._model(theta)[0]
+        key = (id(model), float(omega), float(theta["a_x"]), float(theta["a_y"]))
+        hit = self._systems.get(key)
+        if hit is not None and hit[0] is model:
+            self._systems.move_to_end(key)
+            hit[1].n_force_evaluations = 0
+            return hit[1]
+        system = model.system(omega, (theta["a_x"], theta["a_y"]))
+        self._systems[key] = (model, system)
+        while len(self._systems) > 64:
+            self._systems.popitem(last=False)
+        return system
 
     def fluid(self, theta, r, omega, linearize=True):
         """Pair force (2,), stiffness and damping (2, 2 each; None if not ``linearize``) at r, at rest."""
