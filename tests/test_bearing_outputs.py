@@ -120,3 +120,9 @@ def test_forces_batch_equals_consecutive_force_calls_bit_for_bit(kernel, options
     assert np.array_equal(batch.warm_start, one.warm_start)
     with pytest.raises(BearingInputError, match="film thickness"):
         batch.forces([[0.0, 0.0], [2 * one.clearance, 0.0]], [[0.0, 0.0], [0.0, 0.0]], OMEGA)
+    for bad_r, bad_v, bad_omega, bad_a, name in (([[0.0, 0.0], [np.nan, 0.0]], [[0.0, 0.0]] * 2, OMEGA, a, "r"),
+                                                 ([[0.0, 0.0]] * 2, [[0.0, 0.0], [0.0, np.inf]], OMEGA, a, "v"),
+                                                 ([[0.0, 0.0]], [[0.0, 0.0]], np.nan, a, "omega"),
+                                                 ([[0.0, 0.0]], [[0.0, 0.0]], OMEGA, (0.0, np.nan), "a")):
+        with pytest.raises(BearingInputError, match=f"{name} must be finite"):
+            batch.forces(bad_r, bad_v, bad_omega, bad_a)
