@@ -395,10 +395,12 @@ DEAD_START_ERRORS = (EquilibriumFailure, EquilibriumError, BearingInputError, np
 
 
 #: how the brief fits of the search's starts update their Jacobian (:meth:`.fit.Problem.fit`'s
-#: ``jacobian_updates``): ``"broyden"`` (one finite-difference Jacobian per fit, then rank-one updates) or
-#: ``"full"`` (a finite-difference one at every accepted step, the earlier path);
-#: ``ROTORBEARING_SEARCH_JACOBIAN`` chooses it, for side-by-side benchmarks
-SEARCH_JACOBIAN_UPDATES = os.environ.get("ROTORBEARING_SEARCH_JACOBIAN", "broyden").strip().lower()
+#: ``jacobian_updates``): ``"full"`` (a finite-difference one at every accepted step, the default) or
+#: ``"broyden"`` (one finite-difference Jacobian per fit, then rank-one updates: 1.8x cheaper brief fits);
+#: ``ROTORBEARING_SEARCH_JACOBIAN`` chooses it. Broyden is off by default: it loses the test suite's large
+#: groove pressure (0.6 bar, five speeds: ``unexplained``) and moves the verdict set's groove + tilt folder's
+#: parameters by 2-5 standard errors (docs/performance.md, "Diagnosis", 2026-12-18 afternoon)
+SEARCH_JACOBIAN_UPDATES = os.environ.get("ROTORBEARING_SEARCH_JACOBIAN", "full").strip().lower()
 
 
 def coarse_fit_task(task, rng):
