@@ -37,6 +37,7 @@ folder's path, the observations' sigmas, the frozen corrections) as the sweep co
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -438,6 +439,15 @@ DEAD_START_ERRORS = (EquilibriumFailure, EquilibriumError, BearingInputError, np
                      FloatingPointError)
 
 
+#: how the brief fits of the search's starts update their Jacobian (:meth:`.fit.Problem.fit`'s
+#: ``jacobian_updates``): ``"full"`` (a finite-difference one at every accepted step, the default) or
+#: ``"broyden"`` (one finite-difference Jacobian per fit, then rank-one updates: 1.8x cheaper brief fits);
+#: ``ROTORBEARING_SEARCH_JACOBIAN`` chooses it. Broyden is off by default: it loses the test suite's large
+#: groove pressure (0.6 bar, five speeds: ``unexplained``) and moves the verdict set's groove + tilt folder's
+#: parameters by 2-5 standard errors (docs/performance.md, "Diagnosis", 2026-12-18 afternoon)
+SEARCH_JACOBIAN_UPDATES = os.environ.get("ROTORBEARING_SEARCH_JACOBIAN", "full").strip().lower()
+
+
 def coarse_fit_task(task, rng):
     """Sweep task: a brief least-squares fit of ``task["effects"]`` from ``task["theta"]`` updated by ``task["start"]``
     on the coarse model with the frozen corrections of ``task["problem"]``."""
@@ -449,10 +459,12 @@ def coarse_fit_task(task, rng):
         problem = problem.with_corrections(Corrections.zero(problem.obs.n))
     theta = {**task["theta"], **start}
     effects = tuple(task["effects"])
+    updates = task.get("jacobian_updates", "full")
     try:
         if task.get("profile_first"):  # the other parameters first, at the start's values of the candidate's
-            theta = problem.fit(effects[:-1], theta, max_iter=task.get("max_iter", 3), covariance=False).theta
-        f = problem.fit(effects, theta, max_iter=task.get("max_iter", 3), covariance=False)
+            theta = problem.fit(effects[:-1], theta, max_iter=task.get("max_iter", 3), covariance=False,
+                                jacobian_updates=updates).theta
+        f = problem.fit(effects, theta, max_iter=task.get("max_iter", 3), covariance=False, jacobian_updates=updates)
     except DEAD_START_ERRORS as exc:  # e.g. the film closes at this start: no end point, counted
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=_solves(problem))
@@ -533,7 +545,8 @@ def search_candidate(problem, folder_path, effects, candidate, theta, *, space=N
     space = space or SPACES[candidate]
     eff = tuple(effects) + (candidate,) if candidate not in effects else tuple(effects)
     base = dict(problem=problem_spec(problem, folder_path), effects=list(eff), theta=dict(theta),
-                max_iter=max_iter, cycles=cycles, profile_first=bool(profile_first))
+                max_iter=max_iter, cycles=cycles, profile_first=bool(profile_first),
+                jacobian_updates=SEARCH_JACOBIAN_UPDATES)
     extra = []
     if include_current and all(n in theta for n in space.names):
         extra.append({n: theta[n] for n in space.names})
