@@ -458,6 +458,12 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     if status == "unexplained" and current:
         remaining_set = {(c["observable"], c["range"]) for c in gap_final.cells if c["significant"]}
         standing_in = stand_ins({e: _signature(problem, final, current, e) for e in current}, remaining_set)
+    # the misalignment's interval: 1.96 standard errors plus the mesh error's systematic shift
+    systematic = problem.systematic_shift(final)
+    if systematic["a_x"] or systematic["a_y"]:
+        notes.append("final misalignment 95 % half-widths include the discretisation error's systematic part "
+                     f"(|{problem.fine.mesh} - {problem.check.mesh}| moves a by ({systematic['a_x'] * 1e6:.2f}, "
+                     f"{systematic['a_y'] * 1e6:.2f}) um)")
     effects_out, stand_in_out = [], []
     for e in current:
         params, ci = _parameters_with_ci(e, final)
@@ -475,7 +481,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     result = DiagnosisResult(
         folder=str(folder.path), verdict=verdict, baseline=_baseline_summary(base, rig),
         final_misalignment_m=[final.theta["a_x"], final.theta["a_y"]],
-        final_misalignment_ci95_m=[1.96 * final.stderr()["a_x"], 1.96 * final.stderr()["a_y"]],
+        final_misalignment_ci95_m=[1.96 * final.stderr()[n] + systematic[n] for n in ("a_x", "a_y")],
         gap_baseline=gap0, gap_final=gap_final, candidates=candidates_out,
         rounds=tuple(Round(on_top_of=r["on_top_of"], tried=r["tried"], backward=r["backward"]) for r in rounds),
         model=dict(rotor="Laval (model A), two JournalBearings at their axial positions", mesh=list(mesh),

@@ -40,6 +40,7 @@ from ..harmonics import orbit_harmonics
 from ..models import RotorBearingSystem, equilibrium, periodic_orbit, simulate_orbit, unbalance_force
 from ..rotors import LavalRotor
 from .effects import NONLINEAR, DiagnosisModel, EquilibriumFailure
+from .jacobian import ROUGH, Column, robust_column
 
 __all__ = ["Problem", "FitResult", "Corrections", "DEFAULT_MESH", "FINE_MESH"]
 
@@ -66,6 +67,12 @@ ORBIT_METHOD = os.environ.get("ROTORBEARING_ORBIT_METHOD", "collocation").strip(
 #: and the case is lost (docs/performance.md, "Diagnosis", 2026-12-18)
 JACOBIAN_FROM_SENSITIVITIES = os.environ.get("ROTORBEARING_DIAGNOSIS_SENSITIVITIES", "0").strip().lower() in (
     "1", "true", "yes", "on")
+#: how the fits' finite-difference Jacobian columns are taken: "robust" (central differences, the step grown
+#: where the model is rough on its scale, :mod:`.jacobian`) or "one-sided" (the earlier rule, for side-by-side
+#: comparisons); ``ROTORBEARING_DIAGNOSIS_JACOBIAN`` chooses it
+JACOBIAN_RULE = os.environ.get("ROTORBEARING_DIAGNOSIS_JACOBIAN", "robust").strip().lower()
+if JACOBIAN_RULE not in ("robust", "one-sided"):
+    raise ValueError(f"ROTORBEARING_DIAGNOSIS_JACOBIAN must be 'robust' or 'one-sided', got {JACOBIAN_RULE!r}")
 #: collocation points per revolution of the periodic orbit (the recorded revolution of the time-domain run
 #: has as many samples)
 ORBIT_SAMPLES = 64
@@ -126,6 +133,8 @@ class FitResult:
     success: bool = True
     message: str = ""
     status: int = 1
+    #: d z / d x of the nonlinear parameters at the solution (the covariance's), None without covariance
+    jacobian: np.ndarray | None = None
 
     def stderr(self):
         if self.cov is None:
@@ -174,6 +183,9 @@ class Problem:
         self.check = (DiagnosisModel(rig, check_mesh) if self.fine is not None and check_mesh
                       and tuple(check_mesh) not in (tuple(mesh), tuple(fine_mesh)) else None)
         self.mesh_uncertainty = np.zeros(obs.n)
+        #: signed prediction(FINE_MESH) - prediction(CHECK_MESH) per observation at the last
+        #: :meth:`with_mesh_uncertainty` (0 where not computed): the discretisation error's direction
+        self.mesh_difference = np.zeros(obs.n)
         # shared by every problem derived from this one: (parameters, fine-mesh predictions) of the last
         # corrections computed, and the evaluation counter
         self._shared = {"fine_prediction": (None, None), "nfev": 0}
@@ -377,13 +389,31 @@ class Problem:
         if key != _theta_key(theta):  # not where the corrections were last refreshed
             pf, *_ = self._predict_state(self.fine, self.fine.solve(theta, obs.speeds_needed(full)), full)
         pk, *_ = self._predict_state(self.check, self.check.solve(theta, obs.speeds_needed(full)), full)
-        diff = np.where(np.isfinite(pf) & np.isfinite(pk), np.abs(pf - pk), 0.0)
+        signed = np.where(np.isfinite(pf) & np.isfinite(pk), pf - pk, 0.0)
+        diff = np.abs(signed)
         grown = diff > obs.sigma_model
         other = self.with_observations(dataclasses.replace(obs, sigma_model=np.maximum(obs.sigma_model, diff)))
         other.mesh_uncertainty = np.maximum(self.mesh_uncertainty, diff)
+        other.mesh_difference = signed
         self.correction_log.append(f"mesh uncertainty |{self.fine.mesh} - {self.check.mesh}| at {_fmt_theta(theta)}: "
                                    f"{int(grown.sum())} observations above their floor")
         return other, bool(grown.any())
+
+    def systematic_shift(self, fit: "FitResult") -> dict:
+        """The discretisation error's systematic part of ``fit``'s nonlinear parameters: how far they would
+        move if every prediction moved by the signed mesh difference ``prediction(FINE_MESH) -
+        prediction(CHECK_MESH)`` of the last :meth:`with_mesh_uncertainty` (the linearised least-squares
+        response ``(J^T J)^-1 J^T (d / sigma)`` with the fit's Jacobian, masked rows only). The widened sigmas
+        carry that error as random and independent per observation; it is one shift of all of them, which
+        moves a parameter coherently, so a stated interval adds its size.
+        Zeros where no mesh difference was computed or the fit has no Jacobian."""
+        zero = {n: 0.0 for n in fit.names}
+        if fit.jacobian is None or fit.cov is None or not np.any(self.mesh_difference):
+            return zero
+        mask = np.ones(self.obs.n, bool) if fit.mask is None else fit.mask
+        dz = self.mesh_difference[mask] / self.obs.sigma[mask]
+        shift = fit.cov @ (fit.jacobian.T @ dz)
+        return {n: float(abs(v)) for n, v in zip(fit.names, shift)}
 
     def _nonlinear_harmonics(self, theta, u, ff, fb):
         """Harmonics 1-3 (Re f, Im f, Re b, Im b) of the nonlinear model's (A1, coarse mesh) steady orbit at the
@@ -543,7 +573,7 @@ class Problem:
                          cov=cov, lin_cov=cur.lin.get("_cov"), lin_names=lnames, n_params=n_params,
                          n_obs=int(mask_.sum()), nfev=self.nfev - nfev0, iterations=it, mask=mask,
                          corrections=self.corrections,
-                         success=status > 0, message=msg, status=status)
+                         success=status > 0, message=msg, status=status, jacobian=J_end if covariance else None)
 
     def parameter_jacobian(self, effects, theta, mask=None, sensitivities=True):
         """d z / d x of ``effects``' nonlinear parameters at ``theta`` (their :func:`nl_spec` order, x as in
@@ -581,23 +611,39 @@ class Problem:
         return names, steps, lo, hi
 
     def _jacobian(self, ev, x, cur, steps, lo, hi, mask):
-        """d z / d x by one-sided differences of ``steps`` (the other side at a bound or without equilibrium)."""
-        J = np.zeros((int(mask.sum()), len(x)))
-        for j in range(len(x)):
-            h = steps[j]
-            xp = x.copy()
-            xp[j] = x[j] + h
-            if xp[j] > hi[j]:
-                xp[j] = x[j] - h
+        """d z / d x: each column by :func:`.jacobian.robust_column` (central differences, the step grown where
+        the model is rough on its scale; one-sided at a bound or where one side has no equilibrium), or with
+        ``ROTORBEARING_DIAGNOSIS_JACOBIAN=one-sided`` by the earlier one-sided differences of ``steps``."""
+        def z_at(xp):
             e = ev(xp)
-            if isinstance(e, Exception):
-                xp[j] = x[j] - h
-                e = ev(xp)
-                if isinstance(e, Exception):
-                    continue
-            J[:, j] = (e.z[mask] - cur.z[mask]) / (xp[j] - x[j])
-        # z = (y - pred)/sigma, so dz/dx = -dpred/dx / sigma: J is d z / d x -- what LM on sum z^2 needs
+            return None if isinstance(e, Exception) else e.z[mask]
+
+        J = np.zeros((int(mask.sum()), len(x)))
+        stats = self._shared.setdefault("jacobian_columns", {"columns": 0, "grown": 0, "rough": 0})
+        for j in range(len(x)):
+            if JACOBIAN_RULE == "one-sided":
+                col = _one_sided_column(z_at, x, j, cur.z[mask], steps[j], hi[j])
+            else:
+                col = robust_column(z_at, x, j, cur.z[mask], steps[j], lo, hi)
+            if col is not None:
+                # z = (y - pred)/sigma, so dz/dx = -dpred/dx / sigma: J is d z / d x, what least_squares needs
+                J[:, j] = col.values
+                stats["columns"] += 1
+                stats["grown"] += int(col.step > steps[j])
+                stats["rough"] += int(col.roughness > ROUGH)
         return J
+
+
+def _one_sided_column(z_at, x, j, z0, h, hi):
+    """The earlier rule: the forward difference of ``h`` (backward at the upper bound or where the forward
+    point has no equilibrium)."""
+    for sign in ((1.0, -1.0) if x[j] + h <= hi else (-1.0,)):
+        xp = np.array(x, float)
+        xp[j] = x[j] + sign * h
+        z = z_at(xp)
+        if z is not None:
+            return Column((z - z0) / (sign * h), h, float("nan"), 1)
+    return None
 
 
 class _BudgetSpent(Exception):
