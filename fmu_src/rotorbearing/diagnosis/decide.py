@@ -210,17 +210,37 @@ def _refit_corrected(problem, effects, fit, max_iter=3, covariance=True):
                        corrections=problem.corrections_at(fit.theta, fit.lin, effects))
 
 
+#: correction cycles of an accepted model: at most this many, and they stop when no nonlinear parameter moves by
+#: more than CORRECTION_CONVERGED of its standard error (the frozen fine-mesh correction is a function of the
+#: parameters; where the coarse model is rough it changes by ~1 sigma per um of misalignment, so one cycle can
+#: stop a few standard errors from the cycles' fixed point: docs/diagnosis.md, "Fits where the coarse model is rough")
+CORRECTION_CYCLES = 4
+CORRECTION_CONVERGED = 0.25
+
+
 def _accept(problem, current, fits, held_out_of, say):
-    """The accepted model ``current``: one more correction cycle at its fit (so that the next candidates do
-    not gain from it), the mesh uncertainty there, a refit with covariance, its held-out chi^2. Returns
-    (the problem with the widened sigmas, the fit, its held-out chi^2)."""
+    """The accepted model ``current``: correction cycles at its fit (corrections and mesh uncertainty at the
+    current parameters, a refit with covariance) until the parameters move by less than
+    :data:`CORRECTION_CONVERGED` standard errors (at most :data:`CORRECTION_CYCLES`), so that the next
+    candidates do not gain from it; its held-out chi^2. Returns (the problem with the widened sigmas, the fit,
+    its held-out chi^2, {parameter: its last cycle's move} if the cycles did not converge, else {})."""
     cur = fits[current]
-    corrections = problem.corrections_at(cur.theta, cur.lin, current)
-    problem, _ = problem.with_mesh_uncertainty(cur.theta)
-    cur = problem.fit(current, cur.theta, max_iter=3, corrections=corrections)
+    moves = {}
+    for cycle in range(CORRECTION_CYCLES):
+        corrections = problem.corrections_at(cur.theta, cur.lin, current)
+        problem, _ = problem.with_mesh_uncertainty(cur.theta)
+        new = problem.fit(current, cur.theta, max_iter=3, corrections=corrections)
+        se = new.stderr()
+        moves = {n: abs(new.theta[n] - cur.theta[n]) for n in new.names}
+        cur = new
+        if all(moves[n] <= CORRECTION_CONVERGED * se[n] for n in new.names if np.isfinite(se[n]) and se[n] > 0):
+            moves = {}
+            break
+        say(f"  correction cycle {cycle + 1}: moved " + ", ".join(
+            f"{n} by {moves[n] / se[n]:.2f} SE" for n in new.names if se[n] > 0))
     fits[current] = cur
     held_out_of[current] = _held_out(problem, current, cur, say)
-    return problem, cur, held_out_of[current]
+    return problem, cur, held_out_of[current], moves
 
 
 def _backward_test(problem, current, cur, cur_ho, e, fits, held_out_of, say):
@@ -316,6 +336,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     held_out_of = {(): cur_ho}
     visited = {frozenset()}
     searched = []  # one record per global search (candidate, round, starts, basins, cost)
+    unconverged = {}  # accepted effects -> {parameter: last correction cycle's move} where the cycles did not converge
     while True:
         remaining = [c for c in cands if c not in current]
         if not remaining:
@@ -407,7 +428,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                          held_out_gain=best["held_out_chi2_before"] - best["held_out_chi2_after"], reason="qualifies"))
         current = current + (best["name"],)
         visited.add(frozenset(current))
-        problem, cur, cur_ho = _accept(problem, current, fits, held_out_of, say)
+        problem, cur, cur_ho, unconverged[current] = _accept(problem, current, fits, held_out_of, say)
         obs = problem.obs
         gap_now = gap_map(obs, cur.z, alpha)
         say(f"added {best['name']}: remaining {gap_now.words}")
@@ -460,9 +481,11 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         standing_in = stand_ins({e: _signature(problem, final, current, e) for e in current}, remaining_set)
     # the misalignment's interval: 1.96 standard errors plus the mesh error's systematic shift
     systematic = problem.systematic_shift(final)
+    for n, move in unconverged.get(current, {}).items():  # the correction cycles' distance to their fixed point
+        systematic[n] = systematic.get(n, 0.0) + move
     if systematic["a_x"] or systematic["a_y"]:
         notes.append("final misalignment 95 % half-widths include the discretisation error's systematic part "
-                     f"(|{problem.fine.mesh} - {problem.check.mesh}| moves a by ({systematic['a_x'] * 1e6:.2f}, "
+                     f"(the fine-vs-check mesh difference and any unconverged correction cycle move a by ({systematic['a_x'] * 1e6:.2f}, "
                      f"{systematic['a_y'] * 1e6:.2f}) um)")
     effects_out, stand_in_out = [], []
     for e in current:
