@@ -94,3 +94,22 @@ def test_roughness_and_bad_steps():
     assert roughness([1.0], [-1.0]) == 1.0
     with pytest.raises(ValueError, match="step of parameter 0 must be positive"):
         robust_column(lambda x: x, np.array([0.0]), 0, np.array([0.0]), 0.0)
+
+
+def test_flat_direction_gives_a_zero_column_not_round_off_over_the_step():
+    """A parameter the residuals do not depend on (round-off only, as a groove pressure where the film is full
+    everywhere): the column is exactly zero, not noise / step (which least_squares would follow with a huge
+    step); where the slope starts beyond the step, the grown step finds it."""
+    rng = np.random.default_rng(3)
+
+    def flat(x):
+        return np.array([1.0, 2.0, 3.0]) + 1e-9 * rng.standard_normal(3)
+
+    col = robust_column(flat, np.array([5.0]), 0, flat(np.array([5.0])), 0.1)
+    assert not np.any(col.values) and col.roughness == 0.0
+
+    def ramp(x):  # zero within 0.2 of the point, then slope 1 (a dead zone wider than the step)
+        return np.array([max(abs(x[0]) - 0.2, 0.0) * np.sign(x[0])])
+
+    col = robust_column(ramp, np.array([0.0]), 0, ramp(np.array([0.0])), 0.1)
+    assert col.step > 0.2 and col.values[0] > 0.3

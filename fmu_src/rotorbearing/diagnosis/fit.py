@@ -1,6 +1,7 @@
 """Fitting: predictions of every observation, frozen corrections, ``scipy.optimize.least_squares`` over the few
-nonlinear parameters (its Jacobian by one-sided differences whose columns come from the base point's equilibria,
-see :meth:`.effects.DiagnosisModel.perturbed_state`), weighted linear least squares for the linear ones.
+nonlinear parameters (its Jacobian by central differences whose step grows where the coarse model is rough on
+its scale, :mod:`.jacobian`; optionally with columns from the base point's equilibria,
+:meth:`.effects.DiagnosisModel.perturbed_state`), weighted linear least squares for the linear ones.
 
 Discretisation. The fits run on a coarse Reynolds mesh (default 16 x 3) plus a frozen correction
 ``prediction(fine mesh) - prediction(coarse mesh)`` computed at the current parameters on a fine mesh
@@ -10,7 +11,8 @@ remaining mesh error is inside the model-form floor (:data:`.gap.MODEL_FLOOR`). 
 chose these meshes (convergence is not monotonic: the cavitation boundary jumps between node lines)
 is in ``docs/diagnosis.md`` ("Meshes of the fits"). Where even the fine mesh is not converged (near the
 centre, e.g. a groove pressure that fills the film at high speed) ``|FINE_MESH - CHECK_MESH|`` becomes
-the observation's model sigma (:meth:`Problem.update_mesh_uncertainty`).
+the observation's model sigma (:meth:`Problem.with_mesh_uncertainty`), and its systematic shift of the parameters joins the
+misalignment's stated interval (:meth:`Problem.systematic_shift`).
 The coarse model's K, D are secant (central force differences, :class:`.effects.DiagnosisModel`): its
 frozen-set tangent jumps when a node changes set, and a fit on a discontinuous objective stalls. A
 candidate changes the coarse mesh's error (a tilt changes D), so every candidate gets its own
@@ -47,7 +49,7 @@ __all__ = ["Problem", "FitResult", "Corrections", "DEFAULT_MESH", "FINE_MESH"]
 DEFAULT_MESH = (16, 3)
 FINE_MESH = (64, 12)
 #: second fine mesh: |prediction(FINE_MESH) - prediction(CHECK_MESH)| is carried as the model's
-#: discretisation uncertainty per observation (see :meth:`Problem.update_mesh_uncertainty`)
+#: discretisation uncertainty per observation (see :meth:`Problem.with_mesh_uncertainty`)
 CHECK_MESH = (48, 8)
 _COEF_INDEX = {"K": 0, "k": 1, "D": 2, "d": 3}
 #: decay of the start transient before the nonlinear orbit correction's run records (relative to its
@@ -452,6 +454,12 @@ class Problem:
         return {n: np.array([h[n][0].real, h[n][0].imag, h[n][1].real, h[n][1].imag]) for n in (1, 2, 3)}
 
     @property
+    def jacobian_columns(self) -> dict:
+        """Counts of the fits' Jacobian columns of this problem and those derived from it: columns, grown
+        (a step above the registry's), rough (still rough at the largest step) and model evaluations."""
+        return dict(self._shared.get("jacobian_columns", {}))
+
+    @property
     def bearing_solves(self) -> int:
         """Bearing solves of this problem and every problem derived from it: the coarse, fine and check
         meshes' models and the nonlinear orbit correction's runs."""
@@ -482,7 +490,10 @@ class Problem:
         for s in spec:
             if s[0] not in theta:
                 theta[s[0]] = s[1]
-        x = np.clip(np.array([theta[n] for n in names], float), lo, hi)
+        # least_squares works in units of the finite-difference steps (u = x / steps): its xtol test compares
+        # the step with norm(x) unscaled, and with a pressure in Pa beside a misalignment in m any step of the
+        # misalignment below 1e-8 of the pressure's value (0.6 mm at 0.6 bar) ended the fit as "converged"
+        x = np.clip(np.array([theta[n] for n in names], float), lo, hi) / steps * steps
         mask_ = np.ones(self.obs.n, bool) if mask is None else mask
 
         def th(xv):
@@ -546,10 +557,11 @@ class Problem:
         # units, the decisions work on differences of ~10 (BIC) and ~9 (held-out), so a relative decrease
         # below tol / 10 changes no verdict.
         try:
-            res = scipy.optimize.least_squares(residuals, x, jac=jacobian, bounds=(lo, hi), method="trf",
-                                               x_scale=steps, max_nfev=20 * (max_iter + 1), ftol=0.1 * tol,
-                                               xtol=1e-8, gtol=1e-10)
-            x_end, status, msg, J_end = res.x, int(res.status), res.message, res.jac
+            res = scipy.optimize.least_squares(lambda u: residuals(u * steps), x / steps,
+                                               jac=lambda u: jacobian(u * steps) * steps, bounds=(lo / steps, hi / steps),
+                                               method="trf", x_scale=1.0, max_nfev=20 * (max_iter + 1),
+                                               ftol=0.1 * tol, xtol=1e-8, gtol=1e-10)
+            x_end, status, msg, J_end = res.x * steps, int(res.status), res.message, res.jac / steps
         except _BudgetSpent as spent:  # max_iter steps accepted: stop at the last accepted point
             x_end, status, msg, J_end = last["x"].copy(), 0, f"{max_iter} accepted steps (the budget)", spent.args[0]
         x = np.clip(x_end, lo, hi)
@@ -619,7 +631,7 @@ class Problem:
             return None if isinstance(e, Exception) else e.z[mask]
 
         J = np.zeros((int(mask.sum()), len(x)))
-        stats = self._shared.setdefault("jacobian_columns", {"columns": 0, "grown": 0, "rough": 0})
+        stats = self._shared.setdefault("jacobian_columns", {"columns": 0, "grown": 0, "rough": 0, "evaluations": 0})
         for j in range(len(x)):
             if JACOBIAN_RULE == "one-sided":
                 col = _one_sided_column(z_at, x, j, cur.z[mask], steps[j], hi[j])
@@ -631,6 +643,7 @@ class Problem:
                 stats["columns"] += 1
                 stats["grown"] += int(col.step > steps[j])
                 stats["rough"] += int(col.roughness > ROUGH)
+                stats["evaluations"] += col.evaluations
         return J
 
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ROUGH", "STEP_GROWTH", "MAX_GROWTHS", "Column", "robust_column", "roughness"]
+__all__ = ["ROUGH", "STEP_GROWTH", "MAX_GROWTHS", "FLAT_Z", "Column", "robust_column", "roughness"]
 
 #: roughness above which a column's step grows: the forward and backward halves differ by more than
 #: ~1/3 of their mean (a smooth function at the registry's steps: < 0.05, docs/diagnosis.md)
@@ -35,6 +35,13 @@ ROUGH = 0.2
 STEP_GROWTH = 4.0
 #: at most this many growths (16 x the registry's step: 6.4 um of misalignment, 0.8 mrad of tilt)
 MAX_GROWTHS = 2
+#: a side whose residuals all change by less than this (in sigma) is flat at that step: solver noise, not a
+#: slope (the equilibria's Newton tolerance, 1e-10 m, moves residuals by up to ~1e-4 sigma: measured 1.2e-4
+#: on the test suite's large groove pressure, docs/diagnosis.md). Where the model does not depend on a
+#: parameter at all (a groove pressure while the film is full everywhere) a one-sided difference is round-off
+#: divided by the step, and least_squares, dividing by that, takes a huge step along it; a flat column is
+#: zero, so the fit leaves that parameter where it is, and the step grows in case the slope starts further out.
+FLAT_Z = 1e-3
 
 
 @dataclass(frozen=True)
@@ -56,11 +63,12 @@ def roughness(forward, backward) -> float:
 
 
 def robust_column(z_at, x, j, z0, step, lo=-np.inf, hi=np.inf, rough=ROUGH, growth=STEP_GROWTH,
-                  max_growths=MAX_GROWTHS) -> Column | None:
+                  max_growths=MAX_GROWTHS, flat=FLAT_Z) -> Column | None:
     """d z / d x_j at ``x`` by the rule of the module docstring.
 
-    ``z_at(xp)``: the residual vector at ``xp``, or None where the model has no solution there; ``z0`` =
-    ``z_at(x)``. Where one side is outside [lo, hi] or has no solution, the column is the one-sided
+    ``z_at(xp)``: the residual vector at ``xp`` (in sigma), or None where the model has no solution there; ``z0``
+    = ``z_at(x)``. A step at which both sides change no residual by more than ``flat`` is grown like a rough
+    one; flat at the largest step, the column is zero (roughness 0). Where one side is outside [lo, hi] or has no solution, the column is the one-sided
     difference of the other side (no roughness measured, the step is not grown). Returns None if neither
     side can be evaluated.
     """
@@ -87,9 +95,16 @@ def robust_column(z_at, x, j, z0, step, lo=-np.inf, hi=np.inf, rough=ROUGH, grow
             if not sides:
                 return None
             (values,) = sides.values()
+            if float(np.max(np.abs(values))) * h < flat:
+                values = np.zeros_like(z0)
             return Column(values, h, float("nan"), evaluations)
+        if max(float(np.max(np.abs(d))) * h for d in sides.values()) < flat:
+            if best is None:
+                best = Column(np.zeros_like(z0), h, 0.0, evaluations)
+            h *= growth
+            continue
         rho = roughness(sides[1.0], sides[-1.0])
-        if best is None or rho < best.roughness:
+        if best is None or not np.any(best.values) or rho < best.roughness:
             best = Column(0.5 * (sides[1.0] + sides[-1.0]), h, rho, evaluations)
         if rho <= rough:
             break
