@@ -63,10 +63,10 @@ ORBIT_TRANSIENT_DECAY = 1e-3
 ORBIT_METHOD = os.environ.get("ROTORBEARING_ORBIT_METHOD", "collocation").strip().lower()
 #: ``ROTORBEARING_DIAGNOSIS_SENSITIVITIES=1``: the fits' parameter Jacobian from the base state's equilibria (one
 #: Newton step per column and speed, :meth:`.effects.DiagnosisModel.perturbed_state`) instead of a full solve per
-#: column. Off by default: on the test suite's large groove pressure (0.6 bar, five speeds) the baseline's
-#: misalignment fit near the bearing centre, where the objective is rough on the scale of the step (both
-#: one-sided Jacobians differ from a central one by ~100 %), ends elsewhere with it (chi2 24888 against 20345)
-#: and the case is lost (docs/performance.md, "Diagnosis", 2026-12-18)
+#: column. Off by default: it loses the test suite's large groove pressure (0.6 bar, five speeds); on main in
+#: the baseline's fit near the bearing centre (docs/performance.md, "Diagnosis", 2026-12-18), with the robust
+#: columns in the search, where the pressure is a flat direction (docs/diagnosis.md, "Fits where the coarse
+#: model is rough")
 JACOBIAN_FROM_SENSITIVITIES = os.environ.get("ROTORBEARING_DIAGNOSIS_SENSITIVITIES", "0").strip().lower() in (
     "1", "true", "yes", "on")
 #: how the fits' finite-difference Jacobian columns are taken: "robust" (central differences, the step grown
