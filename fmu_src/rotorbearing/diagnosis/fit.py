@@ -11,8 +11,8 @@ remaining mesh error is inside the model-form floor (:data:`.gap.MODEL_FLOOR`). 
 chose these meshes (convergence is not monotonic: the cavitation boundary jumps between node lines)
 is in ``docs/diagnosis.md`` ("Meshes of the fits"). Where even the fine mesh is not converged (near the
 centre, e.g. a groove pressure that fills the film at high speed) ``|FINE_MESH - CHECK_MESH|`` becomes
-the observation's model sigma (:meth:`Problem.with_mesh_uncertainty`), and its systematic shift of the parameters joins the
-misalignment's stated interval (:meth:`Problem.systematic_shift`).
+the observation's model sigma (:meth:`Problem.with_mesh_uncertainty`), and its systematic shift of the
+parameters joins the misalignment's stated interval (:meth:`Problem.systematic_shift`).
 The coarse model's K, D are secant (central force differences, :class:`.effects.DiagnosisModel`): its
 frozen-set tangent jumps when a node changes set, and a fit on a discontinuous objective stalls. A
 candidate changes the coarse mesh's error (a tilt changes D), so every candidate gets its own
@@ -558,7 +558,8 @@ class Problem:
         # below tol / 10 changes no verdict.
         try:
             res = scipy.optimize.least_squares(lambda u: residuals(u * steps), x / steps,
-                                               jac=lambda u: jacobian(u * steps) * steps, bounds=(lo / steps, hi / steps),
+                                               jac=lambda u: jacobian(u * steps) * steps,
+                                               bounds=(lo / steps, hi / steps),
                                                method="trf", x_scale=1.0, max_nfev=20 * (max_iter + 1),
                                                ftol=0.1 * tol, xtol=1e-8, gtol=1e-10)
             x_end, status, msg, J_end = res.x * steps, int(res.status), res.message, res.jac / steps

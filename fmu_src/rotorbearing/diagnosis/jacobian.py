@@ -68,9 +68,9 @@ def robust_column(z_at, x, j, z0, step, lo=-np.inf, hi=np.inf, rough=ROUGH, grow
 
     ``z_at(xp)``: the residual vector at ``xp`` (in sigma), or None where the model has no solution there; ``z0``
     = ``z_at(x)``. A step at which both sides change no residual by more than ``flat`` is grown like a rough
-    one; flat at the largest step, the column is zero (roughness 0). Where one side is outside [lo, hi] or has no solution, the column is the one-sided
-    difference of the other side (no roughness measured, the step is not grown). Returns None if neither
-    side can be evaluated.
+    one; flat at the largest step, the column is zero (roughness 0). Where one side is outside [lo, hi] or
+    has no solution, the column is the one-sided difference of the other side (no roughness measured, the
+    step is not grown). Returns None if neither side can be evaluated.
     """
     if not step > 0:
         raise ValueError(f"the finite-difference step of parameter {j} must be positive, got {step!r}")
