@@ -213,7 +213,8 @@ def _refit_corrected(problem, effects, fit, max_iter=3, covariance=True):
 #: correction cycles of an accepted model: at most this many, and they stop when no nonlinear parameter moves by
 #: more than CORRECTION_CONVERGED of its standard error (the frozen fine-mesh correction is a function of the
 #: parameters; where the coarse model is rough it changes by ~1 sigma per um of misalignment, so one cycle can
-#: stop a few standard errors from the cycles' fixed point: docs/diagnosis.md, "Fits where the coarse model is rough")
+#: stop a few standard errors from the cycles' fixed point: docs/diagnosis.md, "Fits where the coarse model is
+#: rough")
 CORRECTION_CYCLES = 4
 CORRECTION_CONVERGED = 0.25
 
@@ -484,9 +485,9 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     for n, move in unconverged.get(current, {}).items():  # the correction cycles' distance to their fixed point
         systematic[n] = systematic.get(n, 0.0) + move
     if systematic["a_x"] or systematic["a_y"]:
-        notes.append("final misalignment 95 % half-widths include the discretisation error's systematic part "
-                     f"(the fine-vs-check mesh difference and any unconverged correction cycle move a by ({systematic['a_x'] * 1e6:.2f}, "
-                     f"{systematic['a_y'] * 1e6:.2f}) um)")
+        notes.append("final misalignment 95 % half-widths include the discretisation error's systematic part (the "
+                     "fine-vs-check mesh difference and any unconverged correction cycle move a by "
+                     f"({systematic['a_x'] * 1e6:.2f}, {systematic['a_y'] * 1e6:.2f}) um)")
     effects_out, stand_in_out = [], []
     for e in current:
         params, ci = _parameters_with_ci(e, final)
