@@ -208,30 +208,3 @@ def test_broyden_fit_reaches_the_full_jacobian_fits_minimum(problem_and_start, m
         assert broyden.stderr()[name] == pytest.approx(se[name], rel=0.05)
     with pytest.raises(ValueError, match="jacobian_updates"):
         problem.fit((), start, jacobian_updates="bfgs")
-
-
-def test_systematic_shift_is_the_refit_under_the_mesh_difference(problem_and_start):
-    """The misalignment interval's systematic part (Problem.systematic_shift: the linearised least-squares
-    response to the signed fine-minus-check mesh difference) against a second method: refitting with every
-    prediction moved by that difference (the corrections shifted by it) moves the parameters by as much."""
-    from rotorbearing.diagnosis.fit import Corrections
-
-    problem, start = problem_and_start
-    base = problem.fit((), start, max_iter=15, covariance=False)
-    corrections = problem.corrections_at(base.theta, base.lin, ())
-    widened, _ = problem.with_mesh_uncertainty(base.theta)
-    d = widened.mesh_difference
-    assert np.any(d) and np.all(np.abs(d) <= widened.obs.sigma_model + 1e-300)
-    fit = widened.fit((), base.theta, max_iter=15, corrections=corrections)
-    shift = widened.systematic_shift(fit)
-    moved = widened.fit((), fit.theta, max_iter=15, corrections=Corrections(corrections.corr + d, corrections.dB1,
-                                                                               corrections.dB3))
-    se = fit.stderr()
-    for n in ("a_x", "a_y"):
-        refit = abs(moved.theta[n] - fit.theta[n])
-        assert refit > 0.01 * se[n]  # the test means something: the difference does move the fit
-        assert shift[n] == pytest.approx(refit, rel=0.2, abs=0.05 * se[n]), (n, shift[n], refit, se[n])
-    # nothing to carry without a mesh difference or without a Jacobian
-    assert problem.systematic_shift(fit) == {"a_x": 0.0, "a_y": 0.0}
-    assert widened.systematic_shift(widened.fit((), fit.theta, max_iter=1, covariance=False)) == {"a_x": 0.0,
-                                                                                                   "a_y": 0.0}

@@ -207,19 +207,13 @@ def _collinear(fit, current, c, limit=COLLINEAR):
 def _accept(problem, current, fits, held_out_of, say):
     """The accepted model ``current``: the mesh uncertainty at its fit, its correction cycles to the fixed
     point (so that the next candidates do not gain from them, :func:`.search.corrected_fit`) with the
-    covariance, its held-out chi^2. Returns (the problem with the widened sigmas, the fit, its held-out chi^2,
-    {parameter: its last cycle's move} if the cycles did not reach the fixed point, else {})."""
+    covariance, its held-out chi^2. Returns (the problem with the widened sigmas, the fit, its held-out chi^2)."""
     cur = fits[current]
     problem, _ = problem.with_mesh_uncertainty(cur.theta)
-    moves = {}
-    cur = corrected_fit(problem, current, cur, max_iter=3, covariance=True, last_move=moves)
-    if moves:
-        se = cur.stderr()
-        say("  correction cycles not settled: the last moved " + ", ".join(
-            f"{n} by {moves[n] / se[n]:.2f} SE" for n in cur.names if se.get(n, 0) > 0))
+    cur = corrected_fit(problem, current, cur, max_iter=3, covariance=True)
     fits[current] = cur
     held_out_of[current] = _held_out(problem, current, cur, say)
-    return problem, cur, held_out_of[current], moves
+    return problem, cur, held_out_of[current]
 
 
 def _backward_test(problem, current, cur, cur_ho, e, fits, held_out_of, say):
@@ -315,7 +309,6 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     held_out_of = {(): cur_ho}
     visited = {frozenset()}
     searched = []  # one record per global search (candidate, round, starts, basins, cost)
-    unconverged = {}  # accepted effects -> {parameter: last correction cycle's move} where the cycles did not converge
     while True:
         remaining = [c for c in cands if c not in current]
         if not remaining:
@@ -407,7 +400,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                          held_out_gain=best["held_out_chi2_before"] - best["held_out_chi2_after"], reason="qualifies"))
         current = current + (best["name"],)
         visited.add(frozenset(current))
-        problem, cur, cur_ho, unconverged[current] = _accept(problem, current, fits, held_out_of, say)
+        problem, cur, cur_ho = _accept(problem, current, fits, held_out_of, say)
         obs = problem.obs
         gap_now = gap_map(obs, cur.z, alpha)
         say(f"added {best['name']}: remaining {gap_now.words}")
@@ -458,14 +451,6 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     if status == "unexplained" and current:
         remaining_set = {(c["observable"], c["range"]) for c in gap_final.cells if c["significant"]}
         standing_in = stand_ins({e: _signature(problem, final, current, e) for e in current}, remaining_set)
-    # the misalignment's interval: 1.96 standard errors plus the mesh error's systematic shift
-    systematic = problem.systematic_shift(final)
-    for n, move in unconverged.get(current, {}).items():  # the correction cycles' distance to their fixed point
-        systematic[n] = systematic.get(n, 0.0) + move
-    if systematic["a_x"] or systematic["a_y"]:
-        notes.append("final misalignment 95 % half-widths include the discretisation error's systematic part (the "
-                     "fine-vs-check mesh difference and any unconverged correction cycle move a by "
-                     f"({systematic['a_x'] * 1e6:.2f}, {systematic['a_y'] * 1e6:.2f}) um)")
     effects_out, stand_in_out = [], []
     for e in current:
         params, ci = _parameters_with_ci(e, final)
@@ -483,7 +468,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     result = DiagnosisResult(
         folder=str(folder.path), verdict=verdict, baseline=_baseline_summary(base, rig),
         final_misalignment_m=[final.theta["a_x"], final.theta["a_y"]],
-        final_misalignment_ci95_m=[1.96 * final.stderr()[n] + systematic[n] for n in ("a_x", "a_y")],
+        final_misalignment_ci95_m=[1.96 * final.stderr()["a_x"], 1.96 * final.stderr()["a_y"]],
         gap_baseline=gap0, gap_final=gap_final, candidates=candidates_out,
         rounds=tuple(Round(on_top_of=r["on_top_of"], tried=r["tried"], backward=r["backward"]) for r in rounds),
         model=dict(rotor="Laval (model A), two JournalBearings at their axial positions", mesh=list(mesh),

@@ -1,7 +1,6 @@
 """Fitting: predictions of every observation, frozen corrections, ``scipy.optimize.least_squares`` over the few
-nonlinear parameters (its Jacobian by central differences whose step grows where the coarse model is rough on
-its scale, :mod:`.jacobian`; optionally with columns from the base point's equilibria,
-:meth:`.effects.DiagnosisModel.perturbed_state`), weighted linear least squares for the linear ones.
+nonlinear parameters (its Jacobian by one-sided differences whose columns come from the base point's equilibria,
+see :meth:`.effects.DiagnosisModel.perturbed_state`), weighted linear least squares for the linear ones.
 
 Discretisation. The fits run on a coarse Reynolds mesh (default 16 x 3) plus a frozen correction
 ``prediction(fine mesh) - prediction(coarse mesh)`` computed at the current parameters on a fine mesh
@@ -11,8 +10,7 @@ remaining mesh error is inside the model-form floor (:data:`.gap.MODEL_FLOOR`). 
 chose these meshes (convergence is not monotonic: the cavitation boundary jumps between node lines)
 is in ``docs/diagnosis.md`` ("Meshes of the fits"). Where even the fine mesh is not converged (near the
 centre, e.g. a groove pressure that fills the film at high speed) ``|FINE_MESH - CHECK_MESH|`` becomes
-the observation's model sigma (:meth:`Problem.with_mesh_uncertainty`), and its systematic shift of the
-parameters joins the misalignment's stated interval (:meth:`Problem.systematic_shift`).
+the observation's model sigma (:meth:`Problem.update_mesh_uncertainty`).
 The coarse model's K, D are secant (central force differences, :class:`.effects.DiagnosisModel`): its
 frozen-set tangent jumps when a node changes set, and a fit on a discontinuous objective stalls. A
 candidate changes the coarse mesh's error (a tilt changes D), so every candidate gets its own
@@ -42,14 +40,13 @@ from ..harmonics import orbit_harmonics
 from ..models import RotorBearingSystem, equilibrium, periodic_orbit, simulate_orbit, unbalance_force
 from ..rotors import LavalRotor
 from .effects import NONLINEAR, DiagnosisModel, EquilibriumFailure
-from .jacobian import ROUGH, Column, robust_column
 
 __all__ = ["Problem", "FitResult", "Corrections", "DEFAULT_MESH", "FINE_MESH"]
 
 DEFAULT_MESH = (16, 3)
 FINE_MESH = (64, 12)
 #: second fine mesh: |prediction(FINE_MESH) - prediction(CHECK_MESH)| is carried as the model's
-#: discretisation uncertainty per observation (see :meth:`Problem.with_mesh_uncertainty`)
+#: discretisation uncertainty per observation (see :meth:`Problem.update_mesh_uncertainty`)
 CHECK_MESH = (48, 8)
 _COEF_INDEX = {"K": 0, "k": 1, "D": 2, "d": 3}
 #: decay of the start transient before the nonlinear orbit correction's run records (relative to its
@@ -63,18 +60,12 @@ ORBIT_TRANSIENT_DECAY = 1e-3
 ORBIT_METHOD = os.environ.get("ROTORBEARING_ORBIT_METHOD", "collocation").strip().lower()
 #: ``ROTORBEARING_DIAGNOSIS_SENSITIVITIES=1``: the fits' parameter Jacobian from the base state's equilibria (one
 #: Newton step per column and speed, :meth:`.effects.DiagnosisModel.perturbed_state`) instead of a full solve per
-#: column. Off by default: it loses the test suite's large groove pressure (0.6 bar, five speeds); on main in
-#: the baseline's fit near the bearing centre (docs/performance.md, "Diagnosis", 2026-12-18), with the robust
-#: columns in the search, where the pressure is a flat direction (docs/diagnosis.md, "Fits where the coarse
-#: model is rough")
+#: column. Off by default: on the test suite's large groove pressure (0.6 bar, five speeds) the baseline's
+#: misalignment fit near the bearing centre, where the objective is rough on the scale of the step (both
+#: one-sided Jacobians differ from a central one by ~100 %), ends elsewhere with it (chi2 24888 against 20345)
+#: and the case is lost (docs/performance.md, "Diagnosis", 2026-12-18)
 JACOBIAN_FROM_SENSITIVITIES = os.environ.get("ROTORBEARING_DIAGNOSIS_SENSITIVITIES", "0").strip().lower() in (
     "1", "true", "yes", "on")
-#: how the fits' finite-difference Jacobian columns are taken: "robust" (central differences, the step grown
-#: where the model is rough on its scale, :mod:`.jacobian`) or "one-sided" (the earlier rule, for side-by-side
-#: comparisons); ``ROTORBEARING_DIAGNOSIS_JACOBIAN`` chooses it
-JACOBIAN_RULE = os.environ.get("ROTORBEARING_DIAGNOSIS_JACOBIAN", "robust").strip().lower()
-if JACOBIAN_RULE not in ("robust", "one-sided"):
-    raise ValueError(f"ROTORBEARING_DIAGNOSIS_JACOBIAN must be 'robust' or 'one-sided', got {JACOBIAN_RULE!r}")
 #: collocation points per revolution of the periodic orbit (the recorded revolution of the time-domain run
 #: has as many samples)
 ORBIT_SAMPLES = 64
@@ -135,8 +126,6 @@ class FitResult:
     success: bool = True
     message: str = ""
     status: int = 1
-    #: d z / d x of the nonlinear parameters at the solution (the covariance's), None without covariance
-    jacobian: np.ndarray | None = None
 
     def stderr(self):
         if self.cov is None:
@@ -185,9 +174,6 @@ class Problem:
         self.check = (DiagnosisModel(rig, check_mesh) if self.fine is not None and check_mesh
                       and tuple(check_mesh) not in (tuple(mesh), tuple(fine_mesh)) else None)
         self.mesh_uncertainty = np.zeros(obs.n)
-        #: signed prediction(FINE_MESH) - prediction(CHECK_MESH) per observation at the last
-        #: :meth:`with_mesh_uncertainty` (0 where not computed): the discretisation error's direction
-        self.mesh_difference = np.zeros(obs.n)
         # shared by every problem derived from this one: (parameters, fine-mesh predictions) of the last
         # corrections computed, and the evaluation counter
         self._shared = {"fine_prediction": (None, None), "nfev": 0}
@@ -391,31 +377,13 @@ class Problem:
         if key != _theta_key(theta):  # not where the corrections were last refreshed
             pf, *_ = self._predict_state(self.fine, self.fine.solve(theta, obs.speeds_needed(full)), full)
         pk, *_ = self._predict_state(self.check, self.check.solve(theta, obs.speeds_needed(full)), full)
-        signed = np.where(np.isfinite(pf) & np.isfinite(pk), pf - pk, 0.0)
-        diff = np.abs(signed)
+        diff = np.where(np.isfinite(pf) & np.isfinite(pk), np.abs(pf - pk), 0.0)
         grown = diff > obs.sigma_model
         other = self.with_observations(dataclasses.replace(obs, sigma_model=np.maximum(obs.sigma_model, diff)))
         other.mesh_uncertainty = np.maximum(self.mesh_uncertainty, diff)
-        other.mesh_difference = signed
         self.correction_log.append(f"mesh uncertainty |{self.fine.mesh} - {self.check.mesh}| at {_fmt_theta(theta)}: "
                                    f"{int(grown.sum())} observations above their floor")
         return other, bool(grown.any())
-
-    def systematic_shift(self, fit: "FitResult") -> dict:
-        """The discretisation error's systematic part of ``fit``'s nonlinear parameters: how far they would
-        move if every prediction moved by the signed mesh difference ``prediction(FINE_MESH) -
-        prediction(CHECK_MESH)`` of the last :meth:`with_mesh_uncertainty` (the linearised least-squares
-        response ``(J^T J)^-1 J^T (d / sigma)`` with the fit's Jacobian, masked rows only). The widened sigmas
-        carry that error as random and independent per observation; it is one shift of all of them, which
-        moves a parameter coherently, so a stated interval adds its size.
-        Zeros where no mesh difference was computed or the fit has no Jacobian."""
-        zero = {n: 0.0 for n in fit.names}
-        if fit.jacobian is None or fit.cov is None or not np.any(self.mesh_difference):
-            return zero
-        mask = np.ones(self.obs.n, bool) if fit.mask is None else fit.mask
-        dz = self.mesh_difference[mask] / self.obs.sigma[mask]
-        shift = fit.cov @ (fit.jacobian.T @ dz)
-        return {n: float(abs(v)) for n, v in zip(fit.names, shift)}
 
     def _nonlinear_harmonics(self, theta, u, ff, fb):
         """Harmonics 1-3 (Re f, Im f, Re b, Im b) of the nonlinear model's (A1, coarse mesh) steady orbit at the
@@ -452,12 +420,6 @@ class Problem:
         times, disk = orbit.times, orbit.disk
         h = orbit_harmonics(times, disk, omega, (1, 2, 3))
         return {n: np.array([h[n][0].real, h[n][0].imag, h[n][1].real, h[n][1].imag]) for n in (1, 2, 3)}
-
-    @property
-    def jacobian_columns(self) -> dict:
-        """Counts of the fits' Jacobian columns of this problem and those derived from it: columns, grown
-        (a step above the registry's), rough (still rough at the largest step) and model evaluations."""
-        return dict(self._shared.get("jacobian_columns", {}))
 
     @property
     def bearing_solves(self) -> int:
@@ -498,10 +460,7 @@ class Problem:
         for s in spec:
             if s[0] not in theta:
                 theta[s[0]] = s[1]
-        # least_squares works in units of the finite-difference steps (u = x / steps): its xtol test compares
-        # the step with norm(x) unscaled, and with a pressure in Pa beside a misalignment in m any step of the
-        # misalignment below 1e-8 of the pressure's value (0.6 mm at 0.6 bar) ended the fit as "converged"
-        x = np.clip(np.array([theta[n] for n in names], float), lo, hi) / steps * steps
+        x = np.clip(np.array([theta[n] for n in names], float), lo, hi)
         mask_ = np.ones(self.obs.n, bool) if mask is None else mask
 
         def th(xv):
@@ -570,17 +529,13 @@ class Problem:
         # steps cost one evaluation each and are not counted, max_nfev only bounds them). ftol: chi^2
         # units, the decisions work on differences of ~10 (BIC) and ~9 (held-out), so a relative decrease
         # below tol / 10 changes no verdict.
-        # least_squares works in units of the finite-difference steps: its xtol compares a step with the
-        # unscaled norm of x, and a pressure in Pa beside a misalignment in m made every small a-step "converged"
         x_start = x
         while True:
             try:
-                res = scipy.optimize.least_squares(lambda u: residuals(u * steps), x_start / steps,
-                                                   jac=lambda u: jacobian(u * steps) * steps,
-                                                   bounds=(lo / steps, hi / steps), method="trf", x_scale=1.0,
-                                                   max_nfev=20 * (max_iter + 1), ftol=0.1 * tol, xtol=1e-8,
-                                                   gtol=1e-10)
-                x_end, status, msg, J_end = res.x * steps, int(res.status), res.message, res.jac / steps
+                res = scipy.optimize.least_squares(residuals, x_start, jac=jacobian, bounds=(lo, hi), method="trf",
+                                                   x_scale=steps, max_nfev=20 * (max_iter + 1), ftol=0.1 * tol,
+                                                   xtol=1e-8, gtol=1e-10)
+                x_end, status, msg, J_end = res.x, int(res.status), res.message, res.jac
             except _BudgetSpent as spent:  # max_iter steps accepted: stop at the last accepted point
                 x_end, status, msg, J_end = last["x"].copy(), 0, f"{max_iter} accepted steps (the budget)", spent.args[0]
                 break
@@ -613,7 +568,7 @@ class Problem:
                          cov=cov, lin_cov=cur.lin.get("_cov"), lin_names=lnames, n_params=n_params,
                          n_obs=int(mask_.sum()), nfev=self.nfev - nfev0, iterations=it, mask=mask,
                          corrections=self.corrections,
-                         success=status > 0, message=msg, status=status, jacobian=J_end if covariance else None)
+                         success=status > 0, message=msg, status=status)
 
     def parameter_jacobian(self, effects, theta, mask=None, sensitivities=True):
         """d z / d x of ``effects``' nonlinear parameters at ``theta`` (their :func:`nl_spec` order, x as in
@@ -651,40 +606,23 @@ class Problem:
         return names, steps, lo, hi
 
     def _jacobian(self, ev, x, cur, steps, lo, hi, mask):
-        """d z / d x: each column by :func:`.jacobian.robust_column` (central differences, the step grown where
-        the model is rough on its scale; one-sided at a bound or where one side has no equilibrium), or with
-        ``ROTORBEARING_DIAGNOSIS_JACOBIAN=one-sided`` by the earlier one-sided differences of ``steps``."""
-        def z_at(xp):
-            e = ev(xp)
-            return None if isinstance(e, Exception) else e.z[mask]
-
+        """d z / d x by one-sided differences of ``steps`` (the other side at a bound or without equilibrium)."""
         J = np.zeros((int(mask.sum()), len(x)))
-        stats = self._shared.setdefault("jacobian_columns", {"columns": 0, "grown": 0, "rough": 0, "evaluations": 0})
         for j in range(len(x)):
-            if JACOBIAN_RULE == "one-sided":
-                col = _one_sided_column(z_at, x, j, cur.z[mask], steps[j], hi[j])
-            else:
-                col = robust_column(z_at, x, j, cur.z[mask], steps[j], lo, hi)
-            if col is not None:
-                # z = (y - pred)/sigma, so dz/dx = -dpred/dx / sigma: J is d z / d x, what least_squares needs
-                J[:, j] = col.values
-                stats["columns"] += 1
-                stats["grown"] += int(col.step > steps[j])
-                stats["rough"] += int(col.roughness > ROUGH)
-                stats["evaluations"] += col.evaluations
+            h = steps[j]
+            xp = x.copy()
+            xp[j] = x[j] + h
+            if xp[j] > hi[j]:
+                xp[j] = x[j] - h
+            e = ev(xp)
+            if isinstance(e, Exception):
+                xp[j] = x[j] - h
+                e = ev(xp)
+                if isinstance(e, Exception):
+                    continue
+            J[:, j] = (e.z[mask] - cur.z[mask]) / (xp[j] - x[j])
+        # z = (y - pred)/sigma, so dz/dx = -dpred/dx / sigma: J is d z / d x -- what LM on sum z^2 needs
         return J
-
-
-def _one_sided_column(z_at, x, j, z0, h, hi):
-    """The earlier rule: the forward difference of ``h`` (backward at the upper bound or where the forward
-    point has no equilibrium)."""
-    for sign in ((1.0, -1.0) if x[j] + h <= hi else (-1.0,)):
-        xp = np.array(x, float)
-        xp[j] = x[j] + sign * h
-        z = z_at(xp)
-        if z is not None:
-            return Column((z - z0) / (sign * h), h, float("nan"), 1)
-    return None
 
 
 class _BudgetSpent(Exception):

@@ -505,27 +505,19 @@ CORRECTION_CYCLES = 3
 SETTLED_FRACTION = 0.1
 
 
-def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3, covariance=False, stop_early=True,
-                  last_move=None):
+def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3, covariance=False, stop_early=True):
     """``fit`` at fine-mesh accuracy: up to ``cycles`` times the corrections refreshed at the fit's point
     (:meth:`.fit.Problem.corrections_at`) and a refit with them; with ``stop_early`` it stops at the fixed
     point (:func:`_settled`). The fixed-point iteration converges linearly (the coarse and the fine model's
     slopes differ), so one cycle leaves part of the correction's shift to the next fit: every fit that is
     compared with another (the baseline, each accepted model, each refined basin) gets the same cycles, so
-    that a candidate does not gain from a cycle the model it is compared with did not get. ``last_move``: a
-    dict that receives {parameter: |its move in the last cycle|} if the cycles ended before the fixed point
-    (emptied if they reached it)."""
+    that a candidate does not gain from a cycle the model it is compared with did not get."""
     for _ in range(cycles):
         before = fit.theta
         fit = problem.fit(effects, fit.theta, max_iter=max_iter, covariance=covariance,
                           corrections=problem.corrections_at(fit.theta, fit.lin, effects))
-        settled = _settled(before, fit.theta, effects)
-        if stop_early and settled:
+        if stop_early and _settled(before, fit.theta, effects):
             break
-    if last_move is not None:
-        last_move.clear()
-        if not settled:
-            last_move.update({n: abs(float(fit.theta[n]) - float(before[n])) for n in fit.names})
     return fit
 
 
