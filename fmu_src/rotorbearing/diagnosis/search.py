@@ -314,11 +314,9 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
     sw = run_sweep(fit_task, tasks, workers=workers, progress=progress, desc="search starts")
     _raise_on_broken_tasks(sw, "search start")
     ends, values, idx = [], [], []
-    solves = evals = 0
+    solves, evals = _costs(sw)
     for i in sw.ids:
         r = sw.results[i]
-        solves += int(r.get("bearing_solves", 0))
-        evals += int(r.get("evaluations", 0))
         if r.get("x") is None or not np.isfinite(r.get("fun", np.inf)):
             continue
         ends.append(r["x"])
@@ -369,11 +367,8 @@ def _refine_stage(refine_task, base_task, basins, workers, progress, failures, d
     tasks = [{**base_task, "id": k, **task_of(b)} for k, b in enumerate(basins)]
     sr = run_sweep(refine_task, tasks, workers=workers, progress=progress, desc=desc)
     _raise_on_broken_tasks(sr, desc)
-    solves = evals = 0
     for k in sr.ids:
         r = sr.results[k]
-        solves += int(r.get("bearing_solves", 0))
-        evals += int(r.get("evaluations", 0))
         if r.get("x") is not None and np.isfinite(r.get("fun", np.inf)):
             setattr(basins[k], f"{field_name}_fun", float(r["fun"]))
             setattr(basins[k], field_name, r)
@@ -381,7 +376,14 @@ def _refine_stage(refine_task, base_task, basins, workers, progress, failures, d
                 basins[k].refined_x = r["x"]
         elif r.get("error"):
             failures.append(f"{desc} {k}: {r['error']}")
-    return solves, evals
+    return _costs(sr)
+
+
+def _costs(sweep_result):
+    """(bearing solves, evaluations) summed over a sweep's task results."""
+    results = [sweep_result.results[i] for i in sweep_result.ids]
+    return (sum(int(r.get("bearing_solves", 0)) for r in results),
+            sum(int(r.get("evaluations", 0)) for r in results))
 
 
 def _raise_on_broken_tasks(sweep_result, what):
