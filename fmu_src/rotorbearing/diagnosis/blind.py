@@ -76,7 +76,7 @@ SEED_ROLES = {
     0: "tuning (the 50-case development benchmark; the earlier case-specific safeguards were set on it)",
     9100: "tuning (leave-one-effect-out; the stand-in rule was set on it)",
     4242: "tuning (global search; its defaults were chosen on it)",
-    7101: "tuning (single virtual-rig folders 7101-7107: the converged correction cycles and the basin screening)",
+    7101: "tuning (single virtual-rig folders 7101-7109: the converged correction cycles, the basin screening, a look for the groove plateau failure)",
     9200: "held out, used once (leave-one-effect-out)",
     5353: "held out, used once (global search)",
     TEST_SEED: "test (no development step has seen it)",
