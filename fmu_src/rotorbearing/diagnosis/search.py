@@ -334,17 +334,23 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
     cycles = int(base_task.get("cycles", 2))
     if n_screen > n_refine and cycles > 1:
         screened = basins[:n_screen]
-        counts = _refine_stage(refine_task, base_task, screened, workers, progress, failures, "search screen",
-                               lambda b: {"start": b.x, "cycles": 1}, "screened")
-        solves, evals = solves + counts[0], evals + counts[1]
+        found, s, e = _fine_stage(refine_task, base_task, screened, workers, progress, failures, "search screen",
+                                  lambda b: {"start": b.x, "cycles": 1})
+        solves, evals = solves + s, evals + e
+        for b, r in zip(screened, found):
+            if r is not None:
+                b.screened_fun, b.screened = float(r["fun"]), r
         ranked = sorted((b for b in screened if b.screened_fun is not None), key=lambda b: b.screened_fun)
         top = ranked[:n_refine]
         rest = lambda b: {"start": b.screened["x"], "cycles": cycles - 1, "resume": b.screened}
     else:
         top = basins[:n_refine]
         rest = lambda b: {"start": b.x}
-    counts = _refine_stage(refine_task, base_task, top, workers, progress, failures, "search refine", rest, "refined")
-    solves, evals = solves + counts[0], evals + counts[1]
+    found, s, e = _fine_stage(refine_task, base_task, top, workers, progress, failures, "search refine", rest)
+    solves, evals = solves + s, evals + e
+    for b, r in zip(top, found):
+        if r is not None:
+            b.refined_x, b.refined_fun, b.refined = r["x"], float(r["fun"]), r
     done = [b for b in top if b.refined_fun is not None]
     best = min(done, key=lambda b: b.refined_fun) if done else None
     msg = (f"best of {len(done)} refined basin(s)" if best is not None else "no basin could be refined")
@@ -360,23 +366,21 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
 SCREEN_BASINS = 6
 
 
-def _refine_stage(refine_task, base_task, basins, workers, progress, failures, desc, task_of, field_name):
-    """One stage of fine-model tasks, one per basin (``task_of(basin)`` its task's own entries); each
-    result is stored on its basin as ``<field_name>_fun`` and ``<field_name>`` (and ``refined_x``).
-    Returns (bearing solves, evaluations)."""
+def _fine_stage(refine_task, base_task, basins, workers, progress, failures, desc, task_of):
+    """One stage of fine-model tasks, one per basin (``task_of(basin)``: its task's own entries); a task's
+    error is appended to ``failures``. Returns (per basin its result, None where it has no finite end point;
+    bearing solves; evaluations)."""
     tasks = [{**base_task, "id": k, **task_of(b)} for k, b in enumerate(basins)]
     sr = run_sweep(refine_task, tasks, workers=workers, progress=progress, desc=desc)
     _raise_on_broken_tasks(sr, desc)
+    found = [None] * len(basins)
     for k in sr.ids:
         r = sr.results[k]
         if r.get("x") is not None and np.isfinite(r.get("fun", np.inf)):
-            setattr(basins[k], f"{field_name}_fun", float(r["fun"]))
-            setattr(basins[k], field_name, r)
-            if field_name == "refined":
-                basins[k].refined_x = r["x"]
+            found[k] = r
         elif r.get("error"):
             failures.append(f"{desc} {k}: {r['error']}")
-    return _costs(sr)
+    return (found, *_costs(sr))
 
 
 def _costs(sweep_result):
@@ -431,10 +435,6 @@ def _rebuild(spec, fine):
     return problem
 
 
-def _solves(problem):
-    return problem.bearing_solves
-
-
 #: errors that end a brief fit from a start without an end point (the model has no equilibrium there, the
 #: journal reaches the clearance, a singular system); any other error is a defect and fails the search
 DEAD_START_ERRORS = (EquilibriumFailure, EquilibriumError, BearingInputError, np.linalg.LinAlgError,
@@ -469,8 +469,8 @@ def coarse_fit_task(task, rng):
         f = problem.fit(effects, theta, max_iter=task.get("max_iter", 3), covariance=False, jacobian_updates=updates)
     except DEAD_START_ERRORS as exc:  # e.g. the film closes at this start: no end point, counted
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
-                    bearing_solves=_solves(problem))
-    return dict(x=f.theta, fun=f.chi2, evaluations=problem.nfev, bearing_solves=_solves(problem))
+                    bearing_solves=problem.bearing_solves)
+    return dict(x=f.theta, fun=f.chi2, evaluations=problem.nfev, bearing_solves=problem.bearing_solves)
 
 
 def refine_fit_task(task, rng):
@@ -492,11 +492,11 @@ def refine_fit_task(task, rng):
                           stop_early=problem.model.reuse)
     except DEAD_START_ERRORS as exc:  # the fine model has no end point from this basin: not refined
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
-                    bearing_solves=_solves(problem))
+                    bearing_solves=problem.bearing_solves)
     c = f.corrections
     return dict(x=f.theta, fun=f.chi2, lin=f.lin, corr=c.corr.copy(), dB1=c.dB1.copy(), dB3=c.dB3.copy(),
                 evaluations=problem.nfev,
-                bearing_solves=_solves(problem))
+                bearing_solves=problem.bearing_solves)
 
 
 #: correction cycles (corrections refreshed at the fit, refit) of every fit the selection compares: the
