@@ -280,3 +280,35 @@ def test_search_spaces_are_read_from_the_registry_at_call_time():
         registry.SearchAxis("size", ("p",), 2.0, 1.0)
     with pytest.raises(registry.EffectError, match="takes 2 names"):
         registry.SearchAxis("direction", ("x",), 1e-4, 1e-3, n_directions=4)
+
+
+def test_real_large_groove_pressure_far_from_the_baseline_lands_in_the_truths_basin(tmp_path):
+    """A 0.6 bar groove pressure with the misalignment near the wall (0.97 of the clearance): the baseline's
+    misalignment collapses towards the centre to mimic the pressure, so the truth's basin lies ~150 um from
+    every start's misalignment, while a basin on the plateau where the film is full at every speed (the
+    pressure no longer acts) lies close. The fine stage's fits must be converged for the two to be ranked
+    right: each start's profile of the misalignment and the fine stage's fits run to convergence
+    (search.PROFILE_MAX_ITER, FINE_FIT_MAX_ITER); main before them ended at the 10 bar bound here. Equilibria and coefficients only, 6 speeds, data on 24 x 4, search on
+    16 x 3 with a 24 x 4 correction."""
+    from rotorbearing.datafolder import read_folder
+    from rotorbearing.diagnosis.decide import _initial_theta
+    from rotorbearing.diagnosis.fit import Problem
+    from rotorbearing.diagnosis.gap import build_observations
+    from rotorbearing.diagnosis.search import SPACES, search_candidate
+    from rotorbearing.virtual_rig import generate
+
+    truth = {"pressure": 6.0e4}
+    generate(tmp_path, effect={"groove_pressure": {"pressure_Pa": truth["pressure"]}},
+             misalignment_m=(-0.148e-3, 0.074e-3), seed=12, speeds=(3, 6, 10, 20, 40, 100), orbit=False, mesh=(24, 4))
+    folder = read_folder(tmp_path)
+    obs = build_observations(folder)
+    problem = Problem(obs, folder.rig, mesh=(16, 3), fine_mesh=(24, 4), check_mesh=None)
+    base = problem.fit((), _initial_theta(obs, folder.rig), max_iter=15, covariance=False)
+    problem = problem.with_corrections(problem.corrections_at(base.theta, base.lin, ()))
+    base = problem.fit((), base.theta, max_iter=6, covariance=False)
+
+    res = search_candidate(problem, tmp_path, (), "groove_pressure", base.theta)
+    space = SPACES["groove_pressure"]
+    assert res.success, res.message
+    assert space.distance(res.x, truth) <= 1.0, (res.x, res.summary())
+    assert res.fun < base.chi2 / 20, res.summary()

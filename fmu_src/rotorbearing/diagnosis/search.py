@@ -464,7 +464,8 @@ def coarse_fit_task(task, rng):
     updates = task.get("jacobian_updates", "full")
     try:
         if task.get("profile_first"):  # the other parameters first, at the start's values of the candidate's
-            theta = problem.fit(effects[:-1], theta, max_iter=task.get("max_iter", 3), covariance=False,
+            theta = problem.fit(effects[:-1], theta, max_iter=task.get("profile_max_iter", PROFILE_MAX_ITER),
+                                covariance=False,
                                 jacobian_updates=updates).theta
         f = problem.fit(effects, theta, max_iter=task.get("max_iter", 3), covariance=False, jacobian_updates=updates)
     except DEAD_START_ERRORS as exc:  # e.g. the film closes at this start: no end point, counted
@@ -488,7 +489,8 @@ def refine_fit_task(task, rng):
     try:
         # the linear parameters at the start
         f = problem.fit(effects, theta, max_iter=1, covariance=False, corrections=corrections)
-        f = corrected_fit(problem, effects, f, cycles=task.get("cycles", 2), max_iter=task.get("max_iter", 3),
+        f = corrected_fit(problem, effects, f, cycles=task.get("cycles", 2),
+                          max_iter=task.get("fine_max_iter", FINE_FIT_MAX_ITER),
                           stop_early=problem.model.reuse)
     except DEAD_START_ERRORS as exc:  # the fine model has no end point from this basin: not refined
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
@@ -499,6 +501,18 @@ def refine_fit_task(task, rng):
                 bearing_solves=problem.bearing_solves)
 
 
+#: accepted least-squares steps per correction cycle of the screening and refinement fits (each ends earlier at
+#: least_squares' own convergence): basins are compared converged, not after a fixed few steps. Far from the
+#: baseline (a large groove pressure moves the misalignment ~150 um) 3 steps per cycle left the truth's basin
+#: far above its minimum, below a basin on the plateau where the film is full at every speed and the pressure
+#: no longer acts, which 3 steps do reach (docs/diagnosis_search.md, "Converged fits in the fine stage")
+FINE_FIT_MAX_ITER = 10
+#: accepted least-squares steps of each brief fit's profile (the other parameters -- the misalignment, the
+#: accepted effects -- fitted at the start's values of the candidate's, ``profile_first``); it ends earlier at
+#: least_squares' own convergence. A profile is a minimum over the other parameters: after 3 steps from a
+#: misalignment ~150 um from the truth's (a large groove pressure) it was not one, and no start ended in the
+#: truth's basin (docs/diagnosis_search.md, "Converged fits in the fine stage")
+PROFILE_MAX_ITER = 10
 #: correction cycles (corrections refreshed at the fit, refit) of every fit the selection compares: the
 #: refined basins, the baseline and each accepted model (:func:`corrected_fit`)
 CORRECTION_CYCLES = 3
