@@ -286,10 +286,10 @@ def test_real_large_groove_pressure_far_from_the_baseline_lands_in_the_truths_ba
     """A 0.6 bar groove pressure with the misalignment near the wall (0.97 of the clearance): the baseline's
     misalignment collapses towards the centre to mimic the pressure, so the truth's basin lies ~150 um from
     every start's misalignment, while a basin on the plateau where the film is full at every speed (the
-    pressure no longer acts) lies close. The fine stage's fits must be converged for the two to be ranked
-    right: each start's profile of the misalignment and the fine stage's fits run to convergence
-    (search.PROFILE_MAX_ITER, FINE_FIT_MAX_ITER); main before them ended at the 10 bar bound here. Equilibria and coefficients only, 6 speeds, data on 24 x 4, search on
-    16 x 3 with a 24 x 4 correction."""
+    pressure no longer acts) lies close. Each start's profile of the misalignment and the fine stage's fits
+    must run to convergence (search.PROFILE_MAX_ITER, FINE_FIT_MAX_ITER) for the two to be ranked right;
+    with 3 steps each the search ended at the 10 bar bound here. Equilibria and coefficients only, 6 speeds,
+    data on 24 x 4, search on 16 x 3 with a 24 x 4 correction."""
     from rotorbearing.datafolder import read_folder
     from rotorbearing.diagnosis.decide import _initial_theta
     from rotorbearing.diagnosis.fit import Problem
