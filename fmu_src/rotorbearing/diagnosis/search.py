@@ -477,8 +477,9 @@ def coarse_fit_task(task, rng):
 def refine_fit_task(task, rng):
     """Sweep task: the basin at ``task["start"]`` on the fine model -- up to ``cycles`` times: corrections
     refreshed at the point, refit; stops early at the fixed point (:func:`_settled`: the refit moved no
-    parameter, so a further refresh would be made where this one was). Returns the point, chi2 and the
-    corrections there."""
+    parameter, so a further refresh would be made where this one was), each refit of at most
+    :data:`FINE_FIT_MAX_ITER` steps, with the brief fits' ``profile_first`` (:func:`corrected_fit`). Returns the
+    point, chi2 and the corrections there."""
     from .fit import Corrections
 
     problem = _rebuild(task["problem"], fine=True)
@@ -491,7 +492,7 @@ def refine_fit_task(task, rng):
         f = problem.fit(effects, theta, max_iter=1, covariance=False, corrections=corrections)
         f = corrected_fit(problem, effects, f, cycles=task.get("cycles", 2),
                           max_iter=task.get("fine_max_iter", FINE_FIT_MAX_ITER),
-                          stop_early=problem.model.reuse)
+                          stop_early=problem.model.reuse, profile_first=bool(task.get("profile_first")))
     except DEAD_START_ERRORS as exc:  # the fine model has no end point from this basin: not refined
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=problem.bearing_solves)
@@ -505,13 +506,13 @@ def refine_fit_task(task, rng):
 #: least_squares' own convergence): basins are compared converged, not after a fixed few steps. Far from the
 #: baseline (a large groove pressure moves the misalignment ~150 um) 3 steps per cycle left the truth's basin
 #: far above its minimum, below a basin on the plateau where the film is full at every speed and the pressure
-#: no longer acts, which 3 steps do reach (docs/diagnosis_search.md, "Converged fits in the fine stage")
+#: no longer acts (docs/diagnosis_search.md, "Profiles and converged fits far from the baseline")
 FINE_FIT_MAX_ITER = 10
 #: accepted least-squares steps of each brief fit's profile (the other parameters -- the misalignment, the
 #: accepted effects -- fitted at the start's values of the candidate's, ``profile_first``); it ends earlier at
 #: least_squares' own convergence. A profile is a minimum over the other parameters: after 3 steps from a
 #: misalignment ~150 um from the truth's (a large groove pressure) it was not one, and no start ended in the
-#: truth's basin (docs/diagnosis_search.md, "Converged fits in the fine stage")
+#: truth's basin (docs/diagnosis_search.md, "Profiles and converged fits far from the baseline")
 PROFILE_MAX_ITER = 10
 #: correction cycles (corrections refreshed at the fit, refit) of every fit the selection compares: the
 #: refined basins, the baseline and each accepted model (:func:`corrected_fit`)
@@ -521,17 +522,25 @@ CORRECTION_CYCLES = 3
 SETTLED_FRACTION = 0.1
 
 
-def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3, covariance=False, stop_early=True):
+def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3, covariance=False, stop_early=True,
+                  profile_first=False):
     """``fit`` at fine-mesh accuracy: up to ``cycles`` times the corrections refreshed at the fit's point
     (:meth:`.fit.Problem.corrections_at`) and a refit with them; with ``stop_early`` it stops at the fixed
     point (:func:`_settled`). The fixed-point iteration converges linearly (the coarse and the fine model's
     slopes differ), so one cycle leaves part of the correction's shift to the next fit: every fit that is
     compared with another (the baseline, each accepted model, each refined basin) gets the same cycles, so
-    that a candidate does not gain from a cycle the model it is compared with did not get."""
+    that a candidate does not gain from a cycle the model it is compared with did not get. ``profile_first``:
+    in each cycle the other parameters (the misalignment, the accepted effects: all of ``effects`` but the
+    last) are fitted first at the last effect's current values, then all: far from the baseline a joint step
+    from a misalignment that has not yet followed the candidate moves the candidate instead (a groove pressure
+    onto the plateau where the film is full at every speed)."""
     for _ in range(cycles):
         before = fit.theta
-        fit = problem.fit(effects, fit.theta, max_iter=max_iter, covariance=covariance,
-                          corrections=problem.corrections_at(fit.theta, fit.lin, effects))
+        corrections = problem.corrections_at(fit.theta, fit.lin, effects)
+        theta = fit.theta
+        if profile_first and len(effects) > 0:
+            theta = problem.fit(effects[:-1], theta, max_iter=max_iter, covariance=False, corrections=corrections).theta
+        fit = problem.fit(effects, theta, max_iter=max_iter, covariance=covariance, corrections=corrections)
         if stop_early and _settled(before, fit.theta, effects):
             break
     return fit
