@@ -5,6 +5,11 @@ refinement, the selection's own fits), with the wall and CPU seconds spent insid
 
     python examples/profile_diagnosis.py FOLDER [--json OUT]
 
+With ``--phases`` it also times every phase as a whole (CPU seconds, exclusive of the phases nested in it):
+the search's starts (brief coarse fits), its screening (one fine correction cycle per basin), its refinement
+(the remaining cycles), the candidate's own fit after its search (covariance), the held-out fits, the accepted
+model's cycles, the backward tests, the gap map and everything else (the baseline, the report's numbers).
+
 Prints a table (``JournalBearing.evaluate`` and, where it exists, ``JournalBearing.forces``, one solve per
 state); the counts include the orbit correction's copies of the bearings (which the diagnosis's
 ``bearing_solves`` counted only from 2026-12-18 on).
@@ -35,10 +40,57 @@ def classify(frame):
     return caller, phase
 
 
+def install_phase_timers(whole):
+    """Wrap the diagnosis's phase functions with CPU timers; a phase's time excludes the phases called in it."""
+    from rotorbearing.diagnosis import decide, search
+
+    stack = []
+
+    def timed(label_of, original):
+        def wrapper(*a, **k):
+            label = label_of(*a, **k)
+            c0 = time.process_time()
+            stack.append(0.0)  # CPU of nested phases
+            try:
+                return original(*a, **k)
+            finally:
+                total = time.process_time() - c0
+                nested = stack.pop()
+                whole[label][0] += 1
+                whole[label][1] += total - nested
+                if stack:
+                    stack[-1] += total
+        return wrapper
+
+    def refine_label(task, rng=None):
+        return "search refinement" if task.get("resume") is not None else (
+            "search screening" if task.get("cycles") == 1 else "search refinement (no screening)")
+
+    search.coarse_fit_task = timed(lambda *a, **k: "search starts", search.coarse_fit_task)
+    search.refine_fit_task = timed(refine_label, search.refine_fit_task)
+    original_fit_candidate = decide.fit_candidate
+
+    def fit_candidate(problem, folder_path, effects, candidate, theta, **k):
+        if candidate not in search.SPACES:
+            return timed(lambda *a, **k: "linear candidate's fit", original_fit_candidate)(
+                problem, folder_path, effects, candidate, theta, **k)
+        # the search itself is timed by its tasks; what remains in fit_candidate is the covariance fit
+        return timed(lambda *a, **k: "candidate's fit after its search", original_fit_candidate)(
+            problem, folder_path, effects, candidate, theta, **k)
+
+    decide.fit_candidate = fit_candidate
+    decide._held_out = timed(lambda *a, **k: "held-out fits", decide._held_out)
+    decide._accept = timed(lambda *a, **k: "accepted model (cycles, covariance)", decide._accept)
+    decide._backward_test = timed(lambda *a, **k: "backward tests", decide._backward_test)
+    decide.gap_map = timed(lambda *a, **k: "gap maps", decide.gap_map)
+    decide._signature = timed(lambda *a, **k: "stand-in signatures", decide._signature)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("folder")
     ap.add_argument("--json", help="write the tables' numbers here")
+    ap.add_argument("--phases", action="store_true", help="also time each phase as a whole (module docstring)")
     ap.add_argument("--result", help="write the diagnosis's diagnosis.json content here")
     args = ap.parse_args(argv)
     counts = defaultdict(lambda: [0, 0.0, 0.0])
@@ -63,6 +115,10 @@ def main(argv=None):
         JB.forces = wrap(JB.forces, lambda r_points, *a, **k: len(r_points))
     from rotorbearing.diagnosis import diagnose
 
+    whole = defaultdict(lambda: [0, 0.0])  # phase -> [calls, exclusive CPU s]
+    if args.phases:
+        install_phase_timers(whole)
+
     import os
     load0 = list(os.getloadavg())
     w0, c0 = time.perf_counter(), time.process_time()
@@ -76,13 +132,20 @@ def main(argv=None):
         print("|---|---|---|---|---|")
         for key, (n, w, c) in sorted(d.items(), key=lambda kv: -kv[1][2]):
             print(f"| {key} | {n:,} | {100 * n / max(total, 1):.1f} % | {c:.1f} s | {100 * c / cpu:.1f} % |")
+    if args.phases:
+        other = cpu - sum(c for _, c in whole.values())
+        print("| phase (whole, exclusive) | calls | CPU s | share of CPU |")
+        print("|---|---|---|---|")
+        for key, (n, c) in sorted(list(whole.items()) + [("rest (baseline, selection, report)", (1, other))],
+                                  key=lambda kv: -kv[1][1]):
+            print(f"| {key} | {n} | {c:.1f} s | {100 * c / cpu:.1f} % |")
     if args.result:
         with open(args.result, "w") as f:
             json.dump({**r.to_json(), "_cpu_s": cpu, "_wall_s": wall, "_load": [load0, list(os.getloadavg())]}, f)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(dict(wall=wall, cpu=cpu, reported=r.bearing_solves, status=r.verdict.status,
-                           effects=list(r.verdict.effects), callers=dict(counts), phases=dict(phases),
+                           effects=list(r.verdict.effects), callers=dict(counts), phases=dict(phases), whole=dict(whole),
                            load=os.getloadavg()), f, indent=1)
 
 
