@@ -245,7 +245,6 @@ class Basin:
     x: dict  # the best end point's parameters (all of them: searched and nuisance)
     fun: float  # its objective on the coarse model
     members: list  # indices of the starts that ended here
-    lin: dict | None = None  # the fit task's linear parameters at x, if it returned them (passed to refine_task)
     screened_fun: float | None = None  # its objective after one correction cycle (the screening)
     screened: dict | None = None  # the screening task's whole result
     refined_x: dict | None = None
@@ -307,15 +306,14 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
     ``extra_starts``: further points (e.g. the current fit's) added to them. ``n_screen``: basins screened
     by one refinement cycle before the best ``n_refine`` of them are refined (None: :data:`SCREEN_BASINS`;
     0 or at most ``n_refine``: no screening, the coarse ranking decides; then ``refine_task`` is called once per
-    basin with ``base_task``'s cycles). ``refine_task`` takes ``"cycles"``, an optional ``"resume"`` (an
-    earlier result of its own at the start) and ``"lin"`` (the fit task's result's ``"lin"`` at the start, None
-    if it gave none) in its task. Returns a :class:`SearchResult`."""
+    basin with ``base_task``'s cycles). ``refine_task`` takes ``"cycles"`` and an optional ``"resume"`` (an
+    earlier result of its own at the start) in its task. Returns a :class:`SearchResult`."""
     t0 = time.perf_counter()
     starts = start_points(space, strategy, **(strategy_options or {})) + [dict(s) for s in extra_starts]
     tasks = [{**base_task, "id": i, "start": s} for i, s in enumerate(starts)]
     sw = run_sweep(fit_task, tasks, workers=workers, progress=progress, desc="search starts")
     _raise_on_broken_tasks(sw, "search start")
-    ends, values, idx, lins = [], [], [], []
+    ends, values, idx = [], [], []
     solves, evals = _costs(sw)
     for i in sw.ids:
         r = sw.results[i]
@@ -324,9 +322,8 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
         ends.append(r["x"])
         values.append(float(r["fun"]))
         idx.append(i)
-        lins.append(r.get("lin"))
     failures = [f"start {i}: {sw.results[i]['error']}" for i in sw.ids if sw.results[i].get("error")]
-    basins = [Basin(x=ends[rep], fun=values[rep], members=[idx[m] for m in members], lin=lins[rep])
+    basins = [Basin(x=ends[rep], fun=values[rep], members=[idx[m] for m in members])
               for rep, members in cluster(ends, values, space.distance, radius)]
     if not basins:
         return SearchResult(x=None, fun=math.inf, basins=[], best=None, n_starts=len(starts), n_fits=0, n_refined=0,
@@ -338,7 +335,7 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
     if n_screen > n_refine and cycles > 1:
         screened = basins[:n_screen]
         found, s, e = _fine_stage(refine_task, base_task, screened, workers, progress, failures, "search screen",
-                                  lambda b: {"start": b.x, "lin": b.lin, "cycles": 1})
+                                  lambda b: {"start": b.x, "cycles": 1})
         solves, evals = solves + s, evals + e
         for b, r in zip(screened, found):
             if r is not None:
@@ -348,7 +345,7 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
         rest = lambda b: {"start": b.screened["x"], "cycles": cycles - 1, "resume": b.screened}
     else:
         top = basins[:n_refine]
-        rest = lambda b: {"start": b.x, "lin": b.lin}
+        rest = lambda b: {"start": b.x}
     found, s, e = _fine_stage(refine_task, base_task, top, workers, progress, failures, "search refine", rest)
     solves, evals = solves + s, evals + e
     for b, r in zip(top, found):
@@ -473,16 +470,14 @@ def coarse_fit_task(task, rng):
     except DEAD_START_ERRORS as exc:  # e.g. the film closes at this start: no end point, counted
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=problem.bearing_solves)
-    return dict(x=f.theta, fun=f.chi2, lin=f.lin, evaluations=problem.nfev, bearing_solves=problem.bearing_solves)
+    return dict(x=f.theta, fun=f.chi2, evaluations=problem.nfev, bearing_solves=problem.bearing_solves)
 
 
 def refine_fit_task(task, rng):
     """Sweep task: the basin at ``task["start"]`` on the fine model -- up to ``cycles`` times: corrections
     refreshed at the point, refit; stops early at the fixed point (:func:`_settled`: the refit moved no
-    parameter, so a further refresh would be made where this one was). The first refresh is made at the
-    start itself with its linear parameters (``task["lin"]``, or the resumed result's), which the task that
-    ended there computed; without them, after a one-step fit that gives them. Returns the point, chi2, the
-    linear parameters and the corrections there."""
+    parameter, so a further refresh would be made where this one was). Returns the point, chi2 and the
+    corrections there."""
     from .fit import Corrections
 
     problem = _rebuild(task["problem"], fine=True)
@@ -490,12 +485,9 @@ def refine_fit_task(task, rng):
     theta = dict(task["start"])
     resume = task.get("resume")  # an earlier cycle's result at the start: its corrections hold there
     corrections = Corrections(resume["corr"], resume["dB1"], resume["dB3"]) if resume else None
-    lin = resume.get("lin") if resume else task.get("lin")
     try:
-        if lin is None or task.get("cycles", 2) < 1:  # the linear parameters at the start, by a one-step fit
-            f = problem.fit(effects, theta, max_iter=1, covariance=False, corrections=corrections)
-        else:
-            f = _Point(theta=theta, lin=dict(lin))
+        # the linear parameters at the start
+        f = problem.fit(effects, theta, max_iter=1, covariance=False, corrections=corrections)
         f = corrected_fit(problem, effects, f, cycles=task.get("cycles", 2), max_iter=task.get("max_iter", 3),
                           stop_early=problem.model.reuse)
     except DEAD_START_ERRORS as exc:  # the fine model has no end point from this basin: not refined
@@ -505,13 +497,6 @@ def refine_fit_task(task, rng):
     return dict(x=f.theta, fun=f.chi2, lin=f.lin, corr=c.corr.copy(), dB1=c.dB1.copy(), dB3=c.dB3.copy(),
                 evaluations=problem.nfev,
                 bearing_solves=problem.bearing_solves)
-
-
-@dataclass(frozen=True)
-class _Point:
-    """A point and its linear parameters, where :func:`corrected_fit` makes its first refresh."""
-    theta: dict
-    lin: dict
 
 
 #: correction cycles (corrections refreshed at the fit, refit) of every fit the selection compares: the
