@@ -154,32 +154,6 @@ def test_correction_cycles_approach_the_fine_models_own_fit(problem_and_start):
     assert distance(three, fits[3]) < 1e-3
 
 
-def test_covariance_taken_after_the_fit_is_the_fits_own(problem_and_start):
-    """Problem.with_covariance against fit(..., covariance=True) at the same point, on both of its paths: a
-    fit that ran out of its budget (no Jacobian at its end: one is computed) and a converged one (its own
-    last Jacobian is used, no solve); and corrected_fit(covariance=True), whose earlier cycles take none,
-    gives its last fit's covariance."""
-    from rotorbearing.diagnosis.search import corrected_fit
-
-    problem, start = problem_and_start
-    brief = problem.fit((), start, max_iter=2, covariance=False)
-    assert brief.status == 0 and brief.jacobian is None and brief.cov is None
-    own = problem.fit((), brief.theta, max_iter=0, covariance=True)
-    later = problem.with_covariance(brief)
-    assert later.theta == brief.theta and later.chi2 == brief.chi2 and later.status == brief.status
-    np.testing.assert_allclose(later.cov, own.cov, rtol=1e-6)
-    converged = problem.fit((), start, max_iter=30, covariance=False)
-    assert converged.success and converged.jacobian is not None
-    n0 = problem.bearing_solves
-    from_own = problem.with_covariance(converged)
-    assert problem.bearing_solves == n0  # no solve: the converged fit's own Jacobian
-    np.testing.assert_allclose(from_own.cov, problem.fit((), start, max_iter=30, covariance=True).cov, rtol=1e-6)
-    cycles = corrected_fit(problem, (), converged, cycles=2, max_iter=3, covariance=True, stop_early=False)
-    at_end = problem.fit((), cycles.theta, max_iter=0, covariance=True, corrections=cycles.corrections)
-    np.testing.assert_allclose(cycles.cov, at_end.cov, rtol=1e-6)
-    assert np.all(np.diag(cycles.cov) > 0)
-
-
 def test_broyden_update_satisfies_the_secant_condition_and_leaves_other_directions():
     """Broyden's rank-one update: J_new dx = dz exactly (the secant condition), and J_new v = J v for every v
     orthogonal to dx in the metric scaled by the fit's x_scale; a zero step changes nothing."""

@@ -126,9 +126,6 @@ class FitResult:
     success: bool = True
     message: str = ""
     status: int = 1
-    #: the finite-difference Jacobian at the solution when the fit computed one there (least_squares converged,
-    #: or the covariance's), else None; :meth:`Problem.with_covariance` takes the covariance from it
-    jacobian: np.ndarray | None = None
 
     def stderr(self):
         if self.cov is None:
@@ -555,12 +552,15 @@ class Problem:
         cur = last["ev"]
         it = min(jacobians["n"], max_iter)
         cov = None
-        if jacobians["updated"]:  # least_squares converged on a rank-one update: no covariance from that
-            J_end = None
         if covariance:
+            if jacobians["updated"]:  # least_squares converged on a rank-one update: no covariance from that
+                J_end = None
             if J_end is None:
                 J_end = finite_difference_jacobian(self, lambda xp: column(xp, cur), x_end, cur, steps, lo, hi, mask_)
-            cov = covariance_from_jacobian(J_end)
+            try:
+                cov = np.linalg.inv(J_end.T @ J_end)
+            except np.linalg.LinAlgError:
+                cov = np.linalg.pinv(J_end.T @ J_end)
         lnames = [n for n in lin_names(effects, self.obs.has_orbit())]
         lin = {k: v for k, v in cur.lin.items() if k != "_cov"}
         n_params = len(names) + len(lnames)
@@ -568,20 +568,7 @@ class Problem:
                          cov=cov, lin_cov=cur.lin.get("_cov"), lin_names=lnames, n_params=n_params,
                          n_obs=int(mask_.sum()), nfev=self.nfev - nfev0, iterations=it, mask=mask,
                          corrections=self.corrections,
-                         success=status > 0, message=msg, status=status, jacobian=J_end)
-
-    def with_covariance(self, fit: FitResult) -> FitResult:
-        """``fit`` with the covariance ``(J^T J)^-1`` of its nonlinear parameters at its solution: from the
-        Jacobian the fit computed there (``fit.jacobian``), else a finite-difference one at ``fit.theta`` with
-        ``fit``'s corrections (a fit of no accepted step, :meth:`fit` with ``max_iter=0``). The same matrix
-        ``fit(..., covariance=True)`` gives, without a Jacobian for every earlier fit whose covariance is not
-        used (the correction cycles, :func:`.search.corrected_fit`)."""
-        if fit.cov is not None:
-            return fit
-        if fit.jacobian is not None:
-            return dataclasses.replace(fit, cov=covariance_from_jacobian(fit.jacobian))
-        at = self.fit(fit.effects, fit.theta, mask=fit.mask, max_iter=0, covariance=True, corrections=fit.corrections)
-        return dataclasses.replace(fit, cov=at.cov, jacobian=at.jacobian)
+                         success=status > 0, message=msg, status=status)
 
     def parameter_jacobian(self, effects, theta, mask=None, sensitivities=True):
         """d z / d x of ``effects``' nonlinear parameters at ``theta`` (their :func:`nl_spec` order, x as in
@@ -656,15 +643,6 @@ def broyden_update(J, dx, dz, scale):
     if ss == 0.0 or not np.isfinite(ss):
         return J
     return J + np.outer(np.asarray(dz, float) - J @ dx, s / scale) / ss
-
-
-def covariance_from_jacobian(J):
-    """``(J^T J)^-1`` (the pseudo-inverse where it is singular): the nonlinear parameters' covariance in
-    units of the whitened residuals (chi^2 = |z|^2)."""
-    try:
-        return np.linalg.inv(J.T @ J)
-    except np.linalg.LinAlgError:
-        return np.linalg.pinv(J.T @ J)
 
 
 def finite_difference_jacobian(problem, ev, x, cur, steps, lo, hi, mask):

@@ -513,18 +513,14 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     point (:func:`_settled`). The fixed-point iteration converges linearly (the coarse and the fine model's
     slopes differ), so one cycle leaves part of the correction's shift to the next fit: every fit that is
     compared with another (the baseline, each accepted model, each refined basin) gets the same cycles, so
-    that a candidate does not gain from a cycle the model it is compared with did not get.
-
-    ``covariance``: the last cycle's fit gets its covariance (:meth:`.fit.Problem.with_covariance`: from the
-    Jacobian its least_squares computed at the solution, else one finite-difference Jacobian there); the
-    earlier cycles' fits, whose covariance nobody reads, compute none."""
+    that a candidate does not gain from a cycle the model it is compared with did not get."""
     for _ in range(cycles):
         before = fit.theta
-        fit = problem.fit(effects, fit.theta, max_iter=max_iter, covariance=False,
+        fit = problem.fit(effects, fit.theta, max_iter=max_iter, covariance=covariance,
                           corrections=problem.corrections_at(fit.theta, fit.lin, effects))
         if stop_early and _settled(before, fit.theta, effects):
             break
-    return problem.with_covariance(fit) if covariance else fit
+    return fit
 
 
 def _settled(before, after, effects):
