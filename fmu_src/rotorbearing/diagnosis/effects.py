@@ -74,11 +74,6 @@ EquilibriumFailure = EquilibriumError
 NEWTON_TOL_M = 1e-10
 NEWTON_RESIDUAL_RTOL = 1e-5
 
-#: solved states a DiagnosisModel keeps (:meth:`DiagnosisModel.solve`): a fit's last accepted point is asked for
-#: again after its Jacobian's p columns and the trial steps least_squares rejected (p <= 6 parameters and one
-#: rejected trial fit in 8); a few kilobytes each
-STORED_STATES = 8
-
 
 class ModelState:
     """Equilibria of one parameter set: per speed r (2,), pair stiffness K (2, 2), pair damping D (2, 2) (the
@@ -301,7 +296,7 @@ class DiagnosisModel:
         state = self._solve(theta, speeds, coefficient_speeds)
         if self.reuse:
             self._states[key] = state
-            while len(self._states) > STORED_STATES:
+            while len(self._states) > 4:
                 self._states.popitem(last=False)
         return state
 
