@@ -440,8 +440,7 @@ class Problem:
         not count them); ``success`` and ``message`` are least_squares' termination (a fit that ran out of its
         budget is not a success). The covariance
         ``(J^T J)^-1`` uses the Jacobian at the solution that least_squares computed last;
-        ``covariance=False`` leaves it None, and then the Jacobian least_squares asks for after the accepted step
-        that ends it (used by no one) is not computed (:func:`least_squares_stops`). ``corrections``: the frozen corrections to fit with (None:
+        ``covariance=False`` leaves it None. ``corrections``: the frozen corrections to fit with (None:
         this problem's); the result records them.
 
         ``jacobian_updates``: ``"full"`` (a finite-difference Jacobian at every accepted step) or
