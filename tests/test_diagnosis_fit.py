@@ -154,40 +154,6 @@ def test_correction_cycles_approach_the_fine_models_own_fit(problem_and_start):
     assert distance(three, fits[3]) < 1e-3
 
 
-def test_a_converged_fit_skips_only_the_jacobian_nobody_uses(problem_and_start):
-    """A fit that converges (least_squares' ftol test) without a covariance does not compute the Jacobian
-    least_squares asks for after its last step: against the same fit with a covariance (which needs that
-    Jacobian, so computes it), the same least_squares path -- the same end point, chi^2 and termination --
-    with one Jacobian (p = 2 columns) fewer; and a budget-limited fit is not changed at all."""
-    from rotorbearing.diagnosis.fit import Problem
-
-    problem, start = problem_and_start
-
-    def fresh():  # no warm starts or stored states carried from another fit: solve counts comparable
-        return Problem(problem.obs, problem.rig, mesh=(16, 3), fine_mesh=None)
-
-    def run(**options):
-        p = fresh()
-        f = p.fit((), start, **options)
-        return f, p.bearing_solves, p.nfev
-
-    # tol 0.1: the ftol test (dF < 0.01 F) ends it after an accepted step
-    with_cov, solves_cov, nfev_cov = run(max_iter=30, covariance=True, tol=0.1)
-    without, solves, nfev = run(max_iter=30, covariance=False, tol=0.1)
-    assert with_cov.success and without.success and without.status == with_cov.status == 2  # ftol
-    assert without.theta == with_cov.theta and without.chi2 == with_cov.chi2
-    assert nfev == nfev_cov - 2  # the two columns of the last Jacobian
-    assert solves < solves_cov
-    # the default tol: the last accepted step misses the ratio test (chi^2 flat to the Newton tolerance), a
-    # rejected step ends it (xtol); no Jacobian to skip, the same path
-    with_cov, _, nfev_cov = run(max_iter=30, covariance=True)
-    without, _, nfev = run(max_iter=30, covariance=False)
-    assert without.theta == with_cov.theta and without.status == with_cov.status and nfev == nfev_cov
-    brief_cov, _, nfev_b_cov = run(max_iter=2, covariance=True)
-    brief, _, nfev_b = run(max_iter=2, covariance=False)
-    assert brief.status == 0 and brief.theta == brief_cov.theta and nfev_b == nfev_b_cov - 2  # the covariance's
-
-
 def test_broyden_update_satisfies_the_secant_condition_and_leaves_other_directions():
     """Broyden's rank-one update: J_new dx = dz exactly (the secant condition), and J_new v = J v for every v
     orthogonal to dx in the metric scaled by the fit's x_scale; a zero step changes nothing."""

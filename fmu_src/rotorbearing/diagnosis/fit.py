@@ -483,17 +483,13 @@ class Problem:
         def residuals(xv):
             if np.array_equal(last["x"], xv):
                 return last["ev"].z[mask_]
-            if jacobians["skipped"]:  # least_squares went on after a skipped Jacobian: restart with a computed one
-                raise _SkippedJacobianUsed()
             e = ev(xv)
             if isinstance(e, Exception):  # no equilibrium there: least_squares shrinks its trust region
                 return np.full(int(mask_.sum()), np.inf)
             last["x"], last["ev"] = np.array(xv, float), e
             return e.z[mask_]
 
-        jacobians = {"n": 0, "x": None, "z": None, "J": None, "updated": False,  # the last Jacobian, its point,
-                     "cost": None, "skipped": False}  # the cost there (this least_squares run's), skipped: below
-        ftol = 0.1 * tol
+        jacobians = {"n": 0, "x": None, "z": None, "J": None, "updated": False}  # the last Jacobian, its point
 
         def column(xv, base):
             """The evaluation at the Jacobian's column point ``xv`` from the base evaluation's state
@@ -513,20 +509,10 @@ class Problem:
         def jacobian(xv):
             if jacobians["n"] >= max_iter and not covariance:  # max_iter steps accepted, nobody needs J here
                 raise _BudgetSpent(None)
+            jacobians["n"] += 1
             base = last["ev"] if np.array_equal(last["x"], xv) else ev(xv)
             xv = np.asarray(xv, float)
             z = base.z[mask_]
-            cost = 0.5 * float(z @ z)
-            if (not covariance and jacobian_updates == "full" and jacobians["cost"] is not None
-                    and least_squares_stops(jacobians["x"], jacobians["J"], jacobians["z"], xv, jacobians["cost"], cost,
-                                            lo, hi, steps, ftol, XTOL)):
-                # the step just accepted meets least_squares' termination test: it stops here, and the Jacobian
-                # it asks for is used by no one. Hand it the last one; should it go on after all (the test
-                # computed here differs from its own in the last bit), residuals() restarts it from here.
-                jacobians["skipped"] = True
-                return jacobians["J"]
-            jacobians["n"] += 1
-            jacobians["cost"] = cost
             updated = jacobian_updates == "broyden" and jacobians["J"] is not None and jacobians["n"] <= max_iter
             if updated:
                 J = broyden_update(jacobians["J"], xv - jacobians["x"], z - jacobians["z"], steps)
@@ -545,20 +531,14 @@ class Problem:
         # below tol / 10 changes no verdict.
         x_start = x
         while True:
-            jacobians.update(cost=None, skipped=False)
             try:
                 res = scipy.optimize.least_squares(residuals, x_start, jac=jacobian, bounds=(lo, hi), method="trf",
-                                                   x_scale=steps, max_nfev=20 * (max_iter + 1), ftol=ftol,
-                                                   xtol=XTOL, gtol=1e-10)
+                                                   x_scale=steps, max_nfev=20 * (max_iter + 1), ftol=0.1 * tol,
+                                                   xtol=1e-8, gtol=1e-10)
                 x_end, status, msg, J_end = res.x, int(res.status), res.message, res.jac
             except _BudgetSpent as spent:  # max_iter steps accepted: stop at the last accepted point
                 x_end, status, msg, J_end = last["x"].copy(), 0, f"{max_iter} accepted steps (the budget)", spent.args[0]
                 break
-            except _SkippedJacobianUsed:  # the ftol test did not end it (its ratio test failed): go on from the
-                x_start = last["x"].copy()  # accepted point with a computed Jacobian (the budget unchanged)
-                continue
-            if jacobians["skipped"]:
-                J_end = None  # not the Jacobian at x_end
             if not jacobians["updated"]:
                 break
             # converged on a rank-one update: a termination test is trusted only on a finite-difference
@@ -645,41 +625,8 @@ class Problem:
         return J
 
 
-#: least_squares' xtol of :meth:`Problem.fit`
-XTOL = 1e-8
-
-
-def least_squares_stops(x_old, J, f_old, x_new, cost_old, cost_new, lb, ub, x_scale, ftol, xtol):
-    """True if ``scipy.optimize.least_squares`` (method ``"trf"`` with bounds, an array ``x_scale``, linear
-    loss) stops after its accepted step from ``x_old`` (Jacobian ``J``, residuals ``f_old``, cost
-    ``cost_old``) to ``x_new`` (cost ``cost_new``): its ``check_termination`` -- the ftol test ``dF < ftol F``
-    with the step's reduction ratio above 1/4, or the xtol test -- with the predicted reduction of its
-    Coleman-Li scaled quadratic model, computed as ``trf_bounds`` does."""
-    from scipy.optimize._lsq.common import CL_scaling_vector, evaluate_quadratic
-
-    g = J.T.dot(f_old)
-    v, dv = CL_scaling_vector(x_old, g, lb, ub)
-    scale = np.asarray(x_scale, float)
-    v[dv != 0] *= 1 / scale[dv != 0]
-    d = v**0.5 * scale
-    step = x_new - x_old
-    predicted = -evaluate_quadratic(J * d, d * g, step / d, diag=g * dv * scale)
-    actual = cost_old - cost_new
-    if predicted > 0:
-        ratio = actual / predicted
-    else:
-        ratio = 1.0 if predicted == actual == 0 else 0.0
-    ftol_met = actual < ftol * cost_old and ratio > 0.25
-    xtol_met = np.linalg.norm(step) < xtol * (xtol + np.linalg.norm(x_old))
-    return bool(ftol_met or xtol_met)
-
-
 class _BudgetSpent(Exception):
     """Raised from the Jacobian callback to stop least_squares after the fit's budget of accepted steps."""
-
-
-class _SkippedJacobianUsed(Exception):
-    """Raised from the residuals when least_squares goes on after a Jacobian that was skipped (:meth:`Problem.fit`)."""
 
 
 #: how a fit's Jacobian follows its accepted steps (:meth:`Problem.fit`)
