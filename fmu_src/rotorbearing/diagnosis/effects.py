@@ -356,6 +356,28 @@ class DiagnosisModel:
             r_out[s], K_out[s], D_out[s] = r_new, K, D
         return ModelState(theta, r_out, K_out, D_out, None, state.coefficient_speeds)
 
+    def transferred_state(self, state: ModelState) -> ModelState:
+        """This model's state at ``state``'s parameters from another mesh's converged equilibria: at every
+        speed one linearised solve at that mesh's r, then one Newton step of this model's equilibrium with
+        this model's tangent, ``r' = r + (c + K)^-1 (F(r) - c r)`` (the meshes' equilibria differ by far less
+        than the clearance, 0.01-0.06 um on a full film's onset, so the step is exact to first order in the
+        meshes' force difference). K, D are this model's linearisation at ``state``'s r (tangent models
+        only). One bearing solve per speed instead of a Newton's 3-5: the check meshes of
+        :meth:`.fit.Problem.with_mesh_uncertainty`."""
+        if self.linearization != "tangent":
+            raise ValueError("transferred_state gives tangent K, D: this model's linearization is "
+                             f"{self.linearization!r}")
+        theta = state.theta
+        r_out, K_out, D_out = {}, {}, {}
+        eye = np.eye(2)
+        for s in sorted(state.r, reverse=True):
+            omega = 2 * math.pi * s
+            r = state.r[s]
+            F, K, D = self.fluid(theta, r, omega)
+            r_out[s] = r + np.linalg.solve(self.c * eye + K, F - self.c * r)
+            K_out[s], D_out[s] = K, D
+        return ModelState(theta, r_out, K_out, D_out, None, state.coefficient_speeds)
+
     # -- linear orbit response -----------------------------------------------------------------
     def dynamic_stiffness(self, state: ModelState, speed, order=1):
         omega = 2 * math.pi * speed

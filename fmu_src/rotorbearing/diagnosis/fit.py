@@ -9,8 +9,10 @@ effect, and the model is refitted, so the final predictions carry the fine mesh'
 remaining mesh error is inside the model-form floor (:data:`.gap.MODEL_FLOOR`). The mesh study that
 chose these meshes (convergence is not monotonic: the cavitation boundary jumps between node lines)
 is in ``docs/diagnosis.md`` ("Meshes of the fits"). Where even the fine mesh is not converged (near the
-centre, e.g. a groove pressure that fills the film at high speed) ``|FINE_MESH - CHECK_MESH|`` becomes
-the observation's model sigma (:meth:`Problem.update_mesh_uncertainty`).
+centre, e.g. a groove pressure that fills the film at high speed, or a film just short of full, where a
+small cavitated zone falls between the fine mesh's nodes) the largest ``|FINE_MESH - check mesh|`` over a
+coarser and a finer check mesh (:data:`CHECK_MESHES`) becomes the observation's model sigma
+(:meth:`Problem.with_mesh_uncertainty`).
 The coarse model's K, D are secant (central force differences, :class:`.effects.DiagnosisModel`): its
 frozen-set tangent jumps when a node changes set, and a fit on a discontinuous objective stalls. A
 candidate changes the coarse mesh's error (a tilt changes D), so every candidate gets its own
@@ -41,13 +43,18 @@ from ..models import RotorBearingSystem, equilibrium, periodic_orbit, simulate_o
 from ..rotors import LavalRotor
 from .effects import NONLINEAR, DiagnosisModel, EquilibriumFailure
 
-__all__ = ["Problem", "FitResult", "Corrections", "DEFAULT_MESH", "FINE_MESH"]
+__all__ = ["Problem", "FitResult", "Corrections", "DEFAULT_MESH", "FINE_MESH", "CHECK_MESHES"]
 
 DEFAULT_MESH = (16, 3)
 FINE_MESH = (64, 12)
-#: second fine mesh: |prediction(FINE_MESH) - prediction(CHECK_MESH)| is carried as the model's
-#: discretisation uncertainty per observation (see :meth:`Problem.update_mesh_uncertainty`)
-CHECK_MESH = (48, 8)
+#: check meshes on both sides of FINE_MESH, half and twice its elements (48 x 8 = 384, 64 x 12 = 768,
+#: 96 x 16 = 1536; the element ratios of the two directions swapped): the largest
+#: |prediction(FINE_MESH) - prediction(check mesh)| is carried as the model's discretisation uncertainty
+#: per observation (see :meth:`Problem.with_mesh_uncertainty`). The finer one is needed where the fine mesh
+#: misses a small cavitated zone (a film just short of full: its K is 0 exactly, the coarser mesh's too)
+CHECK_MESHES = ((48, 8), (96, 16))
+#: the coarser check mesh alone (the check of the diagnosis before 2026-12-18 evening)
+CHECK_MESH = CHECK_MESHES[0]
 _COEF_INDEX = {"K": 0, "k": 1, "D": 2, "d": 3}
 #: decay of the start transient before the nonlinear orbit correction's run records (relative to its
 #: start amplitude, the linearised eigenvalues' estimate): what is left is a small fraction of an orbit
@@ -165,18 +172,17 @@ class Problem:
     """
 
     def __init__(self, obs, rig, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, nonlinear_orbit=True, linearization="secant",
-                 check_mesh=CHECK_MESH):
+                 check_mesh=CHECK_MESHES):
         self.obs = obs
         self.rig = rig
         self.model = DiagnosisModel(rig, mesh, linearization=linearization)
         # the fine mesh gives the data's definition of K, D (tangent): the correction restores it
         self.fine = DiagnosisModel(rig, fine_mesh) if fine_mesh and tuple(fine_mesh) != tuple(mesh) else None
-        self.check = (DiagnosisModel(rig, check_mesh) if self.fine is not None and check_mesh
-                      and tuple(check_mesh) not in (tuple(mesh), tuple(fine_mesh)) else None)
+        self.checks = tuple(DiagnosisModel(rig, m) for m in _meshes(check_mesh)
+                            if self.fine is not None and m not in (tuple(mesh), tuple(fine_mesh)))
         self.mesh_uncertainty = np.zeros(obs.n)
-        # shared by every problem derived from this one: (parameters, fine-mesh predictions) of the last
-        # corrections computed, and the evaluation counter
-        self._shared = {"fine_prediction": (None, None), "nfev": 0}
+        # shared by every problem derived from this one: the evaluation counter, the fine mesh's anchor
+        self._shared = {"nfev": 0}
         self.nonlinear_orbit = nonlinear_orbit
         self.corrections = Corrections.zero(obs.n)
         self.correction_log = []
@@ -309,7 +315,6 @@ class Problem:
             state_f = self.fine.solve(theta, obs.speeds_needed(full))
             self._shared["fine_anchor"] = (dict(state_c.r), dict(state_f.r))
             pf, B1f, B3f = self._predict_state(self.fine, state_f, full)
-            self._shared["fine_prediction"] = (_theta_key(theta), pf)
             nonorb = np.array([k != "orbit" for k in obs.kind])
             corr[nonorb] = pf[nonorb] - pc[nonorb]
             if B1c is not None:
@@ -360,28 +365,35 @@ class Problem:
     def with_mesh_uncertainty(self, theta) -> tuple["Problem", bool]:
         """Carry the fine mesh's discretisation error as a stated model uncertainty.
 
-        Near the centre (high speeds, a groove pressure that fills the film) K, k, D, d depend on where the
-        small cavitated zone falls between node lines, and meshes that are all "converged" elsewhere
-        disagree by ~10 % of K there (64x12 vs 48x8 vs 96x16 vs 128x16 at 100 rev/s with 0.4 bar). So at
-        the accepted model's parameters, |prediction(fine) - prediction(check mesh)| per equilibrium and
-        coefficient observation becomes its model-form sigma where it exceeds the floor
-        (sigma_model = max(floor, current, |difference|): never lowered, so candidates of one round are
-        compared with the same sigmas). Returns (the problem with those sigmas, True if any sigma grew);
-        this problem's observations are left as they are.
+        Where the cavitated zone is small, K, k, D, d depend on where its boundary falls between node lines,
+        and meshes that are all "converged" elsewhere disagree by ~10 % of K (near the centre: 64x12 vs 48x8
+        vs 96x16 vs 128x16 at 100 rev/s with 0.4 bar). Just short of a full film the fine mesh can miss the
+        zone altogether: its K is then 0 exactly (a full film's stiffness has no trace), and so is a coarser
+        mesh's, while finer meshes resolve the zone (0.6 bar at 15 rev/s: 48x8 / 64x12 / 80x12 / 96x16 /
+        128x16 / 192x24 give K = 0 / 0 / 1.1 / 1.9 / 2.2 / 1.7 kN/m). So the error is bounded from both sides:
+        at the accepted model's parameters, the largest |prediction(fine) - prediction(check mesh)| over the
+        check meshes (:data:`CHECK_MESHES`, one coarser and one finer) per equilibrium and coefficient
+        observation becomes its model-form sigma where it exceeds the floor (sigma_model = max(floor, current,
+        |difference|): never lowered, so candidates of one round are compared with the same sigmas). The check
+        meshes are evaluated at the fine mesh's equilibria (:meth:`.effects.DiagnosisModel.transferred_state`:
+        one bearing solve per speed). Returns (the problem with those sigmas, True if any sigma grew); this
+        problem's observations are left as they are.
         """
-        if self.check is None:
+        if not self.checks:
             return self, False
         obs = self.obs
         full = np.ones(obs.n, bool)
-        key, pf = self._shared["fine_prediction"]
-        if key != _theta_key(theta):  # not where the corrections were last refreshed
-            pf, *_ = self._predict_state(self.fine, self.fine.solve(theta, obs.speeds_needed(full)), full)
-        pk, *_ = self._predict_state(self.check, self.check.solve(theta, obs.speeds_needed(full)), full)
-        diff = np.where(np.isfinite(pf) & np.isfinite(pk), np.abs(pf - pk), 0.0)
+        state_f = self.fine.solve(theta, obs.speeds_needed(full))  # the corrections' state when theta is theirs
+        pf, *_ = self._predict_state(self.fine, state_f, full)
+        diff = np.zeros(obs.n)
+        for check in self.checks:
+            pk, *_ = self._predict_state(check, check.transferred_state(state_f), full)
+            diff = np.maximum(diff, np.where(np.isfinite(pf) & np.isfinite(pk), np.abs(pf - pk), 0.0))
         grown = diff > obs.sigma_model
         other = self.with_observations(dataclasses.replace(obs, sigma_model=np.maximum(obs.sigma_model, diff)))
         other.mesh_uncertainty = np.maximum(self.mesh_uncertainty, diff)
-        self.correction_log.append(f"mesh uncertainty |{self.fine.mesh} - {self.check.mesh}| at {_fmt_theta(theta)}: "
+        meshes = ", ".join(str(c.mesh) for c in self.checks)
+        self.correction_log.append(f"mesh uncertainty max |{self.fine.mesh} - ({meshes})| at {_fmt_theta(theta)}: "
                                    f"{int(grown.sum())} observations above their floor")
         return other, bool(grown.any())
 
@@ -426,7 +438,7 @@ class Problem:
         """Bearing solves of this problem and every problem derived from it: the coarse, fine and check
         meshes' models and the nonlinear orbit correction's runs."""
         return (self.model.n_force_evaluations + (self.fine.n_force_evaluations if self.fine is not None else 0)
-                + (self.check.n_force_evaluations if self.check is not None else 0)
+                + sum(check.n_force_evaluations for check in self.checks)
                 + self._shared.get("orbit_solves", 0))
 
     # ------------------------------------------------------------------ fitting
@@ -649,6 +661,16 @@ def finite_difference_jacobian(problem, ev, x, cur, steps, lo, hi, mask):
     """The fit's Jacobian d z / d x at ``x`` (``cur``: the evaluation there): the one call site of the
     problem's finite-difference Jacobian, so that its implementation can change behind it."""
     return problem._jacobian(ev, x, cur, steps, lo, hi, mask)
+
+
+def _meshes(check_mesh) -> tuple:
+    """The check meshes of :class:`Problem`'s ``check_mesh``: None, one (n_circumferential, n_axial) or a
+    sequence of them."""
+    if not check_mesh:
+        return ()
+    if len(check_mesh) == 2 and all(isinstance(v, (int, np.integer)) for v in check_mesh):
+        return ((int(check_mesh[0]), int(check_mesh[1])),)
+    return tuple((int(m[0]), int(m[1])) for m in check_mesh)
 
 
 def _theta_key(theta):
