@@ -208,3 +208,59 @@ def test_broyden_fit_reaches_the_full_jacobian_fits_minimum(problem_and_start, m
         assert broyden.stderr()[name] == pytest.approx(se[name], rel=0.05)
     with pytest.raises(ValueError, match="jacobian_updates"):
         problem.fit((), start, jacobian_updates="bfgs")
+
+
+def test_mesh_uncertainty_bounds_the_fine_mesh_error_just_short_of_a_full_film(tmp_path):
+    """A groove pressure of 0.6 bar at 15 rev/s (misalignment (-150, 70) um): the fine mesh (64x12) and the
+    coarser check mesh (48x8) see a full film, whose mean direct stiffness K = (Kxx + Kyy) / 2 is zero by
+    symmetry (a full film's force is normal to the eccentricity, so the stiffness has no trace); a much finer
+    mesh (192x24) resolves a small cavitated zone and gives K of several % of |k|. The stated model sigma
+    (floor and mesh uncertainty from both check meshes) must bound the fine mesh's error against that
+    reference in K and k; the coarser check mesh alone did not (the 4.1 sigma K cell of tuning folder 7108).
+    The check meshes' one-solve transfer of the fine equilibria agrees with the check mesh's own Newton."""
+    from rotorbearing.datafolder import mean_coefficients, read_folder
+    from rotorbearing.diagnosis.effects import DiagnosisModel
+    from rotorbearing.diagnosis.fit import CHECK_MESHES, Problem
+    from rotorbearing.diagnosis.gap import build_observations
+    from rotorbearing.virtual_rig import generate
+
+    a, pressure, speed = (-150e-6, 70e-6), 60000.0, 15.0
+    # the data's values set only the floor here (1.5 % of hypot(K, k)): a coarse truth mesh is enough
+    generate(tmp_path / "f", effect="groove_pressure", params={"pressure_Pa": pressure}, misalignment_m=a,
+             seed=1, mesh=(16, 3), speeds=(speed,), orbit=False)
+    folder = read_folder(tmp_path / "f")
+    obs = build_observations(folder)
+    theta = {"a_x": a[0], "a_y": a[1], "pressure": pressure}
+    both, _ = Problem(obs, folder.rig, check_mesh=CHECK_MESHES).with_mesh_uncertainty(theta)
+
+    fine_state = both.fine.solve(theta, obs.speeds_needed())
+    r, omega = fine_state.r[speed], 2 * np.pi * speed
+
+    def coefficients(model, state=None):
+        if state is None:
+            _, K, D = model.fluid(theta, r, omega)
+        else:
+            K, D = state.K[speed], state.D[speed]
+        return dict(zip("KkDd", mean_coefficients(0.5 * K, 0.5 * D)))
+
+    fine = coefficients(both.fine, fine_state)
+    coarser = coefficients(both.checks[0], both.checks[0].transferred_state(fine_state))
+    reference = coefficients(DiagnosisModel(folder.rig, (192, 24)))
+    assert abs(fine["K"]) < 1e-6 * abs(fine["k"])  # a full film on the fine mesh
+    assert reference["K"] > 0.05 * abs(reference["k"])  # a cavitated zone the fine mesh misses
+    for name in ("K", "k"):
+        i = obs.observable.index(name)
+        error = abs(fine[name] - reference[name])
+        assert error <= both.obs.sigma_model[i], (name, error, both.obs.sigma_model[i])
+        if name == "K":  # the coarser check mesh's bound alone
+            coarser_bound = max(obs.sigma_model[i], abs(fine[name] - coarser[name]))
+            assert error > 2 * coarser_bound, (error, coarser_bound)
+
+    finer = both.checks[-1]
+    transferred = finer.transferred_state(fine_state)
+    own = finer.solve(theta, obs.speeds_needed())
+    for s in own.r:
+        assert np.linalg.norm(transferred.r[s] - own.r[s]) < 0.01e-6  # m: 1 % of the position noise
+    own_c, transferred_c = coefficients(finer, own), coefficients(finer, transferred)
+    for name in "KkDd":
+        assert abs(transferred_c[name] - own_c[name]) < 0.05 * abs(fine[name] - own_c[name]) + 1e-3 * abs(own_c["k"])
