@@ -673,10 +673,6 @@ def _meshes(check_mesh) -> tuple:
     return tuple((int(m[0]), int(m[1])) for m in check_mesh)
 
 
-def _theta_key(theta):
-    return tuple(sorted((k, float(v)) for k, v in theta.items()))
-
-
 def _fmt_theta(theta):
     units = {p.model_name: p.unit for e in effect_registry.REGISTRY.values() for p in e.nonlinear}
     parts = []
