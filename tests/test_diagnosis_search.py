@@ -184,27 +184,36 @@ def test_dead_start_errors_are_the_models_no_solution_errors_only():
     assert not any(issubclass(e, (KeyError, TypeError, AttributeError, NameError)) for e in DEAD_START_ERRORS)
 
 
-def test_real_tilt_far_from_the_default_start_lands_in_the_truths_basin(tmp_path):
-    """A 1.6 mrad tilt at 125 degrees (the default starts of a local fit lie at 0-90 degrees): equilibria and
-    coefficients only (no orbit), 6 speeds, data on a 24 x 4 mesh, search on 16 x 3 with a 24 x 4
-    correction (so the refined basins are compared on the data's own model)."""
+def _small_real_baseline(path, effect, misalignment_m, seed):
+    """A folder of ``effect`` (equilibria and coefficients, no orbit, 6 speeds, data on 24 x 4) and its
+    calibrated baseline on 16 x 3 with a 24 x 4 correction, as the diagnosis makes it: (problem, baseline fit)."""
     from rotorbearing.datafolder import read_folder
     from rotorbearing.diagnosis.decide import _initial_theta
     from rotorbearing.diagnosis.fit import Problem
     from rotorbearing.diagnosis.gap import build_observations
-    from rotorbearing.diagnosis.search import SPACES, search_candidate
     from rotorbearing.virtual_rig import generate
 
-    m, phi = 1.6e-3, math.radians(125.0)
-    truth = {"tilt_x": m * math.cos(phi), "tilt_y": m * math.sin(phi)}
-    generate(tmp_path, effect={"angular_misalignment": {"tilt_x_rad": truth["tilt_x"], "tilt_y_rad": truth["tilt_y"]}},
-             misalignment_m=(-0.15e-3, 0.07e-3), seed=11, speeds=(3, 6, 10, 20, 40, 100), orbit=False, mesh=(24, 4))
-    folder = read_folder(tmp_path)
+    generate(path, effect=effect, misalignment_m=misalignment_m, seed=seed, speeds=(3, 6, 10, 20, 40, 100),
+             orbit=False, mesh=(24, 4))
+    folder = read_folder(path)
     obs = build_observations(folder)
     problem = Problem(obs, folder.rig, mesh=(16, 3), fine_mesh=(24, 4), check_mesh=None)
     base = problem.fit((), _initial_theta(obs, folder.rig), max_iter=15, covariance=False)
     problem = problem.with_corrections(problem.corrections_at(base.theta, base.lin, ()))
-    base = problem.fit((), base.theta, max_iter=6, covariance=False)
+    return problem, problem.fit((), base.theta, max_iter=6, covariance=False)
+
+
+def test_real_tilt_far_from_the_default_start_lands_in_the_truths_basin(tmp_path):
+    """A 1.6 mrad tilt at 125 degrees (the default starts of a local fit lie at 0-90 degrees): equilibria and
+    coefficients only (no orbit), 6 speeds, data on a 24 x 4 mesh, search on 16 x 3 with a 24 x 4
+    correction (so the refined basins are compared on the data's own model)."""
+    from rotorbearing.diagnosis.search import SPACES, search_candidate
+
+    m, phi = 1.6e-3, math.radians(125.0)
+    truth = {"tilt_x": m * math.cos(phi), "tilt_y": m * math.sin(phi)}
+    problem, base = _small_real_baseline(
+        tmp_path, {"angular_misalignment": {"tilt_x_rad": truth["tilt_x"], "tilt_y_rad": truth["tilt_y"]}},
+        (-0.15e-3, 0.07e-3), seed=11)
 
     res = search_candidate(problem, tmp_path, (), "angular_misalignment", base.theta)
     space = SPACES["angular_misalignment"]
@@ -290,22 +299,11 @@ def test_real_large_groove_pressure_far_from_the_baseline_lands_in_the_truths_ba
     must run to convergence (search.PROFILE_MAX_ITER, FINE_FIT_MAX_ITER) for the two to be ranked right;
     with 3 steps each the search ended at the 10 bar bound here. Equilibria and coefficients only, 6 speeds,
     data on 24 x 4, search on 16 x 3 with a 24 x 4 correction."""
-    from rotorbearing.datafolder import read_folder
-    from rotorbearing.diagnosis.decide import _initial_theta
-    from rotorbearing.diagnosis.fit import Problem
-    from rotorbearing.diagnosis.gap import build_observations
     from rotorbearing.diagnosis.search import SPACES, search_candidate
-    from rotorbearing.virtual_rig import generate
 
     truth = {"pressure": 6.0e4}
-    generate(tmp_path, effect={"groove_pressure": {"pressure_Pa": truth["pressure"]}},
-             misalignment_m=(-0.148e-3, 0.074e-3), seed=12, speeds=(3, 6, 10, 20, 40, 100), orbit=False, mesh=(24, 4))
-    folder = read_folder(tmp_path)
-    obs = build_observations(folder)
-    problem = Problem(obs, folder.rig, mesh=(16, 3), fine_mesh=(24, 4), check_mesh=None)
-    base = problem.fit((), _initial_theta(obs, folder.rig), max_iter=15, covariance=False)
-    problem = problem.with_corrections(problem.corrections_at(base.theta, base.lin, ()))
-    base = problem.fit((), base.theta, max_iter=6, covariance=False)
+    problem, base = _small_real_baseline(tmp_path, {"groove_pressure": {"pressure_Pa": truth["pressure"]}},
+                                         (-0.148e-3, 0.074e-3), seed=12)
 
     res = search_candidate(problem, tmp_path, (), "groove_pressure", base.theta)
     space = SPACES["groove_pressure"]
