@@ -342,13 +342,12 @@ class DiagnosisModel:
         from the derivative; it needs no Newton iterations. Raises ``BearingInputError`` if a film closes.
         """
         r_out, K_out, D_out = {}, {}, {}
-        eye = np.eye(2)
         for s in sorted(state.r, reverse=True):
             omega = 2 * math.pi * s
             r = state.r[s]
             self._set_warm_start(theta, s)
             F, _, _ = self.fluid(theta, r, omega, linearize=False)
-            r_new = r - np.linalg.solve(self.c * eye + state.K_tangent[s], self.c * r - F)
+            r_new = self._newton_step(r, F, state.K_tangent[s])
             if self.linearization == "secant" and s in state.coefficient_speeds:
                 K, D = self.secant_coefficients(theta, r_new, omega)
             else:
@@ -369,14 +368,18 @@ class DiagnosisModel:
                              f"{self.linearization!r}")
         theta = state.theta
         r_out, K_out, D_out = {}, {}, {}
-        eye = np.eye(2)
         for s in sorted(state.r, reverse=True):
             omega = 2 * math.pi * s
             r = state.r[s]
             F, K, D = self.fluid(theta, r, omega)
-            r_out[s] = r + np.linalg.solve(self.c * eye + K, F - self.c * r)
+            r_out[s] = self._newton_step(r, F, K)
             K_out[s], D_out[s] = K, D
         return ModelState(theta, r_out, K_out, D_out, None, state.coefficient_speeds)
+
+    def _newton_step(self, r, F, K):
+        """One Newton step of the equilibrium ``c r = F(r)`` from ``r`` with the fluid stiffness ``K``:
+        ``r + (c + K)^-1 (F - c r)``."""
+        return r + np.linalg.solve(self.c * np.eye(2) + K, F - self.c * r)
 
     # -- linear orbit response -----------------------------------------------------------------
     def dynamic_stiffness(self, state: ModelState, speed, order=1):

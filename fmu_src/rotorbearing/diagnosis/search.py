@@ -463,11 +463,9 @@ def coarse_fit_task(task, rng):
     effects = tuple(task["effects"])
     updates = task.get("jacobian_updates", "full")
     try:
-        if task.get("profile_first"):  # the other parameters first, at the start's values of the candidate's
-            theta = problem.fit(effects[:-1], theta, max_iter=task.get("profile_max_iter", PROFILE_MAX_ITER),
-                                covariance=False,
-                                jacobian_updates=updates).theta
-        f = problem.fit(effects, theta, max_iter=task.get("max_iter", 3), covariance=False, jacobian_updates=updates)
+        f = _profiled_fit(problem, effects, theta, profile_first=task.get("profile_first"),
+                          profile_max_iter=task.get("profile_max_iter", PROFILE_MAX_ITER),
+                          max_iter=task.get("max_iter", 3), covariance=False, jacobian_updates=updates)
     except DEAD_START_ERRORS as exc:  # e.g. the film closes at this start: no end point, counted
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=problem.bearing_solves)
@@ -536,14 +534,22 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     onto the plateau where the film is full at every speed)."""
     for _ in range(cycles):
         before = fit.theta
-        corrections = problem.corrections_at(fit.theta, fit.lin, effects)
-        theta = fit.theta
-        if profile_first and len(effects) > 0:
-            theta = problem.fit(effects[:-1], theta, max_iter=max_iter, covariance=False, corrections=corrections).theta
-        fit = problem.fit(effects, theta, max_iter=max_iter, covariance=covariance, corrections=corrections)
+        fit = _profiled_fit(problem, effects, fit.theta, profile_first=profile_first, profile_max_iter=max_iter,
+                            max_iter=max_iter, covariance=covariance,
+                            corrections=problem.corrections_at(fit.theta, fit.lin, effects))
         if stop_early and _settled(before, fit.theta, effects):
             break
     return fit
+
+
+def _profiled_fit(problem, effects, theta, *, profile_first, profile_max_iter, max_iter, covariance, **fit_options):
+    """:meth:`.fit.Problem.fit` of ``effects`` from ``theta``; with ``profile_first`` the other parameters (the
+    misalignment, the accepted effects: all of ``effects`` but the last) are fitted first, at most
+    ``profile_max_iter`` steps, at the last effect's values in ``theta`` (a profile). ``fit_options`` go to both
+    fits (``corrections``, ``jacobian_updates``)."""
+    if profile_first and effects:
+        theta = problem.fit(effects[:-1], theta, max_iter=profile_max_iter, covariance=False, **fit_options).theta
+    return problem.fit(effects, theta, max_iter=max_iter, covariance=covariance, **fit_options)
 
 
 def _settled(before, after, effects):
