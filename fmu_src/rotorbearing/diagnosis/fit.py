@@ -53,8 +53,6 @@ FINE_MESH = (64, 12)
 #: per observation (see :meth:`Problem.with_mesh_uncertainty`). The finer one is needed where the fine mesh
 #: misses a small cavitated zone (a film just short of full: its K is 0 exactly, the coarser mesh's too)
 CHECK_MESHES = ((48, 8), (96, 16))
-#: the coarser check mesh alone (the check of the diagnosis before 2026-12-18 evening)
-CHECK_MESH = CHECK_MESHES[0]
 _COEF_INDEX = {"K": 0, "k": 1, "D": 2, "d": 3}
 #: decay of the start transient before the nonlinear orbit correction's run records (relative to its
 #: start amplitude, the linearised eigenvalues' estimate): what is left is a small fraction of an orbit
