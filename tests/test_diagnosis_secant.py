@@ -1,5 +1,6 @@
 """The diagnosis model's secant K, D (diagnosis/effects.py, ``secant_scheme``): forward differences of the force
-against the central ones and the frozen-set tangent (eq. 17, a second method).
+(and the mixed scheme: K central, D forward) against the central ones and the frozen-set tangent (eq. 17, a
+second method).
 
 * where no node changes its cavitation set over the step, the film force is affine in the journal velocity
   (the velocity enters only the squeeze term of b, eq. 3), so the forward D is the tangent D to round-off;
@@ -57,6 +58,9 @@ def test_forward_damping_is_the_tangent_where_no_set_changes_and_stiffness_conve
     for h in steps:
         K_f, D_f = _model("forward", h).secant_coefficients(THETA, r, omega)
         K_c, D_c = _model("central", h).secant_coefficients(THETA, r, omega)
+        K_m, D_m = _model("mixed", h).secant_coefficients(THETA, r, omega)  # K central, D forward
+        np.testing.assert_allclose(K_m, K_c, rtol=1e-9, atol=1e-9 * np.abs(K_c).max())
+        np.testing.assert_allclose(D_m, D_t, rtol=1e-9, atol=1e-9 * np.abs(D_t).max())
         np.testing.assert_allclose(D_f, D_t, rtol=1e-9, atol=1e-9 * np.abs(D_t).max())
         np.testing.assert_allclose(D_c, D_t, rtol=1e-9, atol=1e-9 * np.abs(D_t).max())
         err_forward.append(np.abs(K_f - K_t).max() / np.abs(K_t).max())
@@ -81,12 +85,13 @@ def _bracket_set_change(evaluate, lo, hi, tol):
     return 0.5 * (lo + hi)
 
 
+@pytest.mark.parametrize("scheme", ["forward", "mixed"])
 @pytest.mark.parametrize("parameter", ["position", "tilt"])
-def test_forward_secant_is_continuous_across_a_change_of_the_cavitation_set(parameter):
+def test_secant_is_continuous_across_a_change_of_the_cavitation_set(parameter, scheme):
     speed = 21.0
     omega = 2 * math.pi * speed
     r0 = _equilibrium(speed)
-    model = _model("forward")
+    model = _model(scheme)
     if parameter == "position":  # the journal moves along x: the set at r changes near -0.024 c
         def point(t):
             return THETA, r0 + np.array([t * C, 0.0])
@@ -115,13 +120,14 @@ def test_forward_secant_is_continuous_across_a_change_of_the_cavitation_set(para
     assert 5 < changes[0] / changes[1] < 20  # the secant's change is O(interval): continuous
 
 
-def test_forward_secant_costs_four_force_solves_per_bearing_and_speed():
+def test_secant_costs_four_six_or_eight_force_solves_per_bearing_and_speed():
     speeds = (5.0, 21.0, 60.0)
     counts = {}
     for name, model in (("tangent", DiagnosisModel(TABLE_1)), ("forward", _model("forward")),
-                        ("central", _model("central"))):
+                        ("mixed", _model("mixed")), ("central", _model("central"))):
         model.solve(THETA, speeds)
         counts[name] = model.n_force_evaluations
     n_solved = 2 if not _model("forward")._model(THETA)[1] else 1  # mirror-image bearings: one solve for both
     assert counts["forward"] - counts["tangent"] == 4 * n_solved * len(speeds)
+    assert counts["mixed"] - counts["tangent"] == 6 * n_solved * len(speeds)
     assert counts["central"] - counts["tangent"] == 8 * n_solved * len(speeds)

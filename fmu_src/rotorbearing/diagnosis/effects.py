@@ -98,8 +98,9 @@ def reuse_enabled() -> bool:
 SECANT_STEP = 0.01
 
 #: difference schemes of the secant K, D: "forward" (the force at r, which Newton's last evaluation gives, and
-#: at r + h_r e_j, v = h_v e_j: 4 force solves per bearing) or "central" (+-h_r, +-h_v: 8 solves, the earlier path)
-SECANT_SCHEMES = ("forward", "central")
+#: at r + h_r e_j, v = h_v e_j: 4 force solves per bearing), "mixed" (K central, +-h_r; D forward, +h_v: 6
+#: solves) or "central" (+-h_r, +-h_v: 8 solves, the earlier path)
+SECANT_SCHEMES = ("forward", "mixed", "central")
 
 
 def default_secant_scheme() -> str:
@@ -128,6 +129,8 @@ class DiagnosisModel:
         eq. 3; A does not depend on it), so D is the tangent one exactly wherever the set does not change
         over the step; K differs from the tangent by O(step) (the curvature of F in r), a smooth bias
         that the frozen correction removes at the correction point;
+      - ``"mixed"``: K central (+-h in position), D forward; 6 force solves per bearing; K as the tangent to
+        O(step^2), D exactly, wherever the set does not change;
       - ``"central"``: +-h in position and velocity, 8 force solves per bearing; K as the tangent to
         O(step^2) wherever the set does not change.
     """
@@ -244,8 +247,8 @@ class DiagnosisModel:
         system = self.system(theta, omega)
         h_r = self.secant_step * self.rig.radial_clearance_m
         h_v = h_r * max(abs(omega), 1.0)
-        if self.secant_scheme == "forward":
-            return self._forward_secant(system, r, h_r, h_v, force)
+        if self.secant_scheme in ("forward", "mixed"):
+            return self._forward_secant(system, r, h_r, h_v, force, central_position=self.secant_scheme == "mixed")
         # the 8 states in the order (+r_x, -r_x, +v_x, -v_x, +r_y, -r_y, +v_y, -v_y), one batch per bearing
         q, qd = [], []
         for j in range(2):
@@ -259,21 +262,26 @@ class DiagnosisModel:
         D = -np.column_stack([(F[j, 2] - F[j, 3]) / (2 * h_v) for j in range(2)])
         return K, D
 
-    def _forward_secant(self, system, r, h_r, h_v, force):
-        """Forward differences: the states (+r_x, +v_x, +r_y, +v_y), one batch per bearing, and the force at
-        r prepended to the batch when it is not given (then it warm-starts the others, as in Newton)."""
+    def _forward_secant(self, system, r, h_r, h_v, force, central_position=False):
+        """Forward differences: the states (+r_x, +v_x, +r_y, +v_y) (with ``central_position`` also -r_x,
+        -r_y, and K by central differences), one batch per bearing, and the force at r prepended to the batch
+        when it is not given (then it warm-starts the others, as in Newton)."""
         q, qd = ([], []) if force is not None else ([r], [np.zeros(2)])
+        zero = np.zeros(2)
         for j in range(2):
             e = np.zeros(2)
             e[j] = 1.0
-            q += [r + e * h_r, r]
-            qd += [np.zeros(2), e * h_v]
+            q += [r + e * h_r, r] + ([r - e * h_r] if central_position else [])
+            qd += [zero, e * h_v] + ([zero] if central_position else [])
         F = system.generalized_fluid_forces(np.array(q), np.array(qd))
         self.n_force_evaluations += system.n_force_evaluations
         if force is None:
             force, F = F[0], F[1:]
-        F = F.reshape(2, 2, 2)
-        K = -np.column_stack([(F[j, 0] - force) / h_r for j in range(2)])
+        F = F.reshape(2, -1, 2)
+        if central_position:
+            K = -np.column_stack([(F[j, 0] - F[j, 2]) / (2 * h_r) for j in range(2)])
+        else:
+            K = -np.column_stack([(F[j, 0] - force) / h_r for j in range(2)])
         D = -np.column_stack([(F[j, 1] - force) / h_v for j in range(2)])
         return K, D
 
