@@ -104,9 +104,10 @@ SECANT_SCHEMES = ("forward", "mixed", "central")
 
 
 def default_secant_scheme() -> str:
-    """The secant scheme of a model that names none: ``ROTORBEARING_SECANT_SCHEME`` (default "forward"), for
-    side-by-side benchmarks of the two schemes."""
-    return os.environ.get("ROTORBEARING_SECANT_SCHEME", "forward").strip().lower() or "forward"
+    """The secant scheme of a model that names none: ``ROTORBEARING_SECANT_SCHEME`` (default "central"), for
+    side-by-side benchmarks of the schemes. "forward" is not the default: it loses the test suite's large groove
+    pressure (docs/diagnosis.md, "The secant's difference scheme")."""
+    return os.environ.get("ROTORBEARING_SECANT_SCHEME", "central").strip().lower() or "central"
 
 
 class DiagnosisModel:
@@ -123,7 +124,7 @@ class DiagnosisModel:
       (tangent on the fine mesh minus secant on the coarse one, see :mod:`.fit`) restores the data's
       definition at the correction point. ``secant_scheme`` (:data:`SECANT_SCHEMES`):
 
-      - ``"forward"`` (default): the force at the equilibrium r (Newton's last evaluation, no solve of its
+      - ``"forward"``: the force at the equilibrium r (Newton's last evaluation, no solve of its
         own) and at r + h e_j, v = h_v e_j; 4 force solves per bearing. At a fixed cavitation set the
         film force is affine in the journal velocity (the velocity enters only the squeeze term of b,
         eq. 3; A does not depend on it), so D is the tangent one exactly wherever the set does not change
@@ -131,8 +132,8 @@ class DiagnosisModel:
         that the frozen correction removes at the correction point;
       - ``"mixed"``: K central (+-h in position), D forward; 6 force solves per bearing; K as the tangent to
         O(step^2), D exactly, wherever the set does not change;
-      - ``"central"``: +-h in position and velocity, 8 force solves per bearing; K as the tangent to
-        O(step^2) wherever the set does not change.
+      - ``"central"`` (default, :func:`default_secant_scheme`): +-h in position and velocity, 8 force solves
+        per bearing; K as the tangent to O(step^2) wherever the set does not change.
     """
 
     def __init__(self, rig: RigParameters, mesh=(16, 3), linearization="tangent", secant_step=SECANT_STEP,

@@ -13,7 +13,7 @@ centre, e.g. a groove pressure that fills the film at high speed, or a film just
 small cavitated zone falls between the fine mesh's nodes) the largest ``|FINE_MESH - check mesh|`` over a
 coarser and a finer check mesh (:data:`CHECK_MESHES`) becomes the observation's model sigma
 (:meth:`Problem.with_mesh_uncertainty`).
-The coarse model's K, D are secant (forward force differences, :class:`.effects.DiagnosisModel`): its
+The coarse model's K, D are secant (force differences, :class:`.effects.DiagnosisModel`): its
 frozen-set tangent jumps when a node changes set, and a fit on a discontinuous objective stalls. A
 candidate changes the coarse mesh's error (a tilt changes D), so every candidate gets its own
 correction at its own fit before it is compared.
