@@ -58,7 +58,7 @@ def _foreign_folder(out, seed):
     generate(out, misalignment_m=A, seed=seed, **dict(GEN, mesh=(16, 3), orbit_mesh=(40, 6)), orbit_method="LSODA")
     folder = read_folder(out)
     rig = folder.rig
-    model = DiagnosisModel(rig, (96, 8), linearization="secant", secant_step=0.02, secant_scheme="central")
+    model = DiagnosisModel(rig, (96, 8), linearization="secant", secant_step=0.02)
     theta = {"a_x": A[0], "a_y": A[1]}
     ref = float(rig.reference_speed_rps)
     state = model.solve(theta, sorted(set(SPEEDS) | {ref}), SPEEDS)

@@ -93,21 +93,9 @@ def reuse_enabled() -> bool:
     return os.environ.get("ROTORBEARING_DIAGNOSIS_REUSE", "1").strip().lower() not in ("0", "false", "no", "off")
 
 
-#: step of the secant linearisation: position step / radial clearance (the velocity step is this times the
-#: clearance times Omega, so that both perturb the film by about as much)
+#: half-width of the secant linearisation: position step / radial clearance (the velocity step is this
+#: times the clearance times Omega, so that both perturb the film by about as much)
 SECANT_STEP = 0.01
-
-#: difference schemes of the secant K, D: "forward" (the force at r, which Newton's last evaluation gives, and
-#: at r + h_r e_j, v = h_v e_j: 4 force solves per bearing), "mixed" (K central, +-h_r; D forward, +h_v: 6
-#: solves) or "central" (+-h_r, +-h_v: 8 solves, the earlier path)
-SECANT_SCHEMES = ("forward", "mixed", "central")
-
-
-def default_secant_scheme() -> str:
-    """The secant scheme of a model that names none: ``ROTORBEARING_SECANT_SCHEME`` (default "central"), for
-    side-by-side benchmarks of the schemes. "forward" is not the default: it loses the test suite's large groove
-    pressure (docs/diagnosis.md, "The secant's difference scheme")."""
-    return os.environ.get("ROTORBEARING_SECANT_SCHEME", "central").strip().lower() or "central"
 
 
 class DiagnosisModel:
@@ -119,35 +107,20 @@ class DiagnosisModel:
       the virtual rig reports. On a coarse mesh they jump whenever a node enters or leaves the
       cavitated set (16x3: d by up to 14 % at 40 rev/s for a 0.02 mrad change of tilt), which makes a
       fit's objective discontinuous in the parameters;
-    * ``"secant"`` -- differences of the (continuous) force over :data:`SECANT_STEP` of the clearance:
-      continuous in every parameter. The fits use it on the coarse mesh; the frozen fine-mesh correction
+    * ``"secant"`` -- central differences of the (continuous) force over +-:data:`SECANT_STEP` of the
+      clearance: continuous in every parameter, the same as the tangent to O(step^2) wherever the set
+      does not change. The fits use it on the coarse mesh; the frozen fine-mesh correction
       (tangent on the fine mesh minus secant on the coarse one, see :mod:`.fit`) restores the data's
-      definition at the correction point. ``secant_scheme`` (:data:`SECANT_SCHEMES`):
-
-      - ``"forward"``: the force at the equilibrium r (Newton's last evaluation, no solve of its
-        own) and at r + h e_j, v = h_v e_j; 4 force solves per bearing. At a fixed cavitation set the
-        film force is affine in the journal velocity (the velocity enters only the squeeze term of b,
-        eq. 3; A does not depend on it), so D is the tangent one exactly wherever the set does not change
-        over the step; K differs from the tangent by O(step) (the curvature of F in r), a smooth bias
-        that the frozen correction removes at the correction point;
-      - ``"mixed"``: K central (+-h in position), D forward; 6 force solves per bearing; K as the tangent to
-        O(step^2), D exactly, wherever the set does not change;
-      - ``"central"`` (default, :func:`default_secant_scheme`): +-h in position and velocity, 8 force solves
-        per bearing; K as the tangent to O(step^2) wherever the set does not change.
+      definition at the correction point.
     """
 
-    def __init__(self, rig: RigParameters, mesh=(16, 3), linearization="tangent", secant_step=SECANT_STEP,
-                 secant_scheme=None):
+    def __init__(self, rig: RigParameters, mesh=(16, 3), linearization="tangent", secant_step=SECANT_STEP):
         if linearization not in ("tangent", "secant"):
             raise ValueError(f"linearization must be 'tangent' or 'secant', got {linearization!r}")
         if not 0 < secant_step < 0.5:
             raise ValueError(f"secant_step is a fraction of the clearance in (0, 0.5), got {secant_step!r}")
-        secant_scheme = default_secant_scheme() if secant_scheme is None else secant_scheme
-        if secant_scheme not in SECANT_SCHEMES:
-            raise ValueError(f"secant_scheme must be one of {list(SECANT_SCHEMES)}, got {secant_scheme!r}")
         self.linearization = linearization
         self.secant_step = float(secant_step)
-        self.secant_scheme = secant_scheme
         self.rig = rig
         self.mesh = (int(mesh[0]), int(mesh[1]))
         self.m = rig.rotor_mass_kg
@@ -242,14 +215,11 @@ class DiagnosisModel:
             return F, None, None
         return F, sum(x.stiffness for x in res), sum(x.damping for x in res)
 
-    def secant_coefficients(self, theta, r, omega, force=None):
-        """Pair K, D by differences of the force (see the class docstring): forward differences from the pair
-        force ``force`` at r (solved here if None) with 4 force solves per bearing, or central ones with 8."""
+    def secant_coefficients(self, theta, r, omega):
+        """Pair K, D by central differences of the force (see the class docstring): 8 force solves per bearing."""
         system = self.system(theta, omega)
         h_r = self.secant_step * self.rig.radial_clearance_m
         h_v = h_r * max(abs(omega), 1.0)
-        if self.secant_scheme in ("forward", "mixed"):
-            return self._forward_secant(system, r, h_r, h_v, force, central_position=self.secant_scheme == "mixed")
         # the 8 states in the order (+r_x, -r_x, +v_x, -v_x, +r_y, -r_y, +v_y, -v_y), one batch per bearing
         q, qd = [], []
         for j in range(2):
@@ -261,29 +231,6 @@ class DiagnosisModel:
         self.n_force_evaluations += system.n_force_evaluations
         K = -np.column_stack([(F[j, 0] - F[j, 1]) / (2 * h_r) for j in range(2)])
         D = -np.column_stack([(F[j, 2] - F[j, 3]) / (2 * h_v) for j in range(2)])
-        return K, D
-
-    def _forward_secant(self, system, r, h_r, h_v, force, central_position=False):
-        """Forward differences: the states (+r_x, +v_x, +r_y, +v_y) (with ``central_position`` also -r_x,
-        -r_y, and K by central differences), one batch per bearing, and the force at r prepended to the batch
-        when it is not given (then it warm-starts the others, as in Newton)."""
-        q, qd = ([], []) if force is not None else ([r], [np.zeros(2)])
-        zero = np.zeros(2)
-        for j in range(2):
-            e = np.zeros(2)
-            e[j] = 1.0
-            q += [r + e * h_r, r] + ([r - e * h_r] if central_position else [])
-            qd += [zero, e * h_v] + ([zero] if central_position else [])
-        F = system.generalized_fluid_forces(np.array(q), np.array(qd))
-        self.n_force_evaluations += system.n_force_evaluations
-        if force is None:
-            force, F = F[0], F[1:]
-        F = F.reshape(2, -1, 2)
-        if central_position:
-            K = -np.column_stack([(F[j, 0] - F[j, 2]) / (2 * h_r) for j in range(2)])
-        else:
-            K = -np.column_stack([(F[j, 0] - force) / h_r for j in range(2)])
-        D = -np.column_stack([(F[j, 1] - force) / h_v for j in range(2)])
         return K, D
 
     # -- equilibria ----------------------------------------------------------------------------
@@ -329,13 +276,13 @@ class DiagnosisModel:
             eq = equilibrium(system, r0, tol=NEWTON_TOL_M / system.clearance, residual_rtol=NEWTON_RESIDUAL_RTOL)
         finally:
             self.n_force_evaluations += system.n_force_evaluations
-        return eq.q, eq.stiffness_q, eq.damping_q, system.generalized_fluid_force(eq.bearing_results)
+        return eq.q, eq.stiffness_q, eq.damping_q
 
     def solve(self, theta, speeds, coefficient_speeds=None) -> ModelState:
         """Equilibria at ``speeds`` (rev/s), continuation from the highest speed, warm-started.
 
         K, D of the state come from the model's linearisation at ``coefficient_speeds`` (default: all);
-        elsewhere they are Newton's tangent ones (the secant costs 4 or 8 force solves per bearing).
+        elsewhere they are Newton's tangent ones (the secant costs 8 force solves per bearing).
         The last few states are kept: a fit starts where the previous one ended and a correction refresh
         solves where the fit stands, so the same parameters come back (the state is returned as it was).
         """
@@ -364,7 +311,7 @@ class DiagnosisModel:
             for g in guesses:
                 self._set_warm_start(theta, s)
                 try:
-                    r, K, D, F = self._newton(theta, omega, g)
+                    r, K, D = self._newton(theta, omega, g)
                     break
                 except (EquilibriumFailure, np.linalg.LinAlgError, BearingInputError) as exc:
                     last = exc
@@ -376,7 +323,7 @@ class DiagnosisModel:
             Kt_out[s] = K
             if self.linearization == "secant" and s in coefficient_speeds:
                 try:
-                    K, D = self.secant_coefficients(theta, r, omega, force=F)
+                    K, D = self.secant_coefficients(theta, r, omega)
                 except BearingInputError:  # within the step of the wall: keep the tangent ones
                     pass
             r_out[s], K_out[s], D_out[s] = r, K, D
@@ -388,7 +335,7 @@ class DiagnosisModel:
         of its own: at every speed one Newton step of the equilibrium at ``theta`` from ``state``'s r,
         with ``state``'s Jacobian (the implicit function theorem, first order:
         ``r' = r - (c + K_t)^-1 (c r - F(r; theta))``, one force solve per bearing), then K, D at r' by the
-        model's linearisation (the secant's 5 or 8 force solves at ``state``'s coefficient speeds, the tangent
+        model's linearisation (the secant's 8 force solves at ``state``'s coefficient speeds, the tangent
         elsewhere). For the fits' parameter Jacobian (:meth:`.fit.Problem.fit`): a column
         ``(prediction(perturbed_state) - prediction(state)) / h`` differs from a finite difference of full
         solves by O(h) (the r of a full solve and r' differ by O(h^2)), as the finite difference differs

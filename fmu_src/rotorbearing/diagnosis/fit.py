@@ -13,7 +13,7 @@ centre, e.g. a groove pressure that fills the film at high speed, or a film just
 small cavitated zone falls between the fine mesh's nodes) the largest ``|FINE_MESH - check mesh|`` over a
 coarser and a finer check mesh (:data:`CHECK_MESHES`) becomes the observation's model sigma
 (:meth:`Problem.with_mesh_uncertainty`).
-The coarse model's K, D are secant (force differences, :class:`.effects.DiagnosisModel`): its
+The coarse model's K, D are secant (central force differences, :class:`.effects.DiagnosisModel`): its
 frozen-set tangent jumps when a node changes set, and a fit on a discontinuous objective stalls. A
 candidate changes the coarse mesh's error (a tilt changes D), so every candidate gets its own
 correction at its own fit before it is compared.
@@ -170,10 +170,10 @@ class Problem:
     """
 
     def __init__(self, obs, rig, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, nonlinear_orbit=True, linearization="secant",
-                 check_mesh=CHECK_MESHES, secant_scheme=None):
+                 check_mesh=CHECK_MESHES):
         self.obs = obs
         self.rig = rig
-        self.model = DiagnosisModel(rig, mesh, linearization=linearization, secant_scheme=secant_scheme)
+        self.model = DiagnosisModel(rig, mesh, linearization=linearization)
         # the fine mesh gives the data's definition of K, D (tangent): the correction restores it
         self.fine = DiagnosisModel(rig, fine_mesh) if fine_mesh and tuple(fine_mesh) != tuple(mesh) else None
         self.checks = tuple(DiagnosisModel(rig, m) for m in _meshes(check_mesh)

@@ -408,7 +408,6 @@ def problem_spec(problem, folder_path):
     return dict(folder=str(folder_path), mesh=list(problem.model.mesh),
                 fine_mesh=list(problem.fine.mesh) if problem.fine is not None else None,
                 nonlinear_orbit=bool(problem.nonlinear_orbit), linearization=problem.model.linearization,
-                secant_scheme=problem.model.secant_scheme,
                 sigma_noise=problem.obs.sigma_noise.copy(), sigma_model=problem.obs.sigma_model.copy(),
                 corr=corr, dB1=dB1, dB3=dB3, guesses=problem.model.guesses(),
                 fine_guesses=problem.fine.guesses() if problem.fine is not None else None,
@@ -427,8 +426,7 @@ def _rebuild(spec, fine):
                               sigma_model=np.asarray(spec["sigma_model"], float))
     problem = Problem(obs, folder.rig, mesh=tuple(spec["mesh"]),
                       fine_mesh=tuple(spec["fine_mesh"]) if fine and spec["fine_mesh"] else None,
-                      nonlinear_orbit=spec["nonlinear_orbit"], linearization=spec["linearization"], check_mesh=None,
-                      secant_scheme=spec.get("secant_scheme"))
+                      nonlinear_orbit=spec["nonlinear_orbit"], linearization=spec["linearization"], check_mesh=None)
     problem = problem.with_corrections(Corrections(spec["corr"], spec["dB1"], spec["dB3"]))
     problem.model.set_guesses(spec.get("guesses"))  # warm starts: equilibria and cavitation sets per speed
     if problem.fine is not None:
