@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections import defaultdict
@@ -92,6 +93,8 @@ def main(argv=None):
     ap.add_argument("--json", help="write the tables' numbers here")
     ap.add_argument("--phases", action="store_true", help="also time each phase as a whole (module docstring)")
     ap.add_argument("--result", help="write the diagnosis's diagnosis.json content here")
+    ap.add_argument("--fit-parts", action="store_true",
+                    help="also file the search's fits by stage and part (examples/fit_parts.py)")
     args = ap.parse_args(argv)
     counts = defaultdict(lambda: [0, 0.0, 0.0])
     phases = defaultdict(lambda: [0, 0.0, 0.0])
@@ -118,8 +121,13 @@ def main(argv=None):
     whole = defaultdict(lambda: [0, 0.0])  # phase -> [calls, exclusive CPU s]
     if args.phases:
         install_phase_timers(whole)
+    if args.fit_parts:
+        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+        import fit_parts
 
-    import os
+        parts, moves = defaultdict(lambda: [0, 0, 0.0, 0]), defaultdict(list)
+        fit_parts.install(parts, moves)
+
     load0 = list(os.getloadavg())
     w0, c0 = time.perf_counter(), time.process_time()
     r = diagnose(args.folder, None, plots=False, log=False)
@@ -139,6 +147,8 @@ def main(argv=None):
         for key, (n, c) in sorted(list(whole.items()) + [("rest (baseline, selection, report)", (1, other))],
                                   key=lambda kv: -kv[1][1]):
             print(f"| {key} | {n} | {c:.1f} s | {100 * c / cpu:.1f} % |")
+    if args.fit_parts:
+        fit_parts.print_parts(parts, moves, cpu)
     if args.result:
         with open(args.result, "w") as f:
             json.dump({**r.to_json(), "_cpu_s": cpu, "_wall_s": wall, "_load": [load0, list(os.getloadavg())]}, f)

@@ -1,0 +1,115 @@
+"""Where the global search's fits spend their bearing solves and CPU, part by part (docs/performance.md,
+"Diagnosis", 2026-12-18 late evening): every :meth:`Problem.fit` and :meth:`Problem.corrections_at` of the
+search is filed under its stage (brief fits of the starts, screening, refinement) and its part (the profile of
+the other parameters, the joint fit, the fine tasks' first one-step fit, the fine-mesh corrections).
+
+    python examples/fit_parts.py search ROOT CASE ... [search_failure_rate flags]   # search only
+    python examples/profile_diagnosis.py FOLDER --phases --fit-parts                  # whole diagnosis
+
+Also counts the accepted steps of each part's fits and how far each profile moved the misalignment and the
+accepted effects (in units of their finite-difference steps), which says whether a profile was paid for nothing.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+
+def _stage(frame, effects_arg):
+    """(stage, part) of a fit called from ``frame``."""
+    in_corrected = False
+    while frame is not None:
+        name = frame.f_code.co_name
+        if name == "corrected_fit":
+            in_corrected = True
+        if name in ("coarse_fit_task", "refine_fit_task"):
+            task = frame.f_locals.get("task", {})
+            task_effects = tuple(frame.f_locals.get("effects") or task.get("effects") or ())
+            if name == "coarse_fit_task":
+                stage = "brief fits"
+            else:
+                stage = "refinement" if task.get("resume") is not None or task.get("cycles", 2) != 1 else "screening"
+            if effects_arg is None:
+                return stage, "fine-mesh corrections"
+            if stage != "brief fits" and not in_corrected:
+                return stage, "first one-step fit"
+            return stage, "profile" if len(tuple(effects_arg)) < len(task_effects) else "joint fit"
+        frame = frame.f_back
+    return "outside the search", "corrections" if effects_arg is None else "fits"
+
+
+def install(parts, moves):
+    """Wrap Problem.fit and Problem.corrections_at; ``parts[(stage, part)] = [calls, solves, CPU s, steps]``,
+    ``moves[stage]``: per profile the largest move of a profiled parameter in units of its step."""
+    from rotorbearing.diagnosis import fit as fit_module
+
+    P = fit_module.Problem
+    original_fit, original_corrections = P.fit, P.corrections_at
+    depth = [0]
+
+    def counted(original, is_fit):
+        def wrapper(self, *a, **k):
+            if depth[0]:
+                return original(self, *a, **k)
+            effects = (a[0] if a else k.get("effects")) if is_fit else None
+            key = _stage(sys._getframe(1), effects)
+            s0, c0 = self.bearing_solves, time.process_time()
+            depth[0] += 1
+            try:
+                out = original(self, *a, **k)
+            finally:
+                depth[0] -= 1
+                row = parts[key]
+                row[0] += 1
+                row[1] += self.bearing_solves - s0
+                row[2] += time.process_time() - c0
+            if is_fit:
+                parts[key][3] += out.iterations
+                if key[1] == "profile":
+                    theta0 = a[1] if len(a) > 1 else k.get("theta0")
+                    spec = fit_module.nl_spec(tuple(effects))
+                    moves[key[0]].append(max(abs(float(out.theta[n]) - float(theta0.get(n, d))) / step
+                                             for n, d, step, *_ in spec))
+            return out
+        return wrapper
+
+    P.fit = counted(original_fit, True)
+    P.corrections_at = counted(original_corrections, False)
+
+
+def print_parts(parts, moves, cpu=None):
+    total_s = sum(v[1] for v in parts.values())
+    total_c = sum(v[2] for v in parts.values())
+    print("| stage | part | calls | accepted steps | bearing solves | share | CPU s | share |")
+    print("|---|---|---|---|---|---|---|---|")
+    for (stage, part), (n, s, c, it) in sorted(parts.items()):
+        print(f"| {stage} | {part} | {n} | {it} | {s:,} | {100 * s / max(total_s, 1):.1f} % | {c:.1f} | "
+              f"{100 * c / max(total_c, 1e-9):.1f} % |")
+    print(f"| all | | | | {total_s:,} | | {total_c:.1f} | |" + (f" (process CPU {cpu:.1f} s)" if cpu else ""))
+    for stage, m in sorted(moves.items()):
+        if m:
+            m = sorted(m)
+            print(f"profiles of {stage}: {len(m)}, largest move in steps: median {m[len(m) // 2]:.2f}, "
+                  f"< 1 step: {sum(v < 1 for v in m)}, < 0.1 step: {sum(v < 0.1 for v in m)}")
+
+
+def main(argv):
+    if not argv or argv[0] != "search":
+        raise SystemExit(__doc__)
+    sys.path.insert(0, str(Path(__file__).parent))
+    import search_failure_rate as sfr
+
+    parts = defaultdict(lambda: [0, 0, 0.0, 0])
+    moves = defaultdict(list)
+    install(parts, moves)
+    args = argv[1:]
+    c0 = time.process_time()
+    sfr.main(args[0], [a for a in args[1:] if not a.startswith("--")], profile_first="--profile-first" in args,
+             search_only=True, cycles=int(next((a.split("=")[1] for a in args if a.startswith("--cycles=")), 2)))
+    print_parts(parts, moves, time.process_time() - c0)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
