@@ -264,3 +264,40 @@ def test_mesh_uncertainty_bounds_the_fine_mesh_error_just_short_of_a_full_film(t
     own_c, transferred_c = coefficients(finer, own), coefficients(finer, transferred)
     for name in "KkDd":
         assert abs(transferred_c[name] - own_c[name]) < 0.05 * abs(fine[name] - own_c[name]) + 1e-3 * abs(own_c["k"])
+
+
+def test_a_fit_after_its_profile_reuses_the_profiles_columns_with_the_same_result(problem_and_start):
+    """The global search's profile-then-fit pair (search._profiled_fit): the misalignment fitted at a fixed
+    viscosity factor, then both from there. The profile's last Jacobian was computed at the joint fit's start,
+    so its two misalignment columns are the joint fit's first ones: the joint fit with them (known_columns)
+    follows the path of the one that solves them again (end point within 0.01 SE, chi^2 within 0.01:
+    the Newton tolerance of the warm starts) and solves the bearings for one column (the factor's) where the other
+    solves three. Columns are not taken where they do not hold (other corrections)."""
+    from rotorbearing.diagnosis.fit import Corrections
+
+    problem, start = problem_and_start
+    theta = {**start, "factor": 1.1}
+    profile = problem.fit((), theta, max_iter=30, covariance=False)
+    assert profile.success and profile.end_columns is not None
+    assert set(profile.end_columns.columns) == {"a_x", "a_y"}
+    effects = ("viscosity_change",)
+
+    def joint(known):
+        s0 = problem.bearing_solves
+        f = problem.fit(effects, profile.theta, max_iter=1, covariance=False, known_columns=known)
+        return f, problem.bearing_solves - s0
+
+    problem.fit(effects, start, max_iter=1, covariance=False)  # the state cache away from profile.theta
+    again, solves_again = joint(None)
+    problem.fit(effects, start, max_iter=1, covariance=False)
+    reused, solves_reused = joint(profile.end_columns)
+    # the columns solved again differ from the profile's by the Newton tolerance of their warm starts only
+    se = problem.fit(effects, again.theta, max_iter=30).stderr()
+    assert reused.chi2 == pytest.approx(again.chi2, abs=0.01)
+    for name in ("a_x", "a_y", "factor"):
+        assert abs(reused.theta[name] - again.theta[name]) < 0.01 * se[name]
+    per_column = (solves_again - solves_reused) / 2
+    assert per_column > 0 and solves_reused < solves_again
+    other = Corrections(problem.corrections.corr + 1e-9, problem.corrections.dB1, problem.corrections.dB3)
+    assert not profile.end_columns.usable(profile.theta, other, problem.obs, np.ones(problem.obs.n, bool),
+                                          profile.end_columns.lin_names)
