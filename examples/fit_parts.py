@@ -77,6 +77,32 @@ def install(parts, moves):
 
     P.fit = counted(original_fit, True)
     P.corrections_at = counted(original_corrections, False)
+    _report_duplicates()
+
+
+def _report_duplicates():
+    """After every global search: which screened basins ended within one radius of a better screened one (the
+    same basin after one cycle), and whether the refined ones did."""
+    from rotorbearing.diagnosis import search
+
+    original = search.global_search
+
+    def reporting(fit_task, refine_task, base_task, space, **k):
+        res = original(fit_task, refine_task, base_task, space, **k)
+        radius = k.get("radius", 1.0)
+        done = sorted((b for b in res.basins if b.screened_fun is not None), key=lambda b: b.screened_fun)
+        dup = [any(space.distance(b.screened["x"], a.screened["x"]) <= radius for a in done[:i])
+               for i, b in enumerate(done)]
+        refined = [b for b in done if b.refined_fun is not None]
+        same = (len(refined) == 2 and space.distance(refined[0].refined_x, refined[1].refined_x) <= radius)
+        print(f"[search {base_task['effects'][-1]}] basins {len(res.basins)}, screened {len(done)} "
+              f"(duplicates of a better screened one: {sum(dup)}; screened chi2 "
+              f"{', '.join(f'{b.screened_fun:.1f}' + ('*' if d else '') for b, d in zip(done, dup))}); "
+              f"refined {len(refined)}, top two screened the same basin: {len(done) > 1 and dup[1]}, "
+              f"refined the same basin: {same}; best {res.fun:.2f}", flush=True)
+        return res
+
+    search.global_search = reporting
 
 
 def print_parts(parts, moves, cpu=None):
