@@ -11,10 +11,16 @@ accepted effects (in units of their finite-difference steps), which says whether
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections import defaultdict
 from pathlib import Path
+
+
+#: FIT_PARTS_TRACE=1: print chi2 at every accepted point of the screening's and refinement's fits
+TRACE = os.environ.get("FIT_PARTS_TRACE", "0") == "1"
+trace = []
 
 
 def _stage(frame, effects_arg):
@@ -56,6 +62,7 @@ def install(parts, moves):
             effects = (a[0] if a else k.get("effects")) if is_fit else None
             key = _stage(sys._getframe(1), effects)
             s0, c0 = self.bearing_solves, time.process_time()
+            del trace[:]
             depth[0] += 1
             try:
                 out = original(self, *a, **k)
@@ -67,6 +74,9 @@ def install(parts, moves):
                 row[2] += time.process_time() - c0
             if is_fit:
                 parts[key][3] += out.iterations
+                if TRACE and key[0] in ("screening", "refinement") and key[1] != "first one-step fit":
+                    print(f"  [{key[0]} {key[1]}] chi2 at accepted points: "
+                          f"{' '.join(f'{v:.2f}' for v in trace)} -> {out.chi2:.2f} ({out.message})", flush=True)
                 if key[1] == "profile":
                     theta0 = a[1] if len(a) > 1 else k.get("theta0")
                     spec = fit_module.nl_spec(tuple(effects))
@@ -75,6 +85,18 @@ def install(parts, moves):
             return out
         return wrapper
 
+    import scipy.optimize
+
+    original_lsq = scipy.optimize.least_squares
+
+    def traced_lsq(fun, x0, *a, jac=None, **k):
+        def traced_jac(x, *ja):  # least_squares asks for a Jacobian at the start and at every accepted point
+            r = fun(x)  # the fit's residuals there are cached: no evaluation
+            trace.append(float(r @ r))
+            return jac(x, *ja)
+        return original_lsq(fun, x0, *a, jac=traced_jac if callable(jac) else jac, **k)
+
+    scipy.optimize.least_squares = traced_lsq
     P.fit = counted(original_fit, True)
     P.corrections_at = counted(original_corrections, False)
     _report_duplicates()
