@@ -341,7 +341,7 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
             if r is not None:
                 b.screened_fun, b.screened = float(r["fun"]), r
         ranked = sorted((b for b in screened if b.screened_fun is not None), key=lambda b: b.screened_fun)
-        top = ranked[:n_refine]
+        top = _distinct(ranked[:n_refine], lambda b: b.screened["x"], space.distance, radius)
         rest = lambda b: {"start": b.screened["x"], "cycles": cycles - 1, "resume": b.screened}
     else:
         top = basins[:n_refine]
@@ -358,6 +358,17 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
                         basins=basins, best=best, n_starts=len(starts), n_fits=len(ends), n_refined=len(done),
                         bearing_solves=solves, evaluations=evals, success=best is not None, message=msg,
                         runtime_s=time.perf_counter() - t0, failures=failures)
+
+
+def _distinct(basins, point, distance, radius):
+    """``basins`` (best first) without those whose ``point`` lies within ``radius`` of a better one's: two
+    basins of the brief fits that one correction cycle brought together are one basin (the radius that
+    clusters the brief fits), refined once."""
+    kept = []
+    for b in basins:
+        if all(distance(point(b), point(k)) > radius for k in kept):
+            kept.append(b)
+    return kept
 
 
 #: basins screened by one correction cycle before the best n_refine are refined (global_search): the coarse
@@ -488,9 +499,11 @@ def refine_fit_task(task, rng):
     try:
         # the linear parameters at the start
         f = problem.fit(effects, theta, max_iter=1, covariance=False, corrections=corrections)
+        # a resumed basin's cycles start from a fit converged at corrections made at nearly the same point: its
+        # misalignment has followed the candidate, so no profile (corrected_fit: only a basin's first cycle)
         f = corrected_fit(problem, effects, f, cycles=task.get("cycles", 2),
-                          max_iter=task.get("fine_max_iter", FINE_FIT_MAX_ITER),
-                          stop_early=problem.model.reuse, profile_first=bool(task.get("profile_first")))
+                          max_iter=task.get("fine_max_iter", FINE_FIT_MAX_ITER), stop_early=problem.model.reuse,
+                          profile_first=bool(task.get("profile_first")) and resume is None)
     except DEAD_START_ERRORS as exc:  # the fine model has no end point from this basin: not refined
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=problem.bearing_solves)
@@ -528,13 +541,16 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     slopes differ), so one cycle leaves part of the correction's shift to the next fit: every fit that is
     compared with another (the baseline, each accepted model, each refined basin) gets the same cycles, so
     that a candidate does not gain from a cycle the model it is compared with did not get. ``profile_first``:
-    in each cycle the other parameters (the misalignment, the accepted effects: all of ``effects`` but the
-    last) are fitted first at the last effect's current values, then all: far from the baseline a joint step
-    from a misalignment that has not yet followed the candidate moves the candidate instead (a groove pressure
-    onto the plateau where the film is full at every speed)."""
-    for _ in range(cycles):
+    the first cycle's fit begins with the other parameters (the misalignment, the accepted effects: all of
+    ``effects`` but the last) fitted at the last effect's current values, then all: far from the baseline a
+    joint step from a misalignment that has not yet followed the candidate moves the candidate instead (a
+    groove pressure onto the plateau where the film is full at every speed). The later cycles start from a fit
+    converged at corrections made at nearly the same point (the fixed-point iteration moves a third as far in
+    each cycle as in the one before), where the misalignment has followed: no profile there."""
+    for cycle in range(cycles):
         before = fit.theta
-        fit = _profiled_fit(problem, effects, fit.theta, profile_first=profile_first, profile_max_iter=max_iter,
+        fit = _profiled_fit(problem, effects, fit.theta, profile_first=profile_first and cycle == 0,
+                            profile_max_iter=max_iter,
                             max_iter=max_iter, covariance=covariance,
                             corrections=problem.corrections_at(fit.theta, fit.lin, effects))
         if stop_early and _settled(before, fit.theta, effects):
