@@ -21,6 +21,8 @@ from pathlib import Path
 #: FIT_PARTS_TRACE=1: print chi2 at every accepted point of the screening's and refinement's fits
 TRACE = os.environ.get("FIT_PARTS_TRACE", "0") == "1"
 trace = []
+in_jacobian, current = [False], [None]
+split = defaultdict(lambda: [0, 0])  # (stage, part) -> [solves in Jacobian columns, in other evaluations]
 
 
 def _stage(frame, effects_arg):
@@ -61,8 +63,9 @@ def install(parts, moves):
                 return original(self, *a, **k)
             effects = (a[0] if a else k.get("effects")) if is_fit else None
             key = _stage(sys._getframe(1), effects)
-            s0, c0 = self.bearing_solves, time.process_time()
+            s0, c0, e0 = self.bearing_solves, time.process_time(), self.nfev
             del trace[:]
+            current[0] = key
             depth[0] += 1
             try:
                 out = original(self, *a, **k)
@@ -72,6 +75,7 @@ def install(parts, moves):
                 row[0] += 1
                 row[1] += self.bearing_solves - s0
                 row[2] += time.process_time() - c0
+                row[4] += self.nfev - e0
             if is_fit:
                 parts[key][3] += out.iterations
                 if TRACE and key[0] in ("screening", "refinement") and key[1] != "first one-step fit":
@@ -93,10 +97,24 @@ def install(parts, moves):
         def traced_jac(x, *ja):  # least_squares asks for a Jacobian at the start and at every accepted point
             r = fun(x)  # the fit's residuals there are cached: no evaluation
             trace.append(float(r @ r))
-            return jac(x, *ja)
+            in_jacobian[0] = True
+            try:
+                return jac(x, *ja)
+            finally:
+                in_jacobian[0] = False
         return original_lsq(fun, x0, *a, jac=traced_jac if callable(jac) else jac, **k)
 
     scipy.optimize.least_squares = traced_lsq
+    original_evaluate = P.evaluate
+
+    def evaluate(self, *a, **k):  # solves of the Jacobians' columns against those of trial steps
+        s0 = self.bearing_solves
+        try:
+            return original_evaluate(self, *a, **k)
+        finally:
+            split[current[0]][0 if in_jacobian[0] else 1] += self.bearing_solves - s0
+
+    P.evaluate = evaluate
     P.fit = counted(original_fit, True)
     P.corrections_at = counted(original_corrections, False)
     _report_duplicates()
@@ -130,12 +148,14 @@ def _report_duplicates():
 def print_parts(parts, moves, cpu=None):
     total_s = sum(v[1] for v in parts.values())
     total_c = sum(v[2] for v in parts.values())
-    print("| stage | part | calls | accepted steps | bearing solves | share | CPU s | share |")
-    print("|---|---|---|---|---|---|---|---|")
-    for (stage, part), (n, s, c, it) in sorted(parts.items()):
-        print(f"| {stage} | {part} | {n} | {it} | {s:,} | {100 * s / max(total_s, 1):.1f} % | {c:.1f} | "
+    print("| stage | part | calls | accepted steps | model evaluations | bearing solves | share | CPU s | share |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for (stage, part), (n, s, c, it, ev) in sorted(parts.items()):
+        print(f"| {stage} | {part} | {n} | {it} | {ev} | {s:,} | {100 * s / max(total_s, 1):.1f} % | {c:.1f} | "
               f"{100 * c / max(total_c, 1e-9):.1f} % |")
-    print(f"| all | | | | {total_s:,} | | {total_c:.1f} | |" + (f" (process CPU {cpu:.1f} s)" if cpu else ""))
+    print(f"| all | | | | | {total_s:,} | | {total_c:.1f} | |" + (f" (process CPU {cpu:.1f} s)" if cpu else ""))
+    print("solves in Jacobian columns / in the other evaluations (start, trial steps): " + "; ".join(
+        f"{k[0]} {k[1]} {v[0]:,} / {v[1]:,}" for k, v in sorted(split.items(), key=str) if k))
     for stage, m in sorted(moves.items()):
         if m:
             m = sorted(m)
@@ -149,7 +169,7 @@ def main(argv):
     sys.path.insert(0, str(Path(__file__).parent))
     import search_failure_rate as sfr
 
-    parts = defaultdict(lambda: [0, 0, 0.0, 0])
+    parts = defaultdict(lambda: [0, 0, 0.0, 0, 0])
     moves = defaultdict(list)
     install(parts, moves)
     args = argv[1:]

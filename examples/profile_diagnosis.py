@@ -125,7 +125,7 @@ def main(argv=None):
         sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
         import fit_parts
 
-        parts, moves = defaultdict(lambda: [0, 0, 0.0, 0]), defaultdict(list)
+        parts, moves = defaultdict(lambda: [0, 0, 0.0, 0, 0]), defaultdict(list)
         fit_parts.install(parts, moves)
 
     load0 = list(os.getloadavg())
