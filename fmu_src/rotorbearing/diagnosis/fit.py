@@ -99,26 +99,6 @@ class Corrections:
         return cls(np.zeros(n_obs), np.zeros((4, 2)), np.zeros((4, 4)))
 
 
-@dataclass(frozen=True)
-class JacobianColumns:
-    """Finite-difference columns d z / d x of a fit's Jacobian at its end point, for the next fit that starts
-    there (:meth:`Problem.fit`'s ``known_columns``): they hold for a fit of the same observations (``obs``,
-    ``mask``), corrections and linear parameters (``lin_names``) at the same parameters (``theta``, every one
-    of them), since z and its one-sided differences are then the same numbers."""
-
-    theta: dict
-    columns: dict  # parameter name -> column over the masked observations
-    corrections: "Corrections"
-    obs: object
-    mask: np.ndarray
-    lin_names: tuple
-
-    def usable(self, theta, corrections, obs, mask, lin_names_) -> bool:
-        return (corrections is self.corrections and obs is self.obs and tuple(lin_names_) == self.lin_names
-                and np.array_equal(mask, self.mask) and theta.keys() == self.theta.keys()
-                and all(float(theta[k]) == float(self.theta[k]) for k in theta))
-
-
 @dataclass
 class Evaluation:
     pred: np.ndarray
@@ -151,8 +131,6 @@ class FitResult:
     success: bool = True
     message: str = ""
     status: int = 1
-    #: the finite-difference Jacobian's columns at the end point, where the fit computed one there (None else)
-    end_columns: JacobianColumns | None = None
 
     def stderr(self):
         if self.cov is None:
@@ -463,8 +441,7 @@ class Problem:
 
     # ------------------------------------------------------------------ fitting
     def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3, covariance=True,
-            corrections: Corrections | None = None, jacobian_updates="full",
-            known_columns: JacobianColumns | None = None) -> FitResult:
+            corrections: Corrections | None = None, jacobian_updates="full") -> FitResult:
         """Weighted least squares of ``effects`` from ``theta0``: the nonlinear parameters by
         ``scipy.optimize.least_squares`` (trust-region reflective within the parameters' bounds, ``x_scale``
         their finite-difference steps, the Jacobian :func:`finite_difference_jacobian`), the linear ones
@@ -479,19 +456,13 @@ class Problem:
         ``jacobian_updates``: ``"full"`` (a finite-difference Jacobian at every accepted step) or
         ``"broyden"`` (one at the start, then rank-one updates from each accepted step,
         :func:`broyden_update`; for the brief fits of the search, which need a few descent steps, not the
-        Jacobian at the optimum; the covariance's Jacobian is always a full one).
-
-        ``known_columns``: columns of the Jacobian at the start computed by an earlier fit that ended there (its
-        :attr:`FitResult.end_columns`, e.g. a profile of some of these parameters); the first finite-difference
-        Jacobian takes them instead of solving them again when they hold here (:meth:`JacobianColumns.usable`).
-        The result's ``end_columns`` are its own last finite-difference Jacobian's, if computed at its end."""
+        Jacobian at the optimum; the covariance's Jacobian is always a full one)."""
         if jacobian_updates not in JACOBIAN_UPDATES:
             raise ValueError(f"jacobian_updates must be one of {JACOBIAN_UPDATES}, got {jacobian_updates!r}")
         if corrections is not None and corrections is not self.corrections:
             return self.with_corrections(corrections).fit(effects, theta0, mask=mask, max_iter=max_iter, lin0=lin0,
                                                           tol=tol, covariance=covariance,
-                                                          jacobian_updates=jacobian_updates,
-                                                          known_columns=known_columns)
+                                                          jacobian_updates=jacobian_updates)
         effects = tuple(effects)
         spec = nl_spec(effects)
         names, steps, lo, hi = self._parameter_space(spec)
@@ -501,7 +472,6 @@ class Problem:
                 theta[s[0]] = s[1]
         x = np.clip(np.array([theta[n] for n in names], float), lo, hi)
         mask_ = np.ones(self.obs.n, bool) if mask is None else mask
-        lnames = tuple(lin_names(effects, self.obs.has_orbit()))
 
         def th(xv):
             d = dict(theta)
@@ -557,12 +527,7 @@ class Problem:
             if updated:
                 J = broyden_update(jacobians["J"], xv - jacobians["x"], z - jacobians["z"], steps)
             else:  # the first one, and the covariance's
-                known = None
-                if jacobians["n"] == 1 and known_columns is not None and known_columns.usable(
-                        th(xv), self.corrections, self.obs, mask_, lnames):
-                    known = {j: known_columns.columns[n] for j, n in enumerate(names) if n in known_columns.columns}
-                J = finite_difference_jacobian(self, lambda xp: column(xp, base), xv, base, steps, lo, hi, mask_,
-                                               known=known)
+                J = finite_difference_jacobian(self, lambda xp: column(xp, base), xv, base, steps, lo, hi, mask_)
             jacobians.update(x=xv.copy(), z=z.copy(), J=J, updated=updated)
             if jacobians["n"] > max_iter:  # max_iter steps accepted: this is the covariance's Jacobian
                 raise _BudgetSpent(J)
@@ -602,24 +567,18 @@ class Problem:
                 J_end = None
             if J_end is None:
                 J_end = finite_difference_jacobian(self, lambda xp: column(xp, cur), x_end, cur, steps, lo, hi, mask_)
-                jacobians.update(x=np.array(x_end, float), J=J_end, updated=False)
             try:
                 cov = np.linalg.inv(J_end.T @ J_end)
             except np.linalg.LinAlgError:
                 cov = np.linalg.pinv(J_end.T @ J_end)
+        lnames = [n for n in lin_names(effects, self.obs.has_orbit())]
         lin = {k: v for k, v in cur.lin.items() if k != "_cov"}
-        end_columns = None
-        if jacobians["J"] is not None and not jacobians["updated"] and np.array_equal(jacobians["x"], x_end):
-            end_columns = JacobianColumns(theta=th(x_end), columns={n: jacobians["J"][:, j].copy()
-                                                                    for j, n in enumerate(names)},
-                                          corrections=self.corrections, obs=self.obs, mask=mask_.copy(),
-                                          lin_names=lnames)
         n_params = len(names) + len(lnames)
         return FitResult(effects=effects, names=names, theta=th(x), lin=lin, chi2=cur.chi2, z=cur.z, pred=cur.pred,
-                         cov=cov, lin_cov=cur.lin.get("_cov"), lin_names=list(lnames), n_params=n_params,
+                         cov=cov, lin_cov=cur.lin.get("_cov"), lin_names=lnames, n_params=n_params,
                          n_obs=int(mask_.sum()), nfev=self.nfev - nfev0, iterations=it, mask=mask,
                          corrections=self.corrections,
-                         success=status > 0, message=msg, status=status, end_columns=end_columns)
+                         success=status > 0, message=msg, status=status)
 
     def parameter_jacobian(self, effects, theta, mask=None, sensitivities=True):
         """d z / d x of ``effects``' nonlinear parameters at ``theta`` (their :func:`nl_spec` order, x as in
@@ -656,14 +615,10 @@ class Problem:
             lo[:2], hi[:2] = -0.995 * c, 0.995 * c
         return names, steps, lo, hi
 
-    def _jacobian(self, ev, x, cur, steps, lo, hi, mask, known=None):
-        """d z / d x by one-sided differences of ``steps`` (the other side at a bound or without equilibrium);
-        ``known``: column index -> the column, taken as it is (computed by an earlier fit at this point)."""
+    def _jacobian(self, ev, x, cur, steps, lo, hi, mask):
+        """d z / d x by one-sided differences of ``steps`` (the other side at a bound or without equilibrium)."""
         J = np.zeros((int(mask.sum()), len(x)))
         for j in range(len(x)):
-            if known and j in known:
-                J[:, j] = known[j]
-                continue
             h = steps[j]
             xp = x.copy()
             xp[j] = x[j] + h
@@ -700,11 +655,10 @@ def broyden_update(J, dx, dz, scale):
     return J + np.outer(np.asarray(dz, float) - J @ dx, s / scale) / ss
 
 
-def finite_difference_jacobian(problem, ev, x, cur, steps, lo, hi, mask, known=None):
+def finite_difference_jacobian(problem, ev, x, cur, steps, lo, hi, mask):
     """The fit's Jacobian d z / d x at ``x`` (``cur``: the evaluation there): the one call site of the
-    problem's finite-difference Jacobian, so that its implementation can change behind it. ``known``: column
-    index -> a column already computed at ``x`` (not solved again)."""
-    return problem._jacobian(ev, x, cur, steps, lo, hi, mask, known)
+    problem's finite-difference Jacobian, so that its implementation can change behind it."""
+    return problem._jacobian(ev, x, cur, steps, lo, hi, mask)
 
 
 def _meshes(check_mesh) -> tuple:

@@ -562,13 +562,10 @@ def _profiled_fit(problem, effects, theta, *, profile_first, profile_max_iter, m
     """:meth:`.fit.Problem.fit` of ``effects`` from ``theta``; with ``profile_first`` the other parameters (the
     misalignment, the accepted effects: all of ``effects`` but the last) are fitted first, at most
     ``profile_max_iter`` steps, at the last effect's values in ``theta`` (a profile). ``fit_options`` go to both
-    fits (``corrections``, ``jacobian_updates``). The profile's last Jacobian was computed where the fit of all
-    starts, so its columns (the profiled parameters') are that fit's first Jacobian's, not solved again."""
-    known = None
+    fits (``corrections``, ``jacobian_updates``)."""
     if profile_first and effects:
-        profile = problem.fit(effects[:-1], theta, max_iter=profile_max_iter, covariance=False, **fit_options)
-        theta, known = profile.theta, profile.end_columns
-    return problem.fit(effects, theta, max_iter=max_iter, covariance=covariance, known_columns=known, **fit_options)
+        theta = problem.fit(effects[:-1], theta, max_iter=profile_max_iter, covariance=False, **fit_options).theta
+    return problem.fit(effects, theta, max_iter=max_iter, covariance=covariance, **fit_options)
 
 
 def _settled(before, after, effects):
