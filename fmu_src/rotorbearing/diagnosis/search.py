@@ -499,11 +499,9 @@ def refine_fit_task(task, rng):
     try:
         # the linear parameters at the start
         f = problem.fit(effects, theta, max_iter=1, covariance=False, corrections=corrections)
-        # a resumed basin's cycles start from a fit converged at corrections made at nearly the same point: its
-        # misalignment has followed the candidate, so no profile (corrected_fit: only a basin's first cycle)
         f = corrected_fit(problem, effects, f, cycles=task.get("cycles", 2),
-                          max_iter=task.get("fine_max_iter", FINE_FIT_MAX_ITER), stop_early=problem.model.reuse,
-                          profile_first=bool(task.get("profile_first")) and resume is None)
+                          max_iter=task.get("fine_max_iter", FINE_FIT_MAX_ITER),
+                          stop_early=problem.model.reuse, profile_first=bool(task.get("profile_first")))
     except DEAD_START_ERRORS as exc:  # the fine model has no end point from this basin: not refined
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=problem.bearing_solves)
@@ -541,16 +539,13 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     slopes differ), so one cycle leaves part of the correction's shift to the next fit: every fit that is
     compared with another (the baseline, each accepted model, each refined basin) gets the same cycles, so
     that a candidate does not gain from a cycle the model it is compared with did not get. ``profile_first``:
-    the first cycle's fit begins with the other parameters (the misalignment, the accepted effects: all of
-    ``effects`` but the last) fitted at the last effect's current values, then all: far from the baseline a
-    joint step from a misalignment that has not yet followed the candidate moves the candidate instead (a
-    groove pressure onto the plateau where the film is full at every speed). The later cycles start from a fit
-    converged at corrections made at nearly the same point (the fixed-point iteration moves a third as far in
-    each cycle as in the one before), where the misalignment has followed: no profile there."""
-    for cycle in range(cycles):
+    in each cycle the other parameters (the misalignment, the accepted effects: all of ``effects`` but the
+    last) are fitted first at the last effect's current values, then all: far from the baseline a joint step
+    from a misalignment that has not yet followed the candidate moves the candidate instead (a groove pressure
+    onto the plateau where the film is full at every speed)."""
+    for _ in range(cycles):
         before = fit.theta
-        fit = _profiled_fit(problem, effects, fit.theta, profile_first=profile_first and cycle == 0,
-                            profile_max_iter=max_iter,
+        fit = _profiled_fit(problem, effects, fit.theta, profile_first=profile_first, profile_max_iter=max_iter,
                             max_iter=max_iter, covariance=covariance,
                             corrections=problem.corrections_at(fit.theta, fit.lin, effects))
         if stop_early and _settled(before, fit.theta, effects):
