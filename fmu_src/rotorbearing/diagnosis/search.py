@@ -341,7 +341,7 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
             if r is not None:
                 b.screened_fun, b.screened = float(r["fun"]), r
         ranked = sorted((b for b in screened if b.screened_fun is not None), key=lambda b: b.screened_fun)
-        top = _distinct(ranked[:n_refine], lambda b: b.screened["x"], space.distance, radius)
+        top = ranked[:n_refine]
         rest = lambda b: {"start": b.screened["x"], "cycles": cycles - 1, "resume": b.screened}
     else:
         top = basins[:n_refine]
@@ -358,17 +358,6 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
                         basins=basins, best=best, n_starts=len(starts), n_fits=len(ends), n_refined=len(done),
                         bearing_solves=solves, evaluations=evals, success=best is not None, message=msg,
                         runtime_s=time.perf_counter() - t0, failures=failures)
-
-
-def _distinct(basins, point, distance, radius):
-    """``basins`` (best first) without those whose ``point`` lies within ``radius`` of a better one's: two
-    basins of the brief fits that one correction cycle brought together are one basin (the radius that
-    clusters the brief fits), refined once."""
-    kept = []
-    for b in basins:
-        if all(distance(point(b), point(k)) > radius for k in kept):
-            kept.append(b)
-    return kept
 
 
 #: basins screened by one correction cycle before the best n_refine are refined (global_search): the coarse
