@@ -523,8 +523,7 @@ class Problem:
         def jacobian(xv):
             if jacobians["n"] >= max_iter and not covariance:  # max_iter steps accepted, nobody needs J here
                 raise _BudgetSpent(None)
-            if (min_gain is not None and not covariance and jacobians["n"] >= 1
-                    and not np.array_equal(jacobians["x"], xv)):  # xv: an accepted step's point (not a restart)
+            if min_gain is not None and not covariance and jacobians["n"] >= 1:  # xv: an accepted step's point
                 z_now = last["ev"].z[mask_] if np.array_equal(last["x"], xv) else None
                 if z_now is not None and float(jacobians["z"] @ jacobians["z"] - z_now @ z_now) < min_gain:
                     raise _BudgetSpent(None, f"a step gained less than {min_gain} of chi^2")
