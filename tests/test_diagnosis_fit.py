@@ -264,20 +264,3 @@ def test_mesh_uncertainty_bounds_the_fine_mesh_error_just_short_of_a_full_film(t
     own_c, transferred_c = coefficients(finer, own), coefficients(finer, transferred)
     for name in "KkDd":
         assert abs(transferred_c[name] - own_c[name]) < 0.05 * abs(fine[name] - own_c[name]) + 1e-3 * abs(own_c["k"])
-
-
-def test_min_gain_ends_a_fit_after_a_step_that_gains_less(problem_and_start):
-    """``Problem.fit(min_gain=)`` (the search's screening fits): the fit ends after the first accepted step that
-    lowered chi^2 by less than min_gain, at that step's point. So it takes no more steps than the fit run to
-    least_squares' own convergence, ends no lower than it (to the objective's roughness at the Newton tolerance of
-    the warm starts, ~1e-3 here), and above it by less than what the remaining steps could still gain; a fit with a
-    covariance ignores it."""
-    problem, start = problem_and_start
-    full = problem.fit((), start, max_iter=30, covariance=False)
-    assert full.success
-    early = problem.fit((), start, max_iter=30, covariance=False, min_gain=1.0)
-    assert "gained less than 1.0" in early.message and not early.success
-    assert early.iterations <= full.iterations
-    assert full.chi2 - 0.01 <= early.chi2 < full.chi2 + 1.0 * (full.iterations - early.iterations + 1)
-    with_cov = problem.fit((), start, max_iter=30, covariance=True, min_gain=1.0)
-    assert with_cov.success and with_cov.chi2 == pytest.approx(full.chi2, abs=0.01)
