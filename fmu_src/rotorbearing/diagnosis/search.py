@@ -335,7 +335,7 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
     if n_screen > n_refine and cycles > 1:
         screened = basins[:n_screen]
         found, s, e = _fine_stage(refine_task, base_task, screened, workers, progress, failures, "search screen",
-                                  lambda b: {"start": b.x, "cycles": 1, "screen": True})
+                                  lambda b: {"start": b.x, "cycles": 1})
         solves, evals = solves + s, evals + e
         for b, r in zip(screened, found):
             if r is not None:
@@ -488,11 +488,9 @@ def refine_fit_task(task, rng):
     try:
         # the linear parameters at the start
         f = problem.fit(effects, theta, max_iter=1, covariance=False, corrections=corrections)
-        screening = resume is None and task.get("cycles", 2) == 1 and task.get("screen", False)
         f = corrected_fit(problem, effects, f, cycles=task.get("cycles", 2),
                           max_iter=task.get("fine_max_iter", FINE_FIT_MAX_ITER),
-                          stop_early=problem.model.reuse, profile_first=bool(task.get("profile_first")),
-                          min_gain=SCREEN_MIN_GAIN if screening else None)
+                          stop_early=problem.model.reuse, profile_first=bool(task.get("profile_first")))
     except DEAD_START_ERRORS as exc:  # the fine model has no end point from this basin: not refined
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=problem.bearing_solves)
@@ -514,11 +512,6 @@ FINE_FIT_MAX_ITER = 10
 #: misalignment ~150 um from the truth's (a large groove pressure) it was not one, and no start ended in the
 #: truth's basin (docs/diagnosis_search.md, "Profiles and converged fits far from the baseline")
 PROFILE_MAX_ITER = 10
-#: the screening's fits (one correction cycle per basin, to rank the basins) end after a step that gained less than
-#: this much chi^2 (:meth:`.fit.Problem.fit`'s ``min_gain``), where least_squares' relative ftol goes on while a
-#: step gains 1e-4 of chi^2 (0.01 at a basin's chi^2 ~100: the screened basins differ by units, the selection's
-#: decisions by ln(n) ~ 5 per parameter); the refinement's fits, whose result is the answer, run to ftol
-SCREEN_MIN_GAIN = 0.1
 #: correction cycles (corrections refreshed at the fit, refit) of every fit the selection compares: the
 #: refined basins, the baseline and each accepted model (:func:`corrected_fit`)
 CORRECTION_CYCLES = 3
@@ -528,7 +521,7 @@ SETTLED_FRACTION = 0.1
 
 
 def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3, covariance=False, stop_early=True,
-                  profile_first=False, min_gain=None):
+                  profile_first=False):
     """``fit`` at fine-mesh accuracy: up to ``cycles`` times the corrections refreshed at the fit's point
     (:meth:`.fit.Problem.corrections_at`) and a refit with them; with ``stop_early`` it stops at the fixed
     point (:func:`_settled`). The fixed-point iteration converges linearly (the coarse and the fine model's
@@ -538,14 +531,12 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     in each cycle the other parameters (the misalignment, the accepted effects: all of ``effects`` but the
     last) are fitted first at the last effect's current values, then all: far from the baseline a joint step
     from a misalignment that has not yet followed the candidate moves the candidate instead (a groove pressure
-    onto the plateau where the film is full at every speed). ``min_gain``: each fit also ends after a step that
-    gained less chi^2 than this (:meth:`.fit.Problem.fit`)."""
-    options = {} if min_gain is None else {"min_gain": min_gain}
+    onto the plateau where the film is full at every speed)."""
     for _ in range(cycles):
         before = fit.theta
         fit = _profiled_fit(problem, effects, fit.theta, profile_first=profile_first, profile_max_iter=max_iter,
                             max_iter=max_iter, covariance=covariance,
-                            corrections=problem.corrections_at(fit.theta, fit.lin, effects), **options)
+                            corrections=problem.corrections_at(fit.theta, fit.lin, effects))
         if stop_early and _settled(before, fit.theta, effects):
             break
     return fit
