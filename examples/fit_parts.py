@@ -6,8 +6,11 @@ the other parameters, the joint fit, the fine tasks' first one-step fit, the fin
     python examples/fit_parts.py search ROOT CASE ... [search_failure_rate flags]   # search only
     python examples/profile_diagnosis.py FOLDER --phases --fit-parts                  # whole diagnosis
 
-Also counts the accepted steps of each part's fits and how far each profile moved the misalignment and the
-accepted effects (in units of their finite-difference steps), which says whether a profile was paid for nothing.
+Also counts each part's accepted steps and model evaluations, its bearing solves in Jacobian columns against those
+of its other evaluations (start and trial points), how far each profile moved the misalignment and the accepted
+effects (in units of their finite-difference steps: was the profile paid for nothing?), and after each search which
+screened basins ended within one radius of a better one. ``FIT_PARTS_TRACE=1`` prints chi^2 at every accepted point
+of the screening's and refinement's fits.
 """
 from __future__ import annotations
 
