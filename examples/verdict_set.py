@@ -1,7 +1,8 @@
 """Diagnose one folder and write its verdict as JSON (status, effects, parameters with their standard errors,
 misalignment, bearing solves, CPU seconds), for the fixed verdict set's side-by-side comparison of two code
 versions (docs/performance.md, "Diagnosis"); ``--compare A.json B.json`` prints how far B moved from A in
-units of A's standard errors.
+units of A's standard errors (a direction pair whose sign does not matter, the tilt's: its registry search axis has
+period pi, is compared with B's pair or its negative, whichever is nearer).
 
     python examples/verdict_set.py run FOLDER OUT.json
     python examples/verdict_set.py compare A.json B.json
@@ -38,8 +39,39 @@ def run(folder, out):
     print(json.dumps(rec))
 
 
+def _sign_symmetric_pairs():
+    """Parameter-name pairs ("effect.x", "effect.y") that act alike with both signs (search axis of period pi)."""
+    import math
+
+    from rotorbearing import effects as registry
+
+    pairs = []
+    for name in registry.names():
+        for axis in registry.get(name).search or ():
+            if axis.kind == "direction" and abs(axis.period - math.pi) < 1e-12:
+                pairs.append(tuple(f"{name}.{n}" for n in axis.names))
+    return pairs
+
+
+def _aligned(a_params, b_params):
+    """B's parameters with each sign-symmetric pair negated where its negative is nearer A's (in A's SEs)."""
+    out = dict(b_params)
+    for px, py in _sign_symmetric_pairs():
+        if not all(n in a_params and n in b_params for n in (px, py)):
+            continue
+        (ax, sx), (ay, sy) = a_params[px], a_params[py]
+        bx, by = b_params[px][0], b_params[py][0]
+        d_same = ((bx - ax) / sx) ** 2 + ((by - ay) / sy) ** 2
+        d_flip = ((-bx - ax) / sx) ** 2 + ((-by - ay) / sy) ** 2
+        if d_flip < d_same:
+            out[px], out[py] = [-bx, b_params[px][1]], [-by, b_params[py][1]]
+            print(f"  ({px}, {py}): B's pair negated (the effect is sign-symmetric)")
+    return out
+
+
 def compare(a_path, b_path):
     a, b = (json.load(open(p)) for p in (a_path, b_path))
+    b["parameters"] = _aligned(a["parameters"], b["parameters"])
     same = (a["status"], sorted(a["effects"])) == (b["status"], sorted(b["effects"]))
     print(f"{os.path.basename(a['folder'])}: {a['status']} {a['effects']} -> {b['status']} {b['effects']}; "
           f"same status and effects: {same}")
