@@ -39,24 +39,31 @@ def run(folder, out):
     print(json.dumps(rec))
 
 
-def _sign_symmetric_pairs():
-    """Parameter-name pairs ("effect.x", "effect.y") that act alike with both signs (search axis of period pi)."""
+def _sign_symmetric_pairs(names):
+    """Pairs of ``names`` ("effect.tilt_x_rad", "effect.tilt_y_rad": the verdict's names, the registry's search-axis
+    names plus a unit) that act alike with both signs (a direction search axis of period pi)."""
     import math
 
     from rotorbearing import effects as registry
 
+    def verdict_name(effect, axis_name):
+        hits = [n for n in names if n == f"{effect}.{axis_name}" or n.startswith(f"{effect}.{axis_name}_")]
+        return hits[0] if len(hits) == 1 else None
+
     pairs = []
-    for name in registry.names():
-        for axis in registry.get(name).search or ():
+    for effect in registry.names():
+        for axis in registry.get(effect).search or ():
             if axis.kind == "direction" and abs(axis.period - math.pi) < 1e-12:
-                pairs.append(tuple(f"{name}.{n}" for n in axis.names))
+                pair = tuple(verdict_name(effect, n) for n in axis.names)
+                if None not in pair:
+                    pairs.append(pair)
     return pairs
 
 
 def _aligned(a_params, b_params):
     """B's parameters with each sign-symmetric pair negated where its negative is nearer A's (in A's SEs)."""
     out = dict(b_params)
-    for px, py in _sign_symmetric_pairs():
+    for px, py in _sign_symmetric_pairs(list(a_params)):
         if not all(n in a_params and n in b_params for n in (px, py)):
             continue
         (ax, sx), (ay, sy) = a_params[px], a_params[py]
