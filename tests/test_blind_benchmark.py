@@ -89,6 +89,20 @@ def test_combinations_are_every_pair_and_triple():
         blind.case_types(combinations="quadruples")
 
 
+def test_combinations_none_holds_no_effect():
+    """``--combinations none``: every case is the empty combination, so no effect is drawn and the truth is empty
+    (the benchmark scores such cases as false alarms unless the verdict is ``none``)."""
+    types = blind.case_types(combinations="none")
+    assert types == (("none",),) and len(list(itertools.combinations(registry.benchmark_effects(), 0))) == 1
+    for i in range(5):
+        eff, a = blind.draw_case(300 + i, i, types)
+        assert eff == {}
+        assert np.hypot(a[0] - blind.PAPER_A[0], a[1] - blind.PAPER_A[1]) < 50e-6  # the misalignment is still drawn
+    # a none case of the standard mix with the same seed is the same case (same misalignment, so the same noise draw)
+    i_none = blind.CASE_TYPES.index(("none",))
+    assert blind.draw_case(300, i_none, blind.CASE_TYPES) == blind.draw_case(300, 0, types)
+
+
 def test_a_registered_effect_enters_the_benchmark():
     """A new effect with a BenchmarkSize is drawn by the benchmark with no edit of blind.py."""
     def draw(rng, low, high):
@@ -234,7 +248,7 @@ def test_bad_options_fail_before_any_work(tmp_path, capsys, argv, message):
 def test_seed_roles_are_recorded_and_disjoint():
     """The test seed's cases (up to 100) share no seed with a tuning or a used held-out run, and every seed of
     SEED_ROLES is in docs/blind_benchmark_seeds.md."""
-    used = {0: 50, 9100: 4, 9200: 4, 4242: 6, 5353: 6}  # first seed -> cases run with it (at most)
+    used = {0: 50, 9100: 4, 9200: 4, 4242: 6, 5353: 6, 579842: 10}  # first seed -> cases run with it (at most)
     taken = {s for first, n in used.items() for s in range(first, first + n)}
     assert taken.isdisjoint(range(blind.TEST_SEED, blind.TEST_SEED + 100))
     assert taken.isdisjoint(range(blind.DETECTION_SEED, blind.DETECTION_SEED + 100))

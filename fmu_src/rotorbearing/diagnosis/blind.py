@@ -10,7 +10,8 @@ component; the noise is the rig's (``virtual_rig.NOISE_POSITION_M``, ``NOISE_COE
 positions, 3 % on coefficients).
 
 Harder cases (all off by default): ``--combinations pairs|triples`` (every pair or triple of the benchmark's
-effects, in registry order, in place of the standard mix :data:`rotorbearing.effects.BENCHMARK_MIX`),
+effects, in registry order, in place of the standard mix :data:`rotorbearing.effects.BENCHMARK_MIX`;
+``--combinations none``: every case holds no effect, which measures the false-alarm rate alone),
 ``--noise-scale F`` (both noise levels times F, written so into rig.json, which the diagnosis reads),
 ``--speeds N`` (N of the generation speeds, :func:`benchmark_speeds`), ``--size-scale F`` (every size range
 times F, 0 < F <= 1: sizes near the detection limits).
@@ -58,8 +59,11 @@ __all__ = ["CASE_TYPES", "COMBINATIONS", "SEED_ROLES", "TEST_SEED", "DETECTION_S
 
 #: the standard mix of case types (the registry's)
 CASE_TYPES = registry.BENCHMARK_MIX
-#: ``--combinations``: the standard mix, or every single effect / pair / triple of the benchmark's effects
-COMBINATIONS = ("standard", "singles", "pairs", "triples")
+#: ``--combinations``: the standard mix, or no effect at all (every case ``none``: false alarms), or every
+#: single effect / pair / triple of the benchmark's effects
+COMBINATIONS = ("standard", "none", "singles", "pairs", "triples")
+#: the number of effects per case of each ``--combinations`` other than the standard mix
+_COMBINATION_SIZE = {"none": 0, "singles": 1, "pairs": 2, "triples": 3}
 GEN_MESH = (80, 12)
 GEN_ORBIT_MESH = (32, 6)
 GEN_SPEEDS = (3, 4, 5, 6, 8, 10, 12, 15, 20, 25, 30, 40, 50, 70, 100)
@@ -79,6 +83,7 @@ SEED_ROLES = {
     7101: "tuning (single virtual-rig folders 7101-7109: the converged correction cycles, the basin screening, a look for the groove plateau failure)",
     9200: "held out, used once (leave-one-effect-out)",
     5353: "held out, used once (global search)",
+    579842: "tuning (false alarms of `none` at doubled noise, issue 13: 579842-579851 at noise x 1 and x 2)",
     TEST_SEED: "test (no development step has seen it)",
     DETECTION_SEED: "detection limits (a measurement, not tuned on)",
 }
@@ -103,8 +108,9 @@ def case_types(withhold=None, withheld_only=False, combinations="standard"):
     if combinations == "standard":
         types = CASE_TYPES
     else:
-        k = COMBINATIONS.index(combinations)
-        types = tuple(itertools.combinations(registry.benchmark_effects(), k))
+        # combinations of 0 effects: the one empty set, written ("none",) as in the standard mix
+        types = tuple(c or ("none",) for c in itertools.combinations(registry.benchmark_effects(),
+                                                                      _COMBINATION_SIZE[combinations]))
     if withheld_only:
         if withhold is None:
             raise ValueError("withheld_only needs an effect to withhold")
@@ -659,8 +665,8 @@ def parser() -> argparse.ArgumentParser:
                    help="with --withhold: only case types that hold the withheld effect (default: every case type)")
     g = p.add_argument_group("harder cases")
     g.add_argument("--combinations", choices=COMBINATIONS, default="standard",
-                   help="case types: the standard mix (none, singles, three pairs), or every single effect, pair or "
-                        "triple of the benchmark's effects")
+                   help="case types: the standard mix (none, singles, three pairs), no effect in any case (the "
+                        "false-alarm rate), or every single effect, pair or triple of the benchmark's effects")
     g.add_argument("--noise-scale", type=float, default=1.0,
                    help="the rig's noise levels (1 um on positions, 3 %% on coefficients) times this factor")
     g.add_argument("--speeds", type=int, default=None, metavar="N",
