@@ -34,7 +34,7 @@ import numpy as np
 from .. import effects as effect_registry
 from .effects import NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
-from .gap import MODEL_FLOOR, build_observations, gap_map
+from .gap import MODEL_FLOOR, build_observations, direct_coefficient_index, gap_map, with_coefficient_noise_at
 from .search import corrected_fit, fit_candidate
 from .result import DiagnosisResult, Round, Verdict
 from .remaining import characterised_prediction, describe_remaining, shrinkage
@@ -204,12 +204,28 @@ def _collinear(fit, current, c, limit=COLLINEAR):
     return None
 
 
+def _coefficient_noise_at(problem, pred):
+    """``problem`` with the coefficients' noise sigmas at the predicted direct coefficients ``pred``
+    (:func:`.gap.with_coefficient_noise_at`; the noise level is rig.json's or the baseline's estimate). The
+    measured coefficient holds its own noise draw, which makes a sigma taken from it too small exactly where the
+    draw is low, and a cell's chi^2 tail too heavy at doubled noise (docs/diagnosis.md, "Noise sigmas of the
+    coefficients"). Every candidate of one round is compared with the same sigmas: this is called at the
+    calibrated baseline and at each accepted model only."""
+    obs = problem.obs
+    if not np.any(direct_coefficient_index(obs) >= 0):
+        return problem
+    rel = obs.estimated.get("noise_coefficient_rel") or problem.rig.noise_coefficient_rel
+    return problem.with_observations(with_coefficient_noise_at(obs, pred, rel))
+
+
 def _accept(problem, current, fits, held_out_of, say):
-    """The accepted model ``current``: the mesh uncertainty at its fit, its correction cycles to the fixed
+    """The accepted model ``current``: the mesh uncertainty and the coefficients' noise sigmas
+    (:func:`_coefficient_noise_at`) at its fit, its correction cycles to the fixed
     point (so that the next candidates do not gain from them, :func:`.search.corrected_fit`) with the
     covariance, its held-out chi^2. Returns (the problem with the widened sigmas, the fit, its held-out chi^2)."""
     cur = fits[current]
     problem, _ = problem.with_mesh_uncertainty(cur.theta)
+    problem = _coefficient_noise_at(problem, cur.pred)
     cur = corrected_fit(problem, current, cur, max_iter=3, covariance=True)
     fits[current] = cur
     held_out_of[current] = _held_out(problem, current, cur, say)
@@ -273,19 +289,18 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     # 1. baseline calibration (coarse, then with fine-mesh and nonlinear-orbit corrections to their fixed point)
     base = problem.fit((), _initial_theta(obs, rig), max_iter=15, covariance=False)
     base = corrected_fit(problem, (), base, max_iter=6, covariance=True)
-    if "noise_coefficient_rel" in obs.estimated:
-        co = [i for i in range(obs.n) if obs.kind[i] == "coef"]
-        if co:
-            direct = obs.sigma_noise[co] / (folder.rig.noise_coefficient_rel or 0.03)
-            rel = (obs.values[co] - base.pred[co]) / direct
-            est = math.sqrt(max(np.mean(rel**2) - MODEL_FLOOR["coefficient_rel"] ** 2, 1e-6))
-            sigma_noise = obs.sigma_noise.copy()
-            sigma_noise[co] = est * direct
-            obs = dataclasses.replace(obs, sigma_noise=sigma_noise, estimated={**obs.estimated, "noise_coefficient_rel": est})
-            problem = problem.with_observations(obs)
-            notes.append(f"noise_coefficient_rel estimated as {est:.3g} from the baseline residuals (the coefficient "
-                         "part of the gap map is then not a test of the baseline, only of structure)")
-            base = problem.fit((), base.theta, max_iter=4, corrections=base.corrections)
+    co = np.flatnonzero(direct_coefficient_index(obs) >= 0)
+    if co.size and "noise_coefficient_rel" in obs.estimated:
+        direct = np.abs(base.pred[direct_coefficient_index(obs)[co]])
+        rel = (obs.values[co] - base.pred[co]) / direct
+        est = math.sqrt(max(np.mean(rel**2) - MODEL_FLOOR["coefficient_rel"] ** 2, 1e-6))
+        obs = dataclasses.replace(obs, estimated={**obs.estimated, "noise_coefficient_rel": est})
+        notes.append(f"noise_coefficient_rel estimated as {est:.3g} from the baseline residuals (the coefficient "
+                     "part of the gap map is then not a test of the baseline, only of structure)")
+    if co.size:  # the coefficients' noise is relative to the true direct coefficient: take the calibrated model's
+        problem = _coefficient_noise_at(problem.with_observations(obs), base.pred)
+        obs = problem.obs
+        base = problem.fit((), base.theta, max_iter=4, corrections=base.corrections)
     problem, grown = problem.with_mesh_uncertainty(base.theta)
     obs = problem.obs
     if grown:

@@ -19,6 +19,7 @@ family-wise alpha (0.01). A cell's "sigma" is the one-sided Gaussian equivalent 
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -29,7 +30,7 @@ from ..datafolder import DataFolderError
 from ..harmonics import orbit_harmonics
 
 __all__ = ["MODEL_FLOOR", "SPEED_RANGES", "ORBIT_OBSERVABLES", "Observations", "build_observations", "gap_map",
-           "GapMap", "holm_step_down"]
+           "GapMap", "holm_step_down", "direct_coefficient_index", "with_coefficient_noise_at"]
 
 #: model-form uncertainty floors (one sigma), added in quadrature to the noise
 MODEL_FLOOR = {
@@ -219,6 +220,43 @@ def build_observations(folder) -> Observations:
                         kind=kind, component=comp, eq_speeds=eq_speeds, coef_speeds=coef_speeds,
                         orbit_speed=orbit_speed, orbit_blocks=blocks, reference_speed=float(rig.reference_speed_rps),
                         notes=notes, estimated=estimated)
+
+
+_DIRECT_OF = {"K": "K", "k": "K", "D": "D", "d": "D"}
+
+
+def direct_coefficient_index(obs: Observations) -> np.ndarray:
+    """For every coefficient observation the index of its direct coefficient at its speed (K for K and k, D for
+    D and d: the reference of the contract's relative noise); -1 for the other observations."""
+    where = {(obs.component[i][0], obs.observable[i]): i for i in range(obs.n) if obs.kind[i] == "coef"}
+    out = np.full(obs.n, -1)
+    for i in range(obs.n):
+        if obs.kind[i] == "coef":
+            out[i] = where[(obs.component[i][0], _DIRECT_OF[obs.observable[i]])]
+    return out
+
+
+def with_coefficient_noise_at(obs: Observations, pred: np.ndarray, noise_rel: float) -> Observations:
+    """``obs`` with every coefficient's noise sigma ``noise_rel`` times the *predicted* direct coefficient
+    ``|pred|`` (K for K and k, D for D and d), the other sigmas unchanged.
+
+    The rig's noise is relative to the true direct coefficient (rig-data-format.md; the virtual rig draws
+    ``noise_rel * K_true * N(0, 1)``). :func:`build_observations` can only take the measured one, which holds its
+    own noise: z = e / (1 + noise_rel e) for a standard normal e, so a low draw is inflated (e = -4 gives
+    z = -5.3 at 6 % noise) and a direct cell's chi^2 tail is far heavier than chi^2(n) (at 6 % noise, 15 times
+    the nominal rate at 4.2 sigma). A calibrated model's prediction estimates the true coefficient without
+    that draw. The diagnosis calls this at the calibrated baseline and at every accepted model.
+    """
+    if not (math.isfinite(noise_rel) and noise_rel > 0):
+        raise ValueError(f"noise_coefficient_rel {noise_rel!r}: must be a finite number > 0")
+    direct = direct_coefficient_index(obs)
+    co = np.flatnonzero(direct >= 0)
+    ref = np.abs(np.asarray(pred, float)[direct[co]])
+    if not np.all(np.isfinite(ref)):
+        raise ValueError("the prediction of a direct coefficient is not finite: no noise sigma can be taken from it")
+    sigma_noise = obs.sigma_noise.copy()
+    sigma_noise[co] = noise_rel * ref
+    return dataclasses.replace(obs, sigma_noise=sigma_noise)
 
 
 @dataclass
