@@ -5,9 +5,11 @@ Every measured number becomes one observation with a one-sigma uncertainty
     sigma^2 = sigma_noise^2 + sigma_model^2
 
 * sigma_noise: rig.json ``noise_position_m`` (positions; for an orbit harmonic fitted to N samples of
-  one block: noise / sqrt(N) per real component) and ``noise_coefficient_rel`` (times the measured direct
-  coefficient: K for K and k, D for D and d). Missing keys are estimated (positions: from the orbit's
-  residual after a 1X..7X fit; coefficients: from the baseline fit's residuals) and the report says so.
+  one block: noise / sqrt(N) per real component) and ``noise_coefficient_rel`` (times the direct
+  coefficient: K for K and k, D for D and d; here the measured one, which the diagnosis replaces by the
+  calibrated model's prediction, :func:`with_coefficient_noise_at`). Missing keys are estimated (positions:
+  from the orbit's residual after a 1X..7X fit; coefficients: from the baseline fit's residuals) and the
+  report says so.
 * sigma_model: the diagnosis model's stated model-form uncertainty floor (:data:`MODEL_FLOOR`): data from
   other simulators (finer meshes, other solvers, time-domain orbits) differ from it by this much without
   any unmodelled effect, so such a difference must not be called an effect.
