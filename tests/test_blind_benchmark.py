@@ -248,7 +248,7 @@ def test_bad_options_fail_before_any_work(tmp_path, capsys, argv, message):
 def test_seed_roles_are_recorded_and_disjoint():
     """The test seed's cases (up to 100) share no seed with a tuning or a used held-out run, and every seed of
     SEED_ROLES is in docs/blind_benchmark_seeds.md."""
-    used = {0: 50, 9100: 4, 9200: 4, 4242: 6, 5353: 6, 579842: 10}  # first seed -> cases run with it (at most)
+    used = {0: 50, 9100: 4, 9200: 4, 4242: 6, 5353: 6, 579842: 20}  # first seed -> cases run with it (at most)
     taken = {s for first, n in used.items() for s in range(first, first + n)}
     assert taken.isdisjoint(range(blind.TEST_SEED, blind.TEST_SEED + 100))
     assert taken.isdisjoint(range(blind.DETECTION_SEED, blind.DETECTION_SEED + 100))

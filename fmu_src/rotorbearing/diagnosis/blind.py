@@ -83,7 +83,7 @@ SEED_ROLES = {
     7101: "tuning (single virtual-rig folders 7101-7109: the converged correction cycles, the basin screening, a look for the groove plateau failure)",
     9200: "held out, used once (leave-one-effect-out)",
     5353: "held out, used once (global search)",
-    579842: "tuning (false alarms of `none` at doubled noise, issue 13: 579842-579851 at noise x 1 and x 2)",
+    579842: "tuning (false alarms of `none` at doubled noise, issue 13: none folders 579842-579861 at noise x 1 and x 2)",
     TEST_SEED: "test (no development step has seen it)",
     DETECTION_SEED: "detection limits (a measurement, not tuned on)",
 }
