@@ -51,8 +51,9 @@ def test_noise_sigma_refers_to_the_predicted_direct_coefficient():
         assert new.sigma_noise[i] == pytest.approx(0.06 * direct, rel=1e-12)
         assert obs.sigma_noise[i] != pytest.approx(new.sigma_noise[i], rel=1e-3)  # the measured one was used before
     assert np.array_equal(new.sigma_model, obs.sigma_model) and np.array_equal(new.values, obs.values)
-    with pytest.raises(ValueError, match="noise_coefficient_rel 0"):
-        with_coefficient_noise_at(obs, pred, 0.0)
+    with pytest.raises(ValueError, match="noise_coefficient_rel -0.01"):
+        with_coefficient_noise_at(obs, pred, -0.01)
+    assert np.all(with_coefficient_noise_at(obs, pred, 0.0).sigma_noise == 0)  # noise-free data (rig.json 0)
     bad = pred.copy()
     bad[2] = np.nan
     with pytest.raises(ValueError, match="not finite"):
@@ -91,3 +92,29 @@ def test_a_direct_cell_has_its_nominal_tail_under_pure_noise(noise_rel):
         gm = gap_map(obs, (obs.values - truth_obs.values) / obs.sigma)
         d = next(c for c in gm.cells if c["observable"] == "D")
         assert d["p"] == pytest.approx(p_new[k], rel=1e-9)
+
+
+@pytest.mark.parametrize("rig_noise", ["missing", 0.0])
+def test_diagnosis_runs_without_a_relative_noise(tmp_path, rig_noise):
+    """The noise sigma from the prediction also where rig.json has no noise_coefficient_rel (estimated from the
+    baseline's residuals relative to the predicted direct coefficient) and where it is 0 (noise-free data). A
+    `none` folder made with the noise off stays `none`: the model's form error lies inside its floor."""
+    import json
+
+    from rotorbearing.diagnosis import diagnose
+    from rotorbearing.virtual_rig import generate
+
+    folder = tmp_path / "f"
+    noise = 0.03 if rig_noise == "missing" else rig_noise
+    generate(folder, seed=5, mesh=(32, 6), speeds=(3, 8, 30, 100), orbit=False, noise_coefficient_rel=noise,
+             noise_position_m=1e-6 if rig_noise == "missing" else 0.0)
+    if rig_noise == "missing":
+        rig = json.loads((folder / "rig.json").read_text())
+        del rig["noise_coefficient_rel"]
+        (folder / "rig.json").write_text(json.dumps(rig))
+    res = diagnose(folder, None, plots=False, log=False)
+    if rig_noise == "missing":  # drawn at 3 %: 16 coefficients give the estimate to ~20 %
+        note = next(n for n in res.notes if n.startswith("noise_coefficient_rel estimated as "))
+        assert 0.015 < float(note.split()[3]) < 0.05, note
+    else:
+        assert res.verdict.status == "none"

@@ -214,7 +214,7 @@ def _coefficient_noise_at(problem, pred):
     obs = problem.obs
     if not np.any(direct_coefficient_index(obs) >= 0):
         return problem
-    rel = obs.estimated.get("noise_coefficient_rel") or problem.rig.noise_coefficient_rel
+    rel = obs.estimated["noise_coefficient_rel"] if "noise_coefficient_rel" in obs.estimated else problem.rig.noise_coefficient_rel
     return problem.with_observations(with_coefficient_noise_at(obs, pred, rel))
 
 
@@ -292,7 +292,8 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     co = np.flatnonzero(direct_coefficient_index(obs) >= 0)
     if co.size and "noise_coefficient_rel" in obs.estimated:
         direct = np.abs(base.pred[direct_coefficient_index(obs)[co]])
-        rel = (obs.values[co] - base.pred[co]) / direct
+        ok = direct > 0  # a full film's K is 0 exactly: its coefficients carry no relative noise to estimate
+        rel = (obs.values[co[ok]] - base.pred[co[ok]]) / direct[ok]
         est = math.sqrt(max(np.mean(rel**2) - MODEL_FLOOR["coefficient_rel"] ** 2, 1e-6))
         obs = dataclasses.replace(obs, estimated={**obs.estimated, "noise_coefficient_rel": est})
         notes.append(f"noise_coefficient_rel estimated as {est:.3g} from the baseline residuals (the coefficient "

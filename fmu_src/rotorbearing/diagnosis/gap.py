@@ -249,8 +249,8 @@ def with_coefficient_noise_at(obs: Observations, pred: np.ndarray, noise_rel: fl
     the nominal rate at 4.2 sigma). A calibrated model's prediction estimates the true coefficient without
     that draw. The diagnosis calls this at the calibrated baseline and at every accepted model.
     """
-    if not (math.isfinite(noise_rel) and noise_rel > 0):
-        raise ValueError(f"noise_coefficient_rel {noise_rel!r}: must be a finite number > 0")
+    if noise_rel is None or not (math.isfinite(noise_rel) and noise_rel >= 0):
+        raise ValueError(f"noise_coefficient_rel {noise_rel!r}: must be a finite number >= 0 (0: noise-free data)")
     direct = direct_coefficient_index(obs)
     co = np.flatnonzero(direct >= 0)
     ref = np.abs(np.asarray(pred, float)[direct[co]])
