@@ -214,7 +214,7 @@ def _coefficient_noise_at(problem, pred):
     obs = problem.obs
     if not np.any(direct_coefficient_index(obs) >= 0):
         return problem
-    rel = obs.estimated["noise_coefficient_rel"] if "noise_coefficient_rel" in obs.estimated else problem.rig.noise_coefficient_rel
+    rel = obs.estimated.get("noise_coefficient_rel", problem.rig.noise_coefficient_rel)
     return problem.with_observations(with_coefficient_noise_at(obs, pred, rel))
 
 
@@ -289,9 +289,10 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     # 1. baseline calibration (coarse, then with fine-mesh and nonlinear-orbit corrections to their fixed point)
     base = problem.fit((), _initial_theta(obs, rig), max_iter=15, covariance=False)
     base = corrected_fit(problem, (), base, max_iter=6, covariance=True)
-    co = np.flatnonzero(direct_coefficient_index(obs) >= 0)
+    direct_of = direct_coefficient_index(obs)
+    co = np.flatnonzero(direct_of >= 0)
     if co.size and "noise_coefficient_rel" in obs.estimated:
-        direct = np.abs(base.pred[direct_coefficient_index(obs)[co]])
+        direct = np.abs(base.pred[direct_of[co]])
         ok = direct > 0  # a full film's K is 0 exactly: its coefficients carry no relative noise to estimate
         rel = (obs.values[co[ok]] - base.pred[co[ok]]) / direct[ok]
         est = math.sqrt(max(np.mean(rel**2) - MODEL_FLOOR["coefficient_rel"] ** 2, 1e-6))
