@@ -4,6 +4,7 @@ The FMUs load the Python runtime themselves (see rotorbearing/fmus/_shim.py, poi
 must equal the core models' bit for bit (printed with %.17g, an exact round trip of a double)."""
 import json
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -33,7 +34,12 @@ pytestmark = pytest.mark.skipif(
     reason="the C host test needs Linux, gcc and a Python built with --enable-shared (a libpython to load)")
 
 HOST_SOURCE = Path(__file__).parent / "c_host" / "fmi2_host.c"
-CLEAN_ENV = ["env", "-i", "PATH=/usr/bin:/bin"]
+#: a clean environment, except OpenBLAS's own CPU settings (OPENBLAS_CORETYPE, OPENBLAS_L2_SIZE, ...) where the
+#: machine sets them: they pick the BLAS kernels, and another kernel rounds differently (on an AMD EPYC with
+#: OPENBLAS_CORETYPE=Haswell set machine-wide, F_x differed by 5e-16 relative without them). They are machine
+#: configuration, not paths: the FMU must still find Python and its packages by itself.
+CLEAN_ENV = ["env", "-i", "PATH=/usr/bin:/bin",
+             *(f"{k}={v}" for k, v in sorted(os.environ.items()) if k.startswith("OPENBLAS_"))]
 C = TABLE_1.radial_clearance_m
 BEARING_OUTS = ["F_x", "F_y", "K_xx", "K_xy", "K_yx", "K_yy", "D_xx", "D_xy", "D_yx", "D_yy",
                 "eccentricity_ratio", "h_min", "p_max"]
