@@ -38,7 +38,7 @@ def baseline(folder):
     problem, grown = problem.with_mesh_uncertainty(base.theta)
     problem = problem.with_corrections(base.corrections)
     if grown:
-        base = problem.fit((), base.theta, max_iter=4)
+        base = decide._reweighted(problem, base)  # as run_diagnosis: one correction cycle under the new sigmas
     return problem, base
 
 

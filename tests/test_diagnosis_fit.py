@@ -264,3 +264,26 @@ def test_mesh_uncertainty_bounds_the_fine_mesh_error_just_short_of_a_full_film(t
     own_c, transferred_c = coefficients(finer, own), coefficients(finer, transferred)
     for name in "KkDd":
         assert abs(transferred_c[name] - own_c[name]) < 0.05 * abs(fine[name] - own_c[name]) + 1e-3 * abs(own_c["k"])
+
+
+def test_corrected_fit_returns_the_fine_models_chi2_at_its_point(problem_and_start):
+    """The chi^2 of corrected_fit's result is the fine model's at the returned point, against a second method:
+    the fine mesh's own model (no corrections) evaluated there; and the fine chi^2 of the accepted points
+    decreases along the cycles (the acceptance test of diagnosis/cycles.py)."""
+    from rotorbearing.diagnosis.fit import Problem
+    from rotorbearing.diagnosis.search import corrected_fit
+
+    problem, start = problem_and_start
+    coarse = problem.fit((), start, max_iter=15, covariance=False)
+    trace = []
+    f = corrected_fit(problem, (), coarse, cycles=3, max_iter=6, covariance=True, trace=trace)
+    fine_problem = Problem(problem.obs, problem.rig, mesh=(24, 4), fine_mesh=None, linearization="tangent")
+    own = fine_problem.evaluate(f.theta, ())
+    assert f.chi2 == pytest.approx(own.chi2, rel=1e-6, abs=1e-6)
+    values = trace[0].values
+    assert values[-1] == pytest.approx(f.chi2, rel=1e-9) and all(b < a for a, b in zip(values, values[1:]))
+    # the stale corrections' chi^2 of a plain refit from there is not the fine model's at its own point
+    refit = problem.fit((), coarse.theta, max_iter=6, covariance=False,
+                        corrections=problem.corrections_at(coarse.theta, coarse.lin, ()))
+    assert refit.chi2 != pytest.approx(fine_problem.evaluate(refit.theta, ()).chi2, abs=1e-3)
+    assert f.cov is not None and np.all(np.diag(f.cov) > 0)

@@ -218,6 +218,12 @@ def _coefficient_noise_at(problem, pred):
     return problem.with_observations(with_coefficient_noise_at(obs, pred, rel))
 
 
+def _reweighted(problem, fit):
+    """``fit`` refitted under ``problem``'s new sigmas: one correction cycle from its point, whose corrections
+    were computed there (:func:`.search.corrected_fit`), so that its chi2 stays the fine model's at its point."""
+    return corrected_fit(problem, fit.effects, fit, cycles=1, max_iter=4, covariance=True, start=fit.corrections)
+
+
 def _accept(problem, current, fits, held_out_of, say):
     """The accepted model ``current``: the mesh uncertainty and the coefficients' noise sigmas
     (:func:`_coefficient_noise_at`) at its fit, its correction cycles to the fixed
@@ -226,7 +232,8 @@ def _accept(problem, current, fits, held_out_of, say):
     cur = fits[current]
     problem, _ = problem.with_mesh_uncertainty(cur.theta)
     problem = _coefficient_noise_at(problem, cur.pred)
-    cur = corrected_fit(problem, current, cur, max_iter=3, covariance=True)
+    # every fit in ``fits`` carries the corrections computed at its own point (fit_candidate, corrected_fit)
+    cur = corrected_fit(problem, current, cur, max_iter=3, covariance=True, start=cur.corrections)
     fits[current] = cur
     held_out_of[current] = _held_out(problem, current, cur, say)
     return problem, cur, held_out_of[current]
@@ -302,11 +309,11 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     if co.size:  # the coefficients' noise is relative to the true direct coefficient: take the calibrated model's
         problem = _coefficient_noise_at(problem.with_observations(obs), base.pred)
         obs = problem.obs
-        base = problem.fit((), base.theta, max_iter=4, corrections=base.corrections)
+        base = _reweighted(problem, base)
     problem, grown = problem.with_mesh_uncertainty(base.theta)
     obs = problem.obs
     if grown:
-        base = problem.fit((), base.theta, max_iter=4, corrections=base.corrections)
+        base = _reweighted(problem, base)
     say(f"baseline: a = ({base.theta['a_x'] * 1e6:.2f}, {base.theta['a_y'] * 1e6:.2f}) um, chi2 = {base.chi2:.1f} "
         f"over {obs.n} observations ({time.perf_counter() - t0:.1f} s)")
     gap0 = gap_map(obs, base.z, alpha)

@@ -473,24 +473,27 @@ def coarse_fit_task(task, rng):
 
 
 def refine_fit_task(task, rng):
-    """Sweep task: the basin at ``task["start"]`` on the fine model -- up to ``cycles`` times: corrections
-    refreshed at the point, refit; stops early at the fixed point (:func:`_settled`: the refit moved no
-    parameter, so a further refresh would be made where this one was), each refit of at most
-    :data:`FINE_FIT_MAX_ITER` steps, with the brief fits' ``profile_first`` (:func:`corrected_fit`). Returns the
-    point, chi2 and the corrections there."""
+    """Sweep task: the basin at ``task["start"]`` on the fine model -- up to ``cycles`` refits, each proposal
+    accepted only if the fine model's chi^2 there is lower (:func:`corrected_fit`); stops early at the fixed
+    point (:func:`_settled`: the refit moved no parameter, so a further refresh would be made where this one
+    was), each refit of at most :data:`FINE_FIT_MAX_ITER` steps, with the brief fits' ``profile_first``.
+    ``resume``: an earlier result of this task at the start (its corrections were computed there). Returns the
+    best accepted point, the fine model's chi2 there and the corrections computed there."""
     from .fit import Corrections
 
     problem = _rebuild(task["problem"], fine=True)
     effects = tuple(task["effects"])
     theta = dict(task["start"])
-    resume = task.get("resume")  # an earlier cycle's result at the start: its corrections hold there
+    resume = task.get("resume")  # an earlier cycle's result at the start: its corrections were computed there
     corrections = Corrections(resume["corr"], resume["dB1"], resume["dB3"]) if resume else None
     try:
-        # the linear parameters at the start
-        f = problem.fit(effects, theta, max_iter=1, covariance=False, corrections=corrections)
+        # the linear parameters at the start (a resumed basin: at its point, whose corrections hold; else one
+        # step of the coarse model with the search's frozen corrections)
+        f = problem.fit(effects, theta, max_iter=0 if resume else 1, covariance=False, corrections=corrections)
         f = corrected_fit(problem, effects, f, cycles=task.get("cycles", 2),
                           max_iter=task.get("fine_max_iter", FINE_FIT_MAX_ITER),
-                          stop_early=problem.model.reuse, profile_first=bool(task.get("profile_first")))
+                          stop_early=problem.model.reuse, profile_first=bool(task.get("profile_first")),
+                          start=corrections)
     except DEAD_START_ERRORS as exc:  # the fine model has no end point from this basin: not refined
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=problem.bearing_solves)
@@ -521,25 +524,60 @@ SETTLED_FRACTION = 0.1
 
 
 def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3, covariance=False, stop_early=True,
-                  profile_first=False):
-    """``fit`` at fine-mesh accuracy: up to ``cycles`` times the corrections refreshed at the fit's point
-    (:meth:`.fit.Problem.corrections_at`) and a refit with them; with ``stop_early`` it stops at the fixed
-    point (:func:`_settled`). The fixed-point iteration converges linearly (the coarse and the fine model's
-    slopes differ), so one cycle leaves part of the correction's shift to the next fit: every fit that is
-    compared with another (the baseline, each accepted model, each refined basin) gets the same cycles, so
-    that a candidate does not gain from a cycle the model it is compared with did not get. ``profile_first``:
-    in each cycle the other parameters (the misalignment, the accepted effects: all of ``effects`` but the
-    last) are fitted first at the last effect's current values, then all: far from the baseline a joint step
-    from a misalignment that has not yet followed the candidate moves the candidate instead (a groove pressure
-    onto the plateau where the film is full at every speed)."""
-    for _ in range(cycles):
-        before = fit.theta
-        fit = _profiled_fit(problem, effects, fit.theta, profile_first=profile_first, profile_max_iter=max_iter,
-                            max_iter=max_iter, covariance=covariance,
-                            corrections=problem.corrections_at(fit.theta, fit.lin, effects))
-        if stop_early and _settled(before, fit.theta, effects):
-            break
-    return fit
+                  profile_first=False, start=None, trace=None):
+    """``fit`` at fine-mesh accuracy: the corrections refreshed at the fit's point
+    (:meth:`.fit.Problem.corrections_at`), then up to ``cycles`` refits with the corrections of the last accepted
+    point, each proposal accepted only if the fine model's chi^2 there (its corrections refreshed at it) is
+    below the accepted point's, else the step shortened (:func:`.cycles.managed_cycles`); with ``stop_early``
+    the cycles end at the fixed point (:func:`_settled`). Returns the fit at the best accepted point with the
+    corrections computed there (its ``chi2`` is the fine model's at its ``theta``; with ``covariance`` the
+    covariance of the corrected model there). ``start``: the corrections at ``fit.theta`` if known (a resumed
+    refinement), which saves their refresh. ``trace``: a list to which the :class:`.cycles.CycleResult` is
+    appended.
+
+    Every fit that is compared with another (the baseline, each accepted model, each refined basin) gets the
+    same cycles, so that a candidate does not gain from a cycle the model it is compared with did not get.
+    ``profile_first``: in each cycle the other parameters (the misalignment, the accepted effects: all of
+    ``effects`` but the last) are fitted first at the last effect's current values, then all: far from the
+    baseline a joint step from a misalignment that has not yet followed the candidate moves the candidate
+    instead (a groove pressure onto the plateau where the film is full at every speed)."""
+    from .cycles import managed_cycles
+
+    effects = tuple(effects)
+
+    def refresh(point):
+        theta, lin = point
+        try:
+            corrections = problem.corrections_at(theta, lin, effects)
+            return corrections, problem.with_corrections(corrections).evaluate(theta, effects).chi2
+        except DEAD_START_ERRORS:  # no equilibrium at the trial point: rejected
+            return None, math.inf
+
+    def refit(point, corrections):
+        f = _profiled_fit(problem, effects, point[0], profile_first=profile_first, profile_max_iter=max_iter,
+                          max_iter=max_iter, covariance=False, corrections=corrections)
+        return f.theta, f.lin
+
+    settled = (lambda p, q: _settled(p[0], q[0], effects)) if stop_early else None
+    begin = None if start is None else (start, problem.with_corrections(start).evaluate(fit.theta, effects).chi2)
+    result = managed_cycles((fit.theta, fit.lin), refresh, refit, cycles=cycles, along=_along, settled=settled,
+                            start=begin)
+    if trace is not None:
+        trace.append(result)
+    if result.model is None:
+        raise EquilibriumFailure("the fine model has no equilibrium at the start of the correction cycles")
+    # the fit at the accepted point itself (no step): its chi2 is the fine model's there, its covariance the
+    # corrected model's
+    return problem.fit(effects, result.x[0], max_iter=0, covariance=covariance, corrections=result.model)
+
+
+def _along(p, q, t):
+    """The point ``p + t (q - p)`` of (theta, lin) pairs (every number of both; ``q``'s other entries)."""
+    def mix(a, b):
+        return {k: (float(a[k]) + t * (float(v) - float(a[k])) if k in a and isinstance(v, (int, float)) else v)
+                for k, v in b.items()}
+
+    return mix(p[0], q[0]), mix(p[1], q[1])
 
 
 def _profiled_fit(problem, effects, theta, *, profile_first, profile_max_iter, max_iter, covariance, **fit_options):
@@ -606,5 +644,6 @@ def fit_candidate(problem, folder_path, effects, candidate, theta, *, workers=1,
     if not res.success:
         raise EquilibriumFailure(f"global search of {candidate}: {res.message}")
     r = res.best.refined
-    return problem.fit(eff, res.x, max_iter=2, covariance=covariance,
+    # at the best basin's point itself, with the corrections computed there: its chi2 is the fine model's
+    return problem.fit(eff, res.x, max_iter=0, covariance=covariance,
                        corrections=Corrections(r["corr"], r["dB1"], r["dB3"])), res
