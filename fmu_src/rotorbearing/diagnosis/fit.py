@@ -441,7 +441,7 @@ class Problem:
 
     # ------------------------------------------------------------------ fitting
     def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3, covariance=True,
-            corrections: Corrections | None = None, jacobian_updates="full") -> FitResult:
+            corrections: Corrections | None = None, jacobian_updates="full", min_gain=None) -> FitResult:
         """Weighted least squares of ``effects`` from ``theta0``: the nonlinear parameters by
         ``scipy.optimize.least_squares`` (trust-region reflective within the parameters' bounds, ``x_scale``
         their finite-difference steps, the Jacobian :func:`finite_difference_jacobian`), the linear ones
@@ -456,13 +456,17 @@ class Problem:
         ``jacobian_updates``: ``"full"`` (a finite-difference Jacobian at every accepted step) or
         ``"broyden"`` (one at the start, then rank-one updates from each accepted step,
         :func:`broyden_update`; for the brief fits of the search, which need a few descent steps, not the
-        Jacobian at the optimum; the covariance's Jacobian is always a full one)."""
+        Jacobian at the optimum; the covariance's Jacobian is always a full one).
+
+        ``min_gain`` (chi^2 units, a fit without a covariance only): the fit also ends after an accepted step
+        that lowered chi^2 by less than this, at that step's point (least_squares' ``ftol`` is relative: it goes
+        on while a step gains 1e-4 of chi^2)."""
         if jacobian_updates not in JACOBIAN_UPDATES:
             raise ValueError(f"jacobian_updates must be one of {JACOBIAN_UPDATES}, got {jacobian_updates!r}")
         if corrections is not None and corrections is not self.corrections:
             return self.with_corrections(corrections).fit(effects, theta0, mask=mask, max_iter=max_iter, lin0=lin0,
                                                           tol=tol, covariance=covariance,
-                                                          jacobian_updates=jacobian_updates)
+                                                          jacobian_updates=jacobian_updates, min_gain=min_gain)
         effects = tuple(effects)
         spec = nl_spec(effects)
         names, steps, lo, hi = self._parameter_space(spec)
@@ -519,6 +523,10 @@ class Problem:
         def jacobian(xv):
             if jacobians["n"] >= max_iter and not covariance:  # max_iter steps accepted, nobody needs J here
                 raise _BudgetSpent(None)
+            if min_gain is not None and not covariance and jacobians["n"] >= 1:  # xv: an accepted step's point
+                z_now = last["ev"].z[mask_] if np.array_equal(last["x"], xv) else None
+                if z_now is not None and float(jacobians["z"] @ jacobians["z"] - z_now @ z_now) < min_gain:
+                    raise _BudgetSpent(None, f"a step gained less than {min_gain} of chi^2")
             jacobians["n"] += 1
             base = last["ev"] if np.array_equal(last["x"], xv) else ev(xv)
             xv = np.asarray(xv, float)
@@ -547,7 +555,8 @@ class Problem:
                                                    xtol=1e-8, gtol=1e-10)
                 x_end, status, msg, J_end = res.x, int(res.status), res.message, res.jac
             except _BudgetSpent as spent:  # max_iter steps accepted: stop at the last accepted point
-                x_end, status, msg, J_end = last["x"].copy(), 0, f"{max_iter} accepted steps (the budget)", spent.args[0]
+                x_end, status, J_end = last["x"].copy(), 0, spent.args[0]
+                msg = spent.args[1] if len(spent.args) > 1 else f"{max_iter} accepted steps (the budget)"
                 break
             if not jacobians["updated"]:
                 break

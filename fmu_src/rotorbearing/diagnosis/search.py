@@ -335,7 +335,7 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
     if n_screen > n_refine and cycles > 1:
         screened = basins[:n_screen]
         found, s, e = _fine_stage(refine_task, base_task, screened, workers, progress, failures, "search screen",
-                                  lambda b: {"start": b.x, "cycles": 1})
+                                  lambda b: {"start": b.x, "cycles": 1, "screen": True})
         solves, evals = solves + s, evals + e
         for b, r in zip(screened, found):
             if r is not None:
@@ -490,10 +490,11 @@ def refine_fit_task(task, rng):
         # the linear parameters at the start (a resumed basin: at its point, whose corrections hold; else one
         # step of the coarse model with the search's frozen corrections)
         f = problem.fit(effects, theta, max_iter=0 if resume else 1, covariance=False, corrections=corrections)
+        screening = resume is None and task.get("cycles", 2) == 1 and task.get("screen", False)
         f = corrected_fit(problem, effects, f, cycles=task.get("cycles", 2),
                           max_iter=task.get("fine_max_iter", FINE_FIT_MAX_ITER),
                           stop_early=problem.model.reuse, profile_first=bool(task.get("profile_first")),
-                          start=corrections)
+                          start=corrections, min_gain=SCREEN_MIN_GAIN if screening else None)
     except DEAD_START_ERRORS as exc:  # the fine model has no end point from this basin: not refined
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=problem.bearing_solves)
@@ -515,6 +516,12 @@ FINE_FIT_MAX_ITER = 10
 #: misalignment ~150 um from the truth's (a large groove pressure) it was not one, and no start ended in the
 #: truth's basin (docs/diagnosis_search.md, "Profiles and converged fits far from the baseline")
 PROFILE_MAX_ITER = 10
+#: ``ROTORBEARING_SCREEN_MIN_GAIN`` (chi^2 units; unset: None, off): the screening's fits (one correction cycle per
+#: basin, to rank the basins) end after a step that gained less than this (:meth:`.fit.Problem.fit`'s
+#: ``min_gain``), where least_squares' relative ftol goes on while a step gains 1e-4 of chi^2. Off by default:
+#: the cut measured in docs/performance.md (2026-12-18 late evening, "E"; 2026-12-24, branch finecycle)
+SCREEN_MIN_GAIN = (float(os.environ["ROTORBEARING_SCREEN_MIN_GAIN"])
+                   if os.environ.get("ROTORBEARING_SCREEN_MIN_GAIN", "").strip() else None)
 #: correction cycles (corrections refreshed at the fit, refit) of every fit the selection compares: the
 #: refined basins, the baseline and each accepted model (:func:`corrected_fit`)
 CORRECTION_CYCLES = 3
@@ -524,7 +531,7 @@ SETTLED_FRACTION = 0.1
 
 
 def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3, covariance=False, stop_early=True,
-                  profile_first=False, start=None, trace=None):
+                  profile_first=False, start=None, trace=None, min_gain=None):
     """``fit`` at fine-mesh accuracy: the corrections refreshed at the fit's point
     (:meth:`.fit.Problem.corrections_at`), then up to ``cycles`` refits with the corrections of the last accepted
     point, each proposal accepted only if the fine model's chi^2 there (its corrections refreshed at it) is
@@ -533,7 +540,8 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     corrections computed there (its ``chi2`` is the fine model's at its ``theta``; with ``covariance`` the
     covariance of the corrected model there). ``start``: the corrections at ``fit.theta`` if known (a resumed
     refinement), which saves their refresh. ``trace``: a list to which the :class:`.cycles.CycleResult` is
-    appended.
+    appended. ``min_gain``: each refit also ends after a step that gained less chi^2 than this
+    (:meth:`.fit.Problem.fit`).
 
     Every fit that is compared with another (the baseline, each accepted model, each refined basin) gets the
     same cycles, so that a candidate does not gain from a cycle the model it is compared with did not get.
@@ -555,9 +563,10 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
 
     def refit(point, corrections):
         f = _profiled_fit(problem, effects, point[0], profile_first=profile_first, profile_max_iter=max_iter,
-                          max_iter=max_iter, covariance=False, corrections=corrections)
+                          max_iter=max_iter, covariance=False, corrections=corrections, **options)
         return f.theta, f.lin
 
+    options = {} if min_gain is None else {"min_gain": min_gain}
     settled = (lambda p, q: _settled(p[0], q[0], effects)) if stop_early else None
     begin = None if start is None else (start, problem.with_corrections(start).evaluate(fit.theta, effects).chi2)
     result = managed_cycles((fit.theta, fit.lin), refresh, refit, cycles=cycles, along=_along, settled=settled,
