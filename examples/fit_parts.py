@@ -121,6 +121,31 @@ def install(parts, moves):
     P.fit = counted(original_fit, True)
     P.corrections_at = counted(original_corrections, False)
     _report_duplicates()
+    if TRACE:
+        _trace_cycles()
+
+
+def _trace_cycles():
+    """``FIT_PARTS_TRACE=1``: print the fine model's chi^2 along every correction cycle's accepted points, the
+    rejected trials and why the cycles stopped (where corrected_fit keeps a trace: diagnosis/cycles.py)."""
+    import inspect
+
+    from rotorbearing.diagnosis import search
+
+    original = search.corrected_fit
+    if "trace" not in inspect.signature(original).parameters:
+        return
+
+    def traced(problem, effects, fit, **k):
+        paths = []
+        out = original(problem, effects, fit, trace=paths, **k)
+        for r in paths:
+            print(f"  [cycles {'+'.join(effects) or 'baseline'}] fine chi2 at accepted points: "
+                  f"{' '.join(f'{v:.2f}' for v in r.values)}; {r.cycles} refit(s), {r.rejected} rejected trial(s), "
+                  f"{r.refreshes} refresh(es), stopped: {r.stopped}", flush=True)
+        return out
+
+    search.corrected_fit = traced
 
 
 def _report_duplicates():

@@ -20,13 +20,14 @@ groove pressure pulls the baseline's misalignment far from the truth. Instead of
 3. **basins**: the end points clustered by :meth:`Space.distance` (sizes on a log scale, directions
    modulo the symmetry period), best first;
 4. **screening** of up to ``n_screen`` basins (best first on the coarse model): one correction cycle each on
-   the fine model (its own fine-mesh and nonlinear-orbit corrections at its own point, a refit; independent
-   tasks again), which ranks them anew. The coarse ranking alone is not enough: the corrections frozen at the
+   the fine model (its own fine-mesh and nonlinear-orbit corrections at its own point, a refit, the
+   corrections refreshed at the refit's point and the point accepted only if the fine model's chi^2 is lower
+   there, :mod:`.cycles`; independent tasks again), which ranks them anew on the fine model's chi^2. The coarse ranking alone is not enough: the corrections frozen at the
    search's start were made without the candidate, and near a detection limit the candidate's effect is of
    the coarse mesh's error's size (a 0.8 mrad tilt: its right direction ranked fourth of eight basins on the
    coarse model, 236 against 148, and first after one cycle, 109 against 128);
 5. **refinement** of the best ``n_refine`` screened basins: the remaining correction cycles, so basins are
-   compared at fine-mesh accuracy; the best refined one is the result.
+   compared on the fine model's chi^2 at their own points; the best refined one is the result.
 
 The generic part (:func:`global_search`) knows no bearing: it takes two task functions
 ``fit_task(task, rng)`` and ``refine_task(task, rng)`` that return plain data ``{"x": {...}, "fun": f,
