@@ -267,7 +267,8 @@ def test_mesh_uncertainty_bounds_the_fine_mesh_error_just_short_of_a_full_film(t
 
 
 def test_corrected_fit_returns_the_fine_models_chi2_at_its_point(problem_and_start):
-    """The chi^2 of corrected_fit's result is the fine model's at the returned point, against a second method:
+    """With the managed fine stage (search.FINE_STAGE "managed"), the chi^2 of corrected_fit's result is the fine
+    model's at the returned point, against a second method:
     the fine mesh's own model (no corrections) evaluated there; and the fine chi^2 of the accepted points
     decreases along the cycles (the acceptance test of diagnosis/cycles.py)."""
     from rotorbearing.diagnosis.fit import Problem
@@ -276,7 +277,7 @@ def test_corrected_fit_returns_the_fine_models_chi2_at_its_point(problem_and_sta
     problem, start = problem_and_start
     coarse = problem.fit((), start, max_iter=15, covariance=False)
     trace = []
-    f = corrected_fit(problem, (), coarse, cycles=3, max_iter=6, covariance=True, trace=trace)
+    f = corrected_fit(problem, (), coarse, cycles=3, max_iter=6, covariance=True, trace=trace, stage="managed")
     fine_problem = Problem(problem.obs, problem.rig, mesh=(24, 4), fine_mesh=None, linearization="tangent")
     own = fine_problem.evaluate(f.theta, ())
     assert f.chi2 == pytest.approx(own.chi2, rel=1e-6, abs=1e-6)

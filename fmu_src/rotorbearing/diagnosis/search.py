@@ -20,14 +20,15 @@ groove pressure pulls the baseline's misalignment far from the truth. Instead of
 3. **basins**: the end points clustered by :meth:`Space.distance` (sizes on a log scale, directions
    modulo the symmetry period), best first;
 4. **screening** of up to ``n_screen`` basins (best first on the coarse model): one correction cycle each on
-   the fine model (its own fine-mesh and nonlinear-orbit corrections at its own point, a refit, the
-   corrections refreshed at the refit's point and the point accepted only if the fine model's chi^2 is lower
-   there, :mod:`.cycles`; independent tasks again), which ranks them anew on the fine model's chi^2. The coarse ranking alone is not enough: the corrections frozen at the
+   the fine model (its own fine-mesh and nonlinear-orbit corrections at its own point, a refit; with the
+   managed fine stage, :data:`FINE_STAGE`, also the corrections refreshed at the refit's point and the point
+   accepted only if the fine model's chi^2 is lower there, :mod:`.cycles`; independent tasks again), which
+   ranks them anew. The coarse ranking alone is not enough: the corrections frozen at the
    search's start were made without the candidate, and near a detection limit the candidate's effect is of
    the coarse mesh's error's size (a 0.8 mrad tilt: its right direction ranked fourth of eight basins on the
    coarse model, 236 against 148, and first after one cycle, 109 against 128);
 5. **refinement** of the best ``n_refine`` screened basins: the remaining correction cycles, so basins are
-   compared on the fine model's chi^2 at their own points; the best refined one is the result.
+   compared at fine-mesh accuracy; the best refined one is the result.
 
 The generic part (:func:`global_search`) knows no bearing: it takes two task functions
 ``fit_task(task, rng)`` and ``refine_task(task, rng)`` that return plain data ``{"x": {...}, "fun": f,
@@ -342,7 +343,8 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
             if r is not None:
                 b.screened_fun, b.screened = float(r["fun"]), r
         ranked = sorted((b for b in screened if b.screened_fun is not None), key=lambda b: b.screened_fun)
-        top = ranked[:n_refine]
+        top = (_distinct(ranked, n_refine, lambda a, b: space.distance(a.screened["x"], b.screened["x"]) <= radius)
+               if FINE_STAGE == "managed" else ranked[:n_refine])
         rest = lambda b: {"start": b.screened["x"], "cycles": cycles - 1, "resume": b.screened}
     else:
         top = basins[:n_refine]
@@ -359,6 +361,20 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
                         basins=basins, best=best, n_starts=len(starts), n_fits=len(ends), n_refined=len(done),
                         bearing_solves=solves, evaluations=evals, success=best is not None, message=msg,
                         runtime_s=time.perf_counter() - t0, failures=failures)
+
+
+def _distinct(ranked, n, same):
+    """The first ``n`` of ``ranked`` (best first) none of which is ``same`` as a better chosen one; fewer if
+    fewer are distinct. Two screened basins that ended in one basin would spend the refinement's budget on the
+    same answer twice: their screened chi^2 are the fine model's at their own points (:mod:`.cycles`), so the
+    better one stands for both."""
+    out = []
+    for b in ranked:
+        if len(out) == n:
+            break
+        if not any(same(a, b) for a in out):
+            out.append(b)
+    return out
 
 
 #: basins screened by one correction cycle before the best n_refine are refined (global_search): the coarse
@@ -490,12 +506,14 @@ def refine_fit_task(task, rng):
     try:
         # the linear parameters at the start (a resumed basin: at its point, whose corrections hold; else one
         # step of the coarse model with the search's frozen corrections)
-        f = problem.fit(effects, theta, max_iter=0 if resume else 1, covariance=False, corrections=corrections)
+        managed = FINE_STAGE == "managed"
+        f = problem.fit(effects, theta, max_iter=0 if resume and managed else 1, covariance=False,
+                        corrections=corrections)
         screening = resume is None and task.get("cycles", 2) == 1 and task.get("screen", False)
         f = corrected_fit(problem, effects, f, cycles=task.get("cycles", 2),
                           max_iter=task.get("fine_max_iter", FINE_FIT_MAX_ITER),
                           stop_early=problem.model.reuse, profile_first=bool(task.get("profile_first")),
-                          start=corrections, min_gain=SCREEN_MIN_GAIN if screening else None)
+                          start=corrections if managed else None, min_gain=SCREEN_MIN_GAIN if screening else None)
     except DEAD_START_ERRORS as exc:  # the fine model has no end point from this basin: not refined
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=problem.bearing_solves)
@@ -523,6 +541,17 @@ PROFILE_MAX_ITER = 10
 #: the cut measured in docs/performance.md (2026-12-18 late evening, "E"; 2026-12-24, branch finecycle)
 SCREEN_MIN_GAIN = (float(os.environ["ROTORBEARING_SCREEN_MIN_GAIN"])
                    if os.environ.get("ROTORBEARING_SCREEN_MIN_GAIN", "").strip() else None)
+#: how the correction cycles of every fit the selection compares run (:func:`corrected_fit`):
+#: ``"plain"`` (the default: each refit taken, the chi^2 reported that of the corrections it was fitted with)
+#: or ``"managed"`` (each refit's point accepted only if the fine model's chi^2 there is lower, the result
+#: carrying the corrections computed at its point, :mod:`.cycles`; the screened basins refined only where
+#: distinct). ``ROTORBEARING_FINE_STAGE`` chooses it. "managed" is not the default: it loses the test suite's
+#: two large groove pressures (0.6 bar; the search ends on the plateau where the film is full at every speed,
+#: a point whose fine chi^2 is below the truth basin's unconverged one), docs/performance.md, 2026-12-24
+FINE_STAGES = ("plain", "managed")
+FINE_STAGE = os.environ.get("ROTORBEARING_FINE_STAGE", "plain").strip().lower()
+if FINE_STAGE not in FINE_STAGES:
+    raise ValueError(f"ROTORBEARING_FINE_STAGE={FINE_STAGE!r}: must be one of {', '.join(FINE_STAGES)}")
 #: correction cycles (corrections refreshed at the fit, refit) of every fit the selection compares: the
 #: refined basins, the baseline and each accepted model (:func:`corrected_fit`)
 CORRECTION_CYCLES = 3
@@ -532,7 +561,7 @@ SETTLED_FRACTION = 0.1
 
 
 def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3, covariance=False, stop_early=True,
-                  profile_first=False, start=None, trace=None, min_gain=None):
+                  profile_first=False, start=None, trace=None, min_gain=None, stage=None):
     """``fit`` at fine-mesh accuracy: the corrections refreshed at the fit's point
     (:meth:`.fit.Problem.corrections_at`), then up to ``cycles`` refits with the corrections of the last accepted
     point, each proposal accepted only if the fine model's chi^2 there (its corrections refreshed at it) is
@@ -550,6 +579,12 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     ``effects`` but the last) are fitted first at the last effect's current values, then all: far from the
     baseline a joint step from a misalignment that has not yet followed the candidate moves the candidate
     instead (a groove pressure onto the plateau where the film is full at every speed)."""
+    stage = FINE_STAGE if stage is None else stage
+    if stage == "plain":
+        return _plain_cycles(problem, effects, fit, cycles=cycles, max_iter=max_iter, covariance=covariance,
+                             stop_early=stop_early, profile_first=profile_first, min_gain=min_gain)
+    if stage != "managed":
+        raise ValueError(f"stage must be one of {', '.join(FINE_STAGES)}, got {stage!r}")
     from .cycles import managed_cycles
 
     effects = tuple(effects)
@@ -574,11 +609,27 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
                             start=begin)
     if trace is not None:
         trace.append(result)
-    if result.model is None:
+    if not math.isfinite(result.value):
         raise EquilibriumFailure("the fine model has no equilibrium at the start of the correction cycles")
     # the fit at the accepted point itself (no step): its chi2 is the fine model's there, its covariance the
     # corrected model's
     return problem.fit(effects, result.x[0], max_iter=0, covariance=covariance, corrections=result.model)
+
+
+def _plain_cycles(problem, effects, fit, *, cycles, max_iter, covariance, stop_early, profile_first, min_gain):
+    """The plain correction cycles (``FINE_STAGE`` "plain"): up to ``cycles`` times the corrections refreshed at
+    the fit's point and a refit with them, each refit taken; stops at the fixed point (:func:`_settled`) with
+    ``stop_early``. The fit returned carries the corrections it was fitted with (computed at the point it started
+    from), and its chi2 is the coarse model's with them."""
+    options = {} if min_gain is None else {"min_gain": min_gain}
+    for _ in range(cycles):
+        before = fit.theta
+        fit = _profiled_fit(problem, effects, fit.theta, profile_first=profile_first, profile_max_iter=max_iter,
+                            max_iter=max_iter, covariance=covariance,
+                            corrections=problem.corrections_at(fit.theta, fit.lin, effects), **options)
+        if stop_early and _settled(before, fit.theta, effects):
+            break
+    return fit
 
 
 def _along(p, q, t):
@@ -654,6 +705,6 @@ def fit_candidate(problem, folder_path, effects, candidate, theta, *, workers=1,
     if not res.success:
         raise EquilibriumFailure(f"global search of {candidate}: {res.message}")
     r = res.best.refined
-    # at the best basin's point itself, with the corrections computed there: its chi2 is the fine model's
-    return problem.fit(eff, res.x, max_iter=0, covariance=covariance,
+    # managed: at the best basin's point itself, with the corrections computed there (its chi2 the fine model's)
+    return problem.fit(eff, res.x, max_iter=0 if FINE_STAGE == "managed" else 2, covariance=covariance,
                        corrections=Corrections(r["corr"], r["dB1"], r["dB3"])), res
