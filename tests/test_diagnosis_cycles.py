@@ -14,25 +14,24 @@ from rotorbearing.diagnosis.cycles import managed_cycles
 
 
 def toy(a, b):
-    """(refresh, refit, along) of the pair C = a x, F = b x against y = 0; ``refresh`` counts its calls."""
+    """(refresh, refit, calls) of the pair C = a x, F = b x against y = 0; ``refresh`` counts its calls."""
     calls = []
 
     def refresh(x):
         calls.append(x)
         return b * x - a * x, (b * x) ** 2  # the correction at x and the fine chi^2 there
 
-    def refit(x, correction):
-        return -correction / a  # argmin (a x + correction)^2: the corrected model's optimum
+    def refit(x, correction, t=1.0):
+        # argmin (a x + correction)^2, the corrected model's optimum, within t times the trust radius |x* - x|
+        # (the nearest point of the interval to x*: on the segment towards it)
+        return x + t * (-correction / a - x)
 
-    def along(x, proposal, t):
-        return x + t * (proposal - x)
-
-    return refresh, refit, along, calls
+    return refresh, refit, calls
 
 
 def plain_cycles(a, b, x0, n):
     """The iteration without the acceptance test: every refit taken."""
-    refresh, refit, _, _ = toy(a, b)
+    refresh, refit, _ = toy(a, b)
     x = x0
     for _ in range(n):
         x = refit(x, refresh(x)[0])
@@ -52,10 +51,11 @@ def test_plain_correction_cycles_fail_where_the_coarse_slope_is_too_small(b, beh
 
 
 def test_acceptance_rule_converges_where_the_plain_cycles_cycle():
-    """b = 2 a: the full step lands on -x0, whose fine chi^2 equals x0's (not below): rejected; the half step
-    lands on the fine optimum x = 0 exactly and is accepted; the next refit does not move (settled)."""
-    refresh, refit, along, calls = toy(1.0, 2.0)
-    out = managed_cycles(1.0, refresh, refit, cycles=3, along=along, settled=lambda x, y: abs(y - x) < 1e-12)
+    """b = 2 a: the full step lands on -x0, whose fine chi^2 equals x0's (not below): rejected; the refit within
+    half the trust radius lands on the fine optimum x = 0 exactly and is accepted; the next refit does not move
+    (settled)."""
+    refresh, refit, calls = toy(1.0, 2.0)
+    out = managed_cycles(1.0, refresh, refit, cycles=3, settled=lambda x, y: abs(y - x) < 1e-12)
     assert out.x == 0.0 and out.value == 0.0
     assert out.values == [4.0, 0.0] and out.rejected == 1
     assert calls == [1.0, -1.0, 0.0]  # start, rejected full step, accepted half step; no refresh after settling
@@ -63,11 +63,11 @@ def test_acceptance_rule_converges_where_the_plain_cycles_cycle():
 
 
 def test_acceptance_rule_decreases_the_fine_chi2_where_the_plain_cycles_diverge():
-    """b = 3 a: a full step doubles |F| (factor -2), a half step halves it (1 - 3/2 = -1/2): every cycle is one
+    """b = 3 a: a full step doubles |F| (factor -2), a step within half the radius halves it (1 - 3/2 = -1/2): every cycle is one
     rejected and one accepted trial, so after n cycles x = (-1/2)^n x0 and chi^2 falls by 4 per cycle, where
     the plain cycles end at (-2)^n x0."""
-    refresh, refit, along, _ = toy(1.0, 3.0)
-    out = managed_cycles(1.0, refresh, refit, cycles=4, along=along)
+    refresh, refit, _ = toy(1.0, 3.0)
+    out = managed_cycles(1.0, refresh, refit, cycles=4)
     assert out.x == pytest.approx((-0.5) ** 4)
     assert out.values == pytest.approx([9.0 * 0.25 ** k for k in range(5)])
     assert all(v1 < v0 for v0, v1 in zip(out.values, out.values[1:]))
@@ -79,24 +79,24 @@ def test_acceptance_rule_keeps_the_start_when_no_trial_gains():
     """b = 8 a: full step factor -7, half -3, quarter -1 (chi^2 equal: not below): with two shrinks no trial
     gains, the cycles stop at the start with the start's correction; with a known start no refresh is made
     there."""
-    refresh, refit, along, calls = toy(1.0, 8.0)
+    refresh, refit, calls = toy(1.0, 8.0)
     start = refresh(1.0)
     calls.clear()
-    out = managed_cycles(1.0, refresh, refit, cycles=3, along=along, start=start, max_shrinks=2)
+    out = managed_cycles(1.0, refresh, refit, cycles=3, start=start, max_shrinks=2)
     assert out.x == 1.0 and out.model == start[0] and out.value == 64.0
     assert calls == [-7.0, -3.0, -1.0] and out.stopped == "no gain" and out.cycles == 1
 
 
 def test_infinite_trial_is_rejected_and_bad_options_are_refused():
     """A trial without a fine solution (value inf) is rejected like a worse one; cycles and shrink are checked."""
-    refresh, refit, along, _ = toy(1.0, 2.0)
+    refresh, refit, _ = toy(1.0, 2.0)
 
     def broken_far(x):
         return (None, math.inf) if abs(x) > 0.9 and x < 0 else refresh(x)
 
-    out = managed_cycles(1.0, broken_far, refit, cycles=1, along=along)
+    out = managed_cycles(1.0, broken_far, refit, cycles=1)
     assert out.x == 0.0 and out.rejected == 1
     with pytest.raises(ValueError, match="cycles"):
-        managed_cycles(1.0, refresh, refit, cycles=-1, along=along)
+        managed_cycles(1.0, refresh, refit, cycles=-1)
     with pytest.raises(ValueError, match="shrink"):
-        managed_cycles(1.0, refresh, refit, cycles=1, along=along, shrink=1.0)
+        managed_cycles(1.0, refresh, refit, cycles=1, shrink=1.0)

@@ -15,8 +15,11 @@ for ``b > 2 a`` and cycles between two points at ``b = 2 a``.
 1998, "A trust-region framework for managing the use of approximation models in optimization", Structural
 Optimization 15, 16-23): after each refit the corrections are refreshed at the proposal (the next cycle needs
 them anyway), which gives the fine model's chi^2 there; the proposal is accepted only if that is below the
-accepted point's, else the step is shortened (``x_k + t (x' - x_k)``, ``t`` halved, at most ``max_shrinks``
-times, each one more refresh); a cycle none of whose trials gains ends the cycles at ``x_k``. The fine chi^2 of
+accepted point's, else the corrected model is refitted within a smaller trust region around ``x_k`` (its radius
+halved, at most ``max_shrinks`` times, each one more refit and refresh); a cycle none of whose trials gains ends
+the cycles at ``x_k``. The trust region also bounds the first refit of a cycle: corrections computed at ``x_k``
+hold near ``x_k`` only, and a refit that follows them far (a groove pressure from 0.3 to 10 bar, onto the plateau
+where the film is full at every speed) lands where they say nothing. The fine chi^2 of
 the accepted points decreases monotonically, and the result is the best accepted point with the corrections
 computed there: every chi^2 it reports is the fine model's at the point it returns.
 
@@ -57,16 +60,15 @@ class CycleResult:
     stopped: str = "budget"
 
 
-def managed_cycles(x0, refresh, refit, *, cycles, along, settled=None, start=None, max_shrinks=MAX_SHRINKS,
-                   shrink=SHRINK):
+def managed_cycles(x0, refresh, refit, *, cycles, settled=None, start=None, max_shrinks=MAX_SHRINKS, shrink=SHRINK):
     """Correction cycles from ``x0`` with the acceptance test of the module docstring.
 
     ``refresh(x) -> (model, value)``: the corrected model at ``x`` (its corrections refreshed there) and the
-    fine model's objective at ``x`` (``math.inf`` where it has none); ``refit(x, model) -> x'``: the corrected
-    model's fit from ``x``; ``along(x, x', t)``: the point ``x + t (x' - x)``; ``settled(x, x')`` (optional):
-    the refit moved nothing that matters, so the cycles end at ``x`` without a refresh; ``start``: ``(model,
-    value)`` at ``x0`` if known (a resumed task), else ``refresh(x0)`` is called. At most ``cycles`` refits.
-    Returns a :class:`CycleResult`."""
+    fine model's objective at ``x`` (``math.inf`` where it has none); ``refit(x, model, t) -> x'``: the corrected
+    model's fit from ``x`` within ``t`` times its trust radius (``t`` = 1 first, times ``shrink`` after each
+    rejected trial of the cycle); ``settled(x, x')`` (optional): the refit moved nothing that matters, so the
+    cycles end at ``x`` without a refresh; ``start``: ``(model, value)`` at ``x0`` if known (a resumed task),
+    else ``refresh(x0)`` is called. At most ``cycles`` cycles. Returns a :class:`CycleResult`."""
     if int(cycles) != cycles or cycles < 0:
         raise ValueError(f"cycles must be an integer >= 0, got {cycles!r}")
     if not 0.0 < shrink < 1.0:
@@ -76,14 +78,13 @@ def managed_cycles(x0, refresh, refit, *, cycles, along, settled=None, start=Non
     out.refreshes = 0 if start is not None else 1
     out.values.append(out.value)
     for _ in range(int(cycles)):
-        proposal = refit(out.x, out.model)
         out.cycles += 1
-        if settled is not None and settled(out.x, proposal):
-            out.stopped = "settled"
-            return out
         t = 1.0
         for _ in range(int(max_shrinks) + 1):
-            trial = proposal if t == 1.0 else along(out.x, proposal, t)
+            trial = refit(out.x, out.model, t)
+            if t == 1.0 and settled is not None and settled(out.x, trial):
+                out.stopped = "settled"
+                return out
             model, value = refresh(trial)
             out.refreshes += 1
             if value < out.value:

@@ -441,7 +441,7 @@ class Problem:
 
     # ------------------------------------------------------------------ fitting
     def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3, covariance=True,
-            corrections: Corrections | None = None, jacobian_updates="full", min_gain=None) -> FitResult:
+            corrections: Corrections | None = None, jacobian_updates="full", min_gain=None, box=None) -> FitResult:
         """Weighted least squares of ``effects`` from ``theta0``: the nonlinear parameters by
         ``scipy.optimize.least_squares`` (trust-region reflective within the parameters' bounds, ``x_scale``
         their finite-difference steps, the Jacobian :func:`finite_difference_jacobian`), the linear ones
@@ -460,16 +460,23 @@ class Problem:
 
         ``min_gain`` (chi^2 units, a fit without a covariance only): the fit also ends after an accepted step
         that lowered chi^2 by less than this, at that step's point (least_squares' ``ftol`` is relative: it goes
-        on while a step gains 1e-4 of chi^2)."""
+        on while a step gains 1e-4 of chi^2).
+
+        ``box``: ``{name: (low, high)}`` of nonlinear parameters, tighter bounds for this fit (a trust region,
+        :func:`.search.corrected_fit`); the start is clipped into them."""
         if jacobian_updates not in JACOBIAN_UPDATES:
             raise ValueError(f"jacobian_updates must be one of {JACOBIAN_UPDATES}, got {jacobian_updates!r}")
         if corrections is not None and corrections is not self.corrections:
             return self.with_corrections(corrections).fit(effects, theta0, mask=mask, max_iter=max_iter, lin0=lin0,
                                                           tol=tol, covariance=covariance,
-                                                          jacobian_updates=jacobian_updates, min_gain=min_gain)
+                                                          jacobian_updates=jacobian_updates, min_gain=min_gain,
+                                                          box=box)
         effects = tuple(effects)
         spec = nl_spec(effects)
         names, steps, lo, hi = self._parameter_space(spec)
+        for j, name in enumerate(names):
+            if box and name in box:
+                lo[j], hi[j] = max(lo[j], box[name][0]), min(hi[j], box[name][1])
         theta = dict(theta0)
         for s in spec:
             if s[0] not in theta:

@@ -552,6 +552,11 @@ FINE_STAGES = ("plain", "managed")
 FINE_STAGE = os.environ.get("ROTORBEARING_FINE_STAGE", "plain").strip().lower()
 if FINE_STAGE not in FINE_STAGES:
     raise ValueError(f"ROTORBEARING_FINE_STAGE={FINE_STAGE!r}: must be one of {', '.join(FINE_STAGES)}")
+#: the managed fine stage's trust region (:func:`corrected_fit`): a cycle's refit moves each nonlinear parameter by
+#: at most this many of its finite-difference steps from the point where the corrections were computed (20 um of
+#: misalignment, 0.5 bar of groove pressure, 2.5 mrad of tilt, 0.05 of viscosity factor), half as far after each
+#: rejected trial
+TRUST_STEPS = 50
 #: correction cycles (corrections refreshed at the fit, refit) of every fit the selection compares: the
 #: refined basins, the baseline and each accepted model (:func:`corrected_fit`)
 CORRECTION_CYCLES = 3
@@ -586,6 +591,7 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     if stage != "managed":
         raise ValueError(f"stage must be one of {', '.join(FINE_STAGES)}, got {stage!r}")
     from .cycles import managed_cycles
+    from .fit import nl_spec
 
     effects = tuple(effects)
 
@@ -597,16 +603,17 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
         except DEAD_START_ERRORS:  # no equilibrium at the trial point: rejected
             return None, math.inf
 
-    def refit(point, corrections):
+    def refit(point, corrections, t):
+        box = {name: (float(point[0][name]) - t * TRUST_STEPS * step, float(point[0][name]) + t * TRUST_STEPS * step)
+               for name, _, step, *_ in nl_spec(effects) if name in point[0]}
         f = _profiled_fit(problem, effects, point[0], profile_first=profile_first, profile_max_iter=max_iter,
-                          max_iter=max_iter, covariance=False, corrections=corrections, **options)
+                          max_iter=max_iter, covariance=False, corrections=corrections, box=box, **options)
         return f.theta, f.lin
 
     options = {} if min_gain is None else {"min_gain": min_gain}
     settled = (lambda p, q: _settled(p[0], q[0], effects)) if stop_early else None
     begin = None if start is None else (start, problem.with_corrections(start).evaluate(fit.theta, effects).chi2)
-    result = managed_cycles((fit.theta, fit.lin), refresh, refit, cycles=cycles, along=_along, settled=settled,
-                            start=begin)
+    result = managed_cycles((fit.theta, fit.lin), refresh, refit, cycles=cycles, settled=settled, start=begin)
     if trace is not None:
         trace.append(result)
     if not math.isfinite(result.value):
@@ -630,15 +637,6 @@ def _plain_cycles(problem, effects, fit, *, cycles, max_iter, covariance, stop_e
         if stop_early and _settled(before, fit.theta, effects):
             break
     return fit
-
-
-def _along(p, q, t):
-    """The point ``p + t (q - p)`` of (theta, lin) pairs (every number of both; ``q``'s other entries)."""
-    def mix(a, b):
-        return {k: (float(a[k]) + t * (float(v) - float(a[k])) if k in a and isinstance(v, (int, float)) else v)
-                for k, v in b.items()}
-
-    return mix(p[0], q[0]), mix(p[1], q[1])
 
 
 def _profiled_fit(problem, effects, theta, *, profile_first, profile_max_iter, max_iter, covariance, **fit_options):
