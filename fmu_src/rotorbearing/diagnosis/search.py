@@ -545,9 +545,12 @@ SCREEN_MIN_GAIN = (float(os.environ["ROTORBEARING_SCREEN_MIN_GAIN"])
 #: ``"plain"`` (the default: each refit taken, the chi^2 reported that of the corrections it was fitted with)
 #: or ``"managed"`` (each refit's point accepted only if the fine model's chi^2 there is lower, the result
 #: carrying the corrections computed at its point, :mod:`.cycles`; the screened basins refined only where
-#: distinct). ``ROTORBEARING_FINE_STAGE`` chooses it. "managed" is not the default: it loses the test suite's
-#: two large groove pressures (0.6 bar; the search ends on the plateau where the film is full at every speed,
-#: a point whose fine chi^2 is below the truth basin's unconverged one), docs/performance.md, 2026-12-24
+#: distinct; its refits within a trust region, :data:`TRUST_STEPS`). ``ROTORBEARING_FINE_STAGE`` chooses it.
+#: "managed" is not the default: within the same 3 cycles it converges less far (tuning seed 4242's large groove
+#: pressures: fine chi^2 427 and 113 against plain's 286 and 100 at plain's end points), costs 4-19 % more bearing
+#: solves, and moves the verdict set's groove + tilt tilt by 9 SE to the folder's other end point, whose fine chi^2
+#: is the higher (89.8 against 85.3); without the trust region it lost the test suite's two large groove
+#: pressures (docs/performance.md, 2026-12-24, branch finecycle)
 FINE_STAGES = ("plain", "managed")
 FINE_STAGE = os.environ.get("ROTORBEARING_FINE_STAGE", "plain").strip().lower()
 if FINE_STAGE not in FINE_STAGES:
