@@ -20,8 +20,10 @@ groove pressure pulls the baseline's misalignment far from the truth. Instead of
 3. **basins**: the end points clustered by :meth:`Space.distance` (sizes on a log scale, directions
    modulo the symmetry period), best first;
 4. **screening** of up to ``n_screen`` basins (best first on the coarse model): one correction cycle each on
-   the fine model (its own fine-mesh and nonlinear-orbit corrections at its own point, a refit; independent
-   tasks again), which ranks them anew. The coarse ranking alone is not enough: the corrections frozen at the
+   the fine model (its own fine-mesh and nonlinear-orbit corrections at its own point, a refit; with the
+   managed fine stage, :data:`FINE_STAGE`, also the corrections refreshed at the refit's point and the point
+   accepted only if the fine model's chi^2 is lower there, :mod:`.cycles`; independent tasks again), which
+   ranks them anew. The coarse ranking alone is not enough: the corrections frozen at the
    search's start were made without the candidate, and near a detection limit the candidate's effect is of
    the coarse mesh's error's size (a 0.8 mrad tilt: its right direction ranked fourth of eight basins on the
    coarse model, 236 against 148, and first after one cycle, 109 against 128);
@@ -335,13 +337,14 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
     if n_screen > n_refine and cycles > 1:
         screened = basins[:n_screen]
         found, s, e = _fine_stage(refine_task, base_task, screened, workers, progress, failures, "search screen",
-                                  lambda b: {"start": b.x, "cycles": 1})
+                                  lambda b: {"start": b.x, "cycles": 1, "screen": True})
         solves, evals = solves + s, evals + e
         for b, r in zip(screened, found):
             if r is not None:
                 b.screened_fun, b.screened = float(r["fun"]), r
         ranked = sorted((b for b in screened if b.screened_fun is not None), key=lambda b: b.screened_fun)
-        top = ranked[:n_refine]
+        top = (_distinct(ranked, n_refine, lambda a, b: space.distance(a.screened["x"], b.screened["x"]) <= radius)
+               if FINE_STAGE == "managed" else ranked[:n_refine])
         rest = lambda b: {"start": b.screened["x"], "cycles": cycles - 1, "resume": b.screened}
     else:
         top = basins[:n_refine]
@@ -358,6 +361,20 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
                         basins=basins, best=best, n_starts=len(starts), n_fits=len(ends), n_refined=len(done),
                         bearing_solves=solves, evaluations=evals, success=best is not None, message=msg,
                         runtime_s=time.perf_counter() - t0, failures=failures)
+
+
+def _distinct(ranked, n, same):
+    """The first ``n`` of ``ranked`` (best first) none of which is ``same`` as a better chosen one; fewer if
+    fewer are distinct. Two screened basins that ended in one basin would spend the refinement's budget on the
+    same answer twice: their screened chi^2 are the fine model's at their own points (:mod:`.cycles`), so the
+    better one stands for both."""
+    out = []
+    for b in ranked:
+        if len(out) == n:
+            break
+        if not any(same(a, b) for a in out):
+            out.append(b)
+    return out
 
 
 #: basins screened by one correction cycle before the best n_refine are refined (global_search): the coarse
@@ -473,24 +490,30 @@ def coarse_fit_task(task, rng):
 
 
 def refine_fit_task(task, rng):
-    """Sweep task: the basin at ``task["start"]`` on the fine model -- up to ``cycles`` times: corrections
-    refreshed at the point, refit; stops early at the fixed point (:func:`_settled`: the refit moved no
-    parameter, so a further refresh would be made where this one was), each refit of at most
-    :data:`FINE_FIT_MAX_ITER` steps, with the brief fits' ``profile_first`` (:func:`corrected_fit`). Returns the
-    point, chi2 and the corrections there."""
+    """Sweep task: the basin at ``task["start"]`` on the fine model -- up to ``cycles`` refits, each proposal
+    accepted only if the fine model's chi^2 there is lower (:func:`corrected_fit`); stops early at the fixed
+    point (:func:`_settled`: the refit moved no parameter, so a further refresh would be made where this one
+    was), each refit of at most :data:`FINE_FIT_MAX_ITER` steps, with the brief fits' ``profile_first``.
+    ``resume``: an earlier result of this task at the start (its corrections were computed there). Returns the
+    best accepted point, the fine model's chi2 there and the corrections computed there."""
     from .fit import Corrections
 
     problem = _rebuild(task["problem"], fine=True)
     effects = tuple(task["effects"])
     theta = dict(task["start"])
-    resume = task.get("resume")  # an earlier cycle's result at the start: its corrections hold there
+    resume = task.get("resume")  # an earlier cycle's result at the start: its corrections were computed there
     corrections = Corrections(resume["corr"], resume["dB1"], resume["dB3"]) if resume else None
     try:
-        # the linear parameters at the start
-        f = problem.fit(effects, theta, max_iter=1, covariance=False, corrections=corrections)
+        # the linear parameters at the start (a resumed basin: at its point, whose corrections hold; else one
+        # step of the coarse model with the search's frozen corrections)
+        managed = FINE_STAGE == "managed"
+        f = problem.fit(effects, theta, max_iter=0 if resume and managed else 1, covariance=False,
+                        corrections=corrections)
+        screening = resume is None and task.get("cycles", 2) == 1 and task.get("screen", False)
         f = corrected_fit(problem, effects, f, cycles=task.get("cycles", 2),
                           max_iter=task.get("fine_max_iter", FINE_FIT_MAX_ITER),
-                          stop_early=problem.model.reuse, profile_first=bool(task.get("profile_first")))
+                          stop_early=problem.model.reuse, profile_first=bool(task.get("profile_first")),
+                          start=corrections if managed else None, min_gain=SCREEN_MIN_GAIN if screening else None)
     except DEAD_START_ERRORS as exc:  # the fine model has no end point from this basin: not refined
         return dict(x=None, fun=math.inf, error=f"{type(exc).__name__}: {exc}", evaluations=problem.nfev,
                     bearing_solves=problem.bearing_solves)
@@ -512,6 +535,31 @@ FINE_FIT_MAX_ITER = 10
 #: misalignment ~150 um from the truth's (a large groove pressure) it was not one, and no start ended in the
 #: truth's basin (docs/diagnosis_search.md, "Profiles and converged fits far from the baseline")
 PROFILE_MAX_ITER = 10
+#: ``ROTORBEARING_SCREEN_MIN_GAIN`` (chi^2 units; unset: None, off): the screening's fits (one correction cycle per
+#: basin, to rank the basins) end after a step that gained less than this (:meth:`.fit.Problem.fit`'s
+#: ``min_gain``), where least_squares' relative ftol goes on while a step gains 1e-4 of chi^2. Off by default:
+#: the cut measured in docs/performance.md (2026-12-18 late evening, "E"; 2026-12-24, branch finecycle)
+SCREEN_MIN_GAIN = (float(os.environ["ROTORBEARING_SCREEN_MIN_GAIN"])
+                   if os.environ.get("ROTORBEARING_SCREEN_MIN_GAIN", "").strip() else None)
+#: how the correction cycles of every fit the selection compares run (:func:`corrected_fit`):
+#: ``"plain"`` (the default: each refit taken, the chi^2 reported that of the corrections it was fitted with)
+#: or ``"managed"`` (each refit's point accepted only if the fine model's chi^2 there is lower, the result
+#: carrying the corrections computed at its point, :mod:`.cycles`; the screened basins refined only where
+#: distinct; its refits within a trust region, :data:`TRUST_STEPS`). ``ROTORBEARING_FINE_STAGE`` chooses it.
+#: "managed" is not the default: within the same 3 cycles it converges less far (tuning seed 4242's large groove
+#: pressures: fine chi^2 427 and 113 against plain's 286 and 100 at plain's end points), costs 4-19 % more bearing
+#: solves, and moves the verdict set's groove + tilt tilt by 9 SE to the folder's other end point, whose fine chi^2
+#: is the higher (89.8 against 85.3); without the trust region it lost the test suite's two large groove
+#: pressures (docs/performance.md, 2026-12-24, branch finecycle)
+FINE_STAGES = ("plain", "managed")
+FINE_STAGE = os.environ.get("ROTORBEARING_FINE_STAGE", "plain").strip().lower()
+if FINE_STAGE not in FINE_STAGES:
+    raise ValueError(f"ROTORBEARING_FINE_STAGE={FINE_STAGE!r}: must be one of {', '.join(FINE_STAGES)}")
+#: the managed fine stage's trust region (:func:`corrected_fit`): a cycle's refit moves each nonlinear parameter by
+#: at most this many of its finite-difference steps from the point where the corrections were computed (20 um of
+#: misalignment, 0.5 bar of groove pressure, 2.5 mrad of tilt, 0.05 of viscosity factor), half as far after each
+#: rejected trial
+TRUST_STEPS = 50
 #: correction cycles (corrections refreshed at the fit, refit) of every fit the selection compares: the
 #: refined basins, the baseline and each accepted model (:func:`corrected_fit`)
 CORRECTION_CYCLES = 3
@@ -521,22 +569,74 @@ SETTLED_FRACTION = 0.1
 
 
 def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3, covariance=False, stop_early=True,
-                  profile_first=False):
-    """``fit`` at fine-mesh accuracy: up to ``cycles`` times the corrections refreshed at the fit's point
-    (:meth:`.fit.Problem.corrections_at`) and a refit with them; with ``stop_early`` it stops at the fixed
-    point (:func:`_settled`). The fixed-point iteration converges linearly (the coarse and the fine model's
-    slopes differ), so one cycle leaves part of the correction's shift to the next fit: every fit that is
-    compared with another (the baseline, each accepted model, each refined basin) gets the same cycles, so
-    that a candidate does not gain from a cycle the model it is compared with did not get. ``profile_first``:
-    in each cycle the other parameters (the misalignment, the accepted effects: all of ``effects`` but the
-    last) are fitted first at the last effect's current values, then all: far from the baseline a joint step
-    from a misalignment that has not yet followed the candidate moves the candidate instead (a groove pressure
-    onto the plateau where the film is full at every speed)."""
+                  profile_first=False, start=None, trace=None, min_gain=None, stage=None):
+    """``fit`` at fine-mesh accuracy: the corrections refreshed at the fit's point
+    (:meth:`.fit.Problem.corrections_at`), then up to ``cycles`` refits with the corrections of the last accepted
+    point, each proposal accepted only if the fine model's chi^2 there (its corrections refreshed at it) is
+    below the accepted point's, else the step shortened (:func:`.cycles.managed_cycles`); with ``stop_early``
+    the cycles end at the fixed point (:func:`_settled`). Returns the fit at the best accepted point with the
+    corrections computed there (its ``chi2`` is the fine model's at its ``theta``; with ``covariance`` the
+    covariance of the corrected model there). ``start``: the corrections at ``fit.theta`` if known (a resumed
+    refinement), which saves their refresh. ``trace``: a list to which the :class:`.cycles.CycleResult` is
+    appended. ``min_gain``: each refit also ends after a step that gained less chi^2 than this
+    (:meth:`.fit.Problem.fit`).
+
+    Every fit that is compared with another (the baseline, each accepted model, each refined basin) gets the
+    same cycles, so that a candidate does not gain from a cycle the model it is compared with did not get.
+    ``profile_first``: in each cycle the other parameters (the misalignment, the accepted effects: all of
+    ``effects`` but the last) are fitted first at the last effect's current values, then all: far from the
+    baseline a joint step from a misalignment that has not yet followed the candidate moves the candidate
+    instead (a groove pressure onto the plateau where the film is full at every speed)."""
+    stage = FINE_STAGE if stage is None else stage
+    if stage == "plain":
+        return _plain_cycles(problem, effects, fit, cycles=cycles, max_iter=max_iter, covariance=covariance,
+                             stop_early=stop_early, profile_first=profile_first, min_gain=min_gain)
+    if stage != "managed":
+        raise ValueError(f"stage must be one of {', '.join(FINE_STAGES)}, got {stage!r}")
+    from .cycles import managed_cycles
+    from .fit import nl_spec
+
+    effects = tuple(effects)
+
+    def refresh(point):
+        theta, lin = point
+        try:
+            corrections = problem.corrections_at(theta, lin, effects)
+            return corrections, problem.with_corrections(corrections).evaluate(theta, effects).chi2
+        except DEAD_START_ERRORS:  # no equilibrium at the trial point: rejected
+            return None, math.inf
+
+    def refit(point, corrections, t):
+        box = {name: (float(point[0][name]) - t * TRUST_STEPS * step, float(point[0][name]) + t * TRUST_STEPS * step)
+               for name, _, step, *_ in nl_spec(effects) if name in point[0]}
+        f = _profiled_fit(problem, effects, point[0], profile_first=profile_first, profile_max_iter=max_iter,
+                          max_iter=max_iter, covariance=False, corrections=corrections, box=box, **options)
+        return f.theta, f.lin
+
+    options = {} if min_gain is None else {"min_gain": min_gain}
+    settled = (lambda p, q: _settled(p[0], q[0], effects)) if stop_early else None
+    begin = None if start is None else (start, problem.with_corrections(start).evaluate(fit.theta, effects).chi2)
+    result = managed_cycles((fit.theta, fit.lin), refresh, refit, cycles=cycles, settled=settled, start=begin)
+    if trace is not None:
+        trace.append(result)
+    if not math.isfinite(result.value):
+        raise EquilibriumFailure("the fine model has no equilibrium at the start of the correction cycles")
+    # the fit at the accepted point itself (no step): its chi2 is the fine model's there, its covariance the
+    # corrected model's
+    return problem.fit(effects, result.x[0], max_iter=0, covariance=covariance, corrections=result.model)
+
+
+def _plain_cycles(problem, effects, fit, *, cycles, max_iter, covariance, stop_early, profile_first, min_gain):
+    """The plain correction cycles (``FINE_STAGE`` "plain"): up to ``cycles`` times the corrections refreshed at
+    the fit's point and a refit with them, each refit taken; stops at the fixed point (:func:`_settled`) with
+    ``stop_early``. The fit returned carries the corrections it was fitted with (computed at the point it started
+    from), and its chi2 is the coarse model's with them."""
+    options = {} if min_gain is None else {"min_gain": min_gain}
     for _ in range(cycles):
         before = fit.theta
         fit = _profiled_fit(problem, effects, fit.theta, profile_first=profile_first, profile_max_iter=max_iter,
                             max_iter=max_iter, covariance=covariance,
-                            corrections=problem.corrections_at(fit.theta, fit.lin, effects))
+                            corrections=problem.corrections_at(fit.theta, fit.lin, effects), **options)
         if stop_early and _settled(before, fit.theta, effects):
             break
     return fit
@@ -606,5 +706,6 @@ def fit_candidate(problem, folder_path, effects, candidate, theta, *, workers=1,
     if not res.success:
         raise EquilibriumFailure(f"global search of {candidate}: {res.message}")
     r = res.best.refined
-    return problem.fit(eff, res.x, max_iter=2, covariance=covariance,
+    # managed: at the best basin's point itself, with the corrections computed there (its chi2 the fine model's)
+    return problem.fit(eff, res.x, max_iter=0 if FINE_STAGE == "managed" else 2, covariance=covariance,
                        corrections=Corrections(r["corr"], r["dB1"], r["dB3"])), res
