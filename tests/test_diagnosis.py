@@ -507,8 +507,13 @@ class _FakeProblem:
                          cov=np.diag([se.get(n, 1e-6) ** 2 for n in names]), lin_cov=None, lin_names=[],
                          n_params=len(names), n_obs=self.obs.n, nfev=0, iterations=1, mask=mask)
 
-    def fit(self, effects, theta0, mask=None, **_):
-        return self._fit(effects, mask)
+    def fit(self, effects, theta0, mask=None, fixed=(), **_):
+        """The fabricated fit of ``effects``; with ``fixed`` parameters (a profile at neutral, all fabricated
+        parameters are held at neutral there) that of the set without the effects that own them."""
+        from rotorbearing.diagnosis.effects import NONLINEAR
+
+        owners = {e for e in effects if {s[0] for s in NONLINEAR.get(e, ())} & set(fixed)}
+        return self._fit(tuple(e for e in effects if e not in owners), mask)
 
     def evaluate(self, theta, effects, mask=None, **_):
         from types import SimpleNamespace

@@ -6,7 +6,8 @@ Decision rule (:mod:`.selection`, documented in the report and in docs/diagnosis
   accepted), it pays by :func:`.selection.pays`: BIC = chi^2 + p ln n lower by more than
   :data:`BIC_THRESHOLD`, a significant held-out improvement (fitted on one fold -- alternate speeds and one
   half of the orbit's revolutions -- and predicting the other, both ways, above the chi^2(p_added)
-  quantile at 1 - :data:`HELD_OUT_ALPHA`), a parameter beyond 2 SE of neutral, no collinearity;
+  quantile at 1 - :data:`HELD_OUT_ALPHA`), a parameter beyond 2 SE of neutral (for a nonlinear parameter in
+  its profile-likelihood form, :func:`_profile_rises`, where the other rules pass), no collinearity;
 * every candidate's parameters are searched globally (:func:`.search.fit_candidate`: many starts on the
   coarse model, directions around the full circle, sizes log-spaced over their bounds, the end points
   clustered into basins, the best basins refined with their own fine-mesh/nonlinear corrections), so
@@ -35,12 +36,13 @@ from .. import effects as effect_registry
 from .effects import NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, direct_coefficient_index, gap_map, with_coefficient_noise_at
-from .search import corrected_fit, fit_candidate
+from .profile import parameter_words, profile_interval
+from .search import FINE_FIT_MAX_ITER, corrected_fit, fit_candidate
 from .result import DiagnosisResult, Round, Verdict
 from .remaining import characterised_prediction, describe_remaining, shrinkage
 from .selection import (BIC_THRESHOLD, COLLINEAR, CONFOUND_BIC, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z,
                         Comparison, backward_step, best_addition, beyond_neutral, complex_beyond_neutral, are_confounded,
-                        pays, stand_ins, verdict_status)
+                        pays, profile_beyond_neutral, size_decides, stand_ins, verdict_status)
 from .selection import held_out_threshold as _held_out_thr
 
 __all__ = ["run_diagnosis", "candidate_names", "BIC_THRESHOLD", "HELD_OUT_ALPHA", "CONFOUND_BIC", "ALPHA"]
@@ -159,10 +161,12 @@ def _baseline_summary(fit, rig):
     return out
 
 
-def _significant_parameters(fit, c, k=NEUTRAL_SE):
+def _significant_parameters(fit, c, k=NEUTRAL_SE, rises=None):
     """True if at least one of candidate ``c``'s parameters differs from its neutral value by > k standard
-    errors (:func:`.selection.beyond_neutral`); its linear parameters, pairs ``<stem>_re``/``<stem>_im`` of
-    complex amplitudes with neutral 0, each by :func:`.selection.complex_beyond_neutral`."""
+    errors: its nonlinear parameters by the profile's chi^2 rises ``rises`` (:func:`_profile_rises`,
+    :func:`.selection.profile_beyond_neutral`) if given, else by the Wald rule (:func:`.selection.beyond_neutral`);
+    its linear parameters, pairs ``<stem>_re``/``<stem>_im`` of complex amplitudes with neutral 0, each by
+    :func:`.selection.complex_beyond_neutral`."""
     entry = effect_registry.get(c)
     for stem in _complex_stems(entry.linear_names):
         i, j = fit.lin_names.index(f"{stem}_re"), fit.lin_names.index(f"{stem}_im")
@@ -170,8 +174,92 @@ def _significant_parameters(fit, c, k=NEUTRAL_SE):
             return True
     if entry.linear_names and not entry.nonlinear:
         return False
+    if rises:
+        return profile_beyond_neutral(rises, k)
     neutral = {name: v for name, v, *_ in NONLINEAR.get(c, ())}
     return beyond_neutral(fit.theta, fit.stderr(), neutral, k)
+
+
+def _profile_chi2(problem, effects, starts, fixed):
+    """chi^2 of ``effects`` with the parameters ``fixed`` held at their values in ``starts`` (the same in every
+    start) and every other parameter fitted (at most FINE_FIT_MAX_ITER steps, the problem's corrections), from
+    the start with the lower chi^2; inf if no start has an equilibrium."""
+    best = None
+    for theta in starts:
+        try:
+            chi2 = problem.evaluate(theta, effects).chi2
+        except (EquilibriumFailure, np.linalg.LinAlgError):
+            continue
+        if best is None or chi2 < best[0]:
+            best = (chi2, theta)
+    if best is None:
+        return math.inf
+    try:
+        return problem.fit(effects, best[1], fixed=fixed, max_iter=FINE_FIT_MAX_ITER, covariance=False).chi2
+    except EquilibriumFailure:
+        return best[0]
+
+
+def _profile_rises(problem, fit, c, nested_theta):
+    """The size test's likelihood-ratio form (:func:`.selection.profile_beyond_neutral`): ``{model parameter:
+    chi^2 rise}`` for each nonlinear parameter of ``c`` in ``fit`` (of S + c): chi^2 with that parameter at its
+    neutral value and every other parameter refitted, with ``fit``'s own corrections, minus ``fit``'s chi^2.
+    Two starts, the fit's point and the nested model's (``nested_theta``, S's fit: the profile at neutral of a
+    parameter that moved the misalignment far, a large groove pressure, lies near S's), the better one fitted."""
+    p = problem.with_corrections(fit.corrections)
+    rises = {}
+    for name, neutral, *_ in NONLINEAR.get(c, ()):
+        starts = [{**fit.theta, name: neutral}, {**fit.theta, **dict(nested_theta), name: neutral}]
+        rises[name] = max(_profile_chi2(p, fit.effects, starts, (name,)) - fit.chi2, 0.0)
+    return rises
+
+
+def _size_record(fit, c, rises, nested_chi2):
+    """What the size test saw (the tried entry's ``size_test``): each nonlinear parameter's Wald statistic
+    |estimate - neutral| / SE and, where computed, its profile's chi^2 rise; the chi^2 gain over the nested
+    model's own fit (with its own corrections), which differs from the rise by what the corrections gave."""
+    se = fit.stderr()
+    wald = {name: abs(fit.theta[name] - v) / se[name] if se.get(name) else math.inf
+            for name, v, *_ in NONLINEAR.get(c, ())}
+    return dict(method="profile likelihood" if rises else "Wald", wald_z=wald, profile_chi2_rise=rises or None,
+                threshold_z=NEUTRAL_SE, chi2_gain_over_nested_fit=nested_chi2 - fit.chi2)
+
+
+def _size_tested(cmp, problem, fit, c, nested):
+    """``cmp`` with the size test in its profile form where it decides (:func:`.selection.size_decides`) and
+    ``c`` has nonlinear parameters; returns (comparison, the size record)."""
+    rises = None
+    if NONLINEAR.get(c, ()) and size_decides(cmp):
+        rises = _profile_rises(problem, fit, c, nested.theta)
+        cmp = dataclasses.replace(cmp, parameters_beyond_neutral=_significant_parameters(fit, c, rises=rises),
+                                  size_test="profile likelihood")
+    return cmp, _size_record(fit, c, rises, nested.chi2)
+
+
+def _parameter_intervals(problem, fit, e, half_widths):
+    """95 % intervals of effect ``e``'s nonlinear parameters in ``fit`` (:func:`.profile.profile_interval`: the
+    Wald one where the profile is quadratic, else the profile likelihood's, one-sided where the profile does not
+    rise by 3.84 within the parameter's search bounds); its linear ones keep the delta method's (Wald).
+    ``{contract name: Interval.to_json()}``."""
+    p = problem.with_corrections(fit.corrections)
+    out = {}
+    entry = effect_registry.get(e)
+    for par, (name, _, _, lo, hi) in zip(entry.nonlinear, NONLINEAR.get(e, ())):
+        est = float(fit.theta[name])
+        hw = half_widths.get(par.name, math.inf)
+        if lo is None or hi is None:  # no finite bounds to search within: the Wald interval
+            out[par.name] = dict(lower=est - hw, upper=est + hw, method="Wald", sided="two-sided")
+            continue
+
+        def rise(x, name=name):
+            return _profile_chi2(p, fit.effects, [{**fit.theta, name: float(x)}], (name,)) - fit.chi2
+
+        out[par.name] = profile_interval(rise, est, hw, float(lo), float(hi)).to_json()
+    for k, hw in half_widths.items():
+        if k not in out:
+            v = contract_parameters(e, fit.theta, fit.lin)[k]
+            out[k] = dict(lower=v - hw, upper=v + hw, method="Wald", sided="two-sided")
+    return out
 
 
 def _complex_stems(linear_names):
@@ -250,6 +338,7 @@ def _backward_test(problem, current, cur, cur_ho, e, fits, held_out_of, say):
     fits[reduced], held_out_of[reduced] = f, ho
     cmp = Comparison(effect=e, delta_bic=cur.bic() - f.bic(), held_out_gain=ho - cur_ho,
                      p_added=cur.n_params - f.n_params, parameters_beyond_neutral=_significant_parameters(cur, e))
+    cmp, _ = _size_tested(cmp, problem, cur, e, f)
     ok, why = pays(cmp)
     say(f"  {e} given {'+'.join(reduced)}: dBIC {cmp.delta_bic:+.1f}, held-out gain {cmp.held_out_gain:.1f} "
         f"({'still pays' if ok else 'no longer pays: ' + why})")
@@ -364,6 +453,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             cmp = Comparison(effect=c, delta_bic=d_bic, held_out_gain=cur_ho - ho, p_added=p_add,
                              parameters_beyond_neutral=_significant_parameters(f, c),
                              collinear_with=collinear[0] if collinear else None)
+            cmp, size = _size_tested(cmp, problem, f, c, cur)
             ok, why = pays(cmp)
             comparisons[c] = cmp
             if collinear:
@@ -381,7 +471,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                          held_out_significant=bool(cur_ho - ho > _held_out_thr(p_add)),
                          information_criterion=dict(chi2=f.chi2, aic=f.aic(), bic=f.bic(), delta_aic=f.aic() - cur.aic(),
                                                     delta_bic=d_bic, n_params=f.n_params, n_obs=f.n_obs),
-                         qualifies=bool(ok), why_not=why, on_top_of=list(current),
+                         qualifies=bool(ok), why_not=why, on_top_of=list(current), size_test=size,
                          misalignment_m=[f.theta["a_x"], f.theta["a_y"]])
             tried[:] = [t for t in tried if t.get("name") != c] + [entry]
             fits[eff] = f
@@ -432,6 +522,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             rounds[-1]["backward"] += [dict(effect=t.effect, given=[x for x in current if x != t.effect],
                                             delta_bic=t.delta_bic, held_out_gain=t.held_out_gain, p=t.p_added,
                                             parameters_beyond_neutral=t.parameters_beyond_neutral,
+                                            size_test=t.size_test,
                                             pays=pays(t)[0], why_not=pays(t)[1]) for t in tests]
             dropped, why = backward_step(tests, current, visited)
             if dropped is None:
@@ -471,7 +562,8 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     effects_out, stand_in_out = [], []
     for e in current:
         params, ci = _parameters_with_ci(e, final)
-        (stand_in_out if e in standing_in else effects_out).append(dict(name=e, parameters=params, parameters_ci95=ci))
+        (stand_in_out if e in standing_in else effects_out).append(dict(
+            name=e, parameters=params, parameters_ci95=ci, parameters_interval95=_parameter_intervals(problem, final, e, ci)))
         if e in standing_in:
             stand_in_out[-1]["gap_left_where_it_acts"] = [f"{o} at {r}" for o, r in standing_in[e]]
             say(f"{e} not named: the gap left lies where it acts ({', '.join(stand_in_out[-1]['gap_left_where_it_acts'])})")
@@ -538,8 +630,7 @@ def _verdict_words(status, effects, gap0, gap_final, confounded, remaining_cells
     parts = []
     if effects:
         parts.append(("Effects that explain the gap: " if status == "explained" else "Effects accepted: ") + "; ".join(
-            f"{e['name']} (" + ", ".join(f"{k} = {v:.4g} +- {e['parameters_ci95'].get(k, float('nan')):.2g}"
-                                         for k, v in e["parameters"].items()) + ")" for e in effects) + ".")
+            f"{e['name']} (" + ", ".join(parameter_words(e, k) for k in e["parameters"]) + ")" for e in effects) + ".")
     parts.append("Baseline " + gap0.words + ".")
     if effects or stand_in:
         parts.append(shrink["words"])

@@ -441,7 +441,7 @@ class Problem:
 
     # ------------------------------------------------------------------ fitting
     def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3, covariance=True,
-            corrections: Corrections | None = None, jacobian_updates="full") -> FitResult:
+            corrections: Corrections | None = None, jacobian_updates="full", fixed=()) -> FitResult:
         """Weighted least squares of ``effects`` from ``theta0``: the nonlinear parameters by
         ``scipy.optimize.least_squares`` (trust-region reflective within the parameters' bounds, ``x_scale``
         their finite-difference steps, the Jacobian :func:`finite_difference_jacobian`), the linear ones
@@ -456,15 +456,25 @@ class Problem:
         ``jacobian_updates``: ``"full"`` (a finite-difference Jacobian at every accepted step) or
         ``"broyden"`` (one at the start, then rank-one updates from each accepted step,
         :func:`broyden_update`; for the brief fits of the search, which need a few descent steps, not the
-        Jacobian at the optimum; the covariance's Jacobian is always a full one)."""
+        Jacobian at the optimum; the covariance's Jacobian is always a full one).
+
+        ``fixed``: nonlinear parameters of ``effects`` held at their ``theta0`` values (a profile: e.g. an
+        effect's parameter at neutral, everything else fitted); they are not counted in ``n_params``."""
         if jacobian_updates not in JACOBIAN_UPDATES:
             raise ValueError(f"jacobian_updates must be one of {JACOBIAN_UPDATES}, got {jacobian_updates!r}")
         if corrections is not None and corrections is not self.corrections:
             return self.with_corrections(corrections).fit(effects, theta0, mask=mask, max_iter=max_iter, lin0=lin0,
                                                           tol=tol, covariance=covariance,
-                                                          jacobian_updates=jacobian_updates)
+                                                          jacobian_updates=jacobian_updates, fixed=fixed)
         effects = tuple(effects)
         spec = nl_spec(effects)
+        fixed = tuple(fixed)
+        if fixed:
+            unknown = [n for n in fixed if n not in {s_[0] for s_ in spec} or n not in theta0]
+            if unknown:
+                raise ValueError(f"fixed parameters {unknown} are not nonlinear parameters of {effects} given in "
+                                 f"theta0 (parameters: {[s_[0] for s_ in spec]})")
+            spec = [s_ for s_ in spec if s_[0] not in fixed]
         names, steps, lo, hi = self._parameter_space(spec)
         theta = dict(theta0)
         for s in spec:

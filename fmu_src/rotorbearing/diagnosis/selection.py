@@ -7,7 +7,14 @@ An effect E "pays" on top of a set S (forward: adding E to S; backward: keeping 
   1 - :data:`HELD_OUT_ALPHA` (each model fitted on one fold, alternate speeds and orbit halves, and
   scored on the other, both ways);
 * size: at least one of E's parameters lies more than :data:`NEUTRAL_SE` standard errors from its
-  neutral value in the fit of S + E (otherwise the gain came from elsewhere, e.g. a refreshed correction);
+  neutral value in the fit of S + E (otherwise the gain came from elsewhere, e.g. a refreshed correction),
+  in its likelihood-ratio (profile) form for E's nonlinear parameters (:func:`profile_beyond_neutral`): the
+  chi^2 of S + E with that parameter held at neutral and everything else refitted, with S + E's corrections,
+  rises by more than ``NEUTRAL_SE^2`` = 4 over S + E's. In the quadratic limit the rise is (estimate -
+  neutral)^2 / SE^2, so the rule is the Wald one there; off it (a plateau, where the data bound a parameter on
+  one side only and the Wald SE is unbounded) it still measures what the parameter itself gains. A complex
+  amplitude (linear parameters, for which the model is linear and the Wald statistic is the likelihood ratio
+  at the fitted nonlinear parameters) keeps :func:`complex_beyond_neutral`;
 * identifiability: no parameter of E correlates beyond :data:`COLLINEAR` with one of S's in that fit.
 
 The selection (:func:`rotorbearing.diagnosis.decide.run_diagnosis`) adds the qualifying candidate with the
@@ -28,6 +35,7 @@ cell, and ``unexplained`` whenever a significant cell remains -- never ``explain
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,7 +43,9 @@ import scipy.stats
 
 __all__ = ["BIC_THRESHOLD", "HELD_OUT_ALPHA", "NEUTRAL_SE", "COLLINEAR", "SIGNATURE_RMS_Z", "CONFOUND_BIC",
            "CONFOUND_COSINE", "Comparison", "held_out_threshold", "pays", "least_paying", "stand_ins", "verdict_status",
-           "beyond_neutral", "complex_beyond_neutral", "best_addition", "backward_step", "are_confounded"]
+           "beyond_neutral", "complex_beyond_neutral", "profile_beyond_neutral", "size_decides", "best_addition",
+           "backward_step",
+           "are_confounded"]
 
 BIC_THRESHOLD = 10.0
 HELD_OUT_ALPHA = 0.01
@@ -66,6 +76,7 @@ class Comparison:
     p_added: int  # parameters E adds
     parameters_beyond_neutral: bool  # some parameter of E more than NEUTRAL_SE standard errors from neutral
     collinear_with: str | None = None  # an effect of S whose parameters correlate beyond COLLINEAR with E's
+    size_test: str = "Wald"  # how parameters_beyond_neutral was decided: "Wald" or "profile likelihood"
 
 
 def pays(c: Comparison) -> tuple[bool, str]:
@@ -78,10 +89,16 @@ def pays(c: Comparison) -> tuple[bool, str]:
         reasons.append(f"held-out gain {c.held_out_gain:.1f} not above {thr:.1f} (chi2 quantile, {c.p_added} "
                        f"parameter{'s' if c.p_added > 1 else ''})")
     if not c.parameters_beyond_neutral:
-        reasons.append(f"parameters within {NEUTRAL_SE:g} SE of neutral")
+        reasons.append(f"parameters within {NEUTRAL_SE:g} SE of neutral ({c.size_test})")
     if c.collinear_with:
         reasons.append(f"parameters correlated beyond {COLLINEAR:g} with {c.collinear_with}'s")
     return (not reasons), "; ".join(reasons)
+
+
+def size_decides(c: Comparison) -> bool:
+    """True if the size test decides ``c``: every other condition of :func:`pays` holds (the profile form of
+    the size test costs a fit per parameter, so it is computed only then)."""
+    return pays(dataclasses.replace(c, parameters_beyond_neutral=True))[0]
 
 
 def least_paying(comparisons):
@@ -124,6 +141,17 @@ def complex_beyond_neutral(value, cov, k: float = NEUTRAL_SE) -> bool:
         return float(v @ np.linalg.solve(np.asarray(cov, float), v)) > (k + 1.0) ** 2
     except np.linalg.LinAlgError:
         return True
+
+
+def profile_beyond_neutral(chi2_rises: dict, k: float = NEUTRAL_SE) -> bool:
+    """The likelihood-ratio form of :func:`beyond_neutral`: True if at least one parameter's ``chi2_rises[name]``
+    (chi^2 with that parameter at neutral and everything else refitted, minus chi^2 at the fit) exceeds
+    ``k^2``. In the quadratic limit the rise is ((estimate - neutral) / SE)^2, the square of the Wald
+    statistic that :func:`beyond_neutral` compares with ``k``; an infinite rise (no equilibrium at neutral)
+    counts as beyond, a nan one (not computed) as not."""
+    if not chi2_rises:
+        raise ValueError("profile_beyond_neutral needs the chi^2 rise of at least one parameter")
+    return any(float(r) > k * k for r in chi2_rises.values())
 
 
 def best_addition(comparisons, current, visited):
