@@ -136,3 +136,42 @@ def test_rule_thresholds_and_bad_input():
         profile_beyond_neutral({})
     with pytest.raises(ValueError, match=r"estimate 5.0 must lie inside finite bounds \[0.0, 1.0\]"):
         profile_interval(lambda x: x, 5.0, 1.0, 0.0, 1.0)
+
+
+def test_real_groove_plateau_named_with_a_one_sided_interval(tmp_path):
+    """The bearing model's own plateau: a 1.2 bar groove pressure (equilibria and coefficients, 6 speeds, data on
+    24 x 4; fits on 16 x 3 with a 24 x 4 correction) fills the film at every speed, so every larger pressure
+    fits alike. Fitted from 3 bar, the pressure ends on the plateau with an unbounded Wald SE: the Wald rule
+    calls it within 2 SE of neutral, the likelihood-ratio rule (its profile at zero rises by > 10^4) beyond;
+    its interval is one-sided, "pressure >= X", X below the truth, the profile's rise at X 3.84 (within the
+    root search's tolerance), and the fitted film is full at every speed (the premise: a cavitated node would
+    make the pressure act). A few CPU seconds."""
+    from test_diagnosis_search import _small_real_baseline
+
+    from rotorbearing.diagnosis.decide import _parameter_intervals, _parameters_with_ci, _profile_chi2, _profile_rises
+    from rotorbearing.diagnosis.search import corrected_fit
+    from rotorbearing.models import build_model, equilibrium
+
+    truth_Pa, g = 1.2e5, ("groove_pressure",)
+    problem, base = _small_real_baseline(tmp_path, {g[0]: {"pressure_Pa": truth_Pa}}, (-0.15e-3, 0.07e-3), seed=21)
+    f = problem.fit(g, {**base.theta, "pressure": 3e5}, max_iter=15, covariance=False)
+    f = corrected_fit(problem, g, f, max_iter=10, covariance=True, profile_first=True)
+    assert f.chi2 < base.chi2 / 100
+    se = f.stderr()["pressure"]
+    assert not beyond_neutral(f.theta, {"pressure": se}, {"pressure": 0.0})
+    rises = _profile_rises(problem, f, g[0], base.theta)
+    assert rises["pressure"] > 1e4 and profile_beyond_neutral(rises)
+
+    model = build_model(problem.rig, "laval", (f.theta["a_x"], f.theta["a_y"]), {g[0]: {"pressure_Pa": f.theta["pressure"]}},
+                        (16, 3))
+    for speed in problem.obs.eq_speeds:
+        eq = equilibrium(model.system(2 * math.pi * speed))
+        assert all(res.lcp.active_set.all() for res in eq.bearing_results), speed
+
+    _, ci = _parameters_with_ci(g[0], f)
+    iv = _parameter_intervals(problem, f, g[0], ci)["pressure_Pa"]
+    assert iv["sided"] == "lower bound" and iv["method"] == "profile likelihood", iv
+    assert iv["lower"] < truth_Pa
+    p = problem.with_corrections(f.corrections)
+    rise_at_lower = _profile_chi2(p, f.effects, [{**f.theta, "pressure": iv["lower"]}], ("pressure",)) - f.chi2
+    assert abs(rise_at_lower - CHI2_95) <= ROOT_RTOL * CHI2_95 * 1.01
