@@ -17,6 +17,7 @@ import time
 
 def run(folder, out):
     from rotorbearing.diagnosis import diagnose
+    from rotorbearing.diagnosis.result import jsonable
 
     load0 = os.getloadavg()
     c0, t0 = time.process_time(), time.perf_counter()
@@ -31,7 +32,11 @@ def run(folder, out):
     for k, name in enumerate(("a_x", "a_y")):
         ci = r.final_misalignment_ci95_m[k]
         params[name] = (r.final_misalignment_m[k], None if ci is None else ci / 1.96)
+    intervals = {f"{d['name']}.{name}": iv for d in v.details for name, iv in d.get("parameters_interval95", {}).items()}
+    sizes = [dict(effect=t["name"], on_top_of=t.get("on_top_of"), qualifies=t.get("qualifies"), **t["size_test"])
+             for rnd in r.rounds for t in rnd.tried if t.get("size_test", {}).get("profile_chi2_rise")]
     rec = dict(folder=str(folder), status=v.status, effects=list(v.effects), parameters=params,
+               intervals95=jsonable(intervals), size_tests=jsonable(sizes), summary=v.summary,
                bearing_solves=r.bearing_solves, model_evaluations=r.model_evaluations, cpu_s=cpu, wall_s=wall,
                load_before=load0, load_after=os.getloadavg())
     with open(out, "w") as f:
