@@ -33,6 +33,7 @@ import time
 import numpy as np
 
 from .. import effects as effect_registry
+from ..bearing import BearingInputError
 from .effects import NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, direct_coefficient_index, gap_map, with_coefficient_noise_at
@@ -180,6 +181,10 @@ def _significant_parameters(fit, c, k=NEUTRAL_SE, rises=None):
     return beyond_neutral(fit.theta, fit.stderr(), neutral, k)
 
 
+#: what a model evaluation or fit raises where the parameters have no solution (no equilibrium, a closed film)
+_NO_SOLUTION = (EquilibriumFailure, np.linalg.LinAlgError, BearingInputError)
+
+
 def _profile_chi2(problem, effects, starts, fixed):
     """chi^2 of ``effects`` with the parameters ``fixed`` held at their values in ``starts`` (the same in every
     start) and every other parameter fitted (at most FINE_FIT_MAX_ITER steps, the problem's corrections), from
@@ -188,7 +193,7 @@ def _profile_chi2(problem, effects, starts, fixed):
     for theta in starts:
         try:
             chi2 = problem.evaluate(theta, effects).chi2
-        except (EquilibriumFailure, np.linalg.LinAlgError):
+        except _NO_SOLUTION:
             continue
         if best is None or chi2 < best[0]:
             best = (chi2, theta)
@@ -196,7 +201,7 @@ def _profile_chi2(problem, effects, starts, fixed):
         return math.inf
     try:
         return problem.fit(effects, best[1], fixed=fixed, max_iter=FINE_FIT_MAX_ITER, covariance=False).chi2
-    except EquilibriumFailure:
+    except _NO_SOLUTION:
         return best[0]
 
 
@@ -254,7 +259,11 @@ def _parameter_intervals(problem, fit, e, half_widths):
         def rise(x, name=name):
             return _profile_chi2(p, fit.effects, [{**fit.theta, name: float(x)}], (name,)) - fit.chi2
 
-        out[par.name] = profile_interval(rise, est, hw, float(lo), float(hi)).to_json()
+        try:
+            out[par.name] = profile_interval(rise, est, hw, float(lo), float(hi)).to_json()
+        except (ValueError, FloatingPointError, ZeroDivisionError) as exc:  # e.g. an estimate outside its bounds
+            out[par.name] = dict(lower=est - hw, upper=est + hw, method="Wald", sided="two-sided",
+                                 note=f"profile not computed: {exc}")
     for k, hw in half_widths.items():
         if k not in out:
             v = contract_parameters(e, fit.theta, fit.lin)[k]
