@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from rotorbearing.diagnosis.profile import CHI2_95, QUADRATIC_RTOL, ROOT_RTOL, parameter_words, profile_interval
-from rotorbearing.diagnosis.selection import NEUTRAL_SE, beyond_neutral, profile_beyond_neutral
+from rotorbearing.diagnosis.selection import (NEUTRAL_SE, beyond_neutral, complex_beyond_neutral, neutral_threshold,
+                                              profile_beyond_neutral)
 
 X = np.linspace(0.0, 1.0, 21)
 SXX = float(np.sum((X - X.mean()) ** 2))
@@ -48,7 +49,7 @@ def test_plateau_refused_by_wald_accepted_by_the_likelihood_ratio():
     assert not beyond_neutral({"p": p_hat}, {"p": se}, {"p": 0.0})
     rise0 = _profile_chi2(_saturating(0.0), y, sigma) - _profile_chi2(_saturating(p_hat), y, sigma)
     assert rise0 == pytest.approx(SXX / sigma**2, rel=1e-12)
-    assert profile_beyond_neutral({"p": rise0})
+    assert profile_beyond_neutral(rise0, 1)
 
 
 def test_plateau_interval_is_one_sided_and_holds_the_truth():
@@ -91,7 +92,7 @@ def test_quadratic_case_rule_and_interval_are_walds(p_true_in_se):
         return _profile_chi2(p, y, sigma) - chi2_min
 
     assert rise(0.0) == pytest.approx((p_hat / se) ** 2, rel=1e-9)
-    assert profile_beyond_neutral({"p": rise(0.0)}) == beyond_neutral({"p": p_hat}, {"p": se}, {"p": 0.0})
+    assert profile_beyond_neutral(rise(0.0), 1) == beyond_neutral({"p": p_hat}, {"p": se}, {"p": 0.0})
     iv = profile_interval(rise, p_hat, 1.96 * se, p_hat - 100 * se, p_hat + 100 * se)
     assert iv.method == "Wald" and len(iv.points) == 2
     assert (iv.lower, iv.upper) == pytest.approx((p_hat - 1.96 * se, p_hat + 1.96 * se), rel=1e-12)
@@ -124,18 +125,39 @@ def test_skewed_profile_gets_its_own_end_points():
 
 
 def test_rule_thresholds_and_bad_input():
-    """k^2 = 4 for one parameter (the Wald rule's 2 SE squared), any parameter beyond is enough, an infinite rise
-    (no equilibrium at neutral) is beyond; an estimate outside its bounds and an empty rise set are errors
-    naming the values."""
-    assert NEUTRAL_SE**2 == 4.0
-    assert not profile_beyond_neutral({"a": 3.99, "b": 1.0})
-    assert profile_beyond_neutral({"a": 3.99, "b": 4.01})
-    assert profile_beyond_neutral({"a": math.inf})
+    """k^2 = 4 for one parameter (the Wald rule's 2 SE squared), (k + 1)^2 = 9 for two (complex_beyond_neutral's);
+    an infinite rise (no equilibrium at neutral) is beyond; an effect with 3 nonlinear parameters, and an estimate
+    outside its bounds, are errors naming the values."""
+    assert neutral_threshold(1) == NEUTRAL_SE**2 == 4.0 and neutral_threshold(2) == 9.0
+    assert not profile_beyond_neutral(3.99, 1) and profile_beyond_neutral(4.01, 1)
+    assert not profile_beyond_neutral(8.99, 2) and profile_beyond_neutral(9.01, 2)
+    assert profile_beyond_neutral(math.inf, 2) and not profile_beyond_neutral(math.nan, 1)
     assert QUADRATIC_RTOL < 1
-    with pytest.raises(ValueError, match="at least one parameter"):
-        profile_beyond_neutral({})
+    with pytest.raises(ValueError, match="3 nonlinear parameters"):
+        profile_beyond_neutral(100.0, 3)
     with pytest.raises(ValueError, match=r"estimate 5.0 must lie inside finite bounds \[0.0, 1.0\]"):
         profile_interval(lambda x: x, 5.0, 1.0, 0.0, 1.0)
+
+
+@pytest.mark.parametrize("scale", [0.6, 1.0, 1.6])
+def test_two_parameter_quadratic_rule_is_complex_beyond_neutrals(scale):
+    """y = a + p1 x + p2 x^2 (a linear model: quadratic chi^2), the pair (p1, p2) with neutral (0, 0), strongly
+    correlated: the joint profile's rise at neutral (a refitted) is the Wald statistic v^T C^-1 v, so the
+    two-parameter rule decides as complex_beyond_neutral (the same threshold 9) at departures around it."""
+    sigma = 0.05
+    A = np.column_stack([np.ones_like(X), X, X**2]) / sigma
+    C = np.linalg.inv(A.T @ A)[1:, 1:]
+    rng = np.random.default_rng(11)
+    direction = np.array([1.0, -0.4])
+    v_true = scale * 3.0 * direction / math.sqrt(direction @ np.linalg.solve(C, direction))
+    y = 0.3 + v_true[0] * X + v_true[1] * X**2 + 0.2 * sigma * rng.standard_normal(X.size)
+    coef = np.linalg.lstsq(A, y / sigma, rcond=None)[0]
+    chi2_min = float(np.sum((y / sigma - A @ coef) ** 2))
+    chi2_neutral = float(np.sum((y - np.mean(y)) ** 2)) / sigma**2  # p1 = p2 = 0, a refitted
+    rise = chi2_neutral - chi2_min
+    wald = float(coef[1:] @ np.linalg.solve(C, coef[1:]))
+    assert rise == pytest.approx(wald, rel=1e-9)
+    assert profile_beyond_neutral(rise, 2) == complex_beyond_neutral(coef[1:], C)
 
 
 def test_real_groove_plateau_named_with_a_one_sided_interval(tmp_path):
@@ -148,7 +170,7 @@ def test_real_groove_plateau_named_with_a_one_sided_interval(tmp_path):
     make the pressure act). A few CPU seconds."""
     from test_diagnosis_search import _small_real_baseline
 
-    from rotorbearing.diagnosis.decide import _parameter_intervals, _parameters_with_ci, _profile_chi2, _profile_rises
+    from rotorbearing.diagnosis.decide import _parameter_intervals, _parameters_with_ci, _profile_chi2, _profile_rise
     from rotorbearing.diagnosis.search import corrected_fit
     from rotorbearing.models import build_model, equilibrium
 
@@ -159,8 +181,8 @@ def test_real_groove_plateau_named_with_a_one_sided_interval(tmp_path):
     assert f.chi2 < base.chi2 / 100
     se = f.stderr()["pressure"]
     assert not beyond_neutral(f.theta, {"pressure": se}, {"pressure": 0.0})
-    rises = _profile_rises(problem, f, g[0], base.theta)
-    assert rises["pressure"] > 1e4 and profile_beyond_neutral(rises)
+    rise = _profile_rise(problem, f, g[0], base.theta)
+    assert rise > 1e4 and profile_beyond_neutral(rise, 1)
 
     model = build_model(problem.rig, "laval", (f.theta["a_x"], f.theta["a_y"]), {g[0]: {"pressure_Pa": f.theta["pressure"]}},
                         (16, 3))

@@ -7,7 +7,7 @@ Decision rule (:mod:`.selection`, documented in the report and in docs/diagnosis
   :data:`BIC_THRESHOLD`, a significant held-out improvement (fitted on one fold -- alternate speeds and one
   half of the orbit's revolutions -- and predicting the other, both ways, above the chi^2(p_added)
   quantile at 1 - :data:`HELD_OUT_ALPHA`), a parameter beyond 2 SE of neutral (for a nonlinear parameter in
-  its profile-likelihood form, :func:`_profile_rises`, where the other rules pass), no collinearity;
+  its profile-likelihood form, :func:`_profile_rise`, where the other rules pass), no collinearity;
 * every candidate's parameters are searched globally (:func:`.search.fit_candidate`: many starts on the
   coarse model, directions around the full circle, sizes log-spaced over their bounds, the end points
   clustered into basins, the best basins refined with their own fine-mesh/nonlinear corrections), so
@@ -43,7 +43,8 @@ from .result import DiagnosisResult, Round, Verdict
 from .remaining import characterised_prediction, describe_remaining, shrinkage
 from .selection import (BIC_THRESHOLD, COLLINEAR, CONFOUND_BIC, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z,
                         Comparison, backward_step, best_addition, beyond_neutral, complex_beyond_neutral, are_confounded,
-                        pays, profile_beyond_neutral, size_decides, stand_ins, verdict_status)
+                        neutral_threshold, pays, profile_beyond_neutral, size_decides, stand_ins,
+                        verdict_status)
 from .selection import held_out_threshold as _held_out_thr
 
 __all__ = ["run_diagnosis", "candidate_names", "BIC_THRESHOLD", "HELD_OUT_ALPHA", "CONFOUND_BIC", "ALPHA"]
@@ -162,9 +163,9 @@ def _baseline_summary(fit, rig):
     return out
 
 
-def _significant_parameters(fit, c, k=NEUTRAL_SE, rises=None):
+def _significant_parameters(fit, c, k=NEUTRAL_SE, rise=None):
     """True if at least one of candidate ``c``'s parameters differs from its neutral value by > k standard
-    errors: its nonlinear parameters by the profile's chi^2 rises ``rises`` (:func:`_profile_rises`,
+    errors: its nonlinear parameters by the profile's chi^2 ``rise`` at neutral (:func:`_profile_rise`,
     :func:`.selection.profile_beyond_neutral`) if given, else by the Wald rule (:func:`.selection.beyond_neutral`);
     its linear parameters, pairs ``<stem>_re``/``<stem>_im`` of complex amplitudes with neutral 0, each by
     :func:`.selection.complex_beyond_neutral`."""
@@ -175,8 +176,8 @@ def _significant_parameters(fit, c, k=NEUTRAL_SE, rises=None):
             return True
     if entry.linear_names and not entry.nonlinear:
         return False
-    if rises:
-        return profile_beyond_neutral(rises, k)
+    if rise is not None:
+        return profile_beyond_neutral(rise, len(NONLINEAR.get(c, ())), k)
     neutral = {name: v for name, v, *_ in NONLINEAR.get(c, ())}
     return beyond_neutral(fit.theta, fit.stderr(), neutral, k)
 
@@ -205,40 +206,40 @@ def _profile_chi2(problem, effects, starts, fixed):
         return best[0]
 
 
-def _profile_rises(problem, fit, c, nested_theta):
-    """The size test's likelihood-ratio form (:func:`.selection.profile_beyond_neutral`): ``{model parameter:
-    chi^2 rise}`` for each nonlinear parameter of ``c`` in ``fit`` (of S + c): chi^2 with that parameter at its
-    neutral value and every other parameter refitted, with ``fit``'s own corrections, minus ``fit``'s chi^2.
-    Two starts, the fit's point and the nested model's (``nested_theta``, S's fit: the profile at neutral of a
-    parameter that moved the misalignment far, a large groove pressure, lies near S's), the better one fitted."""
+def _profile_rise(problem, fit, c, nested_theta):
+    """The size test's likelihood-ratio form (:func:`.selection.profile_beyond_neutral`): chi^2 with ``c``'s
+    nonlinear parameters at neutral (jointly) and every other parameter refitted, with ``fit``'s own
+    corrections, minus ``fit``'s chi^2 (``fit``: of S + c). Two starts, the fit's point and the nested model's
+    (``nested_theta``, S's fit: the profile at neutral of a parameter that moved the misalignment far, a large
+    groove pressure, lies near S's), the better one fitted."""
+    neutral = {name: v for name, v, *_ in NONLINEAR.get(c, ())}
+    starts = [{**fit.theta, **neutral}, {**fit.theta, **dict(nested_theta), **neutral}]
     p = problem.with_corrections(fit.corrections)
-    rises = {}
-    for name, neutral, *_ in NONLINEAR.get(c, ()):
-        starts = [{**fit.theta, name: neutral}, {**fit.theta, **dict(nested_theta), name: neutral}]
-        rises[name] = max(_profile_chi2(p, fit.effects, starts, (name,)) - fit.chi2, 0.0)
-    return rises
+    return max(_profile_chi2(p, fit.effects, starts, tuple(neutral)) - fit.chi2, 0.0)
 
 
-def _size_record(fit, c, rises, nested_chi2):
+def _size_record(fit, c, rise, nested_chi2):
     """What the size test saw (the tried entry's ``size_test``): each nonlinear parameter's Wald statistic
-    |estimate - neutral| / SE and, where computed, its profile's chi^2 rise; the chi^2 gain over the nested
-    model's own fit (with its own corrections), which differs from the rise by what the corrections gave."""
+    |estimate - neutral| / SE and, where computed, the profile's chi^2 rise at neutral and its threshold; the
+    chi^2 gain over the nested model's own fit (with its own corrections), which differs from the rise by what
+    the corrections gave."""
     se = fit.stderr()
-    wald = {name: abs(fit.theta[name] - v) / se[name] if se.get(name) else math.inf
-            for name, v, *_ in NONLINEAR.get(c, ())}
-    return dict(method="profile likelihood" if rises else "Wald", wald_z=wald, profile_chi2_rise=rises or None,
-                threshold_z=NEUTRAL_SE, chi2_gain_over_nested_fit=nested_chi2 - fit.chi2)
+    spec = NONLINEAR.get(c, ())
+    wald = {name: abs(fit.theta[name] - v) / se[name] if se.get(name) else math.inf for name, v, *_ in spec}
+    return dict(method="Wald" if rise is None else "profile likelihood", wald_z=wald, threshold_z=NEUTRAL_SE,
+                profile_chi2_rise=rise, profile_threshold=neutral_threshold(len(spec)) if spec else None,
+                chi2_gain_over_nested_fit=nested_chi2 - fit.chi2)
 
 
 def _size_tested(cmp, problem, fit, c, nested):
     """``cmp`` with the size test in its profile form where it decides (:func:`.selection.size_decides`) and
     ``c`` has nonlinear parameters; returns (comparison, the size record)."""
-    rises = None
+    rise = None
     if NONLINEAR.get(c, ()) and size_decides(cmp):
-        rises = _profile_rises(problem, fit, c, nested.theta)
-        cmp = dataclasses.replace(cmp, parameters_beyond_neutral=_significant_parameters(fit, c, rises=rises),
+        rise = _profile_rise(problem, fit, c, nested.theta)
+        cmp = dataclasses.replace(cmp, parameters_beyond_neutral=_significant_parameters(fit, c, rise=rise),
                                   size_test="profile likelihood")
-    return cmp, _size_record(fit, c, rises, nested.chi2)
+    return cmp, _size_record(fit, c, rise, nested.chi2)
 
 
 def _parameter_intervals(problem, fit, e, half_widths):

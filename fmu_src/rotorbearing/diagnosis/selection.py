@@ -9,12 +9,14 @@ An effect E "pays" on top of a set S (forward: adding E to S; backward: keeping 
 * size: at least one of E's parameters lies more than :data:`NEUTRAL_SE` standard errors from its
   neutral value in the fit of S + E (otherwise the gain came from elsewhere, e.g. a refreshed correction),
   in its likelihood-ratio (profile) form for E's nonlinear parameters (:func:`profile_beyond_neutral`): the
-  chi^2 of S + E with that parameter held at neutral and everything else refitted, with S + E's corrections,
-  rises by more than ``NEUTRAL_SE^2`` = 4 over S + E's. In the quadratic limit the rise is (estimate -
-  neutral)^2 / SE^2, so the rule is the Wald one there; off it (a plateau, where the data bound a parameter on
-  one side only and the Wald SE is unbounded) it still measures what the parameter itself gains. A complex
-  amplitude (linear parameters, for which the model is linear and the Wald statistic is the likelihood ratio
-  at the fitted nonlinear parameters) keeps :func:`complex_beyond_neutral`;
+  chi^2 of S + E with E's nonlinear parameters held at neutral and everything else refitted, with S + E's
+  corrections, rises over S + E's by more than :func:`neutral_threshold` (``NEUTRAL_SE^2`` = 4 for one
+  parameter, ``(NEUTRAL_SE + 1)^2`` = 9 for two, as :func:`complex_beyond_neutral`). In the quadratic limit
+  the rise is the Wald statistic (estimate - neutral)^T C^-1 (estimate - neutral), so for one parameter the
+  rule is the Wald one there; off it (a plateau, where the data bound a parameter on one side only and the
+  Wald SE is unbounded) it still measures what the effect itself gains. A complex amplitude (linear
+  parameters, for which the model is linear and the Wald statistic is the likelihood ratio at the fitted
+  nonlinear parameters) keeps :func:`complex_beyond_neutral`;
 * identifiability: no parameter of E correlates beyond :data:`COLLINEAR` with one of S's in that fit.
 
 The selection (:func:`rotorbearing.diagnosis.decide.run_diagnosis`) adds the qualifying candidate with the
@@ -43,7 +45,7 @@ import scipy.stats
 
 __all__ = ["BIC_THRESHOLD", "HELD_OUT_ALPHA", "NEUTRAL_SE", "COLLINEAR", "SIGNATURE_RMS_Z", "CONFOUND_BIC",
            "CONFOUND_COSINE", "Comparison", "held_out_threshold", "pays", "least_paying", "stand_ins", "verdict_status",
-           "beyond_neutral", "complex_beyond_neutral", "profile_beyond_neutral", "size_decides", "best_addition",
+           "beyond_neutral", "complex_beyond_neutral", "neutral_threshold", "profile_beyond_neutral", "size_decides", "best_addition",
            "backward_step",
            "are_confounded"]
 
@@ -143,15 +145,25 @@ def complex_beyond_neutral(value, cov, k: float = NEUTRAL_SE) -> bool:
         return True
 
 
-def profile_beyond_neutral(chi2_rises: dict, k: float = NEUTRAL_SE) -> bool:
-    """The likelihood-ratio form of :func:`beyond_neutral`: True if at least one parameter's ``chi2_rises[name]``
-    (chi^2 with that parameter at neutral and everything else refitted, minus chi^2 at the fit) exceeds
-    ``k^2``. In the quadratic limit the rise is ((estimate - neutral) / SE)^2, the square of the Wald
-    statistic that :func:`beyond_neutral` compares with ``k``; an infinite rise (no equilibrium at neutral)
-    counts as beyond, a nan one (not computed) as not."""
-    if not chi2_rises:
-        raise ValueError("profile_beyond_neutral needs the chi^2 rise of at least one parameter")
-    return any(float(r) > k * k for r in chi2_rises.values())
+def neutral_threshold(n_parameters: int, k: float = NEUTRAL_SE) -> float:
+    """The chi^2 rise beyond which a vector of ``n_parameters`` parameters of one effect lies beyond neutral: ``k^2``
+    for one (the Wald rule's k SE, squared), ``(k + 1)^2`` for two (:func:`complex_beyond_neutral`'s radius one SE
+    wider for the two dimensions: a tilt's two components are a 2-D vector with neutral 0, like an amplitude)."""
+    if n_parameters == 1:
+        return k * k
+    if n_parameters == 2:
+        return (k + 1.0) ** 2
+    raise ValueError(f"no size threshold for an effect with {n_parameters} nonlinear parameters (1 or 2 are defined)")
+
+
+def profile_beyond_neutral(chi2_rise: float, n_parameters: int, k: float = NEUTRAL_SE) -> bool:
+    """The likelihood-ratio form of the size test: True if ``chi2_rise`` (chi^2 with the effect's
+    ``n_parameters`` nonlinear parameters at neutral and everything else refitted, minus chi^2 at the fit) exceeds
+    :func:`neutral_threshold`. In the quadratic limit the rise is the Wald statistic v^T C^-1 v of the
+    parameters' departure v from neutral (for one parameter ((estimate - neutral) / SE)^2, the square of what
+    :func:`beyond_neutral` compares with ``k``); an infinite rise (no equilibrium at neutral) counts as beyond,
+    a nan one as not."""
+    return float(chi2_rise) > neutral_threshold(n_parameters, k)
 
 
 def best_addition(comparisons, current, visited):
