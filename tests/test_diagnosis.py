@@ -494,7 +494,10 @@ class _FakeProblem:
     chi2 per set, the parameters and their covariance of the full fit."""
 
     def __init__(self, obs, table):
+        from types import SimpleNamespace
+
         self.obs, self.table = obs, table
+        self.model = SimpleNamespace(warm_state=lambda: None, restore_warm_state=lambda state: None)
 
     def _fit(self, effects, mask=None):
         from rotorbearing.diagnosis.fit import FitResult, nl_spec

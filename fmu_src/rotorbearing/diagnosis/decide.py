@@ -189,7 +189,17 @@ _NO_SOLUTION = (EquilibriumFailure, np.linalg.LinAlgError, BearingInputError)
 def _profile_chi2(problem, effects, starts, fixed):
     """chi^2 of ``effects`` with the parameters ``fixed`` held at their values in ``starts`` (the same in every
     start) and every other parameter fitted (at most FINE_FIT_MAX_ITER steps, the problem's corrections), from
-    the start with the lower chi^2; inf if no start has an equilibrium."""
+    the start with the lower chi^2; inf if no start has an equilibrium. The model's warm starts are put back
+    afterwards (:meth:`.effects.DiagnosisModel.warm_state`): where the size test does not change a decision,
+    every later number is the same as without it."""
+    warm = problem.model.warm_state()
+    try:
+        return _profile_chi2_from(problem, effects, starts, fixed)
+    finally:
+        problem.model.restore_warm_state(warm)
+
+
+def _profile_chi2_from(problem, effects, starts, fixed):
     best = None
     for theta in starts:
         try:

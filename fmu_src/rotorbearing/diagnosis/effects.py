@@ -253,6 +253,18 @@ class DiagnosisModel:
         pair, _ = self.bearings(theta)
         self._active[speed] = [None if b.warm_start is None else b.warm_start.copy() for b in pair]
 
+    def warm_state(self):
+        """The Newton starts, cavitation sets and solved states the next solves start from (for
+        :meth:`restore_warm_state`): a side computation between two fits (the size test's and the intervals'
+        profile fits) then leaves no trace in the later fits, whose Newton iterations would otherwise start
+        elsewhere and end ~NEWTON_TOL_M apart, enough to move a fit's path within its tolerance."""
+        return (dict(self._guess), {s: list(sets) for s, sets in self._active.items()}, self._states.copy())
+
+    def restore_warm_state(self, state):
+        """Put back what :meth:`warm_state` returned."""
+        guess, active, states = state
+        self._guess, self._active, self._states = dict(guess), {s: list(v) for s, v in active.items()}, states.copy()
+
     def guesses(self) -> dict:
         """Plain data of the warm starts (equilibria and cavitation sets per speed), for :meth:`set_guesses`."""
         if not self.reuse:
