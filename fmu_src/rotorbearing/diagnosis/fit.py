@@ -441,7 +441,8 @@ class Problem:
 
     # ------------------------------------------------------------------ fitting
     def fit(self, effects, theta0, mask=None, max_iter=10, lin0=None, tol=1e-3, covariance=True,
-            corrections: Corrections | None = None, jacobian_updates="full", min_gain=None, box=None) -> FitResult:
+            corrections: Corrections | None = None, jacobian_updates="full", min_gain=None, box=None,
+            fixed=()) -> FitResult:
         """Weighted least squares of ``effects`` from ``theta0``: the nonlinear parameters by
         ``scipy.optimize.least_squares`` (trust-region reflective within the parameters' bounds, ``x_scale``
         their finite-difference steps, the Jacobian :func:`finite_difference_jacobian`), the linear ones
@@ -463,16 +464,26 @@ class Problem:
         on while a step gains 1e-4 of chi^2).
 
         ``box``: ``{name: (low, high)}`` of nonlinear parameters, tighter bounds for this fit (a trust region,
-        :func:`.search.corrected_fit`); the start is clipped into them."""
+        :func:`.search.corrected_fit`); the start is clipped into them.
+
+        ``fixed``: nonlinear parameters of ``effects`` held at their ``theta0`` values (a profile: e.g. an
+        effect's parameter at neutral, everything else fitted); they are not counted in ``n_params``."""
         if jacobian_updates not in JACOBIAN_UPDATES:
             raise ValueError(f"jacobian_updates must be one of {JACOBIAN_UPDATES}, got {jacobian_updates!r}")
         if corrections is not None and corrections is not self.corrections:
             return self.with_corrections(corrections).fit(effects, theta0, mask=mask, max_iter=max_iter, lin0=lin0,
                                                           tol=tol, covariance=covariance,
                                                           jacobian_updates=jacobian_updates, min_gain=min_gain,
-                                                          box=box)
+                                                          box=box, fixed=fixed)
         effects = tuple(effects)
         spec = nl_spec(effects)
+        fixed = tuple(fixed)
+        if fixed:
+            unknown = [n for n in fixed if n not in {s_[0] for s_ in spec} or n not in theta0]
+            if unknown:
+                raise ValueError(f"fixed parameters {unknown} are not nonlinear parameters of {effects} given in "
+                                 f"theta0 (parameters: {[s_[0] for s_ in spec]})")
+            spec = [s_ for s_ in spec if s_[0] not in fixed]
         names, steps, lo, hi = self._parameter_space(spec)
         for j, name in enumerate(names):
             if box and name in box:

@@ -7,7 +7,16 @@ An effect E "pays" on top of a set S (forward: adding E to S; backward: keeping 
   1 - :data:`HELD_OUT_ALPHA` (each model fitted on one fold, alternate speeds and orbit halves, and
   scored on the other, both ways);
 * size: at least one of E's parameters lies more than :data:`NEUTRAL_SE` standard errors from its
-  neutral value in the fit of S + E (otherwise the gain came from elsewhere, e.g. a refreshed correction);
+  neutral value in the fit of S + E (otherwise the gain came from elsewhere, e.g. a refreshed correction),
+  in its likelihood-ratio (profile) form for E's nonlinear parameters (:func:`profile_beyond_neutral`): the
+  chi^2 of S + E with E's nonlinear parameters held at neutral and everything else refitted, with S + E's
+  corrections, rises over S + E's by more than :func:`neutral_threshold` (``NEUTRAL_SE^2`` = 4 for one
+  parameter, ``(NEUTRAL_SE + 1)^2`` = 9 for two, as :func:`complex_beyond_neutral`). In the quadratic limit
+  the rise is the Wald statistic (estimate - neutral)^T C^-1 (estimate - neutral), so for one parameter the
+  rule is the Wald one there; off it (a plateau, where the data bound a parameter on one side only and the
+  Wald SE is unbounded) it still measures what the effect itself gains. A complex amplitude (linear
+  parameters, for which the model is linear and the Wald statistic is the likelihood ratio at the fitted
+  nonlinear parameters) keeps :func:`complex_beyond_neutral`;
 * identifiability: no parameter of E correlates beyond :data:`COLLINEAR` with one of S's in that fit.
 
 The selection (:func:`rotorbearing.diagnosis.decide.run_diagnosis`) adds the qualifying candidate with the
@@ -28,6 +37,7 @@ cell, and ``unexplained`` whenever a significant cell remains -- never ``explain
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,7 +45,9 @@ import scipy.stats
 
 __all__ = ["BIC_THRESHOLD", "HELD_OUT_ALPHA", "NEUTRAL_SE", "COLLINEAR", "SIGNATURE_RMS_Z", "CONFOUND_BIC",
            "CONFOUND_COSINE", "Comparison", "held_out_threshold", "pays", "least_paying", "stand_ins", "verdict_status",
-           "beyond_neutral", "complex_beyond_neutral", "best_addition", "backward_step", "are_confounded"]
+           "beyond_neutral", "complex_beyond_neutral", "neutral_threshold", "profile_beyond_neutral", "size_decides", "best_addition",
+           "backward_step",
+           "are_confounded"]
 
 BIC_THRESHOLD = 10.0
 HELD_OUT_ALPHA = 0.01
@@ -66,6 +78,7 @@ class Comparison:
     p_added: int  # parameters E adds
     parameters_beyond_neutral: bool  # some parameter of E more than NEUTRAL_SE standard errors from neutral
     collinear_with: str | None = None  # an effect of S whose parameters correlate beyond COLLINEAR with E's
+    size_test: str = "Wald"  # how parameters_beyond_neutral was decided: "Wald" or "profile likelihood"
 
 
 def pays(c: Comparison) -> tuple[bool, str]:
@@ -78,10 +91,16 @@ def pays(c: Comparison) -> tuple[bool, str]:
         reasons.append(f"held-out gain {c.held_out_gain:.1f} not above {thr:.1f} (chi2 quantile, {c.p_added} "
                        f"parameter{'s' if c.p_added > 1 else ''})")
     if not c.parameters_beyond_neutral:
-        reasons.append(f"parameters within {NEUTRAL_SE:g} SE of neutral")
+        reasons.append(f"parameters within {NEUTRAL_SE:g} SE of neutral ({c.size_test})")
     if c.collinear_with:
         reasons.append(f"parameters correlated beyond {COLLINEAR:g} with {c.collinear_with}'s")
     return (not reasons), "; ".join(reasons)
+
+
+def size_decides(c: Comparison) -> bool:
+    """True if the size test decides ``c``: every other condition of :func:`pays` holds (the profile form of
+    the size test costs a fit per parameter, so it is computed only then)."""
+    return pays(dataclasses.replace(c, parameters_beyond_neutral=True))[0]
 
 
 def least_paying(comparisons):
@@ -124,6 +143,27 @@ def complex_beyond_neutral(value, cov, k: float = NEUTRAL_SE) -> bool:
         return float(v @ np.linalg.solve(np.asarray(cov, float), v)) > (k + 1.0) ** 2
     except np.linalg.LinAlgError:
         return True
+
+
+def neutral_threshold(n_parameters: int, k: float = NEUTRAL_SE) -> float:
+    """The chi^2 rise beyond which a vector of ``n_parameters`` parameters of one effect lies beyond neutral: ``k^2``
+    for one (the Wald rule's k SE, squared), ``(k + 1)^2`` for two (:func:`complex_beyond_neutral`'s radius one SE
+    wider for the two dimensions: a tilt's two components are a 2-D vector with neutral 0, like an amplitude)."""
+    if n_parameters == 1:
+        return k * k
+    if n_parameters == 2:
+        return (k + 1.0) ** 2
+    raise ValueError(f"no size threshold for an effect with {n_parameters} nonlinear parameters (1 or 2 are defined)")
+
+
+def profile_beyond_neutral(chi2_rise: float, n_parameters: int, k: float = NEUTRAL_SE) -> bool:
+    """The likelihood-ratio form of the size test: True if ``chi2_rise`` (chi^2 with the effect's
+    ``n_parameters`` nonlinear parameters at neutral and everything else refitted, minus chi^2 at the fit) exceeds
+    :func:`neutral_threshold`. In the quadratic limit the rise is the Wald statistic v^T C^-1 v of the
+    parameters' departure v from neutral (for one parameter ((estimate - neutral) / SE)^2, the square of what
+    :func:`beyond_neutral` compares with ``k``); an infinite rise (no equilibrium at neutral) counts as beyond,
+    a nan one as not."""
+    return float(chi2_rise) > neutral_threshold(n_parameters, k)
 
 
 def best_addition(comparisons, current, visited):
