@@ -45,9 +45,8 @@ import scipy.stats
 
 __all__ = ["BIC_THRESHOLD", "HELD_OUT_ALPHA", "NEUTRAL_SE", "COLLINEAR", "SIGNATURE_RMS_Z", "CONFOUND_BIC",
            "CONFOUND_COSINE", "Comparison", "held_out_threshold", "pays", "least_paying", "stand_ins", "verdict_status",
-           "beyond_neutral", "complex_beyond_neutral", "neutral_threshold", "profile_beyond_neutral", "size_decides", "best_addition",
-           "backward_step",
-           "are_confounded"]
+           "beyond_neutral", "complex_beyond_neutral", "neutral_threshold", "profile_beyond_neutral", "size_decides",
+           "best_addition", "backward_step", "are_confounded"]
 
 BIC_THRESHOLD = 10.0
 HELD_OUT_ALPHA = 0.01
