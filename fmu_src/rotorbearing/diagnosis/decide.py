@@ -37,7 +37,7 @@ from ..bearing import BearingInputError
 from .effects import NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, direct_coefficient_index, gap_map, with_coefficient_noise_at
-from .profile import parameter_words, profile_interval
+from .profile import Interval, parameter_words, profile_interval
 from .search import FINE_FIT_MAX_ITER, FINE_STAGE, corrected_fit, fit_candidate
 from .result import DiagnosisResult, Round, Verdict
 from .remaining import characterised_prediction, describe_remaining, shrinkage
@@ -264,7 +264,7 @@ def _parameter_intervals(problem, fit, e, half_widths):
         est = float(fit.theta[name])
         hw = half_widths.get(par.name, math.inf)
         if lo is None or hi is None:  # no finite bounds to search within: the Wald interval
-            out[par.name] = dict(lower=est - hw, upper=est + hw, method="Wald", sided="two-sided")
+            out[par.name] = _wald_interval(est, hw)
             continue
 
         def rise(x, name=name):
@@ -273,13 +273,17 @@ def _parameter_intervals(problem, fit, e, half_widths):
         try:
             out[par.name] = profile_interval(rise, est, hw, float(lo), float(hi)).to_json()
         except (ValueError, FloatingPointError, ZeroDivisionError) as exc:  # e.g. an estimate outside its bounds
-            out[par.name] = dict(lower=est - hw, upper=est + hw, method="Wald", sided="two-sided",
-                                 note=f"profile not computed: {exc}")
+            out[par.name] = {**_wald_interval(est, hw), "note": f"profile not computed: {exc}"}
     for k, hw in half_widths.items():
         if k not in out:
             v = contract_parameters(e, fit.theta, fit.lin)[k]
-            out[k] = dict(lower=v - hw, upper=v + hw, method="Wald", sided="two-sided")
+            out[k] = _wald_interval(v, hw)
     return out
+
+
+def _wald_interval(value, half_width):
+    """The Wald interval ``value +- half_width`` in the verdict's interval form (:meth:`.profile.Interval.to_json`)."""
+    return Interval(lower=value - half_width, upper=value + half_width, method="Wald").to_json()
 
 
 def _complex_stems(linear_names):

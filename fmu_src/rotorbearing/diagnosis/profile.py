@@ -56,17 +56,6 @@ class Interval:
     def to_json(self) -> dict:
         return dict(lower=self.lower, upper=self.upper, method=self.method, sided=self.sided)
 
-    def words(self, name: str, fmt: str = ".4g") -> str:
-        """``name >= X`` / ``name <= X`` / ``X <= name <= Y`` with the method (95 %)."""
-        tag = f"(95 %, {self.method})"
-        if self.sided == "lower bound":
-            return f"{name} >= {self.lower:{fmt}} {tag}"
-        if self.sided == "upper bound":
-            return f"{name} <= {self.upper:{fmt}} {tag}"
-        if self.sided == "unbounded":
-            return f"{name} not bounded by the data {tag}"
-        return f"{self.lower:{fmt}} <= {name} <= {self.upper:{fmt}} {tag}"
-
 
 def profile_interval(rise, estimate: float, half_width: float, lower_bound: float, upper_bound: float,
                      threshold: float = CHI2_95) -> Interval:

@@ -490,12 +490,13 @@ def coarse_fit_task(task, rng):
 
 
 def refine_fit_task(task, rng):
-    """Sweep task: the basin at ``task["start"]`` on the fine model -- up to ``cycles`` refits, each proposal
-    accepted only if the fine model's chi^2 there is lower (:func:`corrected_fit`); stops early at the fixed
-    point (:func:`_settled`: the refit moved no parameter, so a further refresh would be made where this one
-    was), each refit of at most :data:`FINE_FIT_MAX_ITER` steps, with the brief fits' ``profile_first``.
-    ``resume``: an earlier result of this task at the start (its corrections were computed there). Returns the
-    best accepted point, the fine model's chi2 there and the corrections computed there."""
+    """Sweep task: the basin at ``task["start"]`` on the fine model -- up to ``cycles`` correction cycles
+    (:func:`corrected_fit`; with the managed fine stage each proposal accepted only if the fine model's chi^2
+    there is lower); stops early at the fixed point (:func:`_settled`: the refit moved no parameter, so a further
+    refresh would be made where this one was), each refit of at most :data:`FINE_FIT_MAX_ITER` steps, with the
+    brief fits' ``profile_first``. ``resume``: an earlier result of this task at the start (its corrections were
+    computed there). Returns the point, its chi2 (the fine model's there with the managed stage; with the plain
+    one, that of the corrections it was fitted with) and the corrections it carries."""
     from .fit import Corrections
 
     problem = _rebuild(task["problem"], fine=True)
@@ -570,15 +571,18 @@ SETTLED_FRACTION = 0.1
 
 def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3, covariance=False, stop_early=True,
                   profile_first=False, start=None, trace=None, min_gain=None, stage=None):
-    """``fit`` at fine-mesh accuracy: the corrections refreshed at the fit's point
-    (:meth:`.fit.Problem.corrections_at`), then up to ``cycles`` refits with the corrections of the last accepted
-    point, each proposal accepted only if the fine model's chi^2 there (its corrections refreshed at it) is
-    below the accepted point's, else the step shortened (:func:`.cycles.managed_cycles`); with ``stop_early``
-    the cycles end at the fixed point (:func:`_settled`). Returns the fit at the best accepted point with the
-    corrections computed there (its ``chi2`` is the fine model's at its ``theta``; with ``covariance`` the
-    covariance of the corrected model there). ``start``: the corrections at ``fit.theta`` if known (a resumed
-    refinement), which saves their refresh. ``trace``: a list to which the :class:`.cycles.CycleResult` is
-    appended. ``min_gain``: each refit also ends after a step that gained less chi^2 than this
+    """``fit`` at fine-mesh accuracy, by the correction cycles of ``stage`` (None: :data:`FINE_STAGE`).
+
+    ``"plain"`` (the default, :func:`_plain_cycles`): up to ``cycles`` times the corrections refreshed at the
+    fit's point and a refit with them, each refit taken. ``"managed"``: the corrections refreshed at the fit's
+    point (:meth:`.fit.Problem.corrections_at`), then up to ``cycles`` refits with the corrections of the last
+    accepted point, each proposal accepted only if the fine model's chi^2 there (its corrections refreshed at it)
+    is below the accepted point's, else the step shortened (:func:`.cycles.managed_cycles`); it returns the fit at
+    the best accepted point with the corrections computed there (its ``chi2`` is the fine model's at its
+    ``theta``; with ``covariance`` the covariance of the corrected model there); ``start``: the corrections at
+    ``fit.theta`` if known (a resumed refinement), which saves their refresh; ``trace``: a list to which the
+    :class:`.cycles.CycleResult` is appended. In both, ``stop_early`` ends the cycles at the fixed point
+    (:func:`_settled`), and ``min_gain`` ends each refit after a step that gained less chi^2 than this
     (:meth:`.fit.Problem.fit`).
 
     Every fit that is compared with another (the baseline, each accepted model, each refined basin) gets the
@@ -610,10 +614,9 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
         box = {name: (float(point[0][name]) - t * TRUST_STEPS * step, float(point[0][name]) + t * TRUST_STEPS * step)
                for name, _, step, *_ in nl_spec(effects) if name in point[0]}
         f = _profiled_fit(problem, effects, point[0], profile_first=profile_first, profile_max_iter=max_iter,
-                          max_iter=max_iter, covariance=False, corrections=corrections, box=box, **options)
+                          max_iter=max_iter, covariance=False, corrections=corrections, box=box, min_gain=min_gain)
         return f.theta, f.lin
 
-    options = {} if min_gain is None else {"min_gain": min_gain}
     settled = (lambda p, q: _settled(p[0], q[0], effects)) if stop_early else None
     begin = None if start is None else (start, problem.with_corrections(start).evaluate(fit.theta, effects).chi2)
     result = managed_cycles((fit.theta, fit.lin), refresh, refit, cycles=cycles, settled=settled, start=begin)
@@ -631,12 +634,11 @@ def _plain_cycles(problem, effects, fit, *, cycles, max_iter, covariance, stop_e
     the fit's point and a refit with them, each refit taken; stops at the fixed point (:func:`_settled`) with
     ``stop_early``. The fit returned carries the corrections it was fitted with (computed at the point it started
     from), and its chi2 is the coarse model's with them."""
-    options = {} if min_gain is None else {"min_gain": min_gain}
     for _ in range(cycles):
         before = fit.theta
         fit = _profiled_fit(problem, effects, fit.theta, profile_first=profile_first, profile_max_iter=max_iter,
                             max_iter=max_iter, covariance=covariance,
-                            corrections=problem.corrections_at(fit.theta, fit.lin, effects), **options)
+                            corrections=problem.corrections_at(fit.theta, fit.lin, effects), min_gain=min_gain)
         if stop_early and _settled(before, fit.theta, effects):
             break
     return fit
