@@ -206,6 +206,16 @@ def test_report_files(diagnosed):
             assert key in c
     md = (out / "diagnosis.md").read_text()
     assert "Gap map" in md and "Candidates" in md
+    # each candidate's row says which size test decided it and its statistic (the Wald +- alone misleads off the
+    # quadratic regime): the profile's rise where the JSON has one, else the Wald z
+    rows = {line.split("|")[1].strip(): line for line in md.splitlines() if line.startswith("| ")}
+    for c in data["candidates"]:
+        size = c.get("size_test")
+        if size and c["name"] in rows:
+            if size["profile_chi2_rise"] is not None:
+                assert f"chi^2 rise {size['profile_chi2_rise']:.1f}" in rows[c["name"]], rows[c["name"]]
+            else:
+                assert f"Wald: z {max(size['wald_z'].values()):.1f}" in rows[c["name"]], rows[c["name"]]
     for png in ("gap_map.png", "gap_map_final.png", "curves.png", "orbit.png"):
         assert (out / png).stat().st_size > 1000
     # gap words name where the baseline gap lies (the paper case: the 3X backward orbit harmonic)

@@ -122,6 +122,21 @@ def _plots(out: Path, result, internals):
     return files
 
 
+def _size_words(size):
+    """The size test a candidate met (``decide._size_record``), in words for the candidates table: the profile
+    likelihood's chi^2 rise at neutral against its threshold where it decided (the Wald +- of the same row is then
+    not the interval that counts: off the quadratic regime it can be far too wide, e.g. on the groove pressure's
+    plateau), else the largest Wald statistic |estimate - neutral| / SE against its threshold."""
+    if not size:
+        return ""
+    if size.get("profile_chi2_rise") is not None:
+        return f"profile: chi^2 rise {size['profile_chi2_rise']:.1f} at neutral (needs > {size['profile_threshold']:g})"
+    z = [v for v in (size.get("wald_z") or {}).values() if v is not None]
+    if not z:
+        return ""
+    return f"Wald: z {max(z):.1f} (needs > {size['threshold_z']:g})"
+
+
 def _markdown(result: DiagnosisResult, plots):
     """diagnosis.md, from the result's JSON form (the same numbers as diagnosis.json)."""
     result = result.to_json()
@@ -142,15 +157,16 @@ def _markdown(result: DiagnosisResult, plots):
         L.append(f"| {c['observable']} | {c['range']} | {c['n']} | {c['chi2']:.1f} | {c['sigma']:.1f} | {c['rms_z']:.2f} | "
                  f"{'yes' if c['significant'] else ''} |")
     L += ["", "## Candidates (each on top of the baseline)", "",
-          "| effect | parameters (95 %) | dBIC | dAIC | held-out reduction | qualifies |", "|---|---|---|---|---|---|"]
+          "| effect | parameters (+- 95 %, Wald) | size test | dBIC | dAIC | held-out reduction | qualifies |",
+          "|---|---|---|---|---|---|---|"]
     for c in result["candidates"]:
         if "error" in c:
-            L.append(f"| {c['name']} | failed: {c['error']} | | | | |")
+            L.append(f"| {c['name']} | failed: {c['error']} | | | | | |")
             continue
         ps = ", ".join(f"{k} = {val:.4g} +- {c['parameters_ci95'].get(k, float('nan')):.2g}" for k, val in c["parameters"].items())
         ic = c["information_criterion"]
         name = c["name"]
-        L.append(f"| {name} | {ps} | {ic['delta_bic']:+.1f} | {ic['delta_aic']:+.1f} | {c['held_out_reduction']:+.3f} | "
+        L.append(f"| {name} | {ps} | {_size_words(c.get('size_test'))} | {ic['delta_bic']:+.1f} | {ic['delta_aic']:+.1f} | {c['held_out_reduction']:+.3f} | "
                  f"{'yes' if c['qualifies'] else 'no'} |")
     if len(result["rounds"]) > 1:
         L += ["", "Later selection rounds:", ""]
