@@ -31,7 +31,7 @@ import scipy.stats
 from ..datafolder import DataFolderError
 from ..harmonics import orbit_harmonics
 
-__all__ = ["MODEL_FLOOR", "SPEED_RANGES", "ORBIT_OBSERVABLES", "Observations", "build_observations", "gap_map",
+__all__ = ["MODEL_FLOOR", "DIRECT_OF", "SPEED_RANGES", "ORBIT_OBSERVABLES", "Observations", "build_observations", "gap_map",
            "GapMap", "holm_step_down", "direct_coefficient_index", "with_coefficient_noise_at"]
 
 #: model-form uncertainty floors (one sigma), added in quadrature to the noise
@@ -224,7 +224,8 @@ def build_observations(folder) -> Observations:
                         notes=notes, estimated=estimated)
 
 
-_DIRECT_OF = {"K": "K", "k": "K", "D": "D", "d": "D"}
+#: the direct coefficient of each coefficient observable (K for K and k, D for D and d)
+DIRECT_OF = {"K": "K", "k": "K", "D": "D", "d": "D"}
 
 
 def direct_coefficient_index(obs: Observations) -> np.ndarray:
@@ -234,7 +235,7 @@ def direct_coefficient_index(obs: Observations) -> np.ndarray:
     out = np.full(obs.n, -1)
     for i in range(obs.n):
         if obs.kind[i] == "coef":
-            out[i] = where[(obs.component[i][0], _DIRECT_OF[obs.observable[i]])]
+            out[i] = where[(obs.component[i][0], DIRECT_OF[obs.observable[i]])]
     return out
 
 

@@ -25,16 +25,16 @@ import math
 
 import numpy as np
 
+from .gap import DIRECT_OF as _DIRECT, direct_coefficient_index
+
 __all__ = ["describe_remaining", "shrinkage", "characterised_prediction"]
 
-_DIRECT = {"K": "K", "k": "K", "D": "D", "d": "D"}
 _CROSS = {"K": "k", "k": "k", "D": "d", "d": "d"}
 
 
 def _direct_values(obs, pred, idx):
     """The model's direct coefficient (K or D) at the speed of every coefficient observation in ``idx``."""
-    where = {obs.component[i]: i for i in range(obs.n) if obs.kind[i] == "coef"}
-    return np.array([pred[where[(obs.component[i][0], _DIRECT[obs.observable[i]])]] for i in idx])
+    return np.asarray(pred)[direct_coefficient_index(obs)[np.asarray(idx, int)]]
 
 
 def _pair_sizes(obs, pred, idx):
