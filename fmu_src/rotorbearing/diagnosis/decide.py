@@ -38,7 +38,7 @@ from .effects import NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, direct_coefficient_index, gap_map, with_coefficient_noise_at
 from .profile import Interval, parameter_words, profile_interval
-from .search import FINE_FIT_MAX_ITER, FINE_STAGE, corrected_fit, fit_candidate
+from .search import FINE_FIT_MAX_ITER, FINE_STAGE, MANAGED_STAGES, corrected_fit, fit_candidate
 from .result import DiagnosisResult, Round, Verdict
 from .remaining import characterised_prediction, describe_remaining, shrinkage
 from .selection import (BIC_THRESHOLD, COLLINEAR, CONFOUND_BIC, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z,
@@ -334,7 +334,7 @@ def _reweighted(problem, fit):
     """``fit`` refitted under ``problem``'s new sigmas; with the managed fine stage (:data:`.search.FINE_STAGE`)
     one correction cycle from its point, whose corrections were computed there (:func:`.search.corrected_fit`),
     so that its chi2 stays the fine model's at its point."""
-    if FINE_STAGE != "managed":  # the plain stage: a refit with the corrections it had
+    if FINE_STAGE not in MANAGED_STAGES:  # the plain stage: a refit with the corrections it had
         return problem.fit(fit.effects, fit.theta, max_iter=4, corrections=fit.corrections)
     return corrected_fit(problem, fit.effects, fit, cycles=1, max_iter=4, covariance=True, start=fit.corrections)
 
@@ -349,7 +349,7 @@ def _accept(problem, current, fits, held_out_of, say):
     problem = _coefficient_noise_at(problem, cur.pred)
     # every fit in ``fits`` carries the corrections computed at its own point (fit_candidate, corrected_fit)
     cur = corrected_fit(problem, current, cur, max_iter=3, covariance=True,
-                        start=cur.corrections if FINE_STAGE == "managed" else None)
+                        start=cur.corrections if FINE_STAGE in MANAGED_STAGES else None)
     fits[current] = cur
     held_out_of[current] = _held_out(problem, current, cur, say)
     return problem, cur, held_out_of[current]

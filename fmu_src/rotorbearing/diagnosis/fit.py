@@ -39,7 +39,7 @@ from .. import effects as effect_registry
 from ..bearing import BearingInputError
 from ..datafolder import mean_coefficients
 from ..harmonics import orbit_harmonics
-from ..models import RotorBearingSystem, equilibrium, periodic_orbit, simulate_orbit, unbalance_force
+from ..models import EquilibriumError, RotorBearingSystem, equilibrium, periodic_orbit, simulate_orbit, unbalance_force
 from ..rotors import LavalRotor
 from .effects import NONLINEAR, DiagnosisModel, EquilibriumFailure
 
@@ -81,22 +81,51 @@ class Corrections:
     """The frozen corrections of the coarse model, a value (its arrays are read-only): ``corr`` is added to
     every prediction (fine-mesh minus coarse-mesh equilibria and coefficients; the nonlinear part of the
     orbit harmonics), ``dB1`` and ``dB3`` to the 1X and 3X orbit bases (fine minus coarse mesh).
-    :meth:`Problem.corrections_at` computes new ones; :meth:`Problem.fit` takes them as an argument."""
+    :meth:`Problem.corrections_at` computes new ones; :meth:`Problem.fit` takes them as an argument.
+
+    First order (optional, :meth:`Problem.first_order_corrections`): ``slopes`` (n_obs x len(slope_names)), the
+    derivatives of the fine-minus-corrected-coarse prediction with respect to the nonlinear parameters
+    ``slope_names`` at ``slope_at`` (their values where the corrections were computed), the linear parameters
+    held at their values there. Then the correction at ``theta`` is ``corr + slopes (x - slope_at)``
+    (:meth:`at`): the corrected model matches the fine model's value *and* slope at ``slope_at`` (Alexandrov,
+    Dennis, Lewis & Torczon 1998, first-order consistency). Without slopes (the default) it is ``corr``."""
 
     corr: np.ndarray
     dB1: np.ndarray
     dB3: np.ndarray
+    slopes: np.ndarray | None = None
+    slope_names: tuple = ()
+    slope_at: tuple = ()
 
     def __post_init__(self):
-        for name in ("corr", "dB1", "dB3"):
+        for name in ("corr", "dB1", "dB3") + (("slopes",) if self.slopes is not None else ()):
             a = np.array(getattr(self, name), float)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
+        object.__setattr__(self, "slope_names", tuple(self.slope_names))
+        object.__setattr__(self, "slope_at", tuple(float(v) for v in self.slope_at))
+        if self.slopes is not None and self.slopes.shape != (self.corr.shape[0], len(self.slope_names)):
+            raise ValueError(f"slopes of shape {self.slopes.shape}, expected {(self.corr.shape[0], len(self.slope_names))}")
+        if len(self.slope_at) != len(self.slope_names):
+            raise ValueError("slope_at and slope_names differ in length")
 
     @classmethod
     def zero(cls, n_obs: int) -> "Corrections":
         """No correction (the coarse model as it is)."""
         return cls(np.zeros(n_obs), np.zeros((4, 2)), np.zeros((4, 4)))
+
+    def at(self, theta) -> np.ndarray:
+        """The additive correction at the nonlinear parameters ``theta``: ``corr`` itself without slopes (the
+        zeroth-order corrections, bit for bit), else ``corr + slopes (x - slope_at)`` (a parameter missing from
+        ``theta`` is taken at ``slope_at``)."""
+        if self.slopes is None:
+            return self.corr
+        dx = np.array([float(theta.get(n, x0)) - x0 for n, x0 in zip(self.slope_names, self.slope_at)])
+        return self.corr + self.slopes @ dx
+
+    def zeroth(self) -> "Corrections":
+        """These corrections without their slopes (value only)."""
+        return self if self.slopes is None else Corrections(self.corr, self.dB1, self.dB3)
 
 
 @dataclass
@@ -260,14 +289,16 @@ class Problem:
         mask = np.ones(obs.n, bool) if mask is None else mask
         state = self.model.solve(theta, obs.speeds_needed(mask), obs.coefficient_speeds_needed(mask))
         self.nfev += 1
-        return self._evaluation(state, effects, mask, lin_fixed, solve_lin)
+        return self._evaluation(state, theta, effects, mask, lin_fixed, solve_lin)
 
-    def _evaluation(self, state, effects, mask, lin_fixed=None, solve_lin=True) -> Evaluation:
-        """Predictions, residuals and chi^2 of the masked observations from a model state (the linear
-        parameters solved in it unless ``solve_lin`` is False and ``lin_fixed`` given)."""
+    def _evaluation(self, state, theta, effects, mask, lin_fixed=None, solve_lin=True) -> Evaluation:
+        """Predictions, residuals and chi^2 of the masked observations from a model state at ``theta`` (the
+        linear parameters solved in it unless ``solve_lin`` is False and ``lin_fixed`` given; ``theta`` enters
+        only through first-order corrections, :meth:`Corrections.at`)."""
         obs = self.obs
+        corr = self.corrections.at(theta)
         pred, B1, B3 = self._predict_state(self.model, state, mask)
-        pred = pred + self.corr
+        pred = pred + corr
         lnames = lin_names(effects, obs.has_orbit())
         lin = dict(lin_fixed or {})
         if B1 is not None:
@@ -283,7 +314,7 @@ class Problem:
                 elif n == 3 and len(lnames) > 2:
                     A[r_, 2:6] = B3[j]
             w = 1.0 / obs.sigma[idx]
-            y = (obs.values[idx] - self.corr[idx]) * w
+            y = (obs.values[idx] - corr[idx]) * w
             Aw = A * w[:, None]
             if solve_lin or not lin_fixed:
                 p, *_ = np.linalg.lstsq(Aw, y, rcond=None)
@@ -293,7 +324,7 @@ class Problem:
                 p = np.array([float(lin_fixed.get(n, 0.0)) for n in lnames])
             pa = np.zeros(len(lnames))
             pa[:] = p
-            pred[idx] = self.corr[idx] + A @ pa
+            pred[idx] = corr[idx] + A @ pa
         z = np.zeros(obs.n)
         z[mask] = (obs.values[mask] - pred[mask]) / obs.sigma[mask]
         return Evaluation(pred=pred, z=z, lin=lin, chi2=float(np.sum(z[mask] ** 2)), state=state)
@@ -333,6 +364,59 @@ class Problem:
                     corr[i] = h_nl[n][j] - lin_h[n][j]
         self.correction_log.append(f"corrections refreshed at {_fmt_theta(theta)} ({'+'.join(effects) or 'baseline'})")
         return Corrections(corr, dB1, dB3)
+
+    def first_order_corrections(self, theta, lin, effects, base: Corrections | None = None) -> Corrections:
+        """The corrections at (theta, lin) of ``effects`` with their slopes (first order, :class:`Corrections`):
+        ``base`` (the zeroth-order ones computed at ``theta``, :meth:`corrections_at` if None) plus, per nonlinear
+        parameter of :func:`nl_spec` (the misalignment and ``effects``' nonlinear parameters), one more
+        :meth:`corrections_at` one finite-difference step away (the fit's own steps, one-sided as the fit's
+        Jacobian: the other side at a bound or without equilibrium). The corrections there minus ``base``'s,
+        divided by the step, are ``J_F - J_C``: the fine and the coarse model's solves at the same step (each
+        :meth:`corrections_at` solves both). Linear parameters (unbalance, 3X forces) are held at ``lin``:
+        a column is the change of ``corr`` plus the change of ``dB1``, ``dB3`` times the unbalance and the 3X
+        forces at ``lin``, so that the corrected prediction's slope in the nonlinear parameters at (theta, lin)
+        is the fine model's; in the linear parameters it stays zeroth order (``dB1``, ``dB3`` frozen). A column
+        with no solution on either side is zero (that direction stays zeroth order). Cost: ``len(nl_spec)``
+        fine corrections (e.g. 2 for the baseline, 4 with a tilt). The fine mesh's anchor
+        (:meth:`_predict_fine_guesses`) is put back to ``base``'s point afterwards."""
+        effects = tuple(effects)
+        if base is None:
+            base = self.corrections_at(theta, lin, effects)
+        anchor = self._shared.get("fine_anchor")
+        n_log = len(self.correction_log)
+        spec = nl_spec(effects)
+        names, steps, lo, hi = self._parameter_space(spec)
+        full = {**{s_[0]: s_[1] for s_ in spec}, **theta}
+        x = np.array([float(full[n]) for n in names])
+        u = np.array([lin.get("u_re", 0.0), lin.get("u_im", 0.0)], float)
+        f3 = np.array([lin.get(k, 0.0) for k in ("ff_re", "ff_im", "fb_re", "fb_im")], float)
+        rows = self._orbit_rows()
+        G = np.zeros((self.obs.n, len(names)))
+        for j, name in enumerate(names):
+            column = None
+            for sign in ((1.0, -1.0) if x[j] + steps[j] <= hi[j] else (-1.0,)):
+                h = sign * steps[j]
+                try:
+                    c = self.corrections_at({**full, name: float(x[j] + h)}, lin, effects)
+                except (EquilibriumFailure, EquilibriumError, BearingInputError, np.linalg.LinAlgError,
+                        FloatingPointError):
+                    continue
+                d = c.corr - base.corr
+                for i, (n, k) in rows.items():
+                    if n == 1:
+                        d[i] += (c.dB1[k] - base.dB1[k]) @ u
+                    elif n == 3:
+                        d[i] += (c.dB3[k] - base.dB3[k]) @ f3
+                column = d / h
+                break
+            if column is not None:
+                G[:, j] = column
+        if anchor is not None:
+            self._shared["fine_anchor"] = anchor
+        del self.correction_log[n_log:]
+        self.correction_log.append(f"first-order slopes of the corrections at {_fmt_theta(theta)} "
+                                   f"({'+'.join(effects) or 'baseline'}; {len(names)} fine corrections)")
+        return Corrections(base.corr, base.dB1, base.dB3, slopes=G, slope_names=tuple(names), slope_at=tuple(x))
 
     def _predict_fine_guesses(self, state_c):
         """Start the fine mesh's Newton at every speed from its equilibrium at the last correction moved by as
@@ -534,7 +618,7 @@ class Problem:
                 return ev(xv)
             self.nfev += 1
             try:
-                return self._evaluation(state, effects, mask_, lin0)
+                return self._evaluation(state, th(xv), effects, mask_, lin0)
             except np.linalg.LinAlgError:
                 return ev(xv)
 
@@ -626,7 +710,7 @@ class Problem:
         def column(xv):
             if not sensitivities:
                 return self.evaluate(th(xv), effects, mask)
-            return self._evaluation(self.model.perturbed_state(base.state, th(xv)), effects, mask)
+            return self._evaluation(self.model.perturbed_state(base.state, th(xv)), th(xv), effects, mask)
 
         return self._jacobian(column, x, base, steps, lo, hi, mask), names
 

@@ -344,7 +344,7 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
                 b.screened_fun, b.screened = float(r["fun"]), r
         ranked = sorted((b for b in screened if b.screened_fun is not None), key=lambda b: b.screened_fun)
         top = (_distinct(ranked, n_refine, lambda a, b: space.distance(a.screened["x"], b.screened["x"]) <= radius)
-               if FINE_STAGE == "managed" else ranked[:n_refine])
+               if FINE_STAGE in MANAGED_STAGES else ranked[:n_refine])
         rest = lambda b: {"start": b.screened["x"], "cycles": cycles - 1, "resume": b.screened}
     else:
         top = basins[:n_refine]
@@ -507,7 +507,7 @@ def refine_fit_task(task, rng):
     try:
         # the linear parameters at the start (a resumed basin: at its point, whose corrections hold; else one
         # step of the coarse model with the search's frozen corrections)
-        managed = FINE_STAGE == "managed"
+        managed = FINE_STAGE in MANAGED_STAGES
         f = problem.fit(effects, theta, max_iter=0 if resume and managed else 1, covariance=False,
                         corrections=corrections)
         screening = resume is None and task.get("cycles", 2) == 1 and task.get("screen", False)
@@ -552,7 +552,12 @@ SCREEN_MIN_GAIN = (float(os.environ["ROTORBEARING_SCREEN_MIN_GAIN"])
 #: solves, and moves the verdict set's groove + tilt tilt by 9 SE to the folder's other end point, whose fine chi^2
 #: is the higher (89.8 against 85.3); without the trust region it lost the test suite's two large groove
 #: pressures (docs/performance.md, 2026-12-24, branch finecycle)
-FINE_STAGES = ("plain", "managed")
+#: ``"firstorder"``: the managed cycles whose refits use first-order corrections (the corrections' slopes in the
+#: nonlinear parameters at the accepted point, :meth:`.fit.Problem.first_order_corrections`), so that their fixed
+#: point is the fine model's own optimum; an option (docs/diagnosis.md, "First-order corrections", 2026-12-25)
+FINE_STAGES = ("plain", "managed", "firstorder")
+#: the stages with the acceptance test (:mod:`.cycles`): their fits carry the corrections computed at their point
+MANAGED_STAGES = ("managed", "firstorder")
 FINE_STAGE = os.environ.get("ROTORBEARING_FINE_STAGE", "plain").strip().lower()
 if FINE_STAGE not in FINE_STAGES:
     raise ValueError(f"ROTORBEARING_FINE_STAGE={FINE_STAGE!r}: must be one of {', '.join(FINE_STAGES)}")
@@ -595,7 +600,7 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     if stage == "plain":
         return _plain_cycles(problem, effects, fit, cycles=cycles, max_iter=max_iter, covariance=covariance,
                              stop_early=stop_early, profile_first=profile_first, min_gain=min_gain)
-    if stage != "managed":
+    if stage not in MANAGED_STAGES:
         raise ValueError(f"stage must be one of {', '.join(FINE_STAGES)}, got {stage!r}")
     from .cycles import managed_cycles
     from .fit import nl_spec
@@ -610,7 +615,14 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
         except DEAD_START_ERRORS:  # no equilibrium at the trial point: rejected
             return None, math.inf
 
+    first = {}  # id(zeroth-order corrections) -> (them, their first-order extension at the same point)
+
     def refit(point, corrections, t):
+        if stage == "firstorder":  # the slopes at the accepted point, once per point (the shortened trials reuse them)
+            if id(corrections) not in first:
+                first[id(corrections)] = (corrections, problem.first_order_corrections(point[0], point[1], effects,
+                                                                                      base=corrections))
+            corrections = first[id(corrections)][1]
         box = {name: (float(point[0][name]) - t * TRUST_STEPS * step, float(point[0][name]) + t * TRUST_STEPS * step)
                for name, _, step, *_ in nl_spec(effects) if name in point[0]}
         f = _profiled_fit(problem, effects, point[0], profile_first=profile_first, profile_max_iter=max_iter,
@@ -709,5 +721,5 @@ def fit_candidate(problem, folder_path, effects, candidate, theta, *, workers=1,
         raise EquilibriumFailure(f"global search of {candidate}: {res.message}")
     r = res.best.refined
     # managed: at the best basin's point itself, with the corrections computed there (its chi2 the fine model's)
-    return problem.fit(eff, res.x, max_iter=0 if FINE_STAGE == "managed" else 2, covariance=covariance,
+    return problem.fit(eff, res.x, max_iter=0 if FINE_STAGE in MANAGED_STAGES else 2, covariance=covariance,
                        corrections=Corrections(r["corr"], r["dB1"], r["dB3"])), res
