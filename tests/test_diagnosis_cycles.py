@@ -100,3 +100,37 @@ def test_infinite_trial_is_rejected_and_bad_options_are_refused():
         managed_cycles(1.0, refresh, refit, cycles=-1)
     with pytest.raises(ValueError, match="shrink"):
         managed_cycles(1.0, refresh, refit, cycles=1, shrink=1.0)
+
+
+def first_order_toy(a, b):
+    """(refresh, refit) of the same pair with first-order corrections: at x_k the value correction
+    c_k = F(x_k) - C(x_k) and the slope correction g = F'(x_k) - C'(x_k), by finite differences of one step
+    ``h`` (one more fine and coarse evaluation, as Problem.first_order_corrections); the corrected model is
+    C(x) + c_k + g (x - x_k)."""
+    h = 1e-3
+
+    def refresh(x):
+        c = b * x - a * x
+        g = ((b * (x + h) - a * (x + h)) - c) / h
+        return (x, c, g), (b * x) ** 2
+
+    def refit(x, model, t=1.0):
+        xk, c, g = model
+        # argmin (a x + c + g (x - xk))^2: the corrected model's zero, within t times the radius
+        target = (g * xk - c) / (a + g)
+        return x + t * (target - x)
+
+    return refresh, refit
+
+
+@pytest.mark.parametrize("b", [0.5, 1.0, 2.0, 3.0, 8.0])
+def test_first_order_corrections_reach_the_fine_optimum_in_one_refit(b):
+    """First-order consistency (Alexandrov et al. 1998): the corrected model C + c_k + g (x - x_k) equals F in
+    value and slope at x_k, and here (both linear) everywhere, so one refit lands on the fine optimum x* = 0
+    whatever b / a -- where the zeroth-order cycles give x_1 = (1 - b/a) x0 (and diverge for b > 2 a). The next
+    refit does not move (settled); no trial is rejected."""
+    refresh, refit = first_order_toy(1.0, b)
+    out = managed_cycles(1.0, refresh, refit, cycles=3, settled=lambda x, y: abs(y - x) < 1e-9)
+    assert out.x == pytest.approx(0.0, abs=1e-9) and out.value == pytest.approx(0.0, abs=1e-15)
+    assert out.rejected == 0 and out.stopped == "settled" and out.refreshes == 2
+    assert plain_cycles(1.0, b, 1.0, 1) == pytest.approx(1.0 - b)  # the zeroth-order refit, for contrast

@@ -288,3 +288,54 @@ def test_corrected_fit_returns_the_fine_models_chi2_at_its_point(problem_and_sta
                         corrections=problem.corrections_at(coarse.theta, coarse.lin, ()))
     assert refit.chi2 != pytest.approx(fine_problem.evaluate(refit.theta, ()).chi2, abs=1e-3)
     assert f.cov is not None and np.all(np.diag(f.cov) > 0)
+
+
+def test_first_order_corrections_give_the_fine_models_slopes(problem_and_start):
+    """Problem.first_order_corrections at a point: the corrected model's parameter Jacobian there (full solves)
+    against a second method, the fine mesh's own model's Jacobian at the same point and steps; with the
+    zeroth-order corrections alone it is the coarse model's, which differs by much more. Values at the point
+    are unchanged by the slopes (Corrections.at is corr there), and the slopes are zero-cost to drop."""
+    from rotorbearing.diagnosis.fit import Problem
+
+    problem, start = problem_and_start
+    coarse = problem.fit((), start, max_iter=15, covariance=False)
+    zeroth = problem.corrections_at(coarse.theta, coarse.lin, ())
+    first = problem.first_order_corrections(coarse.theta, coarse.lin, (), base=zeroth)
+    assert first.slope_names == ("a_x", "a_y") and first.slopes.shape == (problem.obs.n, 2)
+    assert np.array_equal(first.at(coarse.theta), zeroth.corr) and first.zeroth().slopes is None
+    fine_problem = Problem(problem.obs, problem.rig, mesh=(24, 4), fine_mesh=None, linearization="tangent")
+    J_fine, _ = fine_problem.parameter_jacobian((), coarse.theta, sensitivities=False)
+    J_first, _ = problem.with_corrections(first).parameter_jacobian((), coarse.theta, sensitivities=False)
+    J_zeroth, _ = problem.with_corrections(zeroth).parameter_jacobian((), coarse.theta, sensitivities=False)
+    gap_first = np.linalg.norm(J_first - J_fine)
+    gap_zeroth = np.linalg.norm(J_zeroth - J_fine)
+    assert gap_first < 0.01 * np.linalg.norm(J_fine), (gap_first, gap_zeroth)
+    assert gap_zeroth > 10 * gap_first, (gap_first, gap_zeroth)
+
+
+def test_first_order_managed_cycles_end_at_the_fine_models_own_fit(problem_and_start):
+    """The fixed point of the correction cycles against a second method, the fine mesh's own fit: with
+    first-order corrections (stage "firstorder") three managed cycles end within 0.1 SE of it, at its chi^2;
+    with zeroth-order ones (stage "managed") the cycles stop short (J_C^T r = 0, not J_F^T r = 0), measured
+    0.73 SE away after three cycles and 0.68 SE after ten on this folder."""
+    from rotorbearing.diagnosis.fit import Problem
+    from rotorbearing.diagnosis.search import corrected_fit
+
+    problem, start = problem_and_start
+    coarse = problem.fit((), start, max_iter=15, covariance=False)
+    fine_problem = Problem(problem.obs, problem.rig, mesh=(24, 4), fine_mesh=None, linearization="tangent")
+    fine = fine_problem.fit((), coarse.theta, max_iter=30, covariance=True)
+    se = fine.stderr()
+
+    def distance(f):
+        return max(abs(f.theta[k] - fine.theta[k]) / se[k] for k in ("a_x", "a_y"))
+
+    first = corrected_fit(problem, (), coarse, cycles=3, max_iter=6, covariance=False, stop_early=False,
+                          stage="firstorder")
+    zeroth = corrected_fit(problem, (), coarse, cycles=3, max_iter=6, covariance=False, stop_early=False,
+                           stage="managed")
+    assert distance(first) < 0.1, distance(first)
+    assert distance(zeroth) > 0.3, distance(zeroth)
+    # the fine model's chi^2 at the point (to its Newton tolerance: the equilibria start elsewhere)
+    assert first.chi2 == pytest.approx(fine_problem.evaluate(first.theta, ()).chi2, abs=1e-3)
+    assert first.chi2 < fine.chi2 + 0.01 < zeroth.chi2
