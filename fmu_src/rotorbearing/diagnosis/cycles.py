@@ -26,10 +26,13 @@ computed there: every chi^2 it reports is the fine model's at the point it retur
 The fixed point. With zeroth-order corrections a point where the corrected refit does not move satisfies
 ``J_C^T r = 0`` (the coarse model's slopes against the fine model's residuals ``r``), where the fine model's own
 optimum needs ``J_F^T r = 0``; the two differ by ``(J_F - J_C)^T r``, small where the residuals are small or the
-meshes' slopes agree. A first-order correction (matching ``J_F``: one fine solve per nonlinear parameter and
-cycle) would make the fixed point the fine model's optimum; it is not used: on the four-speed folder of
-``tests/test_diagnosis_fit.py`` the fixed point lies a fraction of a standard error from the fine model's own
-fit (docs/diagnosis.md, "Correction cycles").
+meshes' slopes agree (on the four-speed folder of ``tests/test_diagnosis_fit.py``: 0.68 SE from the fine model's
+own fit). A first-order correction also matches the slope at ``x_k``: ``c(x) = c(x_k) + G (x - x_k)`` with
+``G = J_F(x_k) - J_C(x_k)`` (:meth:`.fit.Problem.first_order_corrections`, one fine correction per nonlinear
+parameter), so that where the refit no longer moves ``J_F^T r = 0``: the fine model's own optimum (Alexandrov et
+al.'s first-order consistency; the stage ``"firstorder"`` of :func:`.search.corrected_fit`, an option; measured
+0.003 SE from the fine model's own fit on that folder, docs/diagnosis.md, "First-order corrections"). This module
+is the same for both: ``refit`` decides which corrections the refit uses.
 """
 from __future__ import annotations
 

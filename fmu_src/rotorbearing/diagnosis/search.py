@@ -595,7 +595,15 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     ``profile_first``: in each cycle the other parameters (the misalignment, the accepted effects: all of
     ``effects`` but the last) are fitted first at the last effect's current values, then all: far from the
     baseline a joint step from a misalignment that has not yet followed the candidate moves the candidate
-    instead (a groove pressure onto the plateau where the film is full at every speed)."""
+    instead (a groove pressure onto the plateau where the film is full at every speed).
+
+    ``"firstorder"``: the managed cycles whose refits use first-order corrections at the accepted point
+    (:meth:`.fit.Problem.first_order_corrections`: the slopes of the corrections in the nonlinear parameters,
+    computed once per accepted point from which a refit starts, ``len(nl_spec(effects))`` fine corrections each),
+    so that the fixed point is the fine model's own optimum (:mod:`.cycles`). The acceptance test, the trust
+    region and the fit returned are the managed stage's: the fit carries the zeroth-order corrections at its
+    point (its chi2 the fine model's there; its covariance the zeroth-order corrected model's), so that every
+    later use of them (profiles, held-out fits, the candidates' frozen corrections) is as with "managed"."""
     stage = FINE_STAGE if stage is None else stage
     if stage == "plain":
         return _plain_cycles(problem, effects, fit, cycles=cycles, max_iter=max_iter, covariance=covariance,
