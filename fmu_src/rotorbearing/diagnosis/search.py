@@ -566,6 +566,15 @@ if FINE_STAGE not in FINE_STAGES:
 #: misalignment, 0.5 bar of groove pressure, 2.5 mrad of tilt, 0.05 of viscosity factor), half as far after each
 #: rejected trial
 TRUST_STEPS = 50
+#: the firstorder stage's refit uses the first-order corrections (their slopes) only from a point that the last
+#: refit reached by a step of fewer than this many finite-difference steps in every nonlinear parameter (4 um of
+#: misalignment, 0.1 bar, 0.5 mrad, 0.01 of viscosity factor): near the optimum, where the corrections' linear
+#: part holds over the next step; after a longer step (and at the cycles' start) the zeroth-order ones. Always
+#: first order (None) lost tuning seed 4242's large groove pressures: from 20 um steps at the trust region's
+#: boundary the linear extrapolation of the corrections led the refits to worse points than the constant one
+#: (docs/performance.md, 2026-12-25, branch firstorder). ``ROTORBEARING_FIRST_ORDER_WITHIN`` ("none": always).
+FIRST_ORDER_WITHIN = (None if os.environ.get("ROTORBEARING_FIRST_ORDER_WITHIN", "").strip().lower() == "none"
+                      else float(os.environ.get("ROTORBEARING_FIRST_ORDER_WITHIN", "10")))
 #: correction cycles (corrections refreshed at the fit, refit) of every fit the selection compares: the
 #: refined basins, the baseline and each accepted model (:func:`corrected_fit`)
 CORRECTION_CYCLES = 3
@@ -615,18 +624,26 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
 
     effects = tuple(effects)
 
+    first = {}  # id(zeroth-order corrections) -> (them, their first-order extension at the same point)
+    near = set()  # ids of the corrections at points reached by a step shorter than FIRST_ORDER_WITHIN steps
+    came_from = []  # the point the last refit started from
+
     def refresh(point):
         theta, lin = point
         try:
             corrections = problem.corrections_at(theta, lin, effects)
-            return corrections, problem.with_corrections(corrections).evaluate(theta, effects).chi2
+            value = problem.with_corrections(corrections).evaluate(theta, effects).chi2
         except DEAD_START_ERRORS:  # no equilibrium at the trial point: rejected
             return None, math.inf
-
-    first = {}  # id(zeroth-order corrections) -> (them, their first-order extension at the same point)
+        if came_from and _within(came_from[-1][0], theta, effects, FIRST_ORDER_WITHIN):
+            near.add(id(corrections))
+        return corrections, value
 
     def refit(point, corrections, t):
-        if stage == "firstorder":  # the slopes at the accepted point, once per point (the shortened trials reuse them)
+        came_from.append(point)
+        # the slopes at the accepted point, once per point (the shortened trials reuse them), where it was reached by
+        # a short step (near the optimum); after a long one (far from it) the zeroth-order corrections
+        if stage == "firstorder" and (id(corrections) in near or FIRST_ORDER_WITHIN is None):
             if id(corrections) not in first:
                 first[id(corrections)] = (corrections, problem.first_order_corrections(point[0], point[1], effects,
                                                                                       base=corrections))
@@ -672,6 +689,14 @@ def _profiled_fit(problem, effects, theta, *, profile_first, profile_max_iter, m
     if profile_first and effects:
         theta = problem.fit(effects[:-1], theta, max_iter=profile_max_iter, covariance=False, **fit_options).theta
     return problem.fit(effects, theta, max_iter=max_iter, covariance=covariance, **fit_options)
+
+
+def _within(before, after, effects, n_steps):
+    """True if no nonlinear parameter of ``effects`` (and the misalignment) moved by ``n_steps`` of its step."""
+    from .fit import nl_spec
+
+    return all(abs(float(after[name]) - float(before[name])) < n_steps * step
+               for name, _, step, *_ in nl_spec(effects) if name in before and name in after)
 
 
 def _settled(before, after, effects):
