@@ -642,8 +642,9 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     def refit(point, corrections, t):
         came_from.append(point)
         # the slopes at the accepted point, once per point (the shortened trials reuse them), where it was reached by
-        # a short step (near the optimum); after a long one (far from it) the zeroth-order corrections
-        if stage == "firstorder" and (id(corrections) in near or FIRST_ORDER_WITHIN is None):
+        # a short step (near the optimum) or the zeroth-order refit's proposal was rejected (t < 1: the shortened
+        # trials); the full trial after a long step (far from the optimum) with the zeroth-order corrections
+        if stage == "firstorder" and (id(corrections) in near or t < 1.0 or FIRST_ORDER_WITHIN is None):
             if id(corrections) not in first:
                 first[id(corrections)] = (corrections, problem.first_order_corrections(point[0], point[1], effects,
                                                                                       base=corrections))
