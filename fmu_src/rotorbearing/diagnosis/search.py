@@ -554,7 +554,11 @@ SCREEN_MIN_GAIN = (float(os.environ["ROTORBEARING_SCREEN_MIN_GAIN"])
 #: pressures (docs/performance.md, 2026-12-24, branch finecycle)
 #: ``"firstorder"``: the managed cycles whose refits use first-order corrections (the corrections' slopes in the
 #: nonlinear parameters at the accepted point, :meth:`.fit.Problem.first_order_corrections`), so that their fixed
-#: point is the fine model's own optimum; an option (docs/diagnosis.md, "First-order corrections", 2026-12-25)
+#: point is the fine model's own optimum (0.003 SE from it on tests/test_diagnosis_fit.py's folder, zeroth order
+#: 0.68 SE). Not the default: it keeps the verdict set's verdicts but moves groove + tilt's tilt 16.5 SE to a third
+#: end point, costs 11-31 % more solves, and on large groove pressures its end points stay path dependent (the fine
+#: chi^2 jumps ~10 within 0.1 um where the fine mesh's cavitation boundary crosses a node line) (docs/diagnosis.md,
+#: "First-order corrections"; docs/performance.md, 2026-12-25, branch firstorder)
 FINE_STAGES = ("plain", "managed", "firstorder")
 #: the stages with the acceptance test (:mod:`.cycles`): their fits carry the corrections computed at their point
 MANAGED_STAGES = ("managed", "firstorder")
