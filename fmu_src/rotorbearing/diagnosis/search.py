@@ -573,7 +573,8 @@ TRUST_STEPS = 50
 #: the firstorder stage's refit uses the first-order corrections (their slopes) only from a point that the last
 #: refit reached by a step of fewer than this many finite-difference steps in every nonlinear parameter (4 um of
 #: misalignment, 0.1 bar, 0.5 mrad, 0.01 of viscosity factor): near the optimum, where the corrections' linear
-#: part holds over the next step; after a longer step (and at the cycles' start) the zeroth-order ones. Always
+#: part holds over the next step; after a longer step (and at the cycles' start) the zeroth-order ones for the
+#: first, full trial, the slopes for the shortened trials after it is rejected. Always
 #: first order (None) lost tuning seed 4242's large groove pressures: from 20 um steps at the trust region's
 #: boundary the linear extrapolation of the corrections led the refits to worse points than the constant one
 #: (docs/performance.md, 2026-12-25, branch firstorder). ``ROTORBEARING_FIRST_ORDER_WITHIN`` ("none": always).
@@ -629,7 +630,8 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     effects = tuple(effects)
 
     first = {}  # id(zeroth-order corrections) -> (them, their first-order extension at the same point)
-    near = set()  # ids of the corrections at points reached by a step shorter than FIRST_ORDER_WITHIN steps
+    near = {}  # id -> the corrections at points reached by a step shorter than FIRST_ORDER_WITHIN steps (kept, so
+    # that no later corrections reuse the id)
     came_from = []  # the point the last refit started from
 
     def refresh(point):
@@ -639,8 +641,9 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
             value = problem.with_corrections(corrections).evaluate(theta, effects).chi2
         except DEAD_START_ERRORS:  # no equilibrium at the trial point: rejected
             return None, math.inf
-        if came_from and _within(came_from[-1][0], theta, effects, FIRST_ORDER_WITHIN):
-            near.add(id(corrections))
+        if FIRST_ORDER_WITHIN is not None and came_from and _within(came_from[-1][0], theta, effects,
+                                                                    FIRST_ORDER_WITHIN):
+            near[id(corrections)] = corrections
         return corrections, value
 
     def refit(point, corrections, t):
