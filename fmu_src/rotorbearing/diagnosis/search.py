@@ -344,7 +344,7 @@ def global_search(fit_task, refine_task, base_task, space, *, n_refine=2, n_scre
                 b.screened_fun, b.screened = float(r["fun"]), r
         ranked = sorted((b for b in screened if b.screened_fun is not None), key=lambda b: b.screened_fun)
         top = (_distinct(ranked, n_refine, lambda a, b: space.distance(a.screened["x"], b.screened["x"]) <= radius)
-               if FINE_STAGE == "managed" else ranked[:n_refine])
+               if FINE_STAGE in MANAGED_STAGES else ranked[:n_refine])
         rest = lambda b: {"start": b.screened["x"], "cycles": cycles - 1, "resume": b.screened}
     else:
         top = basins[:n_refine]
@@ -507,7 +507,7 @@ def refine_fit_task(task, rng):
     try:
         # the linear parameters at the start (a resumed basin: at its point, whose corrections hold; else one
         # step of the coarse model with the search's frozen corrections)
-        managed = FINE_STAGE == "managed"
+        managed = FINE_STAGE in MANAGED_STAGES
         f = problem.fit(effects, theta, max_iter=0 if resume and managed else 1, covariance=False,
                         corrections=corrections)
         screening = resume is None and task.get("cycles", 2) == 1 and task.get("screen", False)
@@ -552,7 +552,16 @@ SCREEN_MIN_GAIN = (float(os.environ["ROTORBEARING_SCREEN_MIN_GAIN"])
 #: solves, and moves the verdict set's groove + tilt tilt by 9 SE to the folder's other end point, whose fine chi^2
 #: is the higher (89.8 against 85.3); without the trust region it lost the test suite's two large groove
 #: pressures (docs/performance.md, 2026-12-24, branch finecycle)
-FINE_STAGES = ("plain", "managed")
+#: ``"firstorder"``: the managed cycles whose refits use first-order corrections (the corrections' slopes in the
+#: nonlinear parameters at the accepted point, :meth:`.fit.Problem.first_order_corrections`), so that their fixed
+#: point is the fine model's own optimum (0.003 SE from it on tests/test_diagnosis_fit.py's folder, zeroth order
+#: 0.68 SE). Not the default: it keeps the verdict set's verdicts but moves groove + tilt's tilt 16.5 SE to a third
+#: end point, costs 11-31 % more solves, and on large groove pressures its end points stay path dependent (the fine
+#: chi^2 jumps ~10 within 0.1 um where the fine mesh's cavitation boundary crosses a node line) (docs/diagnosis.md,
+#: "First-order corrections"; docs/performance.md, 2026-12-25, branch firstorder)
+FINE_STAGES = ("plain", "managed", "firstorder")
+#: the stages with the acceptance test (:mod:`.cycles`): their fits carry the corrections computed at their point
+MANAGED_STAGES = ("managed", "firstorder")
 FINE_STAGE = os.environ.get("ROTORBEARING_FINE_STAGE", "plain").strip().lower()
 if FINE_STAGE not in FINE_STAGES:
     raise ValueError(f"ROTORBEARING_FINE_STAGE={FINE_STAGE!r}: must be one of {', '.join(FINE_STAGES)}")
@@ -561,6 +570,16 @@ if FINE_STAGE not in FINE_STAGES:
 #: misalignment, 0.5 bar of groove pressure, 2.5 mrad of tilt, 0.05 of viscosity factor), half as far after each
 #: rejected trial
 TRUST_STEPS = 50
+#: the firstorder stage's refit uses the first-order corrections (their slopes) only from a point that the last
+#: refit reached by a step of fewer than this many finite-difference steps in every nonlinear parameter (4 um of
+#: misalignment, 0.1 bar, 0.5 mrad, 0.01 of viscosity factor): near the optimum, where the corrections' linear
+#: part holds over the next step; after a longer step (and at the cycles' start) the zeroth-order ones for the
+#: first, full trial, the slopes for the shortened trials after it is rejected. Always
+#: first order (None) lost tuning seed 4242's large groove pressures: from 20 um steps at the trust region's
+#: boundary the linear extrapolation of the corrections led the refits to worse points than the constant one
+#: (docs/performance.md, 2026-12-25, branch firstorder). ``ROTORBEARING_FIRST_ORDER_WITHIN`` ("none": always).
+FIRST_ORDER_WITHIN = (None if os.environ.get("ROTORBEARING_FIRST_ORDER_WITHIN", "").strip().lower() == "none"
+                      else float(os.environ.get("ROTORBEARING_FIRST_ORDER_WITHIN", "10")))
 #: correction cycles (corrections refreshed at the fit, refit) of every fit the selection compares: the
 #: refined basins, the baseline and each accepted model (:func:`corrected_fit`)
 CORRECTION_CYCLES = 3
@@ -590,27 +609,53 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     ``profile_first``: in each cycle the other parameters (the misalignment, the accepted effects: all of
     ``effects`` but the last) are fitted first at the last effect's current values, then all: far from the
     baseline a joint step from a misalignment that has not yet followed the candidate moves the candidate
-    instead (a groove pressure onto the plateau where the film is full at every speed)."""
+    instead (a groove pressure onto the plateau where the film is full at every speed).
+
+    ``"firstorder"``: the managed cycles whose refits use first-order corrections at the accepted point
+    (:meth:`.fit.Problem.first_order_corrections`: the slopes of the corrections in the nonlinear parameters,
+    computed once per accepted point from which a refit starts, ``len(nl_spec(effects))`` fine corrections each),
+    so that the fixed point is the fine model's own optimum (:mod:`.cycles`). The acceptance test, the trust
+    region and the fit returned are the managed stage's: the fit carries the zeroth-order corrections at its
+    point (its chi2 the fine model's there; its covariance the zeroth-order corrected model's), so that every
+    later use of them (profiles, held-out fits, the candidates' frozen corrections) is as with "managed"."""
     stage = FINE_STAGE if stage is None else stage
     if stage == "plain":
         return _plain_cycles(problem, effects, fit, cycles=cycles, max_iter=max_iter, covariance=covariance,
                              stop_early=stop_early, profile_first=profile_first, min_gain=min_gain)
-    if stage != "managed":
+    if stage not in MANAGED_STAGES:
         raise ValueError(f"stage must be one of {', '.join(FINE_STAGES)}, got {stage!r}")
     from .cycles import managed_cycles
     from .fit import nl_spec
 
     effects = tuple(effects)
 
+    first = {}  # id(zeroth-order corrections) -> (them, their first-order extension at the same point)
+    near = {}  # id -> the corrections at points reached by a step shorter than FIRST_ORDER_WITHIN steps (kept, so
+    # that no later corrections reuse the id)
+    came_from = []  # the point the last refit started from
+
     def refresh(point):
         theta, lin = point
         try:
             corrections = problem.corrections_at(theta, lin, effects)
-            return corrections, problem.with_corrections(corrections).evaluate(theta, effects).chi2
+            value = problem.with_corrections(corrections).evaluate(theta, effects).chi2
         except DEAD_START_ERRORS:  # no equilibrium at the trial point: rejected
             return None, math.inf
+        if FIRST_ORDER_WITHIN is not None and came_from and _within(came_from[-1][0], theta, effects,
+                                                                    FIRST_ORDER_WITHIN):
+            near[id(corrections)] = corrections
+        return corrections, value
 
     def refit(point, corrections, t):
+        came_from.append(point)
+        # the slopes at the accepted point, once per point (the shortened trials reuse them), where it was reached by
+        # a short step (near the optimum) or the zeroth-order refit's proposal was rejected (t < 1: the shortened
+        # trials); the full trial after a long step (far from the optimum) with the zeroth-order corrections
+        if stage == "firstorder" and (id(corrections) in near or t < 1.0 or FIRST_ORDER_WITHIN is None):
+            if id(corrections) not in first:
+                first[id(corrections)] = (corrections, problem.first_order_corrections(point[0], point[1], effects,
+                                                                                      base=corrections))
+            corrections = first[id(corrections)][1]
         box = {name: (float(point[0][name]) - t * TRUST_STEPS * step, float(point[0][name]) + t * TRUST_STEPS * step)
                for name, _, step, *_ in nl_spec(effects) if name in point[0]}
         f = _profiled_fit(problem, effects, point[0], profile_first=profile_first, profile_max_iter=max_iter,
@@ -652,6 +697,14 @@ def _profiled_fit(problem, effects, theta, *, profile_first, profile_max_iter, m
     if profile_first and effects:
         theta = problem.fit(effects[:-1], theta, max_iter=profile_max_iter, covariance=False, **fit_options).theta
     return problem.fit(effects, theta, max_iter=max_iter, covariance=covariance, **fit_options)
+
+
+def _within(before, after, effects, n_steps):
+    """True if no nonlinear parameter of ``effects`` (and the misalignment) moved by ``n_steps`` of its step."""
+    from .fit import nl_spec
+
+    return all(abs(float(after[name]) - float(before[name])) < n_steps * step
+               for name, _, step, *_ in nl_spec(effects) if name in before and name in after)
 
 
 def _settled(before, after, effects):
@@ -709,5 +762,5 @@ def fit_candidate(problem, folder_path, effects, candidate, theta, *, workers=1,
         raise EquilibriumFailure(f"global search of {candidate}: {res.message}")
     r = res.best.refined
     # managed: at the best basin's point itself, with the corrections computed there (its chi2 the fine model's)
-    return problem.fit(eff, res.x, max_iter=0 if FINE_STAGE == "managed" else 2, covariance=covariance,
+    return problem.fit(eff, res.x, max_iter=0 if FINE_STAGE in MANAGED_STAGES else 2, covariance=covariance,
                        corrections=Corrections(r["corr"], r["dB1"], r["dB3"])), res
