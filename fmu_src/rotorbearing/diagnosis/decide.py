@@ -38,13 +38,13 @@ from .effects import NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, direct_coefficient_index, gap_map, with_coefficient_noise_at
 from .profile import Interval, parameter_words, profile_interval
-from .search import FINE_FIT_MAX_ITER, FINE_STAGE, corrected_fit, fit_candidate
+from .search import BASIN_STARTS, FINE_FIT_MAX_ITER, FINE_STAGE, alternative_basins, corrected_fit, fit_candidate
 from .result import DiagnosisResult, Round, Verdict
 from .remaining import characterised_prediction, describe_remaining, shrinkage
 from .selection import (BIC_THRESHOLD, COLLINEAR, CONFOUND_BIC, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z,
-                        Comparison, backward_step, best_addition, beyond_neutral, complex_beyond_neutral, are_confounded,
-                        neutral_threshold, pays, profile_beyond_neutral, size_decides, stand_ins,
-                        verdict_status)
+                        IDENTIFIABILITY, Comparison, backward_step, best_addition, beyond_neutral, complex_beyond_neutral,
+                        are_confounded, identified_apart, neutral_threshold, pays, profile_beyond_neutral, size_decides,
+                        stand_ins, verdict_status)
 from .selection import held_out_threshold as _held_out_thr
 
 __all__ = ["run_diagnosis", "candidate_names", "BIC_THRESHOLD", "HELD_OUT_ALPHA", "CONFOUND_BIC", "ALPHA"]
@@ -252,6 +252,28 @@ def _size_tested(cmp, problem, fit, c, nested):
     return cmp, _size_record(fit, c, rise, nested.chi2)
 
 
+def _identifiability_tested(cmp, problem, fit, c, nested, collinear, fits):
+    """The identifiability rule in its likelihood-ratio form (:func:`.selection.identified_apart`) for candidate
+    ``c`` whose parameters correlate beyond COLLINEAR with accepted effect ``collinear[0]``'s in ``fit`` (of S +
+    c; ``nested``: S's fit). Where every other rule but the size test passes, the size test's profile (``c`` at
+    neutral, :func:`_size_tested`) and the correlated effect's (it at neutral, ``c`` and the rest refitted, from
+    the fit's point and from the model without it if it was fitted, :func:`_profile_rise`) decide; else the
+    correlation does, as before. Returns (comparison, size record, identifiability record or None)."""
+    other, rho = collinear
+    trial, size = _size_tested(dataclasses.replace(cmp, collinear_with=None), problem, fit, c, nested)
+    own_rise = size.get("profile_chi2_rise")
+    if own_rise is None:  # another rule fails, or c has no nonlinear parameters: the correlation decides
+        return _size_tested(cmp, problem, fit, c, nested) + (None,)
+    without = fits.get(tuple(x for x in fit.effects if x != other))
+    other_rise = _profile_rise(problem, fit, other, (without or fit).theta)
+    n_own, n_other = len(NONLINEAR.get(c, ())), len(NONLINEAR.get(other, ()))
+    apart = identified_apart(own_rise, n_own, other_rise, n_other)
+    record = dict(correlated_with=other, correlation=rho, method="profile likelihood", own_rise=own_rise,
+                  own_threshold=neutral_threshold(n_own), other_rise=other_rise, other_threshold=neutral_threshold(n_other),
+                  separated=bool(apart))
+    return (trial if apart else dataclasses.replace(trial, collinear_with=other)), size, record
+
+
 def _parameter_intervals(problem, fit, e, half_widths):
     """95 % intervals of effect ``e``'s nonlinear parameters in ``fit`` (:func:`.profile.profile_interval`: the
     Wald one where the profile is quadratic, else the profile likelihood's, one-sided where the profile does not
@@ -450,6 +472,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     held_out_of = {(): cur_ho}
     visited = {frozenset()}
     searched = []  # one record per global search (candidate, round, starts, basins, cost)
+    searches = {}  # effects tuple -> the SearchResult of its last effect's search on top of the others
     while True:
         remaining = [c for c in cands if c not in current]
         if not remaining:
@@ -468,11 +491,15 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                 if earlier:  # tried in an earlier round: that fit's parameters are one more start
                     for k in (s_[0] for s_ in NONLINEAR.get(c, ())):
                         start[k] = earlier[-1].theta[k]
-                f, sres = fit_candidate(at_current, folder.path, current, c, start)
+                others = alternative_basins(searches, current, cur.theta) if BASIN_STARTS == "on" else []
+                f, sres = fit_candidate(at_current, folder.path, current, c, start,
+                                        **({"basin_starts": others} if others else {}))
                 if sres is not None:
+                    searches[eff] = sres
                     searched.append(dict(candidate=c, on_top_of=list(current), n_starts=sres.n_starts,
                                          n_fits=sres.n_fits, basins=len(sres.basins), refined=sres.n_refined,
-                                         bearing_solves=sres.bearing_solves, runtime_s=sres.runtime_s))
+                                         bearing_solves=sres.bearing_solves, runtime_s=sres.runtime_s,
+                                         **({"basin_starts": [dict(p_) for p_, _ in others]} if others else {})))
                     say(f"  {c}: {len(sres.basins)} basin(s) from {sres.n_fits}/{sres.n_starts} starts "
                         f"({sres.runtime_s:.0f} s)")
                 ho = _held_out(problem, eff, f, say)
@@ -488,7 +515,16 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             cmp = Comparison(effect=c, delta_bic=d_bic, held_out_gain=cur_ho - ho, p_added=p_add,
                              parameters_beyond_neutral=_significant_parameters(f, c),
                              collinear_with=collinear[0] if collinear else None)
-            cmp, size = _size_tested(cmp, problem, f, c, cur)
+            if collinear and IDENTIFIABILITY == "profile":
+                cmp, size, apart = _identifiability_tested(cmp, problem, f, c, cur, collinear, fits)
+                if apart["separated"]:
+                    say(f"  {c}: parameters correlated {collinear[1]:+.2f} with {collinear[0]}'s, but neither takes the "
+                        f"other's place (chi2 rise {apart['own_rise']:.1f} with {c} at neutral, "
+                        f"{apart['other_rise']:.1f} with {collinear[0]} at neutral)")
+                    collinear = None
+            else:
+                cmp, size = _size_tested(cmp, problem, f, c, cur)
+                apart = None
             ok, why = pays(cmp)
             comparisons[c] = cmp
             if collinear:
@@ -507,7 +543,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                          information_criterion=dict(chi2=f.chi2, aic=f.aic(), bic=f.bic(), delta_aic=f.aic() - cur.aic(),
                                                     delta_bic=d_bic, n_params=f.n_params, n_obs=f.n_obs),
                          qualifies=bool(ok), why_not=why, on_top_of=list(current), size_test=size,
-                         misalignment_m=[f.theta["a_x"], f.theta["a_y"]])
+                         misalignment_m=[f.theta["a_x"], f.theta["a_y"]], **({"identifiability": apart} if apart else {}))
             tried[:] = [t for t in tried if t.get("name") != c] + [entry]
             fits[eff] = f
             say(f"  {'+'.join(eff)}: dBIC {d_bic:+.1f}, held-out chi2 {cur_ho:.1f} -> {ho:.1f} (reduction {red:+.3f}) "

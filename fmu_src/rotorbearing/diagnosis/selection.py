@@ -17,7 +17,15 @@ An effect E "pays" on top of a set S (forward: adding E to S; backward: keeping 
   Wald SE is unbounded) it still measures what the effect itself gains. A complex amplitude (linear
   parameters, for which the model is linear and the Wald statistic is the likelihood ratio at the fitted
   nonlinear parameters) keeps :func:`complex_beyond_neutral`;
-* identifiability: no parameter of E correlates beyond :data:`COLLINEAR` with one of S's in that fit.
+* identifiability: no parameter of E correlates beyond :data:`COLLINEAR` with one of S's in that fit -- or, with
+  the likelihood-ratio form (:data:`IDENTIFIABILITY` "profile", :func:`identified_apart`), where one does, neither
+  effect can take the other's place: the chi^2 of S + E rises beyond :func:`neutral_threshold` both with E's
+  nonlinear parameters at neutral (everything else refitted: the size test's profile) and with the correlated
+  effect's at neutral (everything else, E too, refitted). The correlation is the quadratic limit's measure of
+  whether S takes up E's signature (there the profile with S refitted already carries it: its rise is
+  (estimate / marginal SE)^2, the marginal SE widened by the correlation); off it (a groove pressure that acts in a
+  full film only through a tilt: the two trade off near the fit, but neither does anything alone) a correlation
+  beyond 0.9 can sit beside rises of thousands.
 
 The selection (:func:`rotorbearing.diagnosis.decide.run_diagnosis`) adds the qualifying candidate with the
 lowest BIC, then tests every earlier accepted effect again given the others by the same rule and drops
@@ -38,6 +46,7 @@ cell, and ``unexplained`` whenever a significant cell remains -- never ``explain
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,7 +55,8 @@ import scipy.stats
 __all__ = ["BIC_THRESHOLD", "HELD_OUT_ALPHA", "NEUTRAL_SE", "COLLINEAR", "SIGNATURE_RMS_Z", "CONFOUND_BIC",
            "CONFOUND_COSINE", "Comparison", "held_out_threshold", "pays", "least_paying", "stand_ins", "verdict_status",
            "beyond_neutral", "complex_beyond_neutral", "neutral_threshold", "profile_beyond_neutral", "size_decides",
-           "best_addition", "backward_step", "are_confounded"]
+           "best_addition", "backward_step", "are_confounded", "identified_apart", "IDENTIFIABILITY",
+           "IDENTIFIABILITY_FORMS"]
 
 BIC_THRESHOLD = 10.0
 HELD_OUT_ALPHA = 0.01
@@ -58,6 +68,13 @@ CONFOUND_BIC = 6.0
 CONFOUND_COSINE = 0.9
 #: an effect acts on a cell when it moves the cell's predictions by more than this, rms in units of sigma
 SIGNATURE_RMS_Z = 1.0
+#: ``ROTORBEARING_IDENTIFIABILITY``: how the identifiability rule decides where a candidate's parameter correlates
+#: beyond COLLINEAR with an accepted effect's: ``"correlation"`` (refused) or ``"profile"`` (refused unless
+#: :func:`identified_apart`; docs/diagnosis.md, "2026-12-25 (branch pairpath)")
+IDENTIFIABILITY_FORMS = ("correlation", "profile")
+IDENTIFIABILITY = os.environ.get("ROTORBEARING_IDENTIFIABILITY", "profile").strip().lower()
+if IDENTIFIABILITY not in IDENTIFIABILITY_FORMS:
+    raise ValueError(f"ROTORBEARING_IDENTIFIABILITY={IDENTIFIABILITY!r}: must be one of {', '.join(IDENTIFIABILITY_FORMS)}")
 
 
 def held_out_threshold(p_added: int) -> float:
@@ -153,6 +170,16 @@ def neutral_threshold(n_parameters: int, k: float = NEUTRAL_SE) -> float:
     if n_parameters == 2:
         return (k + 1.0) ** 2
     raise ValueError(f"no size threshold for an effect with {n_parameters} nonlinear parameters (1 or 2 are defined)")
+
+
+def identified_apart(own_rise: float, own_n: int, other_rise: float, other_n: int, k: float = NEUTRAL_SE) -> bool:
+    """The identifiability rule's likelihood-ratio form for a candidate E whose parameters correlate beyond
+    COLLINEAR with those of an accepted effect S' in the fit of S + E: True if neither can take the other's place,
+    i.e. the chi^2 of S + E rises beyond :func:`neutral_threshold` both with E's ``own_n`` nonlinear parameters at
+    neutral (``own_rise``, everything else refitted) and with S''s ``other_n`` at neutral (``other_rise``, E refitted
+    too). In the quadratic limit each rise is its effect's Wald statistic with the marginal covariance, which the
+    correlation already widens; a nan rise counts as not beyond (:func:`profile_beyond_neutral`)."""
+    return profile_beyond_neutral(own_rise, own_n, k) and profile_beyond_neutral(other_rise, other_n, k)
 
 
 def profile_beyond_neutral(chi2_rise: float, n_parameters: int, k: float = NEUTRAL_SE) -> bool:
