@@ -7,7 +7,9 @@ Decision rule (:mod:`.selection`, documented in the report and in docs/diagnosis
   :data:`BIC_THRESHOLD`, a significant held-out improvement (fitted on one fold -- alternate speeds and one
   half of the orbit's revolutions -- and predicting the other, both ways, above the chi^2(p_added)
   quantile at 1 - :data:`HELD_OUT_ALPHA`), a parameter beyond 2 SE of neutral (for a nonlinear parameter in
-  its profile-likelihood form, :func:`_profile_rise`, where the other rules pass), no collinearity;
+  its profile-likelihood form, :func:`_profile_rise`, where the other rules pass), no collinearity (a
+  correlation beyond 0.9 with an accepted effect's parameter, unless, with :data:`.selection.IDENTIFIABILITY`
+  "profile", neither can take the other's place: :func:`_identifiability_tested`);
 * every candidate's parameters are searched globally (:func:`.search.fit_candidate`: many starts on the
   coarse model, directions around the full circle, sizes log-spaced over their bounds, the end points
   clustered into basins, the best basins refined with their own fine-mesh/nonlinear corrections), so
@@ -38,7 +40,7 @@ from .effects import NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, direct_coefficient_index, gap_map, with_coefficient_noise_at
 from .profile import Interval, parameter_words, profile_interval
-from .search import BASIN_STARTS, FINE_FIT_MAX_ITER, FINE_STAGE, alternative_basins, corrected_fit, fit_candidate
+from .search import FINE_FIT_MAX_ITER, FINE_STAGE, corrected_fit, fit_candidate
 from .result import DiagnosisResult, Round, Verdict
 from .remaining import characterised_prediction, describe_remaining, shrinkage
 from .selection import (BIC_THRESHOLD, COLLINEAR, CONFOUND_BIC, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z,
@@ -472,7 +474,6 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     held_out_of = {(): cur_ho}
     visited = {frozenset()}
     searched = []  # one record per global search (candidate, round, starts, basins, cost)
-    searches = {}  # effects tuple -> the SearchResult of its last effect's search on top of the others
     while True:
         remaining = [c for c in cands if c not in current]
         if not remaining:
@@ -491,15 +492,11 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                 if earlier:  # tried in an earlier round: that fit's parameters are one more start
                     for k in (s_[0] for s_ in NONLINEAR.get(c, ())):
                         start[k] = earlier[-1].theta[k]
-                others = alternative_basins(searches, current, cur.theta) if BASIN_STARTS == "on" else []
-                f, sres = fit_candidate(at_current, folder.path, current, c, start,
-                                        **({"basin_starts": others} if others else {}))
+                f, sres = fit_candidate(at_current, folder.path, current, c, start)
                 if sres is not None:
-                    searches[eff] = sres
                     searched.append(dict(candidate=c, on_top_of=list(current), n_starts=sres.n_starts,
                                          n_fits=sres.n_fits, basins=len(sres.basins), refined=sres.n_refined,
-                                         bearing_solves=sres.bearing_solves, runtime_s=sres.runtime_s,
-                                         **({"basin_starts": [dict(p_) for p_, _ in others]} if others else {})))
+                                         bearing_solves=sres.bearing_solves, runtime_s=sres.runtime_s))
                     say(f"  {c}: {len(sres.basins)} basin(s) from {sres.n_fits}/{sres.n_starts} starts "
                         f"({sres.runtime_s:.0f} s)")
                 ho = _held_out(problem, eff, f, say)
@@ -517,7 +514,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                              collinear_with=collinear[0] if collinear else None)
             if collinear and IDENTIFIABILITY == "profile":
                 cmp, size, apart = _identifiability_tested(cmp, problem, f, c, cur, collinear, fits)
-                if apart["separated"]:
+                if apart and apart["separated"]:
                     say(f"  {c}: parameters correlated {collinear[1]:+.2f} with {collinear[0]}'s, but neither takes the "
                         f"other's place (chi2 rise {apart['own_rise']:.1f} with {c} at neutral, "
                         f"{apart['other_rise']:.1f} with {collinear[0]} at neutral)")
@@ -658,6 +655,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                    model_form_floor=MODEL_FLOOR, decision=dict(selection="stepwise (forward, backward elimination)", alpha_familywise=alpha,
                                                               bic_threshold=BIC_THRESHOLD, neutral_se=NEUTRAL_SE,
                                                               held_out_alpha=HELD_OUT_ALPHA, confound_bic=CONFOUND_BIC,
+                                                              identifiability=IDENTIFIABILITY,
                                                               search="global multi-start (diagnosis.search)"),
                    corrections=problem.correction_log),
         noise=dict(noise_position_m=folder.rig.noise_position_m, noise_coefficient_rel=folder.rig.noise_coefficient_rel,

@@ -212,7 +212,11 @@ def _markdown(result: DiagnosisResult, plots):
           f"- model-form uncertainty floor (added in quadrature to the noise): {m['model_form_floor']}",
           f"- decision: {m['decision']}: an effect is added when dBIC < -{m['decision']['bic_threshold']:g}, the "
           "held-out chi^2 improvement (alternate speeds / orbit halves, both ways) is significant, a parameter lies "
-          "beyond 2 SE of neutral and none is collinear with an accepted effect's; after every addition each "
+          "beyond 2 SE of neutral and none is collinear with an accepted effect's"
+          + (" (where one correlates beyond 0.9, unless neither can take the other's place: the chi^2 rises beyond "
+             "the size threshold with either at neutral, the rest refitted)"
+             if m["decision"].get("identifiability") == "profile" else "")
+          + "; after every addition each "
           "earlier effect is tested again by the same rule given the others and dropped if it no longer pays; "
           "`explained` only when no significant cell remains",
           "- search: every candidate's parameters from many starts (directions around the full circle, sizes "

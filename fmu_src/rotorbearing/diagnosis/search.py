@@ -54,8 +54,7 @@ from .effects import EquilibriumFailure
 
 __all__ = ["Size", "Polar", "Space", "Basin", "SearchResult", "global_search", "cluster", "SPACES", "space_for",
            "START_STRATEGIES", "SCREEN_BASINS", "register_start_strategy", "start_points", "grid_starts", "halton_starts",
-           "search_candidate", "coarse_fit_task", "refine_fit_task", "problem_spec", "alternative_basins",
-           "BASIN_STARTS"]
+           "search_candidate", "coarse_fit_task", "refine_fit_task", "problem_spec"]
 
 
 @dataclass(frozen=True)
@@ -477,9 +476,6 @@ def coarse_fit_task(task, rng):
     start = dict(task["start"])
     if not start.pop("_frozen_corrections", True):  # a start far from where the corrections were computed
         problem = problem.with_corrections(Corrections.zero(problem.obs.n))
-    own = start.pop("_corrections", None)  # a start from another basin: the corrections computed there
-    if own is not None:
-        problem = problem.with_corrections(Corrections(*own))
     theta = {**task["theta"], **start}
     effects = tuple(task["effects"])
     updates = task.get("jacobian_updates", "full")
@@ -666,50 +662,9 @@ def _settled(before, after, effects):
                for name, _, step, *_ in nl_spec(effects))
 
 
-#: ``ROTORBEARING_BASIN_STARTS`` ("on" / "off"): whether a later round's search of a candidate also starts from the
-#: other refined basins of the accepted effects' own searches (:func:`alternative_basins`); see there
-BASIN_STARTS = os.environ.get("ROTORBEARING_BASIN_STARTS", "off").strip().lower()
-if BASIN_STARTS not in ("on", "off"):
-    raise ValueError(f"ROTORBEARING_BASIN_STARTS={BASIN_STARTS!r}: must be 'on' or 'off'")
-
-
-def alternative_basins(searches, accepted, theta, radius=1.0):
-    """The other basins of the accepted effects, as start points of a later round's search: ``[(point,
-    corrections)]``.
-
-    ``searches``: ``{effects tuple: SearchResult}`` of the searches so far (the last effect of each key was the one
-    searched, on top of the others); ``accepted``: the accepted effects; ``theta``: the accepted model's fit.
-    For every accepted effect E, the latest search of E on top of a subset of the accepted effects; each of its
-    refined basins but the best (the one that was accepted, or refitted since) whose E parameters lie more than
-    ``radius`` from ``theta``'s (the search space's :meth:`Space.distance`) gives a point: that basin's refined
-    parameters (the misalignment, E's, the effects E was searched on top of), with the corrections computed there.
-
-    Why: two effects may pay only together. A candidate searched on top of E starts from E's accepted value and
-    refits it only locally, but the pair's basin can hold E in another of E's own basins (a groove pressure with a
-    tilt acts in a full film, without one it does not: tuning folder 7111, docs/diagnosis.md, "2026-12-25 (branch
-    pairpath)"). E's own search has already found and refined that basin; its starts cost no new search of E."""
-    out = []
-    accepted = tuple(accepted)
-    for e in accepted:
-        keys = [k for k in searches if k and k[-1] == e and set(k) <= set(accepted)]
-        if not keys or e not in SPACES:
-            continue
-        res = searches[keys[-1]]
-        space = SPACES[e]
-        for b in res.basins:
-            if b is res.best or b.refined is None or b.refined_x is None:
-                continue
-            if space.distance(b.refined_x, theta) <= radius:
-                continue
-            r = b.refined
-            out.append(({k: float(v) for k, v in b.refined_x.items()},
-                        (np.asarray(r["corr"]).copy(), np.asarray(r["dB1"]).copy(), np.asarray(r["dB3"]).copy())))
-    return out
-
-
 def search_candidate(problem, folder_path, effects, candidate, theta, *, space=None, n_refine=2, workers=1,
                      max_iter=3, cycles=CORRECTION_CYCLES, include_current=True, progress=False, nuisance_starts=(),
-                     basin_starts=(), profile_first=True, strategy="grid", strategy_options=None):
+                     profile_first=True, strategy="grid", strategy_options=None):
     """Global search of ``candidate``'s parameters on top of ``effects`` (the accepted ones; ``candidate``
     is appended) from the current fit's parameters ``theta`` (their misalignment and accepted effects
     start every brief fit). ``problem``'s current corrections are the frozen ones of the coarse phase.
@@ -719,10 +674,7 @@ def search_candidate(problem, folder_path, effects, candidate, theta, *, space=N
     without the frozen corrections (those hold only near the fit they were computed at).
     ``profile_first``: each brief fit first fits the other parameters at the start's values of the
     candidate's (a profile), then all of them. ``strategy``, ``strategy_options``: the start strategy
-    (:func:`global_search`); the nuisance starts use the same points. ``basin_starts``: ``(point, corrections)``
-    pairs, other basins of the accepted effects (:func:`alternative_basins`): every grid point is started from
-    each ``point``'s values of the other parameters too, with the ``corrections`` computed at that basin (plain
-    arrays ``(corr, dB1, dB3)``)."""
+    (:func:`global_search`); the nuisance starts use the same points."""
     space = space or SPACES[candidate]
     eff = tuple(effects) + (candidate,) if candidate not in effects else tuple(effects)
     base = dict(problem=problem_spec(problem, folder_path), effects=list(eff), theta=dict(theta),
@@ -733,9 +685,6 @@ def search_candidate(problem, folder_path, effects, candidate, theta, *, space=N
         extra.append({n: theta[n] for n in space.names})
     for nz in nuisance_starts:
         extra += [{**nz, **g, "_frozen_corrections": False}
-                  for g in start_points(space, strategy, **(strategy_options or {}))]
-    for point, corrections in basin_starts:
-        extra += [{**point, **g, "_corrections": corrections}
                   for g in start_points(space, strategy, **(strategy_options or {}))]
     return global_search(coarse_fit_task, refine_fit_task, base, space, n_refine=n_refine, workers=workers,
                          progress=progress, extra_starts=extra, strategy=strategy, strategy_options=strategy_options)
