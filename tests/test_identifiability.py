@@ -88,3 +88,46 @@ def test_identified_apart_needs_both_rises_beyond_their_thresholds():
         assert not identified_apart(t_own * 100, n_own, t_other * 0.99, n_other)
     assert identified_apart(math.inf, 2, 10.0, 1)
     assert not identified_apart(math.nan, 1, 100.0, 1) and not profile_beyond_neutral(math.nan, 1)
+
+
+def test_real_pair_that_pays_only_together_is_reached(tmp_path):
+    """A groove pressure of 1.5 bar with a tilt of (1.0, -0.9) mrad at the paper's misalignment (tuning folder 7111's
+    truth; 9 speeds, equilibria and coefficients only, data on 24 x 4, fits on 16 x 3 with a 24 x 4 correction, the
+    two effects as the only candidates). Alone the groove pressure fits a 75 kPa basin (the film is full at this
+    misalignment from ~1 bar without a tilt, where the pressure no longer acts), alone the tilt does not pay; round
+    2's search of the tilt on top of the groove pressure reaches the pair's basin, where the tilt's parameters
+    correlate beyond 0.9 with the pressure, so the correlation rule refused it (main: `unexplained`, nothing named).
+    The likelihood-ratio form accepts it: with either at neutral the chi^2 rises by thousands. Checked against the
+    truth: both effects named, the named pressure nearer the truth than the one reached alone, the tilt's direction
+    within 10 degrees (mod 180), the misalignment within 5 um. On this folder the pair's pressure and tilt size
+    trade off (212.6 kPa and 1.12 mrad where the truth is 150 kPa and 1.35 mrad; its 95 % profile interval,
+    159-292 kPa, misses the truth), so no closer check of the sizes. ~85 s CPU (~4 min wall at load 3, nice 10)."""
+    from rotorbearing.datafolder import read_folder
+    from rotorbearing.diagnosis import decide, limit_blas_threads
+    from rotorbearing.virtual_rig import generate
+
+    limit_blas_threads()
+    truth = {"pressure_Pa": 1.5e5, "tilt_x_rad": 1.0e-3, "tilt_y_rad": -0.9e-3}
+    generate(tmp_path, effect={"groove_pressure": {"pressure_Pa": truth["pressure_Pa"]},
+                               "angular_misalignment": {"tilt_x_rad": truth["tilt_x_rad"], "tilt_y_rad": truth["tilt_y_rad"]}},
+             misalignment_m=(-0.15e-3, 0.07e-3), seed=13, speeds=(3, 4, 6, 10, 15, 25, 40, 60, 100), orbit=False,
+             mesh=(24, 4))
+    res, _ = decide.run_diagnosis(read_folder(tmp_path), mesh=(16, 3), fine_mesh=(24, 4),
+                                  candidates=("groove_pressure", "angular_misalignment"))
+    tried_tilt = [t for r in res.rounds for t in r.tried
+                  if t["name"] == "angular_misalignment" and t.get("on_top_of") == ["groove_pressure"]]
+    assert tried_tilt and "identifiability" in tried_tilt[0], [t.get("why_not") for t in tried_tilt]
+    record = tried_tilt[0]["identifiability"]
+    assert abs(record["correlation"]) > COLLINEAR  # the case the correlation rule refuses
+    assert record["separated"] and record["own_rise"] > 100 * record["own_threshold"]
+    v = res.verdict
+    assert v.status == "explained" and sorted(v.effects) == ["angular_misalignment", "groove_pressure"], v.summary
+    # the pressure of the pair's basin, not of the basin the groove pressure reached alone in round 1: nearer the
+    # truth on a log scale (the two trade off along the correlation, so the pair's pressure itself is loose here)
+    alone = res.rounds[0].tried[[t["name"] for t in res.rounds[0].tried].index("groove_pressure")]
+    p_alone, p_pair = alone["parameters"]["pressure_Pa"], v.effect_parameters["groove_pressure"]["pressure_Pa"]
+    assert abs(math.log(p_pair / truth["pressure_Pa"])) < abs(math.log(p_alone / truth["pressure_Pa"])), (p_alone, p_pair)
+    tx, ty = (v.effect_parameters["angular_misalignment"][k] for k in ("tilt_x_rad", "tilt_y_rad"))
+    d_phi = (math.atan2(ty, tx) - math.atan2(truth["tilt_y_rad"], truth["tilt_x_rad"])) % math.pi
+    assert min(d_phi, math.pi - d_phi) < math.radians(10.0), (tx, ty)
+    assert math.hypot(res.final_misalignment_m[0] + 0.15e-3, res.final_misalignment_m[1] - 0.07e-3) < 5e-6
