@@ -101,7 +101,7 @@ def test_real_pair_that_pays_only_together_is_reached(tmp_path):
     truth: both effects named, the named pressure nearer the truth than the one reached alone, the tilt's direction
     within 10 degrees (mod 180), the misalignment within 5 um. On this folder the pair's pressure and tilt size
     trade off (212.6 kPa and 1.12 mrad where the truth is 150 kPa and 1.35 mrad; its 95 % profile interval,
-    159-292 kPa, misses the truth), so no closer check of the sizes. ~85 s CPU (~4 min wall at load 3, nice 10)."""
+    159-292 kPa, misses the truth), so no closer check of the sizes. ~85 s CPU (2-4 min wall at load 3, nice 10)."""
     from rotorbearing.datafolder import read_folder
     from rotorbearing.diagnosis import decide, limit_blas_threads
     from rotorbearing.virtual_rig import generate
