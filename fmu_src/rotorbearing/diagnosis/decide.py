@@ -7,7 +7,9 @@ Decision rule (:mod:`.selection`, documented in the report and in docs/diagnosis
   :data:`BIC_THRESHOLD`, a significant held-out improvement (fitted on one fold -- alternate speeds and one
   half of the orbit's revolutions -- and predicting the other, both ways, above the chi^2(p_added)
   quantile at 1 - :data:`HELD_OUT_ALPHA`), a parameter beyond 2 SE of neutral (for a nonlinear parameter in
-  its profile-likelihood form, :func:`_profile_rise`, where the other rules pass), no collinearity;
+  its profile-likelihood form, :func:`_profile_rise`, where the other rules pass), no collinearity (a
+  correlation beyond 0.9 with an accepted effect's parameter, unless, with :data:`.selection.IDENTIFIABILITY`
+  "profile", neither can take the other's place: :func:`_identifiability_tested`);
 * every candidate's parameters are searched globally (:func:`.search.fit_candidate`: many starts on the
   coarse model, directions around the full circle, sizes log-spaced over their bounds, the end points
   clustered into basins, the best basins refined with their own fine-mesh/nonlinear corrections), so
@@ -42,9 +44,9 @@ from .search import FINE_FIT_MAX_ITER, FINE_STAGE, MANAGED_STAGES, corrected_fit
 from .result import DiagnosisResult, Round, Verdict
 from .remaining import characterised_prediction, describe_remaining, shrinkage
 from .selection import (BIC_THRESHOLD, COLLINEAR, CONFOUND_BIC, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z,
-                        Comparison, backward_step, best_addition, beyond_neutral, complex_beyond_neutral, are_confounded,
-                        neutral_threshold, pays, profile_beyond_neutral, size_decides, stand_ins,
-                        verdict_status)
+                        IDENTIFIABILITY, Comparison, backward_step, best_addition, beyond_neutral, complex_beyond_neutral,
+                        are_confounded, identified_apart, neutral_threshold, pays, profile_beyond_neutral, size_decides,
+                        stand_ins, verdict_status)
 from .selection import held_out_threshold as _held_out_thr
 
 __all__ = ["run_diagnosis", "candidate_names", "BIC_THRESHOLD", "HELD_OUT_ALPHA", "CONFOUND_BIC", "ALPHA"]
@@ -250,6 +252,28 @@ def _size_tested(cmp, problem, fit, c, nested):
         cmp = dataclasses.replace(cmp, parameters_beyond_neutral=_significant_parameters(fit, c, rise=rise),
                                   size_test="profile likelihood")
     return cmp, _size_record(fit, c, rise, nested.chi2)
+
+
+def _identifiability_tested(cmp, problem, fit, c, nested, collinear, fits):
+    """The identifiability rule in its likelihood-ratio form (:func:`.selection.identified_apart`) for candidate
+    ``c`` whose parameters correlate beyond COLLINEAR with accepted effect ``collinear[0]``'s in ``fit`` (of S +
+    c; ``nested``: S's fit). Where every other rule but the size test passes, the size test's profile (``c`` at
+    neutral, :func:`_size_tested`) and the correlated effect's (it at neutral, ``c`` and the rest refitted, from
+    the fit's point and from the model without it if it was fitted, :func:`_profile_rise`) decide; else the
+    correlation does, as before. Returns (comparison, size record, identifiability record or None)."""
+    other, rho = collinear
+    trial, size = _size_tested(dataclasses.replace(cmp, collinear_with=None), problem, fit, c, nested)
+    own_rise = size.get("profile_chi2_rise")
+    if own_rise is None:  # another rule fails, or c has no nonlinear parameters: the correlation decides
+        return _size_tested(cmp, problem, fit, c, nested) + (None,)
+    without = fits.get(tuple(x for x in fit.effects if x != other))
+    other_rise = _profile_rise(problem, fit, other, (without or fit).theta)
+    n_own, n_other = len(NONLINEAR.get(c, ())), len(NONLINEAR.get(other, ()))
+    apart = identified_apart(own_rise, n_own, other_rise, n_other)
+    record = dict(correlated_with=other, correlation=rho, method="profile likelihood", own_rise=own_rise,
+                  own_threshold=neutral_threshold(n_own), other_rise=other_rise, other_threshold=neutral_threshold(n_other),
+                  separated=bool(apart))
+    return (trial if apart else dataclasses.replace(trial, collinear_with=other)), size, record
 
 
 def _parameter_intervals(problem, fit, e, half_widths):
@@ -488,7 +512,16 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
             cmp = Comparison(effect=c, delta_bic=d_bic, held_out_gain=cur_ho - ho, p_added=p_add,
                              parameters_beyond_neutral=_significant_parameters(f, c),
                              collinear_with=collinear[0] if collinear else None)
-            cmp, size = _size_tested(cmp, problem, f, c, cur)
+            if collinear and IDENTIFIABILITY == "profile":
+                cmp, size, apart = _identifiability_tested(cmp, problem, f, c, cur, collinear, fits)
+                if apart and apart["separated"]:
+                    say(f"  {c}: parameters correlated {collinear[1]:+.2f} with {collinear[0]}'s, but neither takes the "
+                        f"other's place (chi2 rise {apart['own_rise']:.1f} with {c} at neutral, "
+                        f"{apart['other_rise']:.1f} with {collinear[0]} at neutral)")
+                    collinear = None
+            else:
+                cmp, size = _size_tested(cmp, problem, f, c, cur)
+                apart = None
             ok, why = pays(cmp)
             comparisons[c] = cmp
             if collinear:
@@ -507,7 +540,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                          information_criterion=dict(chi2=f.chi2, aic=f.aic(), bic=f.bic(), delta_aic=f.aic() - cur.aic(),
                                                     delta_bic=d_bic, n_params=f.n_params, n_obs=f.n_obs),
                          qualifies=bool(ok), why_not=why, on_top_of=list(current), size_test=size,
-                         misalignment_m=[f.theta["a_x"], f.theta["a_y"]])
+                         misalignment_m=[f.theta["a_x"], f.theta["a_y"]], **({"identifiability": apart} if apart else {}))
             tried[:] = [t for t in tried if t.get("name") != c] + [entry]
             fits[eff] = f
             say(f"  {'+'.join(eff)}: dBIC {d_bic:+.1f}, held-out chi2 {cur_ho:.1f} -> {ho:.1f} (reduction {red:+.3f}) "
@@ -622,6 +655,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                    model_form_floor=MODEL_FLOOR, decision=dict(selection="stepwise (forward, backward elimination)", alpha_familywise=alpha,
                                                               bic_threshold=BIC_THRESHOLD, neutral_se=NEUTRAL_SE,
                                                               held_out_alpha=HELD_OUT_ALPHA, confound_bic=CONFOUND_BIC,
+                                                              identifiability=IDENTIFIABILITY,
                                                               search="global multi-start (diagnosis.search)"),
                    corrections=problem.correction_log),
         noise=dict(noise_position_m=folder.rig.noise_position_m, noise_coefficient_rel=folder.rig.noise_coefficient_rel,
