@@ -214,7 +214,7 @@ def test_report_files(diagnosed):
         if size and c["name"] in rows:
             if size["profile_chi2_rise"] is not None:
                 assert f"chi^2 rise {size['profile_chi2_rise']:.1f}" in rows[c["name"]], rows[c["name"]]
-            else:
+            elif size["wald_z"]:  # an effect without nonlinear parameters (3X) has its complex amplitude's test
                 assert f"Wald: z {max(size['wald_z'].values()):.1f}" in rows[c["name"]], rows[c["name"]]
     for png in ("gap_map.png", "gap_map_final.png", "curves.png", "orbit.png"):
         assert (out / png).stat().st_size > 1000
