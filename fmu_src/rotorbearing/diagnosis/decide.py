@@ -264,8 +264,9 @@ def _identifiability_tested(cmp, problem, fit, c, nested, collinear, fits):
     other, rho = collinear
     trial, size = _size_tested(dataclasses.replace(cmp, collinear_with=None), problem, fit, c, nested)
     own_rise = size.get("profile_chi2_rise")
-    if own_rise is None:  # another rule fails, or c has no nonlinear parameters: the correlation decides
-        return _size_tested(cmp, problem, fit, c, nested) + (None,)
+    if own_rise is None:  # another rule fails, or c has no nonlinear parameters: the correlation decides (no
+        # profile was computed, so ``cmp`` keeps its Wald flag and ``size`` is the Wald record)
+        return cmp, size, None
     without = fits.get(tuple(x for x in fit.effects if x != other))
     other_rise = _profile_rise(problem, fit, other, (without or fit).theta)
     n_own, n_other = len(NONLINEAR.get(c, ())), len(NONLINEAR.get(other, ()))
