@@ -656,7 +656,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                    model_form_floor=MODEL_FLOOR, decision=dict(selection="stepwise (forward, backward elimination)", alpha_familywise=alpha,
                                                               bic_threshold=BIC_THRESHOLD, neutral_se=NEUTRAL_SE,
                                                               held_out_alpha=HELD_OUT_ALPHA, confound_bic=CONFOUND_BIC,
-                                                              identifiability=IDENTIFIABILITY,
+                                                              identifiability=IDENTIFIABILITY, collinear=COLLINEAR,
                                                               search="global multi-start (diagnosis.search)"),
                    corrections=problem.correction_log),
         noise=dict(noise_position_m=folder.rig.noise_position_m, noise_coefficient_rel=folder.rig.noise_coefficient_rel,

@@ -74,6 +74,14 @@ JACOBIAN_FROM_SENSITIVITIES = os.environ.get("ROTORBEARING_DIAGNOSIS_SENSITIVITI
 #: collocation points per revolution of the periodic orbit (the recorded revolution of the time-domain run
 #: has as many samples)
 ORBIT_SAMPLES = 64
+#: how the fine mesh linearises (``ROTORBEARING_FINE_LINEARIZATION``): "tangent" (the default, the
+#: data's own definition: the frozen-set derivatives, which jump when the cavitation boundary crosses a node
+#: line) or "secant" (central force differences over +-``ROTORBEARING_FINE_SECANT_STEP`` of the clearance,
+#: default :data:`.effects.SECANT_STEP`: continuous in the parameters). An option for measurements of the
+#: fine objective's smoothness (docs/performance.md, "Diagnosis", 2026-12-25 (smooth fine model)). The check
+#: meshes stay tangent: their difference from the fine mesh's tangent is the data's discretisation scatter
+FINE_LINEARIZATION = os.environ.get("ROTORBEARING_FINE_LINEARIZATION", "tangent").strip().lower()
+FINE_SECANT_STEP = float(os.environ.get("ROTORBEARING_FINE_SECANT_STEP", "0") or 0) or None
 
 
 @dataclass(frozen=True)
@@ -204,7 +212,7 @@ class Problem:
         self.rig = rig
         self.model = DiagnosisModel(rig, mesh, linearization=linearization)
         # the fine mesh gives the data's definition of K, D (tangent): the correction restores it
-        self.fine = DiagnosisModel(rig, fine_mesh) if fine_mesh and tuple(fine_mesh) != tuple(mesh) else None
+        self.fine = _fine_model(rig, fine_mesh) if fine_mesh and tuple(fine_mesh) != tuple(mesh) else None
         self.checks = tuple(DiagnosisModel(rig, m) for m in _meshes(check_mesh)
                             if self.fine is not None and m not in (tuple(mesh), tuple(fine_mesh)))
         self.mesh_uncertainty = np.zeros(obs.n)
@@ -770,6 +778,14 @@ def finite_difference_jacobian(problem, ev, x, cur, steps, lo, hi, mask):
     """The fit's Jacobian d z / d x at ``x`` (``cur``: the evaluation there): the one call site of the
     problem's finite-difference Jacobian, so that its implementation can change behind it."""
     return problem._jacobian(ev, x, cur, steps, lo, hi, mask)
+
+
+def _fine_model(rig, mesh) -> DiagnosisModel:
+    """The fine mesh's model, linearised as :data:`FINE_LINEARIZATION` says."""
+    if FINE_LINEARIZATION == "tangent":
+        return DiagnosisModel(rig, mesh)
+    kwargs = {"secant_step": FINE_SECANT_STEP} if FINE_SECANT_STEP else {}
+    return DiagnosisModel(rig, mesh, linearization=FINE_LINEARIZATION, **kwargs)
 
 
 def _meshes(check_mesh) -> tuple:

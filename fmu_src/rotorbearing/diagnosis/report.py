@@ -229,7 +229,7 @@ def _markdown(result: DiagnosisResult, plots):
           f"- decision: {m['decision']}: an effect is added when dBIC < -{m['decision']['bic_threshold']:g}, the "
           "held-out chi^2 improvement (alternate speeds / orbit halves, both ways) is significant, a parameter lies "
           "beyond 2 SE of neutral and none is collinear with an accepted effect's"
-          + (" (where one correlates beyond 0.9, unless neither can take the other's place: the chi^2 rises beyond "
+          + (f" (where one correlates beyond {m['decision']['collinear']:g}, unless neither can take the other's place: the chi^2 rises beyond "
              "the size threshold with either at neutral, the rest refitted)"
              if m["decision"].get("identifiability") == "profile" else "")
           + "; after every addition each "

@@ -632,7 +632,7 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     first = {}  # id(zeroth-order corrections) -> (them, their first-order extension at the same point)
     near = {}  # id -> the corrections at points reached by a step shorter than FIRST_ORDER_WITHIN steps (kept, so
     # that no later corrections reuse the id)
-    came_from = []  # the point the last refit started from
+    came_from = {}  # "point": the point the last refit started from
 
     def refresh(point):
         theta, lin = point
@@ -641,13 +641,13 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
             value = problem.with_corrections(corrections).evaluate(theta, effects).chi2
         except DEAD_START_ERRORS:  # no equilibrium at the trial point: rejected
             return None, math.inf
-        if FIRST_ORDER_WITHIN is not None and came_from and _within(came_from[-1][0], theta, effects,
+        if FIRST_ORDER_WITHIN is not None and came_from and _within(came_from["point"][0], theta, effects,
                                                                     FIRST_ORDER_WITHIN):
             near[id(corrections)] = corrections
         return corrections, value
 
     def refit(point, corrections, t):
-        came_from.append(point)
+        came_from["point"] = point
         # the slopes at the accepted point, once per point (the shortened trials reuse them), where it was reached by
         # a short step (near the optimum) or the zeroth-order refit's proposal was rejected (t < 1: the shortened
         # trials); the full trial after a long step (far from the optimum) with the zeroth-order corrections
