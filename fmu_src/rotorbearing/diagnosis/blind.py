@@ -85,6 +85,7 @@ SEED_ROLES = {
     7201: "held out, used once (virtual-rig folder 7201, groove 2 bar + tilt: the identifiability rule's likelihood-ratio form, branch pairpath)",
     9200: "held out, used once (leave-one-effect-out)",
     731000: "held out, used once (leave-one-effect-out after the likelihood-ratio identifiability rule, 2026-12-25)",
+    700676: "held out, used once (the standard mix after the likelihood-ratio identifiability rule, 2026-12-25)",
     5353: "held out, used once (global search)",
     579842: "tuning (false alarms of `none` at doubled noise, issue 13: none folders 579842-579861 at noise x 1 and x 2)",
     TEST_SEED: "test (no development step has seen it)",
