@@ -339,3 +339,37 @@ def test_first_order_managed_cycles_end_at_the_fine_models_own_fit(problem_and_s
     # the fine model's chi^2 at the point (to its Newton tolerance: the equilibria start elsewhere)
     assert first.chi2 == pytest.approx(fine_problem.evaluate(first.theta, ()).chi2, abs=1e-3)
     assert first.chi2 < fine.chi2 + 0.01 < zeroth.chi2
+
+
+def test_broyden_slopes_reproduce_the_corrections_change_and_keep_the_other_directions(problem_and_start):
+    """Problem.updated_slopes (the first-order stage's slopes by one Broyden update). Laws of the update: the
+    updated first-order corrections at the new point, extrapolated back to the old one, give the old point's
+    corrections exactly (the secant condition), and across the step (orthogonal to it in the parameters scaled
+    by their finite-difference steps) the slopes stay the old ones. Against a second method, the full
+    first-order slopes at both ends (one fine correction per parameter each): on a fine model with secant K, D
+    (smooth) the updated slope along the step is their mean to within 0.1 sigma over the observations (the
+    change of a smooth function over a short step); on the tangent one (node-line jumps) it is not, by more."""
+    from rotorbearing.diagnosis.fit import Problem
+
+    problem, start = problem_and_start
+    coarse = problem.fit((), start, max_iter=15, covariance=False)
+    x0 = dict(coarse.theta)
+    step = np.array([2e-6, -1e-6])
+    x1 = {**x0, "a_x": x0["a_x"] + step[0], "a_y": x0["a_y"] + step[1]}
+    misfit = {}
+    for linearization in ("secant", "tangent"):
+        p = Problem(problem.obs, problem.rig, mesh=(16, 3), fine_mesh=(24, 4), check_mesh=(20, 4),
+                    fine_linearization=linearization)
+        first = p.first_order_corrections(x0, coarse.lin, ())
+        c1 = p.corrections_at(x1, coarse.lin, ())
+        updated = p.updated_slopes(first, c1, x1, coarse.lin)
+        assert updated.slope_names == first.slope_names and np.array_equal(updated.corr, c1.corr)
+        np.testing.assert_allclose(updated.at(x0), first.corr, rtol=0, atol=1e-12 * np.max(np.abs(first.corr)))
+        s = step / np.array([4e-7, 4e-7])
+        across = np.array([-s[1], s[0]]) * 4e-7  # orthogonal to s in scaled parameters, back in metres
+        np.testing.assert_allclose(updated.slopes @ across, first.slopes @ across, rtol=1e-10,
+                                   atol=1e-12 * np.max(np.abs(first.slopes @ across)))
+        full = p.first_order_corrections(x1, coarse.lin, (), base=c1)
+        w = 1.0 / problem.obs.sigma
+        misfit[linearization] = np.linalg.norm(w * (updated.slopes @ step - 0.5 * (first.slopes + full.slopes) @ step))
+    assert misfit["secant"] < 0.1 < misfit["tangent"], misfit

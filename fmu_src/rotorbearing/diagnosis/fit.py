@@ -207,12 +207,12 @@ class Problem:
     """
 
     def __init__(self, obs, rig, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, nonlinear_orbit=True, linearization="secant",
-                 check_mesh=CHECK_MESHES):
+                 check_mesh=CHECK_MESHES, fine_linearization=None):
         self.obs = obs
         self.rig = rig
         self.model = DiagnosisModel(rig, mesh, linearization=linearization)
         # the fine mesh gives the data's definition of K, D (tangent): the correction restores it
-        self.fine = _fine_model(rig, fine_mesh) if fine_mesh and tuple(fine_mesh) != tuple(mesh) else None
+        self.fine = _fine_model(rig, fine_mesh, fine_linearization or FINE_LINEARIZATION) if fine_mesh and tuple(fine_mesh) != tuple(mesh) else None
         self.checks = tuple(DiagnosisModel(rig, m) for m in _meshes(check_mesh)
                             if self.fine is not None and m not in (tuple(mesh), tuple(fine_mesh)))
         self.mesh_uncertainty = np.zeros(obs.n)
@@ -425,6 +425,38 @@ class Problem:
         self.correction_log.append(f"first-order slopes of the corrections at {_fmt_theta(theta)} "
                                    f"({'+'.join(effects) or 'baseline'}; {len(names)} fine corrections)")
         return Corrections(base.corr, base.dB1, base.dB3, slopes=G, slope_names=tuple(names), slope_at=tuple(x))
+
+    def updated_slopes(self, previous: Corrections, current: Corrections, theta, lin) -> Corrections:
+        """``current`` (zeroth-order corrections at ``theta``) with slopes from ``previous``'s by one Broyden
+        update (Broyden 1965, the "good" update), instead of :meth:`first_order_corrections`' fine correction per
+        parameter: ``G' = G + (y - G s) s^T / (s^T s)`` in the parameters scaled by their finite-difference steps,
+        with ``s`` the step from ``previous.slope_at`` to ``theta`` and ``y`` the change of the corrections (with
+        the orbit bases' change times the unbalance and 3X forces at ``lin``, as a column of
+        :meth:`first_order_corrections`). ``G'`` reproduces the corrections' change along ``s`` exactly and leaves
+        ``G`` as it was across ``s``. Without a step (``s = 0``) the slopes are carried over."""
+        if previous.slopes is None:
+            raise ValueError("updated_slopes needs corrections with slopes (first_order_corrections)")
+        names = previous.slope_names
+        step_of = {row[0]: row[2] for rows in NONLINEAR.values() for row in rows}
+        steps = np.array([step_of[n] for n in names], float)
+        full = dict(zip(names, previous.slope_at)) | {n: float(v) for n, v in theta.items() if n in names}
+        x = np.array([full[n] for n in names], float)
+        s_scaled = (x - np.array(previous.slope_at)) / steps
+        G_scaled = previous.slopes * steps
+        y = current.corr - previous.corr
+        u = np.array([lin.get("u_re", 0.0), lin.get("u_im", 0.0)], float)
+        f3 = np.array([lin.get(k, 0.0) for k in ("ff_re", "ff_im", "fb_re", "fb_im")], float)
+        for i, (n, k) in self._orbit_rows().items():
+            if n == 1:
+                y[i] += (current.dB1[k] - previous.dB1[k]) @ u
+            elif n == 3:
+                y[i] += (current.dB3[k] - previous.dB3[k]) @ f3
+        ss = float(s_scaled @ s_scaled)
+        if ss > 0.0:
+            G_scaled = G_scaled + np.outer(y - G_scaled @ s_scaled, s_scaled) / ss
+        self.correction_log.append(f"Broyden update of the corrections' slopes at {_fmt_theta(theta)}")
+        return Corrections(current.corr, current.dB1, current.dB3, slopes=G_scaled / steps, slope_names=names,
+                           slope_at=tuple(x))
 
     def _predict_fine_guesses(self, state_c):
         """Start the fine mesh's Newton at every speed from its equilibrium at the last correction moved by as
@@ -780,12 +812,13 @@ def finite_difference_jacobian(problem, ev, x, cur, steps, lo, hi, mask):
     return problem._jacobian(ev, x, cur, steps, lo, hi, mask)
 
 
-def _fine_model(rig, mesh) -> DiagnosisModel:
-    """The fine mesh's model, linearised as :data:`FINE_LINEARIZATION` says."""
-    if FINE_LINEARIZATION == "tangent":
+def _fine_model(rig, mesh, linearization) -> DiagnosisModel:
+    """The fine mesh's model, linearised as ``linearization`` says ("tangent" or "secant", the latter over
+    :data:`FINE_SECANT_STEP` if set)."""
+    if linearization == "tangent":
         return DiagnosisModel(rig, mesh)
     kwargs = {"secant_step": FINE_SECANT_STEP} if FINE_SECANT_STEP else {}
-    return DiagnosisModel(rig, mesh, linearization=FINE_LINEARIZATION, **kwargs)
+    return DiagnosisModel(rig, mesh, linearization=linearization, **kwargs)
 
 
 def _meshes(check_mesh) -> tuple:

@@ -580,6 +580,13 @@ TRUST_STEPS = 50
 #: (docs/performance.md, 2026-12-25, branch firstorder). ``ROTORBEARING_FIRST_ORDER_WITHIN`` ("none": always).
 FIRST_ORDER_WITHIN = (None if os.environ.get("ROTORBEARING_FIRST_ORDER_WITHIN", "").strip().lower() == "none"
                       else float(os.environ.get("ROTORBEARING_FIRST_ORDER_WITHIN", "10")))
+#: how the first-order stage gets the slopes at each later point of one :func:`corrected_fit`
+#: (``ROTORBEARING_FIRST_ORDER_SLOPES``): "full" (one fine correction per nonlinear parameter at every point,
+#: :meth:`.fit.Problem.first_order_corrections`) or "broyden" (full at the first point, then one Broyden update
+#: from the last slopes and the corrections' change, :meth:`.fit.Problem.updated_slopes`: no fine solves of its own)
+FIRST_ORDER_SLOPES = os.environ.get("ROTORBEARING_FIRST_ORDER_SLOPES", "full").strip().lower()
+if FIRST_ORDER_SLOPES not in ("full", "broyden"):
+    raise ValueError(f"ROTORBEARING_FIRST_ORDER_SLOPES must be 'full' or 'broyden', got {FIRST_ORDER_SLOPES!r}")
 #: correction cycles (corrections refreshed at the fit, refit) of every fit the selection compares: the
 #: refined basins, the baseline and each accepted model (:func:`corrected_fit`)
 CORRECTION_CYCLES = 3
@@ -632,7 +639,7 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     first = {}  # id(zeroth-order corrections) -> (them, their first-order extension at the same point)
     near = {}  # id -> the corrections at points reached by a step shorter than FIRST_ORDER_WITHIN steps (kept, so
     # that no later corrections reuse the id)
-    came_from = {}  # "point": the point the last refit started from
+    came_from = {}  # "point": the point the last refit started from; "slopes": the last first-order corrections
 
     def refresh(point):
         theta, lin = point
@@ -641,7 +648,7 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
             value = problem.with_corrections(corrections).evaluate(theta, effects).chi2
         except DEAD_START_ERRORS:  # no equilibrium at the trial point: rejected
             return None, math.inf
-        if FIRST_ORDER_WITHIN is not None and came_from and _within(came_from["point"][0], theta, effects,
+        if FIRST_ORDER_WITHIN is not None and "point" in came_from and _within(came_from["point"][0], theta, effects,
                                                                     FIRST_ORDER_WITHIN):
             near[id(corrections)] = corrections
         return corrections, value
@@ -653,9 +660,13 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
         # trials); the full trial after a long step (far from the optimum) with the zeroth-order corrections
         if stage == "firstorder" and (id(corrections) in near or t < 1.0 or FIRST_ORDER_WITHIN is None):
             if id(corrections) not in first:
-                first[id(corrections)] = (corrections, problem.first_order_corrections(point[0], point[1], effects,
-                                                                                      base=corrections))
-            corrections = first[id(corrections)][1]
+                last = came_from.get("slopes")
+                if FIRST_ORDER_SLOPES == "broyden" and last is not None:
+                    extended = problem.updated_slopes(last, corrections, point[0], point[1])
+                else:
+                    extended = problem.first_order_corrections(point[0], point[1], effects, base=corrections)
+                first[id(corrections)] = (corrections, extended)
+            corrections = came_from["slopes"] = first[id(corrections)][1]
         box = {name: (float(point[0][name]) - t * TRUST_STEPS * step, float(point[0][name]) + t * TRUST_STEPS * step)
                for name, _, step, *_ in nl_spec(effects) if name in point[0]}
         f = _profiled_fit(problem, effects, point[0], profile_first=profile_first, profile_max_iter=max_iter,
