@@ -214,8 +214,11 @@ def test_report_files(diagnosed):
         if size and c["name"] in rows:
             if size["profile_chi2_rise"] is not None:
                 assert f"chi^2 rise {size['profile_chi2_rise']:.1f}" in rows[c["name"]], rows[c["name"]]
-            elif size["wald_z"]:  # an effect without nonlinear parameters (3X) has its complex amplitude's test
+            elif size["wald_z"]:
                 assert f"Wald: z {max(size['wald_z'].values()):.1f}" in rows[c["name"]], rows[c["name"]]
+            else:  # an effect without nonlinear parameters (3X): its complex amplitudes' 2-D Wald radius
+                z = [v for v in size["complex_wald_z"].values() if v is not None]
+                assert z and f"amplitude z {max(z):.1f}" in rows[c["name"]], rows[c["name"]]
     for png in ("gap_map.png", "gap_map_final.png", "curves.png", "orbit.png"):
         assert (out / png).stat().st_size > 1000
     # gap words name where the baseline gap lies (the paper case: the 3X backward orbit harmonic)

@@ -240,7 +240,27 @@ def _size_record(fit, c, rise, nested_chi2):
     wald = {name: abs(fit.theta[name] - v) / se[name] if se.get(name) else math.inf for name, v, *_ in spec}
     return dict(method="Wald" if rise is None else "profile likelihood", wald_z=wald, threshold_z=NEUTRAL_SE,
                 profile_chi2_rise=rise, profile_threshold=neutral_threshold(len(spec)) if spec else None,
+                complex_wald_z=_complex_wald(fit, c), complex_threshold_z=NEUTRAL_SE + 1.0,
                 chi2_gain_over_nested_fit=nested_chi2 - fit.chi2)
+
+
+def _complex_wald(fit, c) -> dict:
+    """sqrt(v^T C^-1 v) of each complex amplitude of ``c``'s linear parameters (neutral 0), the statistic
+    :func:`.selection.complex_beyond_neutral` compares with its radius; None where the fit has no covariance or it
+    is singular."""
+    out = {}
+    for stem in _complex_stems(effect_registry.get(c).linear_names):
+        names = [f"{stem}_re", f"{stem}_im"]
+        if fit.lin_cov is None or any(n not in fit.lin_names for n in names):
+            out[stem] = None
+            continue
+        idx = [fit.lin_names.index(n) for n in names]
+        v = np.array([fit.lin[n] for n in names], float)
+        try:
+            out[stem] = math.sqrt(max(float(v @ np.linalg.solve(np.asarray(fit.lin_cov)[np.ix_(idx, idx)], v)), 0.0))
+        except np.linalg.LinAlgError:
+            out[stem] = None
+    return out
 
 
 def _size_tested(cmp, problem, fit, c, nested):

@@ -126,15 +126,20 @@ def _size_words(size):
     """The size test a candidate met (``decide._size_record``), in words for the candidates table: the profile
     likelihood's chi^2 rise at neutral against its threshold where it decided (the Wald +- of the same row is then
     not the interval that counts: off the quadratic regime it can be far too wide, e.g. on the groove pressure's
-    plateau), else the largest Wald statistic |estimate - neutral| / SE against its threshold."""
+    plateau), else the largest Wald statistic |estimate - neutral| / SE against its threshold, or for an effect with
+    complex amplitudes only (the 3X forces) the largest amplitude's 2-D Wald radius sqrt(v^T C^-1 v) against its
+    threshold (:func:`.selection.complex_beyond_neutral`)."""
     if not size:
         return ""
     if size.get("profile_chi2_rise") is not None:
         return f"profile: chi^2 rise {size['profile_chi2_rise']:.1f} at neutral (needs > {size['profile_threshold']:g})"
     z = [v for v in (size.get("wald_z") or {}).values() if v is not None]
-    if not z:
-        return ""
-    return f"Wald: z {max(z):.1f} (needs > {size['threshold_z']:g})"
+    if z:
+        return f"Wald: z {max(z):.1f} (needs > {size['threshold_z']:g})"
+    amplitudes = [v for v in (size.get("complex_wald_z") or {}).values() if v is not None]
+    if amplitudes:  # a complex amplitude (the 3X forces): the 2-D Wald radius
+        return f"Wald: amplitude z {max(amplitudes):.1f} (needs > {size['complex_threshold_z']:g})"
+    return ""
 
 
 def _markdown(result: DiagnosisResult, plots):
