@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 
 import numpy as np
@@ -52,6 +53,15 @@ from .selection import held_out_threshold as _held_out_thr
 __all__ = ["run_diagnosis", "candidate_names", "BIC_THRESHOLD", "HELD_OUT_ALPHA", "CONFOUND_BIC", "ALPHA"]
 
 ALPHA = 0.01
+#: ``ROTORBEARING_FINAL_POLISH``: "none" (the default: the selected model's fit as the selection left it) or
+#: "firstorder" (the selected model refitted by :data:`POLISH_CYCLES` first-order correction cycles,
+#: :func:`.search.corrected_fit` stage "firstorder", toward the fine model's own optimum; the selection itself is
+#: unchanged, so is every comparison it made). Meant for a smooth fine model (``ROTORBEARING_FINE_LINEARIZATION=
+#: secant``): docs/performance.md, "2026-12-25 (smooth fine model)"
+FINAL_POLISH = os.environ.get("ROTORBEARING_FINAL_POLISH", "none").strip().lower()
+if FINAL_POLISH not in ("none", "firstorder"):
+    raise ValueError(f"ROTORBEARING_FINAL_POLISH must be 'none' or 'firstorder', got {FINAL_POLISH!r}")
+POLISH_CYCLES = 6
 
 
 def candidate_names(candidates=None, has_orbit=True):
@@ -630,7 +640,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         # no stop on a non-significant gap map alone: a fitted effect has more power than the omnibus cell
         # test (the paper's small tilt under a large 3X shows only through its fit); selection ends when
         # no candidate qualifies, whose tests guard against false alarms
-    final = cur
+    final = _polished(problem, current, cur, say) if FINAL_POLISH == "firstorder" else cur
     gap_final = gap_map(obs, final.z, alpha)
     status = verdict_status(current, gap0.significant, gap_final.significant)
     remaining_cells = describe_remaining(obs, final.pred, gap_final)
@@ -688,6 +698,23 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     internals = dict(obs=obs, problem=problem, base=base, final=final, gap0=gap0, gap_final=gap_final, fits=fits,
                      characterised=characterised_prediction(obs, final.pred, gap_final))
     return result, internals
+
+
+def _polished(problem, effects, fit, say):
+    """``fit`` (of ``effects``) refitted by first-order correction cycles (:data:`FINAL_POLISH`), which start from
+    the fine model's chi^2 at ``fit``'s point and accept only decreases of it; ``fit`` itself where they find no
+    equilibrium."""
+    from .search import DEAD_START_ERRORS
+
+    try:
+        polished = corrected_fit(problem, effects, fit, cycles=POLISH_CYCLES, max_iter=FINE_FIT_MAX_ITER,
+                                 covariance=True, stop_early=True, stage="firstorder")
+    except DEAD_START_ERRORS as exc:
+        say(f"final polish (first order): no equilibrium ({exc}); the selection's fit kept")
+        return fit
+    say(f"final polish (first order): fine chi2 {polished.chi2:.2f} (the selection's fit: {fit.chi2:.2f}, its own "
+        "corrections)")
+    return polished
 
 
 def _signature(problem, final, current, e):
