@@ -703,12 +703,13 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
 def _polished(problem, effects, fit, say):
     """``fit`` (of ``effects``) refitted by first-order correction cycles (:data:`FINAL_POLISH`), which start from
     the fine model's chi^2 at ``fit``'s point and accept only decreases of it; ``fit`` itself where they find no
-    equilibrium."""
+    equilibrium. The slopes are used from the first refit on: at the plain stage's fixed point a zeroth-order refit
+    does not move."""
     from .search import DEAD_START_ERRORS
 
     try:
         polished = corrected_fit(problem, effects, fit, cycles=POLISH_CYCLES, max_iter=FINE_FIT_MAX_ITER,
-                                 covariance=True, stop_early=True, stage="firstorder")
+                                 covariance=True, stop_early=True, stage="firstorder", first_order_within=None)
     except DEAD_START_ERRORS as exc:
         say(f"final polish (first order): no equilibrium ({exc}); the selection's fit kept")
         return fit

@@ -596,7 +596,7 @@ SETTLED_FRACTION = 0.1
 
 
 def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3, covariance=False, stop_early=True,
-                  profile_first=False, start=None, trace=None, min_gain=None, stage=None):
+                  profile_first=False, start=None, trace=None, min_gain=None, stage=None, first_order_within="default"):
     """``fit`` at fine-mesh accuracy, by the correction cycles of ``stage`` (None: :data:`FINE_STAGE`).
 
     ``"plain"`` (the default, :func:`_plain_cycles`): up to ``cycles`` times the corrections refreshed at the
@@ -621,7 +621,9 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     ``"firstorder"``: the managed cycles whose refits use first-order corrections at the accepted point
     (:meth:`.fit.Problem.first_order_corrections`: the slopes of the corrections in the nonlinear parameters,
     computed once per accepted point from which a refit starts, ``len(nl_spec(effects))`` fine corrections each),
-    so that the fixed point is the fine model's own optimum (:mod:`.cycles`). The acceptance test, the trust
+    so that the fixed point is the fine model's own optimum (:mod:`.cycles`). ``first_order_within``: the short-step rule's
+    :data:`FIRST_ORDER_WITHIN` for this call ("default": that constant; None: slopes from the first refit on, as
+    a polish of a zeroth-order fixed point needs, where a zeroth-order refit does not move). The acceptance test, the trust
     region and the fit returned are the managed stage's: the fit carries the zeroth-order corrections at its
     point (its chi2 the fine model's there; its covariance the zeroth-order corrected model's), so that every
     later use of them (profiles, held-out fits, the candidates' frozen corrections) is as with "managed"."""
@@ -635,6 +637,7 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
     from .fit import nl_spec
 
     effects = tuple(effects)
+    within = FIRST_ORDER_WITHIN if first_order_within == "default" else first_order_within
 
     first = {}  # id(zeroth-order corrections) -> (them, their first-order extension at the same point)
     near = {}  # id -> the corrections at points reached by a step shorter than FIRST_ORDER_WITHIN steps (kept, so
@@ -648,8 +651,7 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
             value = problem.with_corrections(corrections).evaluate(theta, effects).chi2
         except DEAD_START_ERRORS:  # no equilibrium at the trial point: rejected
             return None, math.inf
-        if FIRST_ORDER_WITHIN is not None and "point" in came_from and _within(came_from["point"][0], theta, effects,
-                                                                    FIRST_ORDER_WITHIN):
+        if within is not None and "point" in came_from and _within(came_from["point"][0], theta, effects, within):
             near[id(corrections)] = corrections
         return corrections, value
 
@@ -658,7 +660,7 @@ def corrected_fit(problem, effects, fit, *, cycles=CORRECTION_CYCLES, max_iter=3
         # the slopes at the accepted point, once per point (the shortened trials reuse them), where it was reached by
         # a short step (near the optimum) or the zeroth-order refit's proposal was rejected (t < 1: the shortened
         # trials); the full trial after a long step (far from the optimum) with the zeroth-order corrections
-        if stage == "firstorder" and (id(corrections) in near or t < 1.0 or FIRST_ORDER_WITHIN is None):
+        if stage == "firstorder" and (id(corrections) in near or t < 1.0 or within is None):
             if id(corrections) not in first:
                 last = came_from.get("slopes")
                 if FIRST_ORDER_SLOPES == "broyden" and last is not None:
