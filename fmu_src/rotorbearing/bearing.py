@@ -145,6 +145,8 @@ class JournalBearing:
         self.p_dirichlet[self.ops.end_2] = self.p_end[1]
         self._has_end_pressure = any(p != 0 for p in self.p_end)
         self.warm_start: np.ndarray | None = None  # active set of the last solve
+        self.n_velocity_backsubstitutions = 0  # see forces_at_velocities
+        self.n_velocity_fallbacks = 0
         self.kernel = self._choose_kernel(kernel)
         if self.kernel == "compiled":  # the module itself is looked up per call: it does not pickle
             self._kernel_arrays = compiled.kernel_arrays(self.ops, mesh.elements, self.p_dirichlet)
@@ -328,6 +330,46 @@ class JournalBearing:
             _, e0 = self._check_film(r_, a_)
             out[i] = self._run_compiled_kernel(e0, v_, omega_, False)[5]
         return out
+
+    def forces_at_velocities(self, r, v_points, omega, a=(0.0, 0.0)) -> np.ndarray:
+        """Fluid forces F_f (eq. 13) at one position ``r`` and several velocities (rows of ``v_points``), as
+        consecutive :meth:`force` calls at (r, v_i) would give them (each LCP warm-started from the previous
+        one's set): ``(n, 2)`` N, the same numbers bit for bit.
+
+        With the compiled kernel the film (A of eq. 3, which v does not enter) is assembled once, and a
+        state whose warm-start set, the previous state's, is its solution costs a back-substitution with
+        that set's factor instead of a factorisation (:func:`.reynolds.kernel.forces_at_velocities`).
+        :attr:`n_velocity_backsubstitutions` and :attr:`n_velocity_fallbacks` count the states solved by
+        a back-substitution and those where it failed complementarity and pivoting ran (cumulative)."""
+        r, _, omega, a = self._validated(r, (0.0, 0.0), omega, a)
+        v_points = np.asarray(v_points, dtype=float)
+        if v_points.ndim != 2 or v_points.shape[1] != 2:
+            raise BearingInputError(f"v_points must have shape (n, 2), got {v_points.shape}")
+        bad = np.flatnonzero(~np.all(np.isfinite(v_points), axis=1))
+        if bad.size:
+            raise BearingInputError(f"v_points[{bad[0]}] must be finite, got {v_points[bad[0]].tolist()}")
+        _, e0 = self._check_film(r, a)
+        if self.kernel != "compiled":
+            return np.array([self.evaluate(r, v, omega, a, linearize=False).force for v in v_points]).reshape(-1, 2)
+        n_free = self.ops.n_free
+        if self.warm_start is None:
+            active = np.zeros(n_free, dtype=bool)
+        else:
+            if self.warm_start.shape != (n_free,):
+                raise ValueError(f"warm-start active set has shape {self.warm_start.shape}, expected ({n_free},)")
+            active = self.warm_start.copy()
+        kernel = compiled.load_kernel()
+        status, n_done, forces, n_back, n_fallback, iterations = kernel.forces_at_velocities(
+            e0[0], e0[1], float(self.tilt[0]), float(self.tilt[1]), np.ascontiguousarray(v_points), omega,
+            self.journal_radius, self.radius, self.density, self.viscosity, *self._kernel_arrays, active)
+        self.n_velocity_backsubstitutions += int(n_back)
+        self.n_velocity_fallbacks += int(n_fallback)
+        if n_done > 0:
+            self.warm_start = active  # the last converged state's set, as consecutive force() calls leave it
+        if status != kernel.STATUS_OK:
+            raise RuntimeError(f"cavitation LCP failed at velocity {n_done}: no convergence ({iterations} "
+                               "pivoting steps in all)")
+        return forces
 
     #: names of :meth:`evaluate_outputs`' values, in its order (the JournalBearing FMU's outputs)
     OUTPUT_NAMES = ("F_x", "F_y", "K_xx", "K_xy", "K_yx", "K_yy", "D_xx", "D_xy", "D_yx", "D_yy",

@@ -138,6 +138,15 @@ def _bpp(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank):
     Returns (P, w, iterations, murty_steps, status, L, first, ptr, idx, m): L (envelope storage
     ``first``, ``ptr``) the Cholesky factor of A_FF on the final set F = idx[:m].
     """
+    return _bpp_from(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank,
+                     np.empty(0), np.empty(0, np.int64), np.zeros(1, np.int64), False)
+
+
+@njit(cache=True)
+def _bpp_from(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank, L0, first0, ptr0, factored):
+    """:func:`_bpp`, and if ``factored`` its first step takes (L0, first0, ptr0) as the factor of A_FF on
+    the start set ``active`` instead of computing it (the same numbers: the factor is a function of A
+    and the set), so that a start set whose factor is at hand costs a back-substitution."""
     n = b.shape[0]
     max_iter = (10 * n + 50) * (20 if murty_only else 1)
     scale_b = 1e-300
@@ -164,7 +173,10 @@ def _bpp(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank):
                 idx[m] = i
                 m += 1
         if m > 0:
-            L, first, ptr = _factor_subset(A, env_first, env_ptr, active, idx, m)
+            if factored and it == 1:
+                L, first, ptr = L0, first0, ptr0
+            else:
+                L, first, ptr = _factor_subset(A, env_first, env_ptr, active, idx, m)
             for k in range(m):
                 sol[k, 0] = b[idx[k]]
             _cholesky_solve(L, first, ptr, sol[:m])
@@ -464,3 +476,156 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
                 g[d, 0] -= dnx[d, e, q] * pw
                 g[d, 1] -= dny[d, e, q] * pw
     dF[:, :] = g
+
+
+# -- one film, several velocities (the secant's velocity states) ------------------------------------------
+
+@njit(cache=True)
+def _film(e0_x, e0_y, tilt_x, tilt_y, omega, R1, R2, density, viscosity, z_q, cos_phi, sin_phi, weights,
+          G_flat, elements, free_index, env_first, env_ptr, nf):
+    """The velocity-independent part of :func:`_assemble`: A_ff (lower envelope), the element matrices
+    (ne, 64) for the prescribed nodes' part of b, and the journal normal n1 at the points (eqs. 3, 13).
+
+    The film thickness, hence A, and the normal depend on the position only; the same arithmetic as
+    :func:`_assemble`, so A, nx, ny are its numbers bit for bit."""
+    ne, nq = z_q.shape
+    inv12 = 1.0 / (12.0 * viscosity)
+    nx = np.empty((ne, nq))
+    ny = np.empty((ne, nq))
+    A = np.zeros(env_ptr[nf])
+    Ae_all = np.empty((ne, 64))
+    kq = np.empty(nq)
+    for e in range(ne):
+        for q in range(nq):
+            z = z_q[e, q]
+            hh, v1, dh_dt, n_x, n_y = _kinematics(e0_x + tilt_x * z, e0_y + tilt_y * z, 0.0, 0.0, omega,
+                                                  cos_phi[e, q], sin_phi[e, q], R1, R2)
+            nx[e, q] = n_x
+            ny[e, q] = n_y
+            kq[q] = density * hh * hh * hh * inv12
+        Ae = Ae_all[e]
+        for k in range(64):
+            Ae[k] = kq[0] * G_flat[0, k]
+        for q in range(1, nq):
+            kk = kq[q]
+            for k in range(64):
+                Ae[k] += kk * G_flat[q, k]
+        for i in range(8):
+            fi = free_index[elements[e, i]]
+            if fi < 0:
+                continue
+            row = env_ptr[fi] - env_first[fi]
+            for j in range(8):
+                fj = free_index[elements[e, j]]
+                if fj >= 0 and fj <= fi:
+                    A[row + fj] += Ae[i * 8 + j]
+    return A, nx, ny, Ae_all
+
+
+@njit(cache=True)
+def _load_vector(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, z_q, cos_phi, sin_phi,
+                 weights, N, dN_dy, elements, free_index, Ae_all, p_dirichlet, nf):
+    """b_f - A_fd p_d of eq. 3 at velocity (v_x, v_y) (Couette and squeeze terms, eqs. 8-12), the
+    arithmetic and order of :func:`_assemble`'s b, so its numbers bit for bit."""
+    ne, nq = z_q.shape
+    half_rho = 0.5 * density
+    b = np.zeros(nf)
+    be = np.empty(8)
+    for e in range(ne):
+        for q in range(nq):
+            z = z_q[e, q]
+            hh, v1, dh_dt, n_x, n_y = _kinematics(e0_x + tilt_x * z, e0_y + tilt_y * z, v_x, v_y, omega,
+                                                  cos_phi[e, q], sin_phi[e, q], R1, R2)
+            couette = half_rho * hh * v1 * weights[q]
+            squeeze = -density * dh_dt * weights[q]
+            if q == 0:
+                for i in range(8):
+                    be[i] = couette * dN_dy[q, i] + squeeze * N[q, i]
+            else:
+                for i in range(8):
+                    be[i] += couette * dN_dy[q, i] + squeeze * N[q, i]
+        for i in range(8):
+            fi = free_index[elements[e, i]]
+            if fi < 0:
+                continue
+            b[fi] += be[i]
+            for j in range(8):
+                node_j = elements[e, j]
+                if free_index[node_j] < 0:
+                    b[fi] -= Ae_all[e, i * 8 + j] * p_dirichlet[node_j]
+    return b
+
+
+@njit(cache=True)
+def _film_force(P_b, p_dirichlet, free_index, elements, N, weights, nx, ny):
+    """The force of eq. 13 from the free nodes' pressure (kernel order), as :func:`evaluate` sums it."""
+    ne, nq = nx.shape
+    P = p_dirichlet.copy()
+    for i in range(free_index.shape[0]):
+        fi = free_index[i]
+        if fi >= 0:
+            P[i] = P_b[fi]
+    fx = 0.0
+    fy = 0.0
+    for e in range(ne):
+        for q in range(nq):
+            acc = 0.0
+            for i in range(8):
+                acc += P[elements[e, i]] * N[q, i]
+            wp = acc * weights[q]
+            fx -= wp * nx[e, q]
+            fy -= wp * ny[e, q]
+    return fx, fy
+
+
+@njit(cache=True)
+def forces_at_velocities(e0_x, e0_y, tilt_x, tilt_y, v, omega, R1, R2, density, viscosity,
+                         z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order,
+                         env_first, env_ptr, p_dirichlet, active):
+    """Forces (eq. 13) at one position and the velocities v (k, 2), as k consecutive :func:`evaluate`
+    calls (linearize False) from the warm start ``active`` would give them, bit for bit.
+
+    The velocity enters only the load vector b (the Couette and squeeze terms, eqs. 3 and 8-12), not A,
+    so A is assembled once.  Every state after the first starts its LCP from the previous state's set,
+    whose factor is at hand: the first pivoting step is a back-substitution with it, and if
+    complementarity holds (the kernel's tolerances: P_F >= 0, w = A P - b >= 0 off F) that is the
+    solution (unique, A a P-matrix) and no factor is computed; otherwise block principal pivoting goes
+    on from there (the fallback, :func:`_bpp_from`).  ``active``: warm start on entry, the last
+    converged state's set on exit (reference order, as in evaluate).
+
+    Returns (status, n_converged, forces (k, 2), n_backsubstituted, n_fallback, iterations): the first
+    velocity is always solved by pivoting (neither counted as back-substituted nor as fallback).
+    """
+    nf = active.shape[0]
+    nv = v.shape[0]
+    forces = np.zeros((nv, 2))
+    A, nx, ny, Ae_all = _film(e0_x, e0_y, tilt_x, tilt_y, omega, R1, R2, density, viscosity, z_q, cos_phi,
+                              sin_phi, weights, G_flat, elements, free_index, env_first, env_ptr, nf)
+    active_b = np.empty(nf, np.bool_)
+    for k in range(nf):
+        active_b[k] = active[order[k]]
+    L = np.empty(0)
+    first = np.empty(0, np.int64)
+    ptr = np.zeros(1, np.int64)
+    idx = np.empty(nf, np.int64)
+    m = 0
+    n_back = 0
+    n_fallback = 0
+    iterations = 0
+    for k in range(nv):
+        b = _load_vector(e0_x, e0_y, tilt_x, tilt_y, v[k, 0], v[k, 1], omega, R1, R2, density, z_q, cos_phi,
+                         sin_phi, weights, N, dN_dy, elements, free_index, Ae_all, p_dirichlet, nf)
+        P_b, _, its, _, status, L, first, ptr, idx, m = _bpp_from(A, env_first, env_ptr, b, active_b, 3, False,
+                                                                   order, L, first, ptr, k > 0)
+        iterations += its
+        if status != STATUS_OK:
+            return status, k, forces, n_back, n_fallback, iterations
+        if k > 0:
+            if its == 1:
+                n_back += 1
+            else:
+                n_fallback += 1
+        for j in range(nf):
+            active[order[j]] = active_b[j]
+        forces[k, 0], forces[k, 1] = _film_force(P_b, p_dirichlet, free_index, elements, N, weights, nx, ny)
+    return STATUS_OK, nv, forces, n_back, n_fallback, iterations
