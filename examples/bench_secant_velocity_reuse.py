@@ -1,6 +1,7 @@
-"""One ``DiagnosisModel.secant_coefficients`` call (the diagnosis's secant K, D at an equilibrium), the 8
-separate force solves per bearing (main's path, ``velocity_reuse`` off) against the velocity states on one
-film (:meth:`JournalBearing.forces_at_velocities`), side by side in one process, interleaved rounds.
+"""One ``DiagnosisModel.secant_coefficients`` call (the diagnosis's secant K, D at an equilibrium), one
+compiled-kernel call per force state (main's path, ``bearing.FORCES_ONE_CALL`` off) against the 8 states in one
+call (:func:`rotorbearing.reynolds.kernel.forces_at_states`: the velocity states on one film, a back-substitution
+where a start set holds), side by side in one process, interleaved rounds.
 
     python examples/bench_secant_velocity_reuse.py [--rounds 5] [--rig FOLDER]
 
@@ -19,6 +20,7 @@ import time
 
 import numpy as np
 
+from rotorbearing import bearing
 from rotorbearing.diagnosis.effects import DiagnosisModel
 from rotorbearing.rig import load_rig
 
@@ -39,7 +41,7 @@ def prepared(rig, mesh):
 
 def one_pass(model, points, reuse):
     """CPU seconds, solves, back-substituted and fallback states, and the K, D of every point."""
-    model.velocity_reuse = reuse
+    bearing.FORCES_ONE_CALL = reuse
     pairs = {id(b): b for theta, _, _ in points for b in model.bearings(theta)[0]}.values()
     back0 = sum(b.n_velocity_backsubstitutions for b in pairs)
     fall0 = sum(b.n_velocity_fallbacks for b in pairs)

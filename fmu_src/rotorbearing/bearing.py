@@ -38,6 +38,11 @@ __all__ = ["JournalBearing", "BearingResult", "BearingInputError", "KERNELS"]
 
 KERNELS = ("numpy", "compiled")
 
+#: whether :meth:`JournalBearing.forces` solves its states in one compiled-kernel call (default; the same
+#: numbers bit for bit); ``ROTORBEARING_FORCES_ONE_CALL=0`` (or setting this False) gives one kernel call per
+#: state, the earlier path, for side-by-side benchmarks (examples/bench_secant_velocity_reuse.py)
+FORCES_ONE_CALL = os.environ.get("ROTORBEARING_FORCES_ONE_CALL", "1").strip().lower() not in ("0", "false", "no", "off")
+
 _COMPLEX_STEP = 1e-30  # relative to the clearance; complex-step derivatives have no cancellation error
 
 
@@ -308,39 +313,42 @@ class JournalBearing:
     def forces(self, r_points, v_points, omega, a=(0.0, 0.0)) -> np.ndarray:
         """Fluid forces F_f (eq. 13) at several journal states, one after the other (each LCP warm-started
         from the previous one's set, as consecutive :meth:`force` calls): ``(n, 2)`` N, the same numbers bit
-        for bit. For callers that need many force-only solves at once (the diagnosis's secant K, D): with
-        the compiled kernel it builds no result objects."""
+        for bit. For callers that need many force-only solves at once (the diagnosis's secant K, D).
+
+        With the compiled kernel it is one kernel call (:func:`.reynolds.kernel.forces_at_states`) and builds
+        no result objects; states at a position that comes back (the secant's velocity states) share that
+        position's film, and such a state whose start set is its film's last set costs a back-substitution
+        with that set's factor instead of a factorisation (counted in :attr:`n_velocity_backsubstitutions`;
+        the states that started from such a factor and needed more pivoting in :attr:`n_velocity_fallbacks`)."""
         r_points = np.asarray(r_points, dtype=float).reshape(-1, 2)
         v_points = np.asarray(v_points, dtype=float).reshape(-1, 2)
         if r_points.shape != v_points.shape:
             raise BearingInputError(f"r_points and v_points differ in shape: {r_points.shape}, {v_points.shape}")
-        out = np.empty((r_points.shape[0], 2))
         if self.kernel != "compiled":
+            out = np.empty((r_points.shape[0], 2))
             for i, (r, v) in enumerate(zip(r_points, v_points)):
                 out[i] = self.evaluate(r, v, omega, a, linearize=False).force
             return out
         if not (np.all(np.isfinite(r_points)) and np.all(np.isfinite(v_points))):
-            for i, (r, v) in enumerate(zip(r_points, v_points)):  # names the first bad value, as force() would
-                r_, v_, omega_, a_ = self._validated(r, v, omega, a)
+            for r, v in zip(r_points, v_points):  # names the first bad value, as force() would
+                self._validated(r, v, omega, a)
+        _, _, omega_, a_ = self._validated((0.0, 0.0), (0.0, 0.0), omega, a)
+        if not FORCES_ONE_CALL:
+            out = np.empty((r_points.shape[0], 2))
+            for i, (r_, v_) in enumerate(zip(r_points.tolist(), v_points.tolist())):
                 _, e0 = self._check_film(r_, a_)
                 out[i] = self._run_compiled_kernel(e0, v_, omega_, False)[5]
             return out
-        _, _, omega_, a_ = self._validated((0.0, 0.0), (0.0, 0.0), omega, a)
-        for i, (r_, v_) in enumerate(zip(r_points.tolist(), v_points.tolist())):  # float pairs, checked above
-            _, e0 = self._check_film(r_, a_)
-            out[i] = self._run_compiled_kernel(e0, v_, omega_, False)[5]
-        return out
+        e0 = np.empty_like(r_points)
+        for i, r_ in enumerate(r_points.tolist()):  # float pairs, checked above
+            e0[i] = self._check_film(r_, a_)[1]
+        return self._run_states_kernel(e0, v_points, omega_)
 
     def forces_at_velocities(self, r, v_points, omega, a=(0.0, 0.0)) -> np.ndarray:
         """Fluid forces F_f (eq. 13) at one position ``r`` and several velocities (rows of ``v_points``), as
-        consecutive :meth:`force` calls at (r, v_i) would give them (each LCP warm-started from the previous
-        one's set): ``(n, 2)`` N, the same numbers bit for bit.
-
-        With the compiled kernel the film (A of eq. 3, which v does not enter) is assembled once, and a
-        state whose warm-start set, the previous state's, is its solution costs a back-substitution with
-        that set's factor instead of a factorisation (:func:`.reynolds.kernel.forces_at_velocities`).
-        :attr:`n_velocity_backsubstitutions` and :attr:`n_velocity_fallbacks` count the states solved by
-        a back-substitution and those where it failed complementarity and pivoting ran (cumulative)."""
+        consecutive :meth:`force` calls at (r, v_i) give them (each LCP warm-started from the previous one's
+        set): ``(n, 2)`` N, the same numbers bit for bit. The film (A of eq. 3, which v does not enter) is
+        assembled once; see :meth:`forces` for the back-substitution."""
         r, _, omega, a = self._validated(r, (0.0, 0.0), omega, a)
         v_points = np.asarray(v_points, dtype=float)
         if v_points.ndim != 2 or v_points.shape[1] != 2:
@@ -351,6 +359,11 @@ class JournalBearing:
         _, e0 = self._check_film(r, a)
         if self.kernel != "compiled":
             return np.array([self.evaluate(r, v, omega, a, linearize=False).force for v in v_points]).reshape(-1, 2)
+        return self._run_states_kernel(np.tile(e0, (v_points.shape[0], 1)), v_points, omega)
+
+    def _run_states_kernel(self, e0, v_points, omega):
+        """The compiled kernel's consecutive force solves at (e0[i], v_points[i]) from the warm start; the set
+        is updated to the last converged state's."""
         n_free = self.ops.n_free
         if self.warm_start is None:
             active = np.zeros(n_free, dtype=bool)
@@ -359,16 +372,17 @@ class JournalBearing:
                 raise ValueError(f"warm-start active set has shape {self.warm_start.shape}, expected ({n_free},)")
             active = self.warm_start.copy()
         kernel = compiled.load_kernel()
-        status, n_done, forces, n_back, n_fallback, iterations = kernel.forces_at_velocities(
-            e0[0], e0[1], float(self.tilt[0]), float(self.tilt[1]), np.ascontiguousarray(v_points), omega,
-            self.journal_radius, self.radius, self.density, self.viscosity, *self._kernel_arrays, active)
+        status, n_done, forces, n_back, n_fallback, iterations = kernel.forces_at_states(
+            np.ascontiguousarray(e0, dtype=float), np.ascontiguousarray(v_points, dtype=float),
+            float(self.tilt[0]), float(self.tilt[1]), omega, self.journal_radius, self.radius, self.density,
+            self.viscosity, *self._kernel_arrays, active)
         self.n_velocity_backsubstitutions += int(n_back)
         self.n_velocity_fallbacks += int(n_fallback)
         if n_done > 0:
             self.warm_start = active  # the last converged state's set, as consecutive force() calls leave it
         if status != kernel.STATUS_OK:
-            raise RuntimeError(f"cavitation LCP failed at velocity {n_done}: no convergence ({iterations} "
-                               "pivoting steps in all)")
+            raise RuntimeError(f"cavitation LCP failed at state {n_done}: no convergence ({iterations} pivoting "
+                               "steps in the call)")
         return forces
 
     #: names of :meth:`evaluate_outputs`' values, in its order (the JournalBearing FMU's outputs)

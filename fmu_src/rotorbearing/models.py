@@ -210,25 +210,6 @@ class RotorBearingSystem:
             total += forces[k] @ T
         return total
 
-    def generalized_fluid_forces_at_velocities(self, q, qdot_points) -> np.ndarray:
-        """``sum_k T_k^T F_k`` at one position ``q`` and several velocities (rows of ``qdot_points``):
-        :meth:`generalized_fluid_forces` at ``(q, qdot_i)``, the same numbers bit for bit, each bearing's
-        film assembled once (:meth:`JournalBearing.forces_at_velocities`). Every velocity state counts as
-        a bearing solve in :attr:`n_force_evaluations` (also those solved by a back-substitution)."""
-        q = np.asarray(q, dtype=float).reshape(self.n_q)
-        qdot_points = np.asarray(qdot_points, dtype=float).reshape(-1, self.n_q)
-        forces = []
-        total = np.zeros_like(qdot_points)
-        for k, T in enumerate(self.rotor.bearing_ports):
-            s = self._source[k]
-            if s == k:
-                forces.append(self.bearings[k].forces_at_velocities(T @ q, qdot_points @ T.T, self.omega, self.a))
-                self.n_force_evaluations += qdot_points.shape[0]
-            else:
-                forces.append(forces[s])
-            total += forces[k] @ T
-        return total
-
     def generalized_fluid_force(self, results) -> np.ndarray:
         return self.rotor.generalized_force([res.force for res in results])
 

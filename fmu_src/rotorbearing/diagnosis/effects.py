@@ -93,13 +93,6 @@ def reuse_enabled() -> bool:
     return os.environ.get("ROTORBEARING_DIAGNOSIS_REUSE", "1").strip().lower() not in ("0", "false", "no", "off")
 
 
-def velocity_reuse_enabled() -> bool:
-    """Whether :meth:`DiagnosisModel.secant_coefficients` solves each direction's two velocity states on one
-    film (default; the same numbers bit for bit); ``ROTORBEARING_SECANT_VELOCITY_REUSE=0`` gives the 8
-    separate solves, for side-by-side benchmarks."""
-    return os.environ.get("ROTORBEARING_SECANT_VELOCITY_REUSE", "1").strip().lower() not in ("0", "false", "no", "off")
-
-
 #: half-width of the secant linearisation: position step / radial clearance (the velocity step is this
 #: times the clearance times Omega, so that both perturb the film by about as much)
 SECANT_STEP = 0.01
@@ -143,7 +136,6 @@ class DiagnosisModel:
         self._guess: dict = {}
         self._active: dict = {}  # per speed: each bearing's cavitation set at the last equilibrium there
         self.reuse = reuse_enabled()
-        self.velocity_reuse = velocity_reuse_enabled()
         self._states: OrderedDict = OrderedDict()  # the last few solved states (see :meth:`solve`)
         self.n_state_reuses = 0
         self.n_force_evaluations = 0
@@ -224,30 +216,20 @@ class DiagnosisModel:
         return F, sum(x.stiffness for x in res), sum(x.damping for x in res)
 
     def secant_coefficients(self, theta, r, omega):
-        """Pair K, D by central differences of the force (see the class docstring): 8 force states per bearing,
-        in the order (+r_x, -r_x, +v_x, -v_x, +r_y, -r_y, +v_y, -v_y), each LCP warm-started from the
-        previous state's cavitation set.
-
-        With :attr:`velocity_reuse` (default) the two velocity states of each direction share the film at r
-        (:meth:`RotorBearingSystem.generalized_fluid_forces_at_velocities`): the second of them costs a
-        back-substitution when its set is the first one's. The same numbers bit for bit as the 8 solves one
-        after the other, and the same count of bearing solves (a back-substituted state counts as one)."""
+        """Pair K, D by central differences of the force (see the class docstring): 8 force solves per bearing,
+        one :meth:`JournalBearing.forces` call each (the four velocity states share the film at r, and one whose
+        start set is the film's last set costs a back-substitution; every state counts as a bearing solve)."""
         system = self.system(theta, omega)
         h_r = self.secant_step * self.rig.radial_clearance_m
         h_v = h_r * max(abs(omega), 1.0)
-        F = np.empty((2, 4, 2))
-        if not self.velocity_reuse:
-            q, qd = [], []
-            for j in range(2):
-                e = np.eye(2)[j]
-                q += [r + e * h_r, r - e * h_r, r, r]
-                qd += [np.zeros(2), np.zeros(2), e * h_v, -e * h_v]
-            F[:] = system.generalized_fluid_forces(np.array(q), np.array(qd)).reshape(2, 4, 2)
-        else:
-            for j in range(2):
-                e = np.eye(2)[j]
-                F[j, :2] = system.generalized_fluid_forces(np.array([r + e * h_r, r - e * h_r]), np.zeros((2, 2)))
-                F[j, 2:] = system.generalized_fluid_forces_at_velocities(r, np.array([e * h_v, -e * h_v]))
+        # the 8 states in the order (+r_x, -r_x, +v_x, -v_x, +r_y, -r_y, +v_y, -v_y), one batch per bearing
+        q, qd = [], []
+        for j in range(2):
+            e = np.zeros(2)
+            e[j] = 1.0
+            q += [r + e * h_r, r - e * h_r, r, r]
+            qd += [np.zeros(2), np.zeros(2), e * h_v, -e * h_v]
+        F = system.generalized_fluid_forces(np.array(q), np.array(qd)).reshape(2, 4, 2)
         self.n_force_evaluations += system.n_force_evaluations
         K = -np.column_stack([(F[j, 0] - F[j, 1]) / (2 * h_r) for j in range(2)])
         D = -np.column_stack([(F[j, 2] - F[j, 3]) / (2 * h_v) for j in range(2)])

@@ -579,53 +579,118 @@ def _film_force(P_b, p_dirichlet, free_index, elements, N, weights, nx, ny):
 
 
 @njit(cache=True)
-def forces_at_velocities(e0_x, e0_y, tilt_x, tilt_y, v, omega, R1, R2, density, viscosity,
-                         z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order,
-                         env_first, env_ptr, p_dirichlet, active):
-    """Forces (eq. 13) at one position and the velocities v (k, 2), as k consecutive :func:`evaluate`
-    calls (linearize False) from the warm start ``active`` would give them, bit for bit.
+def _film_sources(e0):
+    """Per state, the index of the first state at the same position (itself if none before it), and per
+    state a slot in the film store (-1 if its position does not come back: no film kept)."""
+    n = e0.shape[0]
+    source = np.arange(n)
+    for k in range(n):
+        for j in range(k):
+            if source[j] == j and e0[j, 0] == e0[k, 0] and e0[j, 1] == e0[k, 1]:
+                source[k] = j
+                break
+    slot = -np.ones(n, np.int64)
+    n_slots = 0
+    for j in range(n):
+        if source[j] == j:
+            for k in range(j + 1, n):
+                if source[k] == j:
+                    slot[j] = n_slots
+                    n_slots += 1
+                    break
+    for k in range(n):
+        if source[k] != k:
+            slot[k] = slot[source[k]]
+    return source, slot, n_slots
 
-    The velocity enters only the load vector b (the Couette and squeeze terms, eqs. 3 and 8-12), not A,
-    so A is assembled once.  Every state after the first starts its LCP from the previous state's set,
-    whose factor is at hand: the first pivoting step is a back-substitution with it, and if
-    complementarity holds (the kernel's tolerances: P_F >= 0, w = A P - b >= 0 off F) that is the
-    solution (unique, A a P-matrix) and no factor is computed; otherwise block principal pivoting goes
-    on from there (the fallback, :func:`_bpp_from`).  ``active``: warm start on entry, the last
-    converged state's set on exit (reference order, as in evaluate).
 
-    Returns (status, n_converged, forces (k, 2), n_backsubstituted, n_fallback, iterations): the first
-    velocity is always solved by pivoting (neither counted as back-substituted nor as fallback).
+@njit(cache=True)
+def forces_at_states(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity,
+                     z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order,
+                     env_first, env_ptr, p_dirichlet, active):
+    """Forces (eq. 13) at the states (e0[k], v[k]) (e0: mid-plane eccentricity, as in :func:`evaluate`), as
+    consecutive :func:`evaluate` calls (linearize False) from the warm start ``active`` give them, bit for
+    bit, in one call.
+
+    The velocity enters only the load vector b (the Couette and squeeze terms, eqs. 3 and 8-12), not A:
+    states at a position that comes back (the secant's velocity states, at the equilibrium) share one
+    film (A, the normal and the element matrices, :func:`_film`), and b is assembled per state
+    (:func:`_load_vector`).  A film keeps the factor of its last state's final set; a later state on that
+    film whose start set (the previous state's) is that set begins its pivoting with a back-substitution
+    with it: if complementarity holds (the kernel's tolerances: P_F >= 0, w = A P - b >= 0 off F) that is
+    the solution (unique, A a P-matrix) and no factor is computed; otherwise block principal pivoting goes
+    on from there (the fallback, :func:`_bpp_from`).  ``active``: warm start on entry, the last converged
+    state's set on exit (reference order, as in evaluate).
+
+    Returns (status, n_converged, forces (n, 2), n_backsubstituted, n_fallback, iterations):
+    n_backsubstituted counts the states solved by the back-substitution alone, n_fallback those that
+    started from a factor at hand and needed more pivoting steps.
     """
     nf = active.shape[0]
-    nv = v.shape[0]
-    forces = np.zeros((nv, 2))
-    A, nx, ny, Ae_all = _film(e0_x, e0_y, tilt_x, tilt_y, omega, R1, R2, density, viscosity, z_q, cos_phi,
-                              sin_phi, weights, G_flat, elements, free_index, env_first, env_ptr, nf)
+    n = e0.shape[0]
+    ne, nq = z_q.shape
+    forces = np.zeros((n, 2))
+    source, slot, n_slots = _film_sources(e0)
+    size = env_ptr[nf]
+    films_A = np.empty((n_slots, size))
+    films_nx = np.empty((n_slots, ne, nq))
+    films_ny = np.empty((n_slots, ne, nq))
+    films_Ae = np.empty((n_slots, ne, 64))
+    factor_L = np.empty((n_slots, size))  # per film: the factor of its last solved state's set
+    factor_first = np.empty((n_slots, nf), np.int64)
+    factor_ptr = np.empty((n_slots, nf + 1), np.int64)
+    factor_set = np.empty((n_slots, nf), np.bool_)
+    factor_m = -np.ones(n_slots, np.int64)  # -1: none yet
     active_b = np.empty(nf, np.bool_)
-    for k in range(nf):
-        active_b[k] = active[order[k]]
-    L = np.empty(0)
-    first = np.empty(0, np.int64)
-    ptr = np.zeros(1, np.int64)
-    idx = np.empty(nf, np.int64)
-    m = 0
+    for j in range(nf):
+        active_b[j] = active[order[j]]
     n_back = 0
     n_fallback = 0
     iterations = 0
-    for k in range(nv):
-        b = _load_vector(e0_x, e0_y, tilt_x, tilt_y, v[k, 0], v[k, 1], omega, R1, R2, density, z_q, cos_phi,
-                         sin_phi, weights, N, dN_dy, elements, free_index, Ae_all, p_dirichlet, nf)
+    for k in range(n):
+        f = slot[k]
+        factored = False
+        if f < 0:
+            A, b, nx, ny = _assemble(e0[k, 0], e0[k, 1], tilt_x, tilt_y, v[k, 0], v[k, 1], omega, R1, R2, density,
+                                     viscosity, z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements,
+                                     free_index, env_first, env_ptr, p_dirichlet, nf)
+            L0, first0, ptr0 = np.empty(0), np.empty(0, np.int64), np.zeros(1, np.int64)
+        else:
+            if source[k] == k:
+                films_A[f], films_nx[f], films_ny[f], films_Ae[f] = _film(
+                    e0[k, 0], e0[k, 1], tilt_x, tilt_y, omega, R1, R2, density, viscosity, z_q, cos_phi, sin_phi,
+                    weights, G_flat, elements, free_index, env_first, env_ptr, nf)
+            A, nx, ny = films_A[f], films_nx[f], films_ny[f]
+            b = _load_vector(e0[k, 0], e0[k, 1], tilt_x, tilt_y, v[k, 0], v[k, 1], omega, R1, R2, density, z_q,
+                             cos_phi, sin_phi, weights, N, dN_dy, elements, free_index, films_Ae[f], p_dirichlet, nf)
+            m0 = factor_m[f]
+            if m0 >= 0:
+                factored = True
+                for j in range(nf):
+                    if factor_set[f, j] != active_b[j]:
+                        factored = False
+                        break
+            L0 = factor_L[f]
+            first0 = factor_first[f, :max(m0, 0)]
+            ptr0 = factor_ptr[f, :max(m0, 0) + 1]
         P_b, _, its, _, status, L, first, ptr, idx, m = _bpp_from(A, env_first, env_ptr, b, active_b, 3, False,
-                                                                   order, L, first, ptr, k > 0)
+                                                                   order, L0, first0, ptr0, factored)
         iterations += its
         if status != STATUS_OK:
             return status, k, forces, n_back, n_fallback, iterations
-        if k > 0:
+        if factored:
             if its == 1:
                 n_back += 1
             else:
                 n_fallback += 1
+        if f >= 0:
+            factor_m[f] = m
+            factor_set[f] = active_b
+            if m > 0:
+                factor_L[f, :ptr[m]] = L[:ptr[m]]
+                factor_first[f, :m] = first[:m]
+                factor_ptr[f, :m + 1] = ptr[:m + 1]
         for j in range(nf):
             active[order[j]] = active_b[j]
         forces[k, 0], forces[k, 1] = _film_force(P_b, p_dirichlet, free_index, elements, N, weights, nx, ny)
-    return STATUS_OK, nv, forces, n_back, n_fallback, iterations
+    return STATUS_OK, n, forces, n_back, n_fallback, iterations
