@@ -8,7 +8,8 @@ where a start set holds), side by side in one process, interleaved rounds.
 With the rig of FOLDER (default /work/vset/none), on the paper's 16 x 3 and the fine 64 x 12 mesh, at the equilibria of a few speeds (baseline model and a
 tilted one), every call from the same warm start (the equilibrium's cavitation sets). Prints per mesh: CPU
 seconds per call (time.process_time, median over rounds), bearing solves per call (the diagnosis's count),
-the velocity states solved by a back-substitution and those that fell back to pivoting, whether the two
+the velocity states that started from their film's factor (solved by the back-substitution alone, or
+needing more pivoting steps), whether the two
 paths' K, D are equal bit for bit, and the load average. Asserts nothing (docs/performance.md keeps the
 figures).
 """
@@ -81,8 +82,9 @@ def main():
         n = len(points)
         t_old, t_new = statistics.median(times[False]), statistics.median(times[True])
         print(f"mesh {mesh[0]}x{mesh[1]}: {n} calls; per call: main {t_old * 1e3:.2f} ms CPU, {old[0] / n:.1f} solves; "
-              f"reuse {t_new * 1e3:.2f} ms CPU, {new[0] / n:.1f} solves ({t_new / t_old:.3f} of main); velocity "
-              f"states after the first of a pair: {new[1]} back-substituted, {new[2]} fell back (per pass); "
+              f"one call {t_new * 1e3:.2f} ms CPU, {new[0] / n:.1f} solves ({t_new / t_old:.3f} of main); velocity "
+              f"states that started from their film's factor: {new[1]} back-substituted, {new[2]} needed more "
+              f"pivoting (per pass of {n} calls); "
               f"K, D bit for bit equal: {same}")
     print("load average:", " ".join(f"{x:.2f}" for x in os.getloadavg()))
 
