@@ -77,7 +77,17 @@ def _cholesky_solve(L, first, ptr, x):
 
 @njit(cache=True)
 def _factor_subset(A, env_first, env_ptr, active, idx, m):
-    """Envelope Cholesky factor of A[idx[:m], idx[:m]] (idx = the members of ``active``, ascending).
+    """Envelope Cholesky factor of A[idx[:m], idx[:m]] (idx = the members of ``active``, ascending);
+    see :func:`_refactor_subset`, of which this is the case with no rows kept."""
+    return _refactor_subset(A, env_first, env_ptr, active, idx, m, np.empty(0), 0)
+
+
+@njit(cache=True)
+def _refactor_subset(A, env_first, env_ptr, active, idx, m, L_prev, keep):
+    """Envelope Cholesky factor of A[idx[:m], idx[:m]] (idx = the members of ``active``, ascending),
+    its first ``keep`` rows copied from ``L_prev``: the factor of a set with the same members below
+    idx[keep] (row k of a Cholesky factor depends on rows 0..k of the matrix only, so those rows are the
+    same numbers; a pivoting step that changes the set from some index on refactors from there).
 
     A is the lower envelope of the free system (row i, columns env_first[i]..i at
     A[env_ptr[i]:env_ptr[i + 1]]) on a bandwidth-reducing order (reverse Cuthill-McKee, see
@@ -101,13 +111,14 @@ def _factor_subset(A, env_first, env_ptr, active, idx, m):
         first[i] = members_before[env_first[idx[i]]]
         ptr[i + 1] = ptr[i] + i - first[i] + 1
     L = np.empty(ptr[m])
-    for i in range(m):
+    L[:ptr[keep]] = L_prev[:ptr[keep]]
+    for i in range(keep, m):
         ii = idx[i]
         row = env_ptr[ii] - env_first[ii]
         pi = ptr[i] - first[i]
         for j in range(first[i], i + 1):
             L[pi + j] = A[row + idx[j]]
-    for i in range(m):
+    for i in range(keep, m):
         fi = first[i]
         pi = ptr[i] - fi
         for j in range(fi, i + 1):
@@ -124,6 +135,17 @@ def _factor_subset(A, env_first, env_ptr, active, idx, m):
                     raise np.linalg.LinAlgError("Poiseuille matrix not positive definite")
                 L[pi + i] = math.sqrt(acc)
     return L, first, ptr
+
+
+@njit(cache=True)
+def _flip(active, bad):
+    """Move every flagged unknown to the other set (a full block pivot); returns the lowest index moved."""
+    lowest = active.shape[0]
+    for i in range(active.shape[0] - 1, -1, -1):
+        if bad[i]:
+            active[i] = not active[i]
+            lowest = i
+    return lowest
 
 
 @njit(cache=True)
@@ -165,6 +187,7 @@ def _bpp_from(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank
     first = np.empty(0, np.int64)
     ptr = np.zeros(1, np.int64)
     m = 0
+    keep = 0  # rows of L that the next step's factor shares (its set has the same members below them)
     for it in range(1, max_iter + 1):
         m = 0
         for i in range(n):
@@ -176,7 +199,7 @@ def _bpp_from(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank
             if factored and it == 1:
                 L, first, ptr = L0, first0, ptr0
             else:
-                L, first, ptr = _factor_subset(A, env_first, env_ptr, active, idx, m)
+                L, first, ptr = _refactor_subset(A, env_first, env_ptr, active, idx, m, L, keep)
             for k in range(m):
                 sol[k, 0] = b[idx[k]]
             _cholesky_solve(L, first, ptr, sol[:m])
@@ -223,17 +246,19 @@ def _bpp_from(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank
         if n_bad < best_infeasible and not murty_only:
             best_infeasible = n_bad
             swaps_left = max_full_swaps
-            for i in range(n):
-                if bad[i]:
-                    active[i] = not active[i]
+            lowest = _flip(active, bad)
         elif swaps_left > 0 and not murty_only:
             swaps_left -= 1
-            for i in range(n):
-                if bad[i]:
-                    active[i] = not active[i]
+            lowest = _flip(active, bad)
         else:  # Murty's rule on the largest infeasible index
             murty += 1
             active[last_bad] = not active[last_bad]
+            lowest = last_bad
+        keep = 0
+        if m > 0:
+            for i in range(lowest):
+                if active[i]:
+                    keep += 1
     return P, w, max_iter, murty, STATUS_NO_CONVERGENCE, L, first, ptr, idx, m
 
 
