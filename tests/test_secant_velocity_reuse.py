@@ -1,7 +1,7 @@
-"""JournalBearing.forces_at_velocities (one film, several velocities: the secant's velocity states) against
-per-state force solves, its back-substitution and fallback counts, and the law that on a fixed cavitation
-set the force is affine in the velocity (eqs. 3 and 8-12: v enters only the load vector), so a central
-difference in v equals the frozen-set tangent D of eq. 17."""
+"""JournalBearing.forces in one kernel call and .forces_at_velocities (the secant's states: the velocity states on
+one film) against per-state force solves, their back-substitution and fallback counts, the law that on a fixed
+cavitation set the force is affine in the velocity (eqs. 3 and 8-12: v enters only the load vector), so a central
+difference in v equals the frozen-set tangent D of eq. 17, and the pivoting's partial refactorisation."""
 import math
 
 import numpy as np
@@ -173,3 +173,32 @@ def test_secant_coefficients_in_one_kernel_call_equal_one_call_per_state_and_cou
         out[reuse] = (K, D, model.n_force_evaluations - before)
     assert np.array_equal(out[True][0], out[False][0]) and np.array_equal(out[True][1], out[False][1])
     assert out[True][2] == out[False][2] == 16  # 8 states, two bearings (tilted: no mirror shortcut)
+
+
+def test_a_pivoting_step_refactors_from_the_lowest_moved_index_only():
+    """_refactor_subset keeps the rows of the previous set's factor below the first index that changed set:
+    the result equals the full factor of the new set bit for bit, and LAPACK's Cholesky of the submatrix."""
+    jb = JournalBearing(kernel="numpy", n_circumferential=24, n_axial=6)
+    A, _, _, _ = jb.assemble([10e-6, -70e-6], [0.0, 0.0], OMEGA)
+    order = compiled.banded_order(jb.ops)
+    A = A.toarray()[np.ix_(jb.ops.free, jb.ops.free)][np.ix_(order, order)]
+    n = A.shape[0]
+    first, ptr = compiled.envelope(*np.nonzero(A), n)
+    lower = np.concatenate([A[i, first[i]:i + 1] for i in range(n)])
+    kernel = compiled.load_kernel()
+    old = np.arange(n) % 3 != 1
+    new = old.copy()
+    lowest = n // 2
+    new[lowest:lowest + 7] = ~new[lowest:lowest + 7]  # a block pivot from index n/2 on
+    idx_old, idx_new = np.flatnonzero(old).astype(np.int64), np.flatnonzero(new).astype(np.int64)
+    L_old, _, _ = kernel._factor_subset(lower, first, ptr, old, idx_old, idx_old.size)
+    keep = int(old[:lowest].sum())
+    assert 0 < keep < idx_new.size
+    L, f, p = kernel._refactor_subset(lower, first, ptr, new, idx_new, idx_new.size, L_old, keep)
+    L_full, f_full, p_full = kernel._factor_subset(lower, first, ptr, new, idx_new, idx_new.size)
+    assert np.array_equal(L, L_full) and np.array_equal(f, f_full) and np.array_equal(p, p_full)
+    dense = np.zeros((idx_new.size, idx_new.size))
+    for i in range(idx_new.size):
+        dense[i, f[i]:i + 1] = L[p[i]:p[i + 1]]
+    reference = np.linalg.cholesky(A[np.ix_(idx_new, idx_new)])
+    assert np.abs(dense - reference).max() <= 1e-12 * np.abs(reference).max()
