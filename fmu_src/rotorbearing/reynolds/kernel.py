@@ -11,9 +11,12 @@ few dozen numpy calls:
   on a bandwidth-reducing order of the free nodes (no n x n array);
 * the LCP 0 <= P ⊥ A P - b >= 0 by block principal pivoting with Murty's
   fallback (Judice & Pires 1994), warm-started from the previous active set,
-  each step an envelope Cholesky factor of A_FF on the current set;
+  each step an envelope Cholesky factor of A_FF on the current set (refactored
+  from the lowest index the step moved: the rows above it are the same);
 * the force of eq. 13 and, with the set frozen, K_f and D_f of eq. 17 from the
-  chain rule through the kinematics and four solves with the final factor.
+  chain rule through the kinematics and four solves with the final factor;
+* force-only solves at many states in one call (:func:`forces_at_states`), a
+  position that comes back keeping its film and its last factor.
 
 This module imports only numpy, numba and math: :mod:`rotorbearing.reynolds.compiled`
 copies it to a stable, content-addressed path so that numba's on-disk cache stays
