@@ -202,3 +202,17 @@ def test_a_pivoting_step_refactors_from_the_lowest_moved_index_only():
         dense[i, f[i]:i + 1] = L[p[i]:p[i + 1]]
     reference = np.linalg.cholesky(A[np.ix_(idx_new, idx_new)])
     assert np.abs(dense - reference).max() <= 1e-12 * np.abs(reference).max()
+
+
+def test_a_closed_film_in_a_batch_raises_after_the_states_before_it_as_consecutive_calls_do():
+    options, r, h = CASES["16x3"]
+    new, reference = warm_pair(options, r)
+    q = np.array([r, np.add(r, (1e-6, 0.0)), (0.0, -C), r])
+    qd = np.zeros((4, 2))
+    with pytest.raises(BearingInputError, match="reaches the clearance"):
+        new.forces(q, qd, OMEGA)
+    for x in q[:2]:
+        reference.force(x, (0.0, 0.0), OMEGA)
+    assert np.array_equal(new.warm_start, reference.warm_start)
+    with pytest.raises(BearingInputError, match=r"r must be finite"):
+        new.forces(np.array([r, (np.nan, 0.0)]), np.zeros((2, 2)), OMEGA)

@@ -329,19 +329,31 @@ class JournalBearing:
             for i, (r, v) in enumerate(zip(r_points, v_points)):
                 out[i] = self.evaluate(r, v, omega, a, linearize=False).force
             return out
-        if not (np.all(np.isfinite(r_points)) and np.all(np.isfinite(v_points))):
-            for r, v in zip(r_points, v_points):  # names the first bad value, as force() would
-                self._validated(r, v, omega, a)
-        _, _, omega_, a_ = self._validated((0.0, 0.0), (0.0, 0.0), omega, a)
-        if not FORCES_ONE_CALL:
+        if not FORCES_ONE_CALL:  # main's path: one kernel call per state
             out = np.empty((r_points.shape[0], 2))
-            for i, (r_, v_) in enumerate(zip(r_points.tolist(), v_points.tolist())):
+            if not (np.all(np.isfinite(r_points)) and np.all(np.isfinite(v_points))):
+                for i, (r, v) in enumerate(zip(r_points, v_points)):  # names the first bad value, as force() would
+                    r_, v_, omega_, a_ = self._validated(r, v, omega, a)
+                    _, e0 = self._check_film(r_, a_)
+                    out[i] = self._run_compiled_kernel(e0, v_, omega_, False)[5]
+                return out
+            _, _, omega_, a_ = self._validated((0.0, 0.0), (0.0, 0.0), omega, a)
+            for i, (r_, v_) in enumerate(zip(r_points.tolist(), v_points.tolist())):  # float pairs, checked above
                 _, e0 = self._check_film(r_, a_)
                 out[i] = self._run_compiled_kernel(e0, v_, omega_, False)[5]
             return out
+        _, _, omega_, a_ = self._validated((0.0, 0.0), (0.0, 0.0), omega, a)
+        finite = np.isfinite(r_points).all(axis=1) & np.isfinite(v_points).all(axis=1)
         e0 = np.empty_like(r_points)
-        for i, r_ in enumerate(r_points.tolist()):  # float pairs, checked above
-            e0[i] = self._check_film(r_, a_)[1]
+        for i, r_ in enumerate(r_points.tolist()):
+            try:
+                if not finite[i]:
+                    self._validated(r_points[i], v_points[i], omega, a)  # names the bad value, as force() would
+                e0[i] = self._check_film(r_, a_)[1]
+            except BearingInputError:  # the states before it are solved first, as consecutive force() calls do
+                if i > 0:
+                    self._run_states_kernel(e0[:i], v_points[:i], omega_)
+                raise
         return self._run_states_kernel(e0, v_points, omega_)
 
     def forces_at_velocities(self, r, v_points, omega, a=(0.0, 0.0)) -> np.ndarray:
