@@ -216,7 +216,9 @@ class DiagnosisModel:
         return F, sum(x.stiffness for x in res), sum(x.damping for x in res)
 
     def secant_coefficients(self, theta, r, omega):
-        """Pair K, D by central differences of the force (see the class docstring): 8 force solves per bearing."""
+        """Pair K, D by central differences of the force (see the class docstring): 8 force solves per bearing,
+        one :meth:`JournalBearing.forces` call each (the four velocity states share the film at r, and one whose
+        start set is the film's last set costs a back-substitution; every state counts as a bearing solve)."""
         system = self.system(theta, omega)
         h_r = self.secant_step * self.rig.radial_clearance_m
         h_v = h_r * max(abs(omega), 1.0)

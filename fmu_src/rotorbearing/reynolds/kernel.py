@@ -11,9 +11,12 @@ few dozen numpy calls:
   on a bandwidth-reducing order of the free nodes (no n x n array);
 * the LCP 0 <= P ⊥ A P - b >= 0 by block principal pivoting with Murty's
   fallback (Judice & Pires 1994), warm-started from the previous active set,
-  each step an envelope Cholesky factor of A_FF on the current set;
+  each step an envelope Cholesky factor of A_FF on the current set (refactored
+  from the lowest index the step moved: the rows above it are the same);
 * the force of eq. 13 and, with the set frozen, K_f and D_f of eq. 17 from the
-  chain rule through the kinematics and four solves with the final factor.
+  chain rule through the kinematics and four solves with the final factor;
+* force-only solves at many states in one call (:func:`forces_at_states`), a
+  position that comes back keeping its film and its last factor.
 
 This module imports only numpy, numba and math: :mod:`rotorbearing.reynolds.compiled`
 copies it to a stable, content-addressed path so that numba's on-disk cache stays
@@ -77,7 +80,17 @@ def _cholesky_solve(L, first, ptr, x):
 
 @njit(cache=True)
 def _factor_subset(A, env_first, env_ptr, active, idx, m):
-    """Envelope Cholesky factor of A[idx[:m], idx[:m]] (idx = the members of ``active``, ascending).
+    """Envelope Cholesky factor of A[idx[:m], idx[:m]] (idx = the members of ``active``, ascending);
+    see :func:`_refactor_subset`, of which this is the case with no rows kept."""
+    return _refactor_subset(A, env_first, env_ptr, active, idx, m, np.empty(0), 0)
+
+
+@njit(cache=True)
+def _refactor_subset(A, env_first, env_ptr, active, idx, m, L_prev, keep):
+    """Envelope Cholesky factor of A[idx[:m], idx[:m]] (idx = the members of ``active``, ascending),
+    its first ``keep`` rows copied from ``L_prev``: the factor of a set with the same members below
+    idx[keep] (row k of a Cholesky factor depends on rows 0..k of the matrix only, so those rows are the
+    same numbers; a pivoting step that changes the set from some index on refactors from there).
 
     A is the lower envelope of the free system (row i, columns env_first[i]..i at
     A[env_ptr[i]:env_ptr[i + 1]]) on a bandwidth-reducing order (reverse Cuthill-McKee, see
@@ -101,13 +114,14 @@ def _factor_subset(A, env_first, env_ptr, active, idx, m):
         first[i] = members_before[env_first[idx[i]]]
         ptr[i + 1] = ptr[i] + i - first[i] + 1
     L = np.empty(ptr[m])
-    for i in range(m):
+    L[:ptr[keep]] = L_prev[:ptr[keep]]
+    for i in range(keep, m):
         ii = idx[i]
         row = env_ptr[ii] - env_first[ii]
         pi = ptr[i] - first[i]
         for j in range(first[i], i + 1):
             L[pi + j] = A[row + idx[j]]
-    for i in range(m):
+    for i in range(keep, m):
         fi = first[i]
         pi = ptr[i] - fi
         for j in range(fi, i + 1):
@@ -127,6 +141,17 @@ def _factor_subset(A, env_first, env_ptr, active, idx, m):
 
 
 @njit(cache=True)
+def _flip(active, bad):
+    """Move every flagged unknown to the other set (a full block pivot); returns the lowest index moved."""
+    lowest = active.shape[0]
+    for i in range(active.shape[0] - 1, -1, -1):
+        if bad[i]:
+            active[i] = not active[i]
+            lowest = i
+    return lowest
+
+
+@njit(cache=True)
 def _bpp(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank):
     """Block principal pivoting (reynolds.lcp.block_principal_pivoting, the same rules).
 
@@ -138,6 +163,15 @@ def _bpp(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank):
     Returns (P, w, iterations, murty_steps, status, L, first, ptr, idx, m): L (envelope storage
     ``first``, ``ptr``) the Cholesky factor of A_FF on the final set F = idx[:m].
     """
+    return _bpp_from(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank,
+                     np.empty(0), np.empty(0, np.int64), np.zeros(1, np.int64), False)
+
+
+@njit(cache=True)
+def _bpp_from(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank, L0, first0, ptr0, factored):
+    """:func:`_bpp`, and if ``factored`` its first step takes (L0, first0, ptr0) as the factor of A_FF on
+    the start set ``active`` instead of computing it (the same numbers: the factor is a function of A
+    and the set), so that a start set whose factor is at hand costs a back-substitution."""
     n = b.shape[0]
     max_iter = (10 * n + 50) * (20 if murty_only else 1)
     scale_b = 1e-300
@@ -156,6 +190,7 @@ def _bpp(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank):
     first = np.empty(0, np.int64)
     ptr = np.zeros(1, np.int64)
     m = 0
+    keep = 0  # rows of L that the next step's factor shares (its set has the same members below them)
     for it in range(1, max_iter + 1):
         m = 0
         for i in range(n):
@@ -164,7 +199,10 @@ def _bpp(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank):
                 idx[m] = i
                 m += 1
         if m > 0:
-            L, first, ptr = _factor_subset(A, env_first, env_ptr, active, idx, m)
+            if factored and it == 1:
+                L, first, ptr = L0, first0, ptr0
+            else:
+                L, first, ptr = _refactor_subset(A, env_first, env_ptr, active, idx, m, L, keep)
             for k in range(m):
                 sol[k, 0] = b[idx[k]]
             _cholesky_solve(L, first, ptr, sol[:m])
@@ -211,17 +249,19 @@ def _bpp(A, env_first, env_ptr, b, active, max_full_swaps, murty_only, rank):
         if n_bad < best_infeasible and not murty_only:
             best_infeasible = n_bad
             swaps_left = max_full_swaps
-            for i in range(n):
-                if bad[i]:
-                    active[i] = not active[i]
+            lowest = _flip(active, bad)
         elif swaps_left > 0 and not murty_only:
             swaps_left -= 1
-            for i in range(n):
-                if bad[i]:
-                    active[i] = not active[i]
+            lowest = _flip(active, bad)
         else:  # Murty's rule on the largest infeasible index
             murty += 1
             active[last_bad] = not active[last_bad]
+            lowest = last_bad
+        keep = 0
+        if m > 0:
+            for i in range(lowest):
+                if active[i]:
+                    keep += 1
     return P, w, max_iter, murty, STATUS_NO_CONVERGENCE, L, first, ptr, idx, m
 
 
@@ -464,3 +504,221 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
                 g[d, 0] -= dnx[d, e, q] * pw
                 g[d, 1] -= dny[d, e, q] * pw
     dF[:, :] = g
+
+
+# -- one film, several velocities (the secant's velocity states) ------------------------------------------
+
+@njit(cache=True)
+def _film(e0_x, e0_y, tilt_x, tilt_y, omega, R1, R2, density, viscosity, z_q, cos_phi, sin_phi, weights,
+          G_flat, elements, free_index, env_first, env_ptr, nf):
+    """The velocity-independent part of :func:`_assemble`: A_ff (lower envelope), the element matrices
+    (ne, 64) for the prescribed nodes' part of b, and the journal normal n1 at the points (eqs. 3, 13).
+
+    The film thickness, hence A, and the normal depend on the position only; the same arithmetic as
+    :func:`_assemble`, so A, nx, ny are its numbers bit for bit."""
+    ne, nq = z_q.shape
+    inv12 = 1.0 / (12.0 * viscosity)
+    nx = np.empty((ne, nq))
+    ny = np.empty((ne, nq))
+    A = np.zeros(env_ptr[nf])
+    Ae_all = np.empty((ne, 64))
+    kq = np.empty(nq)
+    for e in range(ne):
+        for q in range(nq):
+            z = z_q[e, q]
+            hh, v1, dh_dt, n_x, n_y = _kinematics(e0_x + tilt_x * z, e0_y + tilt_y * z, 0.0, 0.0, omega,
+                                                  cos_phi[e, q], sin_phi[e, q], R1, R2)
+            nx[e, q] = n_x
+            ny[e, q] = n_y
+            kq[q] = density * hh * hh * hh * inv12
+        Ae = Ae_all[e]
+        for k in range(64):
+            Ae[k] = kq[0] * G_flat[0, k]
+        for q in range(1, nq):
+            kk = kq[q]
+            for k in range(64):
+                Ae[k] += kk * G_flat[q, k]
+        for i in range(8):
+            fi = free_index[elements[e, i]]
+            if fi < 0:
+                continue
+            row = env_ptr[fi] - env_first[fi]
+            for j in range(8):
+                fj = free_index[elements[e, j]]
+                if fj >= 0 and fj <= fi:
+                    A[row + fj] += Ae[i * 8 + j]
+    return A, nx, ny, Ae_all
+
+
+@njit(cache=True)
+def _load_vector(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, z_q, cos_phi, sin_phi,
+                 weights, N, dN_dy, elements, free_index, Ae_all, p_dirichlet, nf):
+    """b_f - A_fd p_d of eq. 3 at velocity (v_x, v_y) (Couette and squeeze terms, eqs. 8-12), the
+    arithmetic and order of :func:`_assemble`'s b, so its numbers bit for bit."""
+    ne, nq = z_q.shape
+    half_rho = 0.5 * density
+    b = np.zeros(nf)
+    be = np.empty(8)
+    for e in range(ne):
+        for q in range(nq):
+            z = z_q[e, q]
+            hh, v1, dh_dt, n_x, n_y = _kinematics(e0_x + tilt_x * z, e0_y + tilt_y * z, v_x, v_y, omega,
+                                                  cos_phi[e, q], sin_phi[e, q], R1, R2)
+            couette = half_rho * hh * v1 * weights[q]
+            squeeze = -density * dh_dt * weights[q]
+            if q == 0:
+                for i in range(8):
+                    be[i] = couette * dN_dy[q, i] + squeeze * N[q, i]
+            else:
+                for i in range(8):
+                    be[i] += couette * dN_dy[q, i] + squeeze * N[q, i]
+        for i in range(8):
+            fi = free_index[elements[e, i]]
+            if fi < 0:
+                continue
+            b[fi] += be[i]
+            for j in range(8):
+                node_j = elements[e, j]
+                if free_index[node_j] < 0:
+                    b[fi] -= Ae_all[e, i * 8 + j] * p_dirichlet[node_j]
+    return b
+
+
+@njit(cache=True)
+def _film_force(P_b, p_dirichlet, free_index, elements, N, weights, nx, ny):
+    """The force of eq. 13 from the free nodes' pressure (kernel order), as :func:`evaluate` sums it."""
+    ne, nq = nx.shape
+    P = p_dirichlet.copy()
+    for i in range(free_index.shape[0]):
+        fi = free_index[i]
+        if fi >= 0:
+            P[i] = P_b[fi]
+    fx = 0.0
+    fy = 0.0
+    for e in range(ne):
+        for q in range(nq):
+            acc = 0.0
+            for i in range(8):
+                acc += P[elements[e, i]] * N[q, i]
+            wp = acc * weights[q]
+            fx -= wp * nx[e, q]
+            fy -= wp * ny[e, q]
+    return fx, fy
+
+
+@njit(cache=True)
+def _film_sources(e0):
+    """Per state, the index of the first state at the same position (itself if none before it), and per
+    state a slot in the film store (-1 if its position does not come back: no film kept)."""
+    n = e0.shape[0]
+    source = np.arange(n)
+    for k in range(n):
+        for j in range(k):
+            if source[j] == j and e0[j, 0] == e0[k, 0] and e0[j, 1] == e0[k, 1]:
+                source[k] = j
+                break
+    slot = -np.ones(n, np.int64)
+    n_slots = 0
+    for j in range(n):
+        if source[j] == j:
+            for k in range(j + 1, n):
+                if source[k] == j:
+                    slot[j] = n_slots
+                    n_slots += 1
+                    break
+    for k in range(n):
+        if source[k] != k:
+            slot[k] = slot[source[k]]
+    return source, slot, n_slots
+
+
+@njit(cache=True)
+def forces_at_states(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity,
+                     z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order,
+                     env_first, env_ptr, p_dirichlet, active):
+    """Forces (eq. 13) at the states (e0[k], v[k]) (e0: mid-plane eccentricity, as in :func:`evaluate`), as
+    consecutive :func:`evaluate` calls (linearize False) from the warm start ``active`` give them, bit for
+    bit, in one call.
+
+    The velocity enters only the load vector b (the Couette and squeeze terms, eqs. 3 and 8-12), not A:
+    states at a position that comes back (the secant's velocity states, at the equilibrium) share one
+    film (A, the normal and the element matrices, :func:`_film`), and b is assembled per state
+    (:func:`_load_vector`).  A film keeps the factor of its last state's final set; a later state on that
+    film whose start set (the previous state's) is that set begins its pivoting with a back-substitution
+    with it: if complementarity holds (the kernel's tolerances: P_F >= 0, w = A P - b >= 0 off F) that is
+    the solution (unique, A a P-matrix) and no factor is computed; otherwise block principal pivoting goes
+    on from there (the fallback, :func:`_bpp_from`).  ``active``: warm start on entry, the last converged
+    state's set on exit (reference order, as in evaluate).
+
+    Returns (status, n_converged, forces (n, 2), n_backsubstituted, n_fallback, iterations):
+    n_backsubstituted counts the states solved by the back-substitution alone, n_fallback those that
+    started from a factor at hand and needed more pivoting steps.
+    """
+    nf = active.shape[0]
+    n = e0.shape[0]
+    ne, nq = z_q.shape
+    forces = np.zeros((n, 2))
+    source, slot, n_slots = _film_sources(e0)
+    size = env_ptr[nf]
+    films_A = np.empty((n_slots, size))
+    films_nx = np.empty((n_slots, ne, nq))
+    films_ny = np.empty((n_slots, ne, nq))
+    films_Ae = np.empty((n_slots, ne, 64))
+    factor_L = np.empty((n_slots, size))  # per film: the factor of its last solved state's set
+    factor_first = np.empty((n_slots, nf), np.int64)
+    factor_ptr = np.empty((n_slots, nf + 1), np.int64)
+    factor_set = np.empty((n_slots, nf), np.bool_)
+    factor_m = -np.ones(n_slots, np.int64)  # -1: none yet
+    active_b = np.empty(nf, np.bool_)
+    for j in range(nf):
+        active_b[j] = active[order[j]]
+    n_back = 0
+    n_fallback = 0
+    iterations = 0
+    for k in range(n):
+        f = slot[k]
+        factored = False
+        if f < 0:
+            A, b, nx, ny = _assemble(e0[k, 0], e0[k, 1], tilt_x, tilt_y, v[k, 0], v[k, 1], omega, R1, R2, density,
+                                     viscosity, z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements,
+                                     free_index, env_first, env_ptr, p_dirichlet, nf)
+            L0, first0, ptr0 = np.empty(0), np.empty(0, np.int64), np.zeros(1, np.int64)
+        else:
+            if source[k] == k:
+                films_A[f], films_nx[f], films_ny[f], films_Ae[f] = _film(
+                    e0[k, 0], e0[k, 1], tilt_x, tilt_y, omega, R1, R2, density, viscosity, z_q, cos_phi, sin_phi,
+                    weights, G_flat, elements, free_index, env_first, env_ptr, nf)
+            A, nx, ny = films_A[f], films_nx[f], films_ny[f]
+            b = _load_vector(e0[k, 0], e0[k, 1], tilt_x, tilt_y, v[k, 0], v[k, 1], omega, R1, R2, density, z_q,
+                             cos_phi, sin_phi, weights, N, dN_dy, elements, free_index, films_Ae[f], p_dirichlet, nf)
+            m0 = factor_m[f]
+            if m0 >= 0:
+                factored = True
+                for j in range(nf):
+                    if factor_set[f, j] != active_b[j]:
+                        factored = False
+                        break
+            L0 = factor_L[f]
+            first0 = factor_first[f, :max(m0, 0)]
+            ptr0 = factor_ptr[f, :max(m0, 0) + 1]
+        P_b, _, its, _, status, L, first, ptr, idx, m = _bpp_from(A, env_first, env_ptr, b, active_b, 3, False,
+                                                                   order, L0, first0, ptr0, factored)
+        iterations += its
+        if status != STATUS_OK:
+            return status, k, forces, n_back, n_fallback, iterations
+        if factored:
+            if its == 1:
+                n_back += 1
+            else:
+                n_fallback += 1
+        if f >= 0:
+            factor_m[f] = m
+            factor_set[f] = active_b
+            if m > 0:
+                factor_L[f, :ptr[m]] = L[:ptr[m]]
+                factor_first[f, :m] = first[:m]
+                factor_ptr[f, :m + 1] = ptr[:m + 1]
+        for j in range(nf):
+            active[order[j]] = active_b[j]
+        forces[k, 0], forces[k, 1] = _film_force(P_b, p_dirichlet, free_index, elements, N, weights, nx, ny)
+    return STATUS_OK, n, forces, n_back, n_fallback, iterations
