@@ -250,16 +250,20 @@ class JournalBearing:
             return self._evaluate_compiled(e0, v, omega, h_min, linearize)
         return self._evaluate_numpy(np.array(r), np.array(v), omega, np.array(a), h_min, e0, linearize)
 
+    def _start_set(self):
+        """A copy of the warm-start cavitation set for the kernel (all nodes free without one): the kernel pivots
+        in place, and a failed solve keeps the old set."""
+        n_free = self.ops.n_free
+        if self.warm_start is None:
+            return np.zeros(n_free, dtype=bool)
+        if self.warm_start.shape != (n_free,):
+            raise ValueError(f"warm-start active set has shape {self.warm_start.shape}, expected ({n_free},)")
+        return self.warm_start.copy()
+
     def _run_compiled_kernel(self, e0, v, omega, linearize):
         """One call of the compiled kernel from the warm-start set (eqs. 3, 13, 17); the set is updated
         only when the LCP converged. Returns the kernel's outputs after its status, and the new set."""
-        n_free = self.ops.n_free
-        if self.warm_start is None:
-            active = np.zeros(n_free, dtype=bool)
-        else:
-            if self.warm_start.shape != (n_free,):
-                raise ValueError(f"warm-start active set has shape {self.warm_start.shape}, expected ({n_free},)")
-            active = self.warm_start.copy()  # the kernel pivots in place; a failed solve keeps the old set
+        active = self._start_set()
         kernel = compiled.load_kernel()
         status, iterations, murty, P, P_free, w_free, force, dF = kernel.evaluate(
             e0[0], e0[1], float(self.tilt[0]), float(self.tilt[1]), v[0], v[1], omega, self.journal_radius,
@@ -376,13 +380,7 @@ class JournalBearing:
     def _run_states_kernel(self, e0, v_points, omega):
         """The compiled kernel's consecutive force solves at (e0[i], v_points[i]) from the warm start; the set
         is updated to the last converged state's."""
-        n_free = self.ops.n_free
-        if self.warm_start is None:
-            active = np.zeros(n_free, dtype=bool)
-        else:
-            if self.warm_start.shape != (n_free,):
-                raise ValueError(f"warm-start active set has shape {self.warm_start.shape}, expected ({n_free},)")
-            active = self.warm_start.copy()
+        active = self._start_set()
         kernel = compiled.load_kernel()
         status, n_done, forces, n_back, n_fallback, iterations = kernel.forces_at_states(
             np.ascontiguousarray(e0, dtype=float), np.ascontiguousarray(v_points, dtype=float),
