@@ -396,9 +396,6 @@ class Problem:
         names, steps, lo, hi = self._parameter_space(spec)
         full = {**{s_[0]: s_[1] for s_ in spec}, **theta}
         x = np.array([float(full[n]) for n in names])
-        u = np.array([lin.get("u_re", 0.0), lin.get("u_im", 0.0)], float)
-        f3 = np.array([lin.get(k, 0.0) for k in ("ff_re", "ff_im", "fb_re", "fb_im")], float)
-        rows = self._orbit_rows()
         G = np.zeros((self.obs.n, len(names)))
         for j, name in enumerate(names):
             column = None
@@ -409,13 +406,7 @@ class Problem:
                 except (EquilibriumFailure, EquilibriumError, BearingInputError, np.linalg.LinAlgError,
                         FloatingPointError):
                     continue
-                d = c.corr - base.corr
-                for i, (n, k) in rows.items():
-                    if n == 1:
-                        d[i] += (c.dB1[k] - base.dB1[k]) @ u
-                    elif n == 3:
-                        d[i] += (c.dB3[k] - base.dB3[k]) @ f3
-                column = d / h
+                column = self._correction_change(c, base, lin) / h
                 break
             if column is not None:
                 G[:, j] = column
@@ -425,6 +416,20 @@ class Problem:
         self.correction_log.append(f"first-order slopes of the corrections at {_fmt_theta(theta)} "
                                    f"({'+'.join(effects) or 'baseline'}; {len(names)} fine corrections)")
         return Corrections(base.corr, base.dB1, base.dB3, slopes=G, slope_names=tuple(names), slope_at=tuple(x))
+
+    def _correction_change(self, new: Corrections, old: Corrections, lin) -> np.ndarray:
+        """The change of the additive correction from ``old`` to ``new`` with the linear parameters held at
+        ``lin``: ``corr``'s change, plus on the orbit rows the change of the 1X and 3X bases' corrections times
+        the unbalance and the 3X forces at ``lin`` (a column of :meth:`first_order_corrections` times its step)."""
+        u = np.array([lin.get("u_re", 0.0), lin.get("u_im", 0.0)], float)
+        f3 = np.array([lin.get(k, 0.0) for k in ("ff_re", "ff_im", "fb_re", "fb_im")], float)
+        d = new.corr - old.corr
+        for i, (n, k) in self._orbit_rows().items():
+            if n == 1:
+                d[i] += (new.dB1[k] - old.dB1[k]) @ u
+            elif n == 3:
+                d[i] += (new.dB3[k] - old.dB3[k]) @ f3
+        return d
 
     def updated_slopes(self, previous: Corrections, current: Corrections, theta, lin) -> Corrections:
         """``current`` (zeroth-order corrections at ``theta``) with slopes from ``previous``'s by one Broyden
@@ -443,14 +448,7 @@ class Problem:
         x = np.array([full[n] for n in names], float)
         s_scaled = (x - np.array(previous.slope_at)) / steps
         G_scaled = previous.slopes * steps
-        y = current.corr - previous.corr
-        u = np.array([lin.get("u_re", 0.0), lin.get("u_im", 0.0)], float)
-        f3 = np.array([lin.get(k, 0.0) for k in ("ff_re", "ff_im", "fb_re", "fb_im")], float)
-        for i, (n, k) in self._orbit_rows().items():
-            if n == 1:
-                y[i] += (current.dB1[k] - previous.dB1[k]) @ u
-            elif n == 3:
-                y[i] += (current.dB3[k] - previous.dB3[k]) @ f3
+        y = self._correction_change(current, previous, lin)
         ss = float(s_scaled @ s_scaled)
         if ss > 0.0:
             G_scaled = G_scaled + np.outer(y - G_scaled @ s_scaled, s_scaled) / ss
