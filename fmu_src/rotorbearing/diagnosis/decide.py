@@ -41,11 +41,12 @@ from .effects import NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, direct_coefficient_index, gap_map, with_coefficient_noise_at
 from .profile import Interval, parameter_words, profile_interval
-from .search import FINE_FIT_MAX_ITER, FINE_STAGE, MANAGED_STAGES, corrected_fit, fit_candidate
+from .search import DEAD_START_ERRORS, FINE_FIT_MAX_ITER, FINE_STAGE, MANAGED_STAGES, corrected_fit, fit_candidate
 from .result import DiagnosisResult, Round, Verdict
 from .remaining import characterised_prediction, describe_remaining, shrinkage
 from .selection import (BIC_THRESHOLD, COLLINEAR, CONFOUND_BIC, HELD_OUT_ALPHA, NEUTRAL_SE, SIGNATURE_RMS_Z,
                         IDENTIFIABILITY, Comparison, backward_step, best_addition, beyond_neutral, complex_beyond_neutral,
+                        complex_wald_statistic,
                         are_confounded, identified_apart, neutral_threshold, pays, profile_beyond_neutral, size_decides,
                         stand_ins, verdict_status)
 from .selection import held_out_threshold as _held_out_thr
@@ -265,11 +266,8 @@ def _complex_wald(fit, c) -> dict:
             out[stem] = None
             continue
         idx = [fit.lin_names.index(n) for n in names]
-        v = np.array([fit.lin[n] for n in names], float)
-        try:
-            out[stem] = math.sqrt(max(float(v @ np.linalg.solve(np.asarray(fit.lin_cov)[np.ix_(idx, idx)], v)), 0.0))
-        except np.linalg.LinAlgError:
-            out[stem] = None
+        stat = complex_wald_statistic([fit.lin[n] for n in names], np.asarray(fit.lin_cov)[np.ix_(idx, idx)])
+        out[stem] = math.sqrt(max(stat, 0.0)) if math.isfinite(stat) else None
     return out
 
 
@@ -705,8 +703,6 @@ def _polished(problem, effects, fit, say):
     the fine model's chi^2 at ``fit``'s point and accept only decreases of it; ``fit`` itself where they find no
     equilibrium. The slopes are used from the first refit on: at the plain stage's fixed point a zeroth-order refit
     does not move."""
-    from .search import DEAD_START_ERRORS
-
     try:
         polished = corrected_fit(problem, effects, fit, cycles=POLISH_CYCLES, max_iter=FINE_FIT_MAX_ITER,
                                  covariance=True, stop_early=True, stage="firstorder", first_order_within=None)

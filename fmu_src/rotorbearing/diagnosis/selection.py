@@ -46,6 +46,7 @@ cell, and ``unexplained`` whenever a significant cell remains -- never ``explain
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from dataclasses import dataclass
 
@@ -54,7 +55,7 @@ import scipy.stats
 
 __all__ = ["BIC_THRESHOLD", "HELD_OUT_ALPHA", "NEUTRAL_SE", "COLLINEAR", "SIGNATURE_RMS_Z", "CONFOUND_BIC",
            "CONFOUND_COSINE", "Comparison", "held_out_threshold", "pays", "least_paying", "stand_ins", "verdict_status",
-           "beyond_neutral", "complex_beyond_neutral", "neutral_threshold", "profile_beyond_neutral", "size_decides",
+           "beyond_neutral", "complex_beyond_neutral", "complex_wald_statistic", "neutral_threshold", "profile_beyond_neutral", "size_decides",
            "best_addition", "backward_step", "are_confounded", "identified_apart", "IDENTIFIABILITY",
            "IDENTIFIABILITY_FORMS"]
 
@@ -154,11 +155,17 @@ def complex_beyond_neutral(value, cov, k: float = NEUTRAL_SE) -> bool:
     standard errors of zero? The Wald statistic ``v^T C^-1 v`` against ``(k + 1)^2`` (a radius one
     standard error wider than a single parameter's, for the two dimensions); a singular covariance
     (an amplitude the data do not constrain in some direction) counts as beyond."""
+    return complex_wald_statistic(value, cov) > (k + 1.0) ** 2
+
+
+def complex_wald_statistic(value, cov) -> float:
+    """``v^T C^-1 v`` of the complex amplitude ``value`` = (re, im), neutral 0, with 2 x 2 covariance ``cov``;
+    infinite where the covariance is singular."""
     v = np.asarray(value, float)
     try:
-        return float(v @ np.linalg.solve(np.asarray(cov, float), v)) > (k + 1.0) ** 2
+        return float(v @ np.linalg.solve(np.asarray(cov, float), v))
     except np.linalg.LinAlgError:
-        return True
+        return math.inf
 
 
 def neutral_threshold(n_parameters: int, k: float = NEUTRAL_SE) -> float:
