@@ -395,6 +395,45 @@ class JournalBearing:
                                "steps in the call)")
         return forces
 
+    #: the directions of :meth:`force_derivatives`, in its order (SI: m, m/s, rad, Pa s, Pa)
+    DERIVATIVE_DIRECTIONS = ("r_x", "r_y", "v_x", "v_y", "tilt_x", "tilt_y", "viscosity", "p_end_1", "p_end_2")
+
+    def force_derivatives(self, r_points, v_points, omega, a=(0.0, 0.0)):
+        """Fluid forces F_f (eq. 13) at several journal states, as consecutive :meth:`force` calls give them,
+        and at each state the derivatives of the force with the cavitation set frozen (eq. 17's linear
+        algebra, the state's own final factor) along :data:`DERIVATIVE_DIRECTIONS`: the journal position and
+        velocity (-K_f, -D_f), the tilt at fixed r and a (``e(z) = r - a + tilt (z_offset + z)``), the
+        viscosity and the two end pressures. d/da is -d/dr. Returns ``(forces (n, 2), dF (n, 9, 2))``,
+        ``dF[k, i, j] = dF_j / d direction_i``. Compiled kernel only (the diagnosis's parameter sensitivities)."""
+        if self.kernel != "compiled":
+            raise BearingInputError("force_derivatives needs the compiled kernel (kernel='compiled')")
+        r_points = np.asarray(r_points, dtype=float).reshape(-1, 2)
+        v_points = np.asarray(v_points, dtype=float).reshape(-1, 2)
+        if r_points.shape != v_points.shape:
+            raise BearingInputError(f"r_points and v_points differ in shape: {r_points.shape}, {v_points.shape}")
+        _, _, omega_, a_ = self._validated((0.0, 0.0), (0.0, 0.0), omega, a)
+        e0 = np.empty_like(r_points)
+        for i in range(r_points.shape[0]):
+            r_, v_, _, _ = self._validated(r_points[i], v_points[i], omega, a)
+            e0[i] = self._check_film(r_, a_)[1]
+        if not hasattr(self, "_end_indicators"):
+            ends = np.zeros((2, self.mesh.n_nodes))
+            ends[0, self.ops.end_1] = 1.0
+            ends[1, self.ops.end_2] = 1.0
+            self._end_indicators = (ends[0].copy(), ends[1].copy())
+        active = self._start_set()
+        kernel = compiled.load_kernel()
+        status, n_done, forces, dF = kernel.derivatives_at_states(
+            np.ascontiguousarray(e0), np.ascontiguousarray(v_points), float(self.tilt[0]), float(self.tilt[1]),
+            omega_, self.journal_radius, self.radius, self.density, self.viscosity, *self._kernel_arrays,
+            *self._end_indicators, active)
+        if n_done > 0:
+            self.warm_start = active
+        if status != kernel.STATUS_OK:
+            raise RuntimeError(f"cavitation LCP failed at state {n_done}: no convergence")
+        dF[:, 4:6] += self.z_offset * dF[:, 0:2]  # the kernel's tilt derivative is at fixed mid-plane e0
+        return forces, dF
+
     #: names of :meth:`evaluate_outputs`' values, in its order (the JournalBearing FMU's outputs)
     OUTPUT_NAMES = ("F_x", "F_y", "K_xx", "K_xy", "K_yx", "K_yy", "D_xx", "D_xy", "D_yx", "D_yy",
                     "eccentricity_ratio", "h_min", "p_max")

@@ -27,7 +27,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from .. import effects as effect_registry
-from ..bearing import BearingInputError
+from ..bearing import BearingInputError, JournalBearing
 from ..models import EquilibriumError, RotorBearingSystem, build_model, equilibrium
 from ..rotors import LavalRotor
 from ..rig import RigParameters
@@ -369,6 +369,117 @@ class DiagnosisModel:
             r_out[s], K_out[s], D_out[s] = r_new, K, D
         return ModelState(theta, r_out, K_out, D_out, None, state.coefficient_speeds)
 
+    def _bearing_inputs(self, theta) -> list:
+        """Per bearing, the JournalBearing keyword arguments ``theta``'s effects give it (as
+        :func:`rotorbearing.models.build_bearings` builds them)."""
+        base = dict(self.rig.bearing_kwargs(), n_circumferential=self.mesh[0], n_axial=self.mesh[1])
+        effects = self.effect_parameters(theta)
+        return [effect_registry.bearing_options(effects, base, z) for z in self.positions]
+
+    def _input_derivatives(self, theta, names, steps) -> np.ndarray:
+        """d(bearing input)/d(theta[name]) per bearing: (n_bearings, len(names), 5) over the inputs
+        (tilt_x, tilt_y, viscosity, p_end_1, p_end_2), by a difference of the effects' bearing options over
+        ``steps`` (exact: the options are linear in the parameters, e.g. viscosity = nominal x factor). The
+        misalignment a_x, a_y is not a bearing input (it is handled as -d/dr). Raises ValueError if a
+        parameter moves any other option, which the frozen-set sensitivities do not cover."""
+        keys = JournalBearing.DERIVATIVE_DIRECTIONS[4:]
+        base = self._bearing_inputs(theta)
+        out = np.zeros((len(base), len(names), len(keys)))
+        for j, (name, h) in enumerate(zip(names, steps)):
+            if name in ("a_x", "a_y"):
+                continue
+            moved = self._bearing_inputs({**theta, name: float(theta[name]) + float(h)})
+            for k, (b0, b1) in enumerate(zip(base, moved)):
+                other = [key for key in b0 if key not in keys and b0[key] != b1.get(key)]
+                if other:
+                    raise ValueError(f"{name} moves bearing option(s) {other}: no frozen-set sensitivity")
+                out[k, j] = [(b1.get(key, 0.0) - b0.get(key, 0.0)) / float(h) for key in keys]
+        return out
+
+    def parameter_sensitivities(self, state: ModelState, theta, names, steps) -> dict:
+        """Derivatives of ``state`` (this secant model's equilibria at ``theta``) with respect to the nonlinear
+        parameters ``names``: per speed ``(dr (2, p), dK (2, 2, p), dD (2, 2, p))``, from the frozen-set linear
+        algebra of the equilibrium's and the secant's force solves (:meth:`JournalBearing.force_derivatives`,
+        one kernel call of 9 states per bearing and speed) instead of one full solve per parameter:
+
+        * equilibrium ``c r = F(r; theta)``: ``dr/dtheta = (c + K_t)^-1 dF/dtheta`` (implicit function theorem,
+          K_t = -dF/dr at r, the first state);
+        * secant K, D (:meth:`secant_coefficients`): the same central differences of the 8 states' force
+          derivatives, each state moved by dr as well.
+
+        dK, dD are zero at speeds whose K, D are not the secant's (not in ``state.coefficient_speeds``: no
+        observation uses them there). ``steps``: the parameters' finite-difference steps (for the effects'
+        bearing options, :meth:`_input_derivatives`). Raises ValueError where these sensitivities do not apply
+        (tangent model, an effect moving other bearing options), BearingInputError if a state's film closes."""
+        if self.linearization != "secant":
+            raise ValueError("parameter_sensitivities differentiates the secant K, D: this model's linearization "
+                             f"is {self.linearization!r}")
+        names = list(names)
+        p = len(names)
+        dinputs = self._input_derivatives(theta, names, steps)  # (n_bearings, p, 5)
+        da = np.zeros((2, p))  # d a / d theta
+        for j, name in enumerate(names):
+            if name in ("a_x", "a_y"):
+                da["xy".index(name[-1]), j] = 1.0
+        h_r = self.secant_step * self.rig.radial_clearance_m
+        out = {}
+        for s in sorted(state.r, reverse=True):
+            omega = 2 * math.pi * s
+            r = state.r[s]
+            secant = s in state.coefficient_speeds
+            h_v = h_r * max(abs(omega), 1.0)
+            q, qd = [r], [np.zeros(2)]
+            if secant:
+                for j in range(2):
+                    e = np.zeros(2)
+                    e[j] = 1.0
+                    q += [r + e * h_r, r - e * h_r, r, r]
+                    qd += [np.zeros(2), np.zeros(2), e * h_v, -e * h_v]
+            q, qd = np.array(q), np.array(qd)
+            system = self.system(theta, omega)
+            self._set_warm_start(theta, s)
+            dF_dq = np.zeros((len(q), 2, 2))  # d F_pair / d q (the states' common shift), per state
+            dF_dth = np.zeros((len(q), 2, p))  # d F_pair / d theta at fixed q
+            solved = {}
+            for k, T in enumerate(system.rotor.bearing_ports):
+                src = system.force_sources[k]
+                if src == k:
+                    solved[k] = system.bearings[k].force_derivatives(q @ T.T, qd @ T.T, omega, system.a)[1]
+                    self.n_force_evaluations += len(q)
+                    g = solved[k]
+                else:
+                    g = _mirrored_derivatives(solved[src], system.bearings[src], system.bearings[k])
+                dr_rows = g[:, 0:2, :]  # (n, 2 dirs, 2 comps): dF_k/dr_k
+                dF_dq += np.einsum("ca,nic,ib->nab", T, dr_rows, T)
+                # at fixed q: the bearing inputs' moves, and the misalignment's (e0 = r - a: -d/dr)
+                dk = np.einsum("nic,pi->ncp", g[:, 4:9, :], dinputs[k]) - np.einsum("nic,ip->ncp", dr_rows, da)
+                dF_dth += np.einsum("ca,ncp->nap", T, dk)
+            K_t = -dF_dq[0]
+            dr = np.linalg.solve(self.c * np.eye(2) + K_t, dF_dth[0])
+            dK = np.zeros((2, 2, p))
+            dD = np.zeros((2, 2, p))
+            if secant:
+                dF_total = dF_dth + np.einsum("nab,bp->nap", dF_dq, dr)  # (9, 2, p)
+                for j in range(2):
+                    base = 1 + 4 * j
+                    dK[:, j, :] = -(dF_total[base] - dF_total[base + 1]) / (2 * h_r)
+                    dD[:, j, :] = -(dF_total[base + 2] - dF_total[base + 3]) / (2 * h_v)
+            out[s] = (dr, dK, dD)
+        return out
+
+    def extrapolated_state(self, state: ModelState, sensitivities: dict, theta, x0, x) -> ModelState:
+        """The state at ``theta`` to first order from ``state`` (at the parameters x0) and its
+        :meth:`parameter_sensitivities`: ``r + dr (x - x0)``, ``K + dK (x - x0)``, ``D + dD (x - x0)`` per speed.
+        No bearing solve: the fits' Jacobian columns (:meth:`.fit.Problem.fit` with ``JACOBIAN == "analytic"``)."""
+        dx = np.asarray(x, float) - np.asarray(x0, float)
+        r_out, K_out, D_out = {}, {}, {}
+        for s, r in state.r.items():
+            dr, dK, dD = sensitivities[s]
+            r_out[s] = r + dr @ dx
+            K_out[s] = state.K[s] + dK @ dx
+            D_out[s] = state.D[s] + dD @ dx
+        return ModelState(theta, r_out, K_out, D_out, None, state.coefficient_speeds)
+
     def transferred_state(self, state: ModelState) -> ModelState:
         """This model's state at ``state``'s parameters from another mesh's converged equilibria: at every
         speed one linearised solve at that mesh's r, then one Newton step of this model's equilibrium with
@@ -411,6 +522,19 @@ class DiagnosisModel:
         cols = [harmonic_basis(Z3, f * np.array([1, -1j])) for f in (1.0, 1j)]
         cols += [harmonic_basis(Z3, np.conj(f) * np.array([1, 1j])) for f in (1.0, 1j)]
         return B1, np.column_stack(cols)
+
+
+def _mirrored_derivatives(dF, source, bearing):
+    """:meth:`JournalBearing.force_derivatives` of ``bearing`` from those of ``source``, whose force it equals
+    (:attr:`RotorBearingSystem.force_sources`): the same for the same bearing; for its mirror image in z (the
+    bearing at -z_offset with the end pressures swapped, no tilt) the tilt acts as -tilt on the source and
+    p_end_1 as the source's p_end_2."""
+    if bearing.z_offset == source.z_offset and bearing.p_end == source.p_end:
+        return dF
+    out = dF.copy()
+    out[:, 4:6] = -dF[:, 4:6]
+    out[:, 7], out[:, 8] = dF[:, 8], dF[:, 7]
+    return out
 
 
 def harmonic_basis(Z, F_hat):

@@ -71,6 +71,17 @@ ORBIT_METHOD = os.environ.get("ROTORBEARING_ORBIT_METHOD", "collocation").strip(
 #: and the case is lost (docs/performance.md, "Diagnosis", 2026-12-18)
 JACOBIAN_FROM_SENSITIVITIES = os.environ.get("ROTORBEARING_DIAGNOSIS_SENSITIVITIES", "0").strip().lower() in (
     "1", "true", "yes", "on")
+#: how the fits' Jacobian columns are made (``ROTORBEARING_JACOBIAN``): "difference" (the default: one-sided
+#: differences of full solves, or of :meth:`.effects.DiagnosisModel.perturbed_state` with
+#: :data:`JACOBIAN_FROM_SENSITIVITIES`) or "analytic" (the base state's frozen-set parameter sensitivities,
+#: :meth:`.effects.DiagnosisModel.parameter_sensitivities`: one kernel call of 9 states per bearing and speed
+#: for all columns, then each column's prediction from the state extrapolated to first order; no solve per
+#: column). Where the sensitivities do not apply (a tangent model, an effect moving other bearing options,
+#: a film closing within the secant's step) the column falls back to "difference"
+JACOBIAN = os.environ.get("ROTORBEARING_JACOBIAN", "difference").strip().lower()
+JACOBIANS = ("difference", "analytic")
+if JACOBIAN not in JACOBIANS:
+    raise ValueError(f"ROTORBEARING_JACOBIAN must be one of {JACOBIANS}, got {JACOBIAN!r}")
 #: collocation points per revolution of the periodic orbit (the recorded revolution of the time-domain run
 #: has as many samples)
 ORBIT_SAMPLES = 64
@@ -660,6 +671,26 @@ class Problem:
             except np.linalg.LinAlgError:
                 return ev(xv)
 
+        def columns(xv, base):
+            """The column evaluations of the Jacobian at ``xv`` (``base``: the evaluation there): from the base
+            state's parameter sensitivities with :data:`JACOBIAN` "analytic" where they apply, else
+            :func:`column`."""
+            if JACOBIAN != "analytic" or base.state is None:
+                return lambda xp: column(xp, base)
+            try:
+                sens = self.model.parameter_sensitivities(base.state, th(xv), names, steps)
+            except (ValueError, BearingInputError, RuntimeError, np.linalg.LinAlgError):
+                return lambda xp: column(xp, base)
+            x0 = np.array(xv, float)
+
+            def extrapolated(xp):
+                state = self.model.extrapolated_state(base.state, sens, th(xp), x0, xp)
+                try:
+                    return self._evaluation(state, th(xp), effects, mask_, lin0)
+                except np.linalg.LinAlgError:
+                    return ev(xp)
+            return extrapolated
+
         def jacobian(xv):
             if jacobians["n"] >= max_iter and not covariance:  # max_iter steps accepted, nobody needs J here
                 raise _BudgetSpent(None)
@@ -675,7 +706,7 @@ class Problem:
             if updated:
                 J = broyden_update(jacobians["J"], xv - jacobians["x"], z - jacobians["z"], steps)
             else:  # the first one, and the covariance's
-                J = finite_difference_jacobian(self, lambda xp: column(xp, base), xv, base, steps, lo, hi, mask_)
+                J = finite_difference_jacobian(self, columns(xv, base), xv, base, steps, lo, hi, mask_)
             jacobians.update(x=xv.copy(), z=z.copy(), J=J, updated=updated)
             if jacobians["n"] > max_iter:  # max_iter steps accepted: this is the covariance's Jacobian
                 raise _BudgetSpent(J)
@@ -715,7 +746,7 @@ class Problem:
             if jacobians["updated"]:  # least_squares converged on a rank-one update: no covariance from that
                 J_end = None
             if J_end is None:
-                J_end = finite_difference_jacobian(self, lambda xp: column(xp, cur), x_end, cur, steps, lo, hi, mask_)
+                J_end = finite_difference_jacobian(self, columns(x_end, cur), x_end, cur, steps, lo, hi, mask_)
             try:
                 cov = np.linalg.inv(J_end.T @ J_end)
             except np.linalg.LinAlgError:

@@ -340,6 +340,19 @@ def evaluate(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visco
     Returns (status, iterations, murty_steps, P_nodes, P_free, w_free, force (2,),
     dF (4, 2) = dF/d(r_x, r_y, v_x, v_y), filled only if ``linearize``).
     """
+    no_ends = np.zeros(0)
+    return _evaluate_directions(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
+                                z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order,
+                                env_first, env_ptr, p_dirichlet, active, 4 if linearize else 0, no_ends, no_ends)
+
+
+@njit(cache=True)
+def _evaluate_directions(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
+                         z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order, env_first,
+                         env_ptr, p_dirichlet, active, n_dir, end_1, end_2):
+    """:func:`evaluate` with ``n_dir`` frozen-set derivative directions (0: none; 4: r_x, r_y, v_x, v_y;
+    9: also tilt_x, tilt_y at fixed e0, viscosity, p_end_1, p_end_2, see :func:`_linearize`); ``end_1``,
+    ``end_2``: 1.0 on the nodes of each film end, 0.0 elsewhere (used only with 9 directions)."""
     ne, nq = z_q.shape
     n_nodes = free_index.shape[0]
     A, b, nx, ny = _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
@@ -358,7 +371,7 @@ def evaluate(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visco
         P_free[order[k]] = P_b[k]
         w_free[order[k]] = w_b[k]
     force = np.zeros(2)
-    dF = np.zeros((4, 2))
+    dF = np.zeros((max(n_dir, 4), 2))
     P = p_dirichlet.copy()
     if status != STATUS_OK:
         return status, iterations, murty, P, P_free, w_free, force, dF
@@ -380,23 +393,29 @@ def evaluate(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visco
             fy -= wp * ny[e, q]
     force[0] = fx
     force[1] = fy
-    if not linearize:
+    if n_dir == 0:
         return status, iterations, murty, P, P_free, w_free, force, dF
     _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
                z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, nx, ny, P, p_q,
-               L, first, ptr, idx, m, dF)
+               L, first, ptr, idx, m, dF, n_dir, end_1, end_2)
     return status, iterations, murty, P, P_free, w_free, force, dF
 
 
 @njit(cache=True)
 def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
                z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, nx, ny, P, p_q,
-               L, first, ptr, idx, m, dF):
-    """dF/d(r_x, r_y, v_x, v_y) with the cavitation set frozen (eq. 17), into dF (4, 2).
+               L, first, ptr, idx, m, dF, n_dir, end_1, end_2):
+    """dF/d(r_x, r_y, v_x, v_y) with the cavitation set frozen (eq. 17), into dF (4, 2); with ``n_dir`` = 9
+    also (rows 4-8) dF/d(tilt_x, tilt_y) at fixed mid-plane e0, dF/d viscosity and dF/d(p_end_1, p_end_2)
+    (``end_1``, ``end_2``: 1.0 on each end's nodes), the parameter sensitivities of the diagnosis's fits.
 
     dP_F = A_FF^-1 (db_F - dA_F. P), dF = dW P + W dP.  The point derivatives of h, v1,
     dh/dt and the normal are the chain rule through eqs. 8-12 (forward mode, written out:
-    the numpy reference takes them by a complex step, the two agree to round-off).
+    the numpy reference takes them by a complex step, the two agree to round-off).  A tilt moves the
+    point's eccentricity by z times a position's move (e(z) = e0 + tilt z), so its derivatives are
+    the position's times z; the viscosity enters only the Poiseuille coefficient (dk = -k / mu); an
+    end pressure moves the prescribed nodes' P (dP_d = 1 there: db_F = -A_Fd dP_d, and W dP takes
+    those nodes' dP too).
     """
     ne, nq = z_q.shape
     n_nodes = free_index.shape[0]
@@ -405,10 +424,12 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
     half_rho = 0.5 * density
     dnx = np.empty((2, ne, nq))  # the normal depends on the position only
     dny = np.empty((2, ne, nq))
-    rhs_free = np.zeros((nf, 4))
+    rhs_free = np.zeros((nf, n_dir))
     Pe = np.empty(8)
     GP = np.empty((nq, 8))
-    rhs_e = np.zeros((8, 4))
+    GE = np.zeros((2, nq, 8))  # with the end pressures: G times each end's indicator
+    Ee = np.empty((2, 8))
+    rhs_e = np.zeros((8, n_dir))
     dk = np.empty(2)
     dcou = np.empty(4)
     dsqz = np.empty(4)
@@ -421,6 +442,17 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
                 for j in range(8):
                     acc += G_flat[q, i * 8 + j] * Pe[j]
                 GP[q, i] = acc
+        if n_dir > 4:
+            for i in range(8):
+                Ee[0, i] = end_1[elements[e, i]]
+                Ee[1, i] = end_2[elements[e, i]]
+            for t in range(2):
+                for q in range(nq):
+                    for i in range(8):
+                        acc = 0.0
+                        for j in range(8):
+                            acc += G_flat[q, i * 8 + j] * Ee[t, j]
+                        GE[t, q, i] = acc
         rhs_e[:, :] = 0.0
         for q in range(nq):
             c = cos_phi[e, q]
@@ -464,17 +496,32 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
                 rhs_e[i, 1] += dcou[1] * dny_i + dsqz[1] * n_i - dk[1] * gp
                 rhs_e[i, 2] += dcou[2] * dny_i + dsqz[2] * n_i
                 rhs_e[i, 3] += dcou[3] * dny_i + dsqz[3] * n_i
+            if n_dir > 4:
+                k_q = density * hh * hh * hh * inv12
+                for i in range(8):
+                    dny_i = dN_dy[q, i]
+                    n_i = N[q, i]
+                    gp = GP[q, i]
+                    for d in range(2):  # tilt: the position's derivative times z
+                        rhs_e[i, 4 + d] += z * (dcou[d] * dny_i + dsqz[d] * n_i - dk[d] * gp)
+                    rhs_e[i, 6] += k_q / viscosity * gp  # -dk P with dk = -k / mu
+                    rhs_e[i, 7] -= k_q * GE[0, q, i]
+                    rhs_e[i, 8] -= k_q * GE[1, q, i]
         for i in range(8):
             fi = free_index[elements[e, i]]
             if fi >= 0:
-                for d in range(4):
+                for d in range(n_dir):
                     rhs_free[fi, d] += rhs_e[i, d]
     # solve with the final factor; free nodes outside the set stay cavitated (dP = 0)
-    dP = np.zeros((n_nodes, 4))
+    dP = np.zeros((n_nodes, n_dir))
+    if n_dir > 4:
+        for i in range(n_nodes):
+            dP[i, 7] = end_1[i]
+            dP[i, 8] = end_2[i]
     if m > 0:
-        x = np.empty((m, 4))
+        x = np.empty((m, n_dir))
         for k in range(m):
-            for d in range(4):
+            for d in range(n_dir):
                 x[k, d] = rhs_free[idx[k], d]
         _cholesky_solve(L, first, ptr, x)
         node_of_free = np.empty(nf, np.int64)
@@ -483,27 +530,57 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
                 node_of_free[free_index[i]] = i
         for k in range(m):
             node = node_of_free[idx[k]]
-            for d in range(4):
+            for d in range(n_dir):
                 dP[node, d] = x[k, d]
-    g = np.zeros((4, 2))
-    dp = np.empty(4)
+    g = np.zeros((n_dir, 2))
+    dp = np.empty(n_dir)
     for e in range(ne):
         for q in range(nq):
             dp[:] = 0.0
             for i in range(8):
                 node = elements[e, i]
                 n_i = N[q, i]
-                for d in range(4):
+                for d in range(n_dir):
                     dp[d] += dP[node, d] * n_i
             wq = weights[q]
             pw = p_q[e, q] * wq
-            for d in range(4):
+            for d in range(n_dir):
                 g[d, 0] -= nx[e, q] * dp[d] * wq
                 g[d, 1] -= ny[e, q] * dp[d] * wq
             for d in range(2):
                 g[d, 0] -= dnx[d, e, q] * pw
                 g[d, 1] -= dny[d, e, q] * pw
-    dF[:, :] = g
+            if n_dir > 4:
+                z = z_q[e, q]
+                for d in range(2):
+                    g[4 + d, 0] -= z * dnx[d, e, q] * pw
+                    g[4 + d, 1] -= z * dny[d, e, q] * pw
+    dF[:n_dir, :] = g
+
+
+@njit(cache=True)
+def derivatives_at_states(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity,
+                          z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order,
+                          env_first, env_ptr, p_dirichlet, end_1, end_2, active):
+    """Forces (eq. 13) and their frozen-set derivatives in the 9 directions of :func:`_linearize` (r_x, r_y,
+    v_x, v_y, tilt_x, tilt_y, viscosity, p_end_1, p_end_2) at the states (e0[k], v[k]), as consecutive
+    :func:`evaluate` calls from the warm start ``active`` solve them (each state's LCP starts from the
+    previous state's set).  ``active``: the last converged state's set on exit.
+
+    Returns (status, n_converged, forces (n, 2), dF (n, 9, 2))."""
+    n = e0.shape[0]
+    forces = np.zeros((n, 2))
+    dF_all = np.zeros((n, 9, 2))
+    for k in range(n):
+        status, _, _, _, _, _, force, dF = _evaluate_directions(
+            e0[k, 0], e0[k, 1], tilt_x, tilt_y, v[k, 0], v[k, 1], omega, R1, R2, density, viscosity, z_q, cos_phi,
+            sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order, env_first, env_ptr, p_dirichlet,
+            active, 9, end_1, end_2)
+        if status != STATUS_OK:
+            return status, k, forces, dF_all
+        forces[k] = force
+        dF_all[k] = dF
+    return STATUS_OK, n, forces, dF_all
 
 
 # -- one film, several velocities (the secant's velocity states) ------------------------------------------
