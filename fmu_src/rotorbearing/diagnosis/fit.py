@@ -80,6 +80,9 @@ JACOBIAN_FROM_SENSITIVITIES = os.environ.get("ROTORBEARING_DIAGNOSIS_SENSITIVITI
 #: a film closing within the secant's step) the column falls back to "difference"
 JACOBIAN = os.environ.get("ROTORBEARING_JACOBIAN", "difference").strip().lower()
 JACOBIANS = ("difference", "analytic")
+#: the analytic Jacobian's column step, relative to the parameters' finite-difference steps: its columns
+#: difference an exactly linear state (no Newton tolerance in them), so the step can be small
+ANALYTIC_COLUMN_STEP = 1e-3
 if JACOBIAN not in JACOBIANS:
     raise ValueError(f"ROTORBEARING_JACOBIAN must be one of {JACOBIANS}, got {JACOBIAN!r}")
 #: collocation points per revolution of the periodic orbit (the recorded revolution of the time-domain run
@@ -671,25 +674,14 @@ class Problem:
             except np.linalg.LinAlgError:
                 return ev(xv)
 
-        def columns(xv, base):
-            """The column evaluations of the Jacobian at ``xv`` (``base``: the evaluation there): from the base
-            state's parameter sensitivities with :data:`JACOBIAN` "analytic" where they apply, else
-            :func:`column`."""
-            if JACOBIAN != "analytic" or base.state is None:
-                return lambda xp: column(xp, base)
-            try:
-                sens = self.model.parameter_sensitivities(base.state, th(xv), names, steps)
-            except (ValueError, BearingInputError, RuntimeError, np.linalg.LinAlgError):
-                return lambda xp: column(xp, base)
-            x0 = np.array(xv, float)
-
-            def extrapolated(xp):
-                state = self.model.extrapolated_state(base.state, sens, th(xp), x0, xp)
-                try:
-                    return self._evaluation(state, th(xp), effects, mask_, lin0)
-                except np.linalg.LinAlgError:
-                    return ev(xp)
-            return extrapolated
+        def jacobian_at(xv, base):
+            """The Jacobian at ``xv`` (``base``: the evaluation there): columns from the base state's parameter
+            sensitivities with :data:`JACOBIAN` "analytic" where they apply, else :func:`column`'s."""
+            if JACOBIAN == "analytic" and base.state is not None:
+                J = self._analytic_jacobian(base, effects, names, steps, th, xv, lo, hi, mask_, lin0)
+                if J is not None:
+                    return J
+            return finite_difference_jacobian(self, lambda xp: column(xp, base), xv, base, steps, lo, hi, mask_)
 
         def jacobian(xv):
             if jacobians["n"] >= max_iter and not covariance:  # max_iter steps accepted, nobody needs J here
@@ -706,7 +698,7 @@ class Problem:
             if updated:
                 J = broyden_update(jacobians["J"], xv - jacobians["x"], z - jacobians["z"], steps)
             else:  # the first one, and the covariance's
-                J = finite_difference_jacobian(self, columns(xv, base), xv, base, steps, lo, hi, mask_)
+                J = jacobian_at(xv, base)
             jacobians.update(x=xv.copy(), z=z.copy(), J=J, updated=updated)
             if jacobians["n"] > max_iter:  # max_iter steps accepted: this is the covariance's Jacobian
                 raise _BudgetSpent(J)
@@ -746,7 +738,7 @@ class Problem:
             if jacobians["updated"]:  # least_squares converged on a rank-one update: no covariance from that
                 J_end = None
             if J_end is None:
-                J_end = finite_difference_jacobian(self, columns(x_end, cur), x_end, cur, steps, lo, hi, mask_)
+                J_end = jacobian_at(x_end, cur)
             try:
                 cov = np.linalg.inv(J_end.T @ J_end)
             except np.linalg.LinAlgError:
@@ -760,11 +752,36 @@ class Problem:
                          corrections=self.corrections,
                          success=status > 0, message=msg, status=status)
 
-    def parameter_jacobian(self, effects, theta, mask=None, sensitivities=True):
+    def _analytic_jacobian(self, base, effects, names, steps, th, x, lo, hi, mask, lin0=None):
+        """d z / d x at ``x`` from the base evaluation's state and its frozen-set parameter sensitivities
+        (:meth:`.effects.DiagnosisModel.parameter_sensitivities`): each column a difference of the predictions
+        of the state extrapolated to first order (:meth:`.effects.DiagnosisModel.extrapolated_state`, no
+        bearing solve) over :data:`ANALYTIC_COLUMN_STEP` of the parameter's step, so that it is the derivative
+        of the prediction to round-off (the prediction is nonlinear in the state: the orbit's dynamic
+        stiffness is inverted). None where the sensitivities do not apply (then the caller differences full
+        solves)."""
+        try:
+            sens = self.model.parameter_sensitivities(base.state, th(x), names, steps)
+        except (ValueError, BearingInputError, RuntimeError, np.linalg.LinAlgError):
+            return None
+        x0 = np.array(x, float)
+
+        def extrapolated(xp):
+            state = self.model.extrapolated_state(base.state, sens, th(xp), x0, xp)
+            return self._evaluation(state, th(xp), effects, mask, lin0)
+        try:
+            return self._jacobian(extrapolated, x0, base, ANALYTIC_COLUMN_STEP * np.asarray(steps, float), lo, hi,
+                                  mask)
+        except np.linalg.LinAlgError:
+            return None
+
+    def parameter_jacobian(self, effects, theta, mask=None, sensitivities=True, analytic=False):
         """d z / d x of ``effects``' nonlinear parameters at ``theta`` (their :func:`nl_spec` order, x as in
         :meth:`fit`), the linear parameters solved at every point: columns from the base state's equilibria
-        (:meth:`.effects.DiagnosisModel.perturbed_state`, what :meth:`fit` uses) or, with
-        ``sensitivities=False``, from full solves. Returns (J, names)."""
+        (:meth:`.effects.DiagnosisModel.perturbed_state`) or, with ``sensitivities=False``, from full solves;
+        with ``analytic``, from the base state's frozen-set parameter sensitivities
+        (:meth:`.effects.DiagnosisModel.parameter_sensitivities`, :data:`JACOBIAN` "analytic"). Returns
+        (J, names)."""
         spec = nl_spec(tuple(effects))
         names, steps, lo, hi = self._parameter_space(spec)
         mask = np.ones(self.obs.n, bool) if mask is None else mask
@@ -775,6 +792,12 @@ class Problem:
             return {**full, **dict(zip(names, map(float, xv)))}
 
         base = self.evaluate(th(x), effects, mask)
+
+        if analytic:
+            J = self._analytic_jacobian(base, effects, names, steps, th, x, lo, hi, mask)
+            if J is None:
+                raise ValueError(f"no frozen-set sensitivities for {effects} at {theta}")
+            return J, names
 
         def column(xv):
             if not sensitivities:
