@@ -170,3 +170,15 @@ def test_fit_with_the_analytic_jacobian_reaches_the_difference_fits_minimum(monk
     for name in ("a_x", "a_y", "factor"):
         assert abs(analytic.theta[name] - difference.theta[name]) < 0.2 * se[name], name
     assert solves_a < solves_d
+
+
+def test_fewer_directions_give_the_same_rows():
+    """The kernel's first 4, 6 or 7 directions are the same numbers as with all 9 (the rest zero)."""
+    bearing = JournalBearing(tilt_x=3e-4, tilt_y=-2e-4, z_offset=-0.015, p_end_1=2e4)
+    r, v = np.array([[50e-6, -60e-6], [52e-6, -60e-6]]), np.array([[0.0, 0.0], [1e-4, 0.0]])
+    full = bearing.force_derivatives(r, v, 150.0)[1]
+    for n in (4, 6, 7):
+        part = bearing.force_derivatives(r, v, 150.0, directions=n)[1]
+        assert np.array_equal(part[:, :n], full[:, :n]) and not np.any(part[:, n:])
+    with pytest.raises(ValueError, match="directions"):
+        bearing.force_derivatives(r, v, 150.0, directions=5)

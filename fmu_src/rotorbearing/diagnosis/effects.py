@@ -421,6 +421,9 @@ class DiagnosisModel:
         for j, name in enumerate(names):
             if name in ("a_x", "a_y"):
                 da["xy".index(name[-1]), j] = 1.0
+        # the kernel's directions: position and velocity (4), the tilt (6), the viscosity (7), the end pressures (9)
+        moved = np.flatnonzero(np.any(dinputs != 0, axis=(0, 1)))
+        directions = (4, 6, 6, 7, 9, 9)[1 + int(moved.max())] if moved.size else 4
         h_r = self.secant_step * self.rig.radial_clearance_m
         out = {}
         for s in sorted(state.r, reverse=True):
@@ -444,7 +447,8 @@ class DiagnosisModel:
             for k, T in enumerate(system.rotor.bearing_ports):
                 src = system.force_sources[k]
                 if src == k:
-                    solved[k] = system.bearings[k].force_derivatives(q @ T.T, qd @ T.T, omega, system.a)[1]
+                    solved[k] = system.bearings[k].force_derivatives(q @ T.T, qd @ T.T, omega, system.a,
+                                                                     directions)[1]
                     self.n_force_evaluations += len(q)
                     g = solved[k]
                 else:

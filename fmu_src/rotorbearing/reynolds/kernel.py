@@ -405,9 +405,10 @@ def _evaluate_directions(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, de
 def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
                z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, nx, ny, P, p_q,
                L, first, ptr, idx, m, dF, n_dir, end_1, end_2):
-    """dF/d(r_x, r_y, v_x, v_y) with the cavitation set frozen (eq. 17), into dF (4, 2); with ``n_dir`` = 9
-    also (rows 4-8) dF/d(tilt_x, tilt_y) at fixed mid-plane e0, dF/d viscosity and dF/d(p_end_1, p_end_2)
-    (``end_1``, ``end_2``: 1.0 on each end's nodes), the parameter sensitivities of the diagnosis's fits.
+    """dF/d(r_x, r_y, v_x, v_y) with the cavitation set frozen (eq. 17), into dF (4, 2); with ``n_dir`` 6, 7 or 9
+    also (rows 4-8, as far as ``n_dir``) dF/d(tilt_x, tilt_y) at fixed mid-plane e0, dF/d viscosity and
+    dF/d(p_end_1, p_end_2) (``end_1``, ``end_2``: 1.0 on each end's nodes), the parameter sensitivities of the
+    diagnosis's fits.
 
     dP_F = A_FF^-1 (db_F - dA_F. P), dF = dW P + W dP.  The point derivatives of h, v1,
     dh/dt and the normal are the chain rule through eqs. 8-12 (forward mode, written out:
@@ -442,7 +443,7 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
                 for j in range(8):
                     acc += G_flat[q, i * 8 + j] * Pe[j]
                 GP[q, i] = acc
-        if n_dir > 4:
+        if n_dir > 7:
             for i in range(8):
                 Ee[0, i] = end_1[elements[e, i]]
                 Ee[1, i] = end_2[elements[e, i]]
@@ -504,9 +505,11 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
                     gp = GP[q, i]
                     for d in range(2):  # tilt: the position's derivative times z
                         rhs_e[i, 4 + d] += z * (dcou[d] * dny_i + dsqz[d] * n_i - dk[d] * gp)
-                    rhs_e[i, 6] += k_q / viscosity * gp  # -dk P with dk = -k / mu
-                    rhs_e[i, 7] -= k_q * GE[0, q, i]
-                    rhs_e[i, 8] -= k_q * GE[1, q, i]
+                    if n_dir > 6:
+                        rhs_e[i, 6] += k_q / viscosity * gp  # -dk P with dk = -k / mu
+                    if n_dir > 7:
+                        rhs_e[i, 7] -= k_q * GE[0, q, i]
+                        rhs_e[i, 8] -= k_q * GE[1, q, i]
         for i in range(8):
             fi = free_index[elements[e, i]]
             if fi >= 0:
@@ -514,7 +517,7 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
                     rhs_free[fi, d] += rhs_e[i, d]
     # solve with the final factor; free nodes outside the set stay cavitated (dP = 0)
     dP = np.zeros((n_nodes, n_dir))
-    if n_dir > 4:
+    if n_dir > 7:
         for i in range(n_nodes):
             dP[i, 7] = end_1[i]
             dP[i, 8] = end_2[i]
@@ -561,11 +564,11 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
 @njit(cache=True)
 def derivatives_at_states(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity,
                           z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order,
-                          env_first, env_ptr, p_dirichlet, end_1, end_2, active):
-    """Forces (eq. 13) and their frozen-set derivatives in the 9 directions of :func:`_linearize` (r_x, r_y,
-    v_x, v_y, tilt_x, tilt_y, viscosity, p_end_1, p_end_2) at the states (e0[k], v[k]), as consecutive
-    :func:`evaluate` calls from the warm start ``active`` solve them (each state's LCP starts from the
-    previous state's set).  ``active``: the last converged state's set on exit.
+                          env_first, env_ptr, p_dirichlet, end_1, end_2, active, n_dir):
+    """Forces (eq. 13) and their frozen-set derivatives in the first ``n_dir`` (4, 6, 7 or 9) directions of
+    :func:`_linearize` (r_x, r_y, v_x, v_y, tilt_x, tilt_y, viscosity, p_end_1, p_end_2; the rest zero) at the
+    states (e0[k], v[k]), as consecutive :func:`evaluate` calls from the warm start ``active`` solve them (each
+    state's LCP starts from the previous state's set).  ``active``: the last converged state's set on exit.
 
     Returns (status, n_converged, forces (n, 2), dF (n, 9, 2))."""
     n = e0.shape[0]
@@ -575,11 +578,11 @@ def derivatives_at_states(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosi
         status, _, _, _, _, _, force, dF = _evaluate_directions(
             e0[k, 0], e0[k, 1], tilt_x, tilt_y, v[k, 0], v[k, 1], omega, R1, R2, density, viscosity, z_q, cos_phi,
             sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order, env_first, env_ptr, p_dirichlet,
-            active, 9, end_1, end_2)
+            active, n_dir, end_1, end_2)
         if status != STATUS_OK:
             return status, k, forces, dF_all
         forces[k] = force
-        dF_all[k] = dF
+        dF_all[k, :n_dir] = dF[:n_dir]
     return STATUS_OK, n, forces, dF_all
 
 
