@@ -116,6 +116,8 @@ def main(argv=None):
     JB.evaluate = wrap(JB.evaluate, lambda *a, **k: 1)
     if hasattr(JB, "forces"):  # the batch of force solves (2026-12-18 on): one solve per state
         JB.forces = wrap(JB.forces, lambda r_points, *a, **k: len(r_points))
+    if hasattr(JB, "force_derivatives"):  # the analytic Jacobian's states (2026-12-25 on): one solve per state
+        JB.force_derivatives = wrap(JB.force_derivatives, lambda r_points, *a, **k: len(r_points))
     from rotorbearing.diagnosis import diagnose
 
     whole = defaultdict(lambda: [0, 0.0])  # phase -> [calls, exclusive CPU s]

@@ -2,7 +2,7 @@
 
 Each diagnosis runs in a fresh interpreter of its own (the bearing kernel is chosen per process with
 ``ROTORBEARING_KERNEL``, the reuse of warm starts with ``ROTORBEARING_DIAGNOSIS_REUSE``, the fits' Jacobian
-with ``ROTORBEARING_DIAGNOSIS_SENSITIVITIES``, the orbit correction with ``ROTORBEARING_ORBIT_METHOD``, the
+with ``ROTORBEARING_DIAGNOSIS_SENSITIVITIES`` or ``ROTORBEARING_JACOBIAN``, the orbit correction with ``ROTORBEARING_ORBIT_METHOD``, the
 search's brief fits' Jacobian updates with ``ROTORBEARING_SEARCH_JACOBIAN``; "old path" is the diagnosis
 without the first three and with full finite-difference Jacobians in the search; "search with Broyden": the
 option ``ROTORBEARING_SEARCH_JACOBIAN=broyden``), one after the other on the same folder, so the printed ratios are measured
@@ -32,8 +32,10 @@ print(json.dumps(dict(wall_s=time.perf_counter() - t0, cpu_s=usage.ru_utime + us
 
 #: (label, bearing kernel, reuse of warm starts[, further environment]) of every row, the first the reference
 #: of the ratios; "Jacobian from equilibria": the option ROTORBEARING_DIAGNOSIS_SENSITIVITIES=1; "before
-#: 2026-12-18": the orbit correction by a time-domain run (docs/performance.md, "Diagnosis")
+#: 2026-12-18": the orbit correction by a time-domain run (docs/performance.md, "Diagnosis"); "analytic Jacobian":
+#: ROTORBEARING_JACOBIAN=analytic, the fits' Jacobian from the frozen-set parameter sensitivities
 PATHS = (("compiled", "compiled", True),
+         ("compiled, analytic Jacobian", "compiled", True, dict(ROTORBEARING_JACOBIAN="analytic")),
          ("compiled, search with Broyden", "compiled", True, dict(ROTORBEARING_SEARCH_JACOBIAN="broyden")),
          ("compiled, Jacobian from equilibria", "compiled", True, dict(ROTORBEARING_DIAGNOSIS_SENSITIVITIES="1")),
          ("compiled, before 2026-12-18", "compiled", True, dict(ROTORBEARING_ORBIT_METHOD="time-domain")),
