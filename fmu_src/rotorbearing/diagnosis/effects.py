@@ -271,8 +271,10 @@ class DiagnosisModel:
         """Plain data of the warm starts (equilibria and cavitation sets per speed), for :meth:`set_guesses`."""
         if not self.reuse:
             return {}
+        # the sets as bool arrays: the sweep layer encodes an array in one call (a list of bools, element by
+        # element: 2 million calls in a diagnosis), and set_guesses reads either
         return dict(r={repr(s): [float(x) for x in r] for s, r in self._guess.items()},
-                    active={repr(s): [None if a is None else a.tolist() for a in sets]
+                    active={repr(s): [None if a is None else np.array(a, bool) for a in sets]
                             for s, sets in self._active.items()})
 
     def set_guesses(self, data: dict | None):
