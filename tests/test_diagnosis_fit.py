@@ -187,6 +187,7 @@ def test_broyden_fit_reaches_the_full_jacobian_fits_minimum(problem_and_start, m
     from rotorbearing.diagnosis import fit as fit_module
 
     problem, start = problem_and_start
+    monkeypatch.setattr(fit_module, "JACOBIAN", "difference")  # Broyden against finite differences
     full = problem.fit((), start, max_iter=30)
     calls = {"n": 0}
     fd = fit_module.finite_difference_jacobian

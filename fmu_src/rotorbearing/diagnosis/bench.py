@@ -32,16 +32,17 @@ print(json.dumps(dict(wall_s=time.perf_counter() - t0, cpu_s=usage.ru_utime + us
 
 #: (label, bearing kernel, reuse of warm starts[, further environment]) of every row, the first the reference
 #: of the ratios; "Jacobian from equilibria": the option ROTORBEARING_DIAGNOSIS_SENSITIVITIES=1; "before
-#: 2026-12-18": the orbit correction by a time-domain run (docs/performance.md, "Diagnosis"); "analytic Jacobian":
-#: ROTORBEARING_JACOBIAN=analytic, the fits' Jacobian from the frozen-set parameter sensitivities
+#: 2026-12-18": the orbit correction by a time-domain run (docs/performance.md, "Diagnosis"); "difference
+#: Jacobian": ROTORBEARING_JACOBIAN=difference, the fits' Jacobian by differences of full solves (before 2026-12-25)
 PATHS = (("compiled", "compiled", True),
-         ("compiled, analytic Jacobian", "compiled", True, dict(ROTORBEARING_JACOBIAN="analytic")),
+         ("compiled, difference Jacobian", "compiled", True, dict(ROTORBEARING_JACOBIAN="difference")),
          ("compiled, search with Broyden", "compiled", True, dict(ROTORBEARING_SEARCH_JACOBIAN="broyden")),
-         ("compiled, Jacobian from equilibria", "compiled", True, dict(ROTORBEARING_DIAGNOSIS_SENSITIVITIES="1")),
+         ("compiled, Jacobian from equilibria", "compiled", True,
+          dict(ROTORBEARING_DIAGNOSIS_SENSITIVITIES="1", ROTORBEARING_JACOBIAN="difference")),
          ("compiled, before 2026-12-18", "compiled", True, dict(ROTORBEARING_ORBIT_METHOD="time-domain")),
          ("compiled, old path", "compiled", False,
           dict(ROTORBEARING_DIAGNOSIS_SENSITIVITIES="0", ROTORBEARING_ORBIT_METHOD="time-domain",
-               ROTORBEARING_SEARCH_JACOBIAN="full")),
+               ROTORBEARING_SEARCH_JACOBIAN="full", ROTORBEARING_JACOBIAN="difference")),
          ("numpy", "numpy", True))
 
 

@@ -1,6 +1,7 @@
 """Fitting: predictions of every observation, frozen corrections, ``scipy.optimize.least_squares`` over the few
-nonlinear parameters (its Jacobian by one-sided differences whose columns come from the base point's equilibria,
-see :meth:`.effects.DiagnosisModel.perturbed_state`), weighted linear least squares for the linear ones.
+nonlinear parameters (its Jacobian from the base state's frozen-set parameter sensitivities, see
+:meth:`.effects.DiagnosisModel.parameter_sensitivities` and :data:`JACOBIAN`), weighted linear least squares for
+the linear ones.
 
 Discretisation. The fits run on a coarse Reynolds mesh (default 16 x 3) plus a frozen correction
 ``prediction(fine mesh) - prediction(coarse mesh)`` computed at the current parameters on a fine mesh
@@ -71,14 +72,15 @@ ORBIT_METHOD = os.environ.get("ROTORBEARING_ORBIT_METHOD", "collocation").strip(
 #: and the case is lost (docs/performance.md, "Diagnosis", 2026-12-18)
 JACOBIAN_FROM_SENSITIVITIES = os.environ.get("ROTORBEARING_DIAGNOSIS_SENSITIVITIES", "0").strip().lower() in (
     "1", "true", "yes", "on")
-#: how the fits' Jacobian columns are made (``ROTORBEARING_JACOBIAN``): "difference" (the default: one-sided
-#: differences of full solves, or of :meth:`.effects.DiagnosisModel.perturbed_state` with
-#: :data:`JACOBIAN_FROM_SENSITIVITIES`) or "analytic" (the base state's frozen-set parameter sensitivities,
-#: :meth:`.effects.DiagnosisModel.parameter_sensitivities`: one kernel call of 9 states per bearing and speed
-#: for all columns, then each column's prediction from the state extrapolated to first order; no solve per
-#: column). Where the sensitivities do not apply (a tangent model, an effect moving other bearing options,
-#: a film closing within the secant's step) the column falls back to "difference"
-JACOBIAN = os.environ.get("ROTORBEARING_JACOBIAN", "difference").strip().lower()
+#: how the fits' Jacobian is made (``ROTORBEARING_JACOBIAN``): "analytic" (the default since 2026-12-25: the base
+#: state's frozen-set parameter sensitivities, :meth:`.effects.DiagnosisModel.parameter_sensitivities`, one
+#: kernel call of 9 states per bearing and speed for all columns, then each column from the state extrapolated
+#: to first order; no solve per column) or "difference" (the earlier path: one-sided differences of full solves,
+#: or of :meth:`.effects.DiagnosisModel.perturbed_state` with :data:`JACOBIAN_FROM_SENSITIVITIES`). Where the
+#: sensitivities do not apply (a tangent model, an effect moving other bearing options, a film closing within
+#: the secant's step) the Jacobian falls back to "difference" (docs/performance.md, "Diagnosis", 2026-12-25
+#: (analytic Jacobian))
+JACOBIAN = os.environ.get("ROTORBEARING_JACOBIAN", "analytic").strip().lower()
 JACOBIANS = ("difference", "analytic")
 #: the analytic Jacobian's column step, relative to the parameters' finite-difference steps: its columns
 #: difference an exactly linear state (no Newton tolerance in them), so the step can be small
