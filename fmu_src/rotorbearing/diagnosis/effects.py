@@ -137,6 +137,7 @@ class DiagnosisModel:
         self._active: dict = {}  # per speed: each bearing's cavitation set at the last equilibrium there
         self.reuse = reuse_enabled()
         self._states: OrderedDict = OrderedDict()  # the last few solved states (see :meth:`solve`)
+        self._prediction = None  # (theta, names, r, sensitivities) of :meth:`predict_equilibria`
         self.n_state_reuses = 0
         self.n_force_evaluations = 0
 
@@ -322,7 +323,7 @@ class DiagnosisModel:
         a = np.array([theta["a_x"], theta["a_y"]])
         for s in sorted(set(float(x) for x in speeds), reverse=True):
             omega = 2 * math.pi * s
-            guesses = [g for g in (self._guess.get(s), prev, a) if g is not None]
+            guesses = [g for g in (self._predicted_equilibrium(theta, s), self._guess.get(s), prev, a) if g is not None]
             last = None
             for g in guesses:
                 self._set_warm_start(theta, s)
@@ -346,6 +347,32 @@ class DiagnosisModel:
         return ModelState(theta, r_out, K_out, D_out, Kt_out, set(coefficient_speeds) & set(r_out))
 
     # -- parameter sensitivities ------------------------------------------------------------------
+    def predict_equilibria(self, state: ModelState | None, sensitivities=None, names=()):
+        """Start the next solves' Newton at ``state``'s equilibria moved to first order by ``sensitivities``
+        (:meth:`parameter_sensitivities` with respect to ``names``): at parameters that differ from
+        ``state.theta`` only in ``names`` the start is ``r + dr (x - x0)``, an O(|x - x0|^2) guess instead of
+        the last solve's O(|x - x_last|), so Newton needs about one iteration less (a fit's trial steps after
+        its analytic Jacobian). ``state=None`` clears it. The start only changes where Newton begins; its
+        tolerance decides the answer."""
+        if state is None or sensitivities is None:
+            self._prediction = None
+            return
+        self._prediction = (dict(state.theta), tuple(names), state.r, sensitivities)
+
+    def _predicted_equilibrium(self, theta, speed):
+        """The start of :meth:`predict_equilibria` at ``speed`` for ``theta``, or None where it does not apply."""
+        prediction = getattr(self, "_prediction", None)
+        if prediction is None:
+            return None
+        theta0, names, r0, sens = prediction
+        if speed not in r0 or theta.keys() != theta0.keys():
+            return None
+        for key, value in theta.items():
+            if key not in names and value != theta0[key]:
+                return None
+        dx = np.array([float(theta[n]) - float(theta0[n]) for n in names])
+        return r0[speed] + sens[speed][0] @ dx
+
     def perturbed_state(self, state: ModelState, theta) -> ModelState:
         """The state at the nearby parameters ``theta`` from ``state``'s equilibria, without a Newton solve
         of its own: at every speed one Newton step of the equilibrium at ``theta`` from ``state``'s r,

@@ -82,6 +82,9 @@ JACOBIAN_FROM_SENSITIVITIES = os.environ.get("ROTORBEARING_DIAGNOSIS_SENSITIVITI
 #: (analytic Jacobian))
 JACOBIAN = os.environ.get("ROTORBEARING_JACOBIAN", "analytic").strip().lower()
 JACOBIANS = ("difference", "analytic")
+#: whether the trial steps after an analytic Jacobian start their Newton at the equilibria moved to first order
+#: (:meth:`.effects.DiagnosisModel.predict_equilibria`; ``ROTORBEARING_PREDICTED_STARTS=0``: at the last solve's)
+PREDICTED_STARTS = os.environ.get("ROTORBEARING_PREDICTED_STARTS", "1").strip().lower() not in ("0", "false", "no", "off")
 #: the analytic Jacobian's column step, relative to the parameters' finite-difference steps: its columns
 #: difference an exactly linear state (no Newton tolerance in them), so the step can be small
 ANALYTIC_COLUMN_STEP = 1e-3
@@ -713,6 +716,7 @@ class Problem:
         # units, the decisions work on differences of ~10 (BIC) and ~9 (held-out), so a relative decrease
         # below tol / 10 changes no verdict.
         x_start = x
+        self.model.predict_equilibria(None)  # no Newton start from another fit's Jacobian
         while True:
             try:
                 res = scipy.optimize.least_squares(residuals, x_start, jac=jacobian, bounds=(lo, hi), method="trf",
@@ -729,6 +733,7 @@ class Problem:
             # Jacobian, so go on from there with one (the same point: no accepted step, the budget unchanged)
             jacobians.update(J=None, n=jacobians["n"] - 1)
             x_start = x_end
+        self.model.predict_equilibria(None)
         x = np.clip(x_end, lo, hi)
         if not np.array_equal(last["x"], x_end):
             last["ev"] = ev(x_end)
@@ -766,6 +771,8 @@ class Problem:
             sens = self.model.parameter_sensitivities(base.state, th(x), names, steps)
         except (ValueError, BearingInputError, RuntimeError, np.linalg.LinAlgError):
             return None
+        if PREDICTED_STARTS:
+            self.model.predict_equilibria(base.state, sens, names)  # the trial steps' Newton starts
         x0 = np.array(x, float)
 
         def extrapolated(xp):
