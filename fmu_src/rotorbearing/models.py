@@ -50,6 +50,7 @@ spectral time derivatives, Newton with the bearings' K_f, D_f at every sample), 
 """
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass
@@ -155,6 +156,20 @@ class RotorBearingSystem:
             return True
         mirrored = dict(pk, p_end_1=pk["p_end_2"], p_end_2=pk["p_end_1"])
         return zj == -zk and pj == mirrored
+
+    def at(self, omega: float, misalignment_m) -> "RotorBearingSystem":
+        """This rotor on the same bearings at another speed and misalignment: a new system that shares the
+        rotor, the bearing instances (their warm starts) and the mirror shortcut's sources, which depend on
+        neither (what the constructor would give, without its comparisons of the bearings)."""
+        a = np.asarray(misalignment_m, dtype=float).reshape(-1)
+        if a.size != 2 or not np.all(np.isfinite(a)):
+            raise ValueError(f"misalignment_m must be two finite numbers, got {misalignment_m!r}")
+        omega = float(omega)
+        if not math.isfinite(omega):
+            raise ValueError(f"omega must be finite, got {omega}")
+        other = copy.copy(self)
+        other.a, other.omega, other.n_force_evaluations = a, omega, 0
+        return other
 
     @property
     def force_sources(self) -> tuple[int, ...]:

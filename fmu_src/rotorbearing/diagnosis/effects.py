@@ -178,29 +178,29 @@ class DiagnosisModel:
             self._bearings.move_to_end(key)
             return self._bearings[key]
         model = build_model(self.rig, self.rotor, effects=self.effect_parameters(theta), mesh=self.mesh)
-        mirror = model.system(0.0).force_sources == (0, 0)
-        self._bearings[key] = (model, mirror)
+        template = model.system(0.0)
+        self._bearings[key] = (model, template.force_sources == (0, 0), template)
         while len(self._bearings) > 12:
             self._bearings.popitem(last=False)
-        return model, mirror
+        return self._bearings[key]
 
     def bearings(self, theta):
         """(the pair of JournalBearings of ``theta``'s effects, True if they are mirror images), cached."""
-        model, mirror = self._model(theta)
+        model, mirror, _ = self._model(theta)
         return model.bearings, mirror
 
     def system(self, theta, omega) -> RotorBearingSystem:
         """The Laval rotor on ``theta``'s bearings at misalignment (a_x, a_y), speed ``omega`` (rad/s); the same
         object for the same model, speed and misalignment (a system holds no state but its counter
         ``n_force_evaluations``, which is zeroed here: callers read it after their solves)."""
-        model = self._model(theta)[0]
+        model, _, template = self._model(theta)
         key = (id(model), float(omega), float(theta["a_x"]), float(theta["a_y"]))
         hit = self._systems.get(key)
         if hit is not None and hit[0] is model:
             self._systems.move_to_end(key)
             hit[1].n_force_evaluations = 0
             return hit[1]
-        system = model.system(omega, (theta["a_x"], theta["a_y"]))
+        system = template.at(omega, (theta["a_x"], theta["a_y"]))
         self._systems[key] = (model, system)
         while len(self._systems) > 64:
             self._systems.popitem(last=False)
