@@ -182,3 +182,13 @@ def test_fewer_directions_give_the_same_rows():
         assert np.array_equal(part[:, :n], full[:, :n]) and not np.any(part[:, n:])
     with pytest.raises(ValueError, match="directions"):
         bearing.force_derivatives(r, v, 150.0, directions=5)
+
+
+def test_force_derivatives_name_a_bad_value():
+    from rotorbearing.bearing import BearingInputError
+
+    bearing = JournalBearing()
+    with pytest.raises(BearingInputError, match="v must be finite"):
+        bearing.force_derivatives([[1e-5, 0.0]], [[np.nan, 0.0]], 100.0)
+    with pytest.raises(BearingInputError, match="omega"):
+        bearing.force_derivatives([[1e-5, 0.0]], [[0.0, 0.0]], np.inf)

@@ -415,9 +415,11 @@ class JournalBearing:
         if r_points.shape != v_points.shape:
             raise BearingInputError(f"r_points and v_points differ in shape: {r_points.shape}, {v_points.shape}")
         _, _, omega_, a_ = self._validated((0.0, 0.0), (0.0, 0.0), omega, a)
+        finite = np.isfinite(r_points).all(axis=1) & np.isfinite(v_points).all(axis=1)
         e0 = np.empty_like(r_points)
-        for i in range(r_points.shape[0]):
-            r_, v_, _, _ = self._validated(r_points[i], v_points[i], omega, a)
+        for i, r_ in enumerate(r_points.tolist()):
+            if not finite[i]:
+                self._validated(r_points[i], v_points[i], omega, a)  # names the bad value
             e0[i] = self._check_film(r_, a_)[1]
         if not hasattr(self, "_end_indicators"):
             ends = np.zeros((2, self.mesh.n_nodes))

@@ -289,6 +289,7 @@ class Problem:
         obs = self.obs
         pred = np.full(obs.n, np.nan)
         ref = obs.reference_speed
+        coefficients = {}  # per speed: the four mean coefficients, computed once
         for i in np.flatnonzero(mask):
             k = obs.kind[i]
             if k == "eq":
@@ -296,7 +297,9 @@ class Problem:
                 pred[i] = (state.r[s] - state.r[ref])[0 if name == "x" else 1]
             elif k == "coef":
                 s, name = obs.component[i]
-                pred[i] = mean_coefficients(0.5 * state.K[s], 0.5 * state.D[s])[_COEF_INDEX[name]]
+                if s not in coefficients:
+                    coefficients[s] = mean_coefficients(0.5 * state.K[s], 0.5 * state.D[s])
+                pred[i] = coefficients[s][_COEF_INDEX[name]]
         B1 = B3 = None
         if obs.has_orbit() and any(obs.kind[i] == "orbit" for i in np.flatnonzero(mask)):
             B1, B3 = model.orbit_bases(state, obs.orbit_speed)
