@@ -383,3 +383,24 @@ def test_periodic_orbit_equals_the_time_integration_after_its_transient():
         for a, b in zip(h_po[n], h_td[n]):
             assert abs(a - b) < 5e-4 * size, (n, abs(a - b) / size)  # measured: <= 1.2e-4
     assert abs(h_po["mean"] - h_td["mean"]) < 5e-4 * size
+
+
+def test_system_at_another_speed_and_misalignment_equals_a_new_system():
+    """RotorBearingSystem.at moves a system to another speed and misalignment: the same forces, K, D and mirror
+    shortcut as the constructor's system, bit for bit; bad values named."""
+    from rotorbearing.models import RotorBearingSystem, build_bearings
+    from rotorbearing.rig import TABLE_1
+    from rotorbearing.rotors import LavalRotor
+
+    rotor = LavalRotor(TABLE_1)
+    moved = RotorBearingSystem(rotor, build_bearings(TABLE_1), (0.0, 0.0), 10.0).at(120.0, (-20e-6, 10e-6))
+    fresh = RotorBearingSystem(rotor, build_bearings(TABLE_1), (-20e-6, 10e-6), 120.0)
+    assert moved.force_sources == fresh.force_sources and moved.n_force_evaluations == 0
+    q = np.array([30e-6, -60e-6])
+    for a, b in zip(moved.bearing_results(q), fresh.bearing_results(q)):
+        assert np.array_equal(a.force, b.force) and np.array_equal(a.stiffness, b.stiffness)
+        assert np.array_equal(a.damping, b.damping)
+    with pytest.raises(ValueError, match="misalignment_m"):
+        moved.at(120.0, (np.nan, 0.0))
+    with pytest.raises(ValueError, match="omega"):
+        moved.at(np.inf, (0.0, 0.0))

@@ -104,6 +104,17 @@ class EquilibriumError(RuntimeError):
 
 
 # ----------------------------------------------------------------------------- system
+def _operating_point(misalignment_m, omega) -> tuple[np.ndarray, float]:
+    """(a, omega) of a system, checked: two finite numbers (m) and a finite speed (rad/s)."""
+    a = np.asarray(misalignment_m, dtype=float).reshape(-1)
+    if a.size != 2 or not np.all(np.isfinite(a)):
+        raise ValueError(f"misalignment_m must be two finite numbers, got {misalignment_m!r}")
+    omega = float(omega)
+    if not math.isfinite(omega):
+        raise ValueError(f"omega must be finite, got {omega}")
+    return a, omega
+
+
 class RotorBearingSystem:
     """A rotor structural model with one journal bearing per bearing port, at fixed speed.
 
@@ -122,12 +133,7 @@ class RotorBearingSystem:
             raise ValueError(f"rotor has {rotor.n_bearings} bearing ports but {len(bearings)} bearings were given")
         if len({id(b) for b in bearings}) != len(bearings):
             raise ValueError("use one JournalBearing instance per bearing (each keeps its own warm start)")
-        a = np.asarray(misalignment_m, dtype=float).reshape(-1)
-        if a.size != 2 or not np.all(np.isfinite(a)):
-            raise ValueError(f"misalignment_m must be two finite numbers, got {misalignment_m!r}")
-        omega = float(omega)
-        if not math.isfinite(omega):
-            raise ValueError(f"omega must be finite, got {omega}")
+        a, omega = _operating_point(misalignment_m, omega)
         self.rotor = rotor
         self.bearings = bearings
         self.a = a
@@ -161,12 +167,7 @@ class RotorBearingSystem:
         """This rotor on the same bearings at another speed and misalignment: a new system that shares the
         rotor, the bearing instances (their warm starts) and the mirror shortcut's sources, which depend on
         neither (what the constructor would give, without its comparisons of the bearings)."""
-        a = np.asarray(misalignment_m, dtype=float).reshape(-1)
-        if a.size != 2 or not np.all(np.isfinite(a)):
-            raise ValueError(f"misalignment_m must be two finite numbers, got {misalignment_m!r}")
-        omega = float(omega)
-        if not math.isfinite(omega):
-            raise ValueError(f"omega must be finite, got {omega}")
+        a, omega = _operating_point(misalignment_m, omega)
         other = copy.copy(self)
         other.a, other.omega, other.n_force_evaluations = a, omega, 0
         return other
