@@ -192,3 +192,45 @@ def test_force_derivatives_name_a_bad_value():
         bearing.force_derivatives([[1e-5, 0.0]], [[np.nan, 0.0]], 100.0)
     with pytest.raises(BearingInputError, match="omega"):
         bearing.force_derivatives([[1e-5, 0.0]], [[0.0, 0.0]], np.inf)
+
+
+def _change_clearance(params, z_m, options):
+    options["clearance"] = options["clearance"] + params["delta_clearance_m"]
+
+
+def _side_load(params, t_s, omega, force):
+    return force + params["load_N"]
+
+
+@pytest.mark.parametrize("effect, theta, reason", [
+    (dict(name="clearance_change_toy", parameters=("delta_clearance_m", "m", "delta_clearance", 1e-7, (-50e-6, 50e-6)),
+          bearing_options=_change_clearance), dict(delta_clearance=5e-6), "clearance"),
+    (dict(name="side_load_toy", parameters=("load_N", "N", "load", 0.1, (-50.0, 50.0)), add_external_force=_side_load),
+     dict(load=5.0), "external force"),
+])
+def test_effects_outside_the_sensitivities_fall_back_to_differences(model, effect, theta, reason):
+    """A registered effect whose parameter moves a bearing option the kernel does not differentiate (here the
+    clearance), or acts through an external force, gets no frozen-set sensitivity (never a zero or wrong
+    column): parameter_sensitivities says why, and the fit's Jacobian is the finite-difference one."""
+    from rotorbearing import effects as registry
+    from rotorbearing.diagnosis.fit import Problem
+    from rotorbearing.datafolder import read_folder
+    from rotorbearing.diagnosis.gap import build_observations
+
+    name, unit, model_name, step, bounds = effect["parameters"]
+    entry = registry.Effect(
+        name=effect["name"], parameters=(registry.Parameter(name, unit, 0.0, model_name=model_name, fd_step=step,
+                                                            search_bounds=bounds),),
+        observables=("equilibrium", "coefficients"), description="a test effect",
+        **{k: v for k, v in effect.items() if k in ("bearing_options", "add_external_force")})
+    with registry.registered(entry):
+        full = dict(a_x=-150e-6, a_y=70e-6, **theta)
+        state = model.solve(full, [10.0, 40.0])
+        with pytest.raises(ValueError, match=reason):
+            model.parameter_sensitivities(state, full, list(full), [0.4e-6, 0.4e-6, step])
+        folder = read_folder(ROOT / "models" / "rig_paper_synthetic")
+        problem = Problem(build_observations(folder), folder.rig, fine_mesh=None)
+        with pytest.raises(ValueError, match="no frozen-set sensitivities"):
+            problem.parameter_jacobian((effect["name"],), full, analytic=True)
+        J, names = problem.parameter_jacobian((effect["name"],), full, sensitivities=False)
+        assert np.linalg.norm(J[:, names.index(model_name)]) > 0

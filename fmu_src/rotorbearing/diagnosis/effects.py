@@ -409,20 +409,26 @@ class DiagnosisModel:
         """d(bearing input)/d(theta[name]) per bearing: (n_bearings, len(names), 5) over the inputs
         (tilt_x, tilt_y, viscosity, p_end_1, p_end_2), by a difference of the effects' bearing options over
         ``steps`` (exact: the options are linear in the parameters, e.g. viscosity = nominal x factor). The
-        misalignment a_x, a_y is not a bearing input (it is handled as -d/dr). Raises ValueError if a
-        parameter moves any other option, which the frozen-set sensitivities do not cover."""
+        misalignment a_x, a_y is not a bearing input (it is handled as -d/dr). Raises ValueError (the caller
+        then differences full solves) if a parameter moves any other option, moves none (it acts elsewhere),
+        or belongs to an effect with an external force: the frozen-set sensitivities cover none of these."""
         keys = JournalBearing.DERIVATIVE_DIRECTIONS[4:]
         base = self._bearing_inputs(theta)
         out = np.zeros((len(base), len(names), len(keys)))
+        owner = {p.model_name: e for e in effect_registry.REGISTRY.values() for p in e.nonlinear}
         for j, (name, h) in enumerate(zip(names, steps)):
             if name in ("a_x", "a_y"):
                 continue
+            if name in owner and owner[name].add_external_force is not None:
+                raise ValueError(f"{name} also acts through an external force: no frozen-set sensitivity")
             moved = self._bearing_inputs({**theta, name: float(theta[name]) + float(h)})
             for k, (b0, b1) in enumerate(zip(base, moved)):
-                other = [key for key in b0 if key not in keys and b0[key] != b1.get(key)]
+                other = [key for key in set(b0) | set(b1) if key not in keys and b0.get(key) != b1.get(key)]
                 if other:
                     raise ValueError(f"{name} moves bearing option(s) {other}: no frozen-set sensitivity")
                 out[k, j] = [(b1.get(key, 0.0) - b0.get(key, 0.0)) / float(h) for key in keys]
+            if not np.any(out[:, j]):
+                raise ValueError(f"{name} moves no bearing input here: no frozen-set sensitivity")
         return out
 
     def parameter_sensitivities(self, state: ModelState, theta, names, steps) -> dict:
