@@ -768,8 +768,8 @@ class Problem:
         of the state extrapolated to first order (:meth:`.effects.DiagnosisModel.extrapolated_state`, no
         bearing solve) over :data:`ANALYTIC_COLUMN_STEP` of the parameter's step, so that it is the derivative
         of the prediction to round-off (the prediction is nonlinear in the state: the orbit's dynamic
-        stiffness is inverted). None where the sensitivities do not apply (then the caller differences full
-        solves)."""
+        stiffness is inverted). None where the sensitivities do not apply or a column is exactly zero (then the
+        caller differences full solves)."""
         try:
             sens = self.model.parameter_sensitivities(base.state, th(x), names, steps)
         except (ValueError, BearingInputError, RuntimeError, np.linalg.LinAlgError):
@@ -782,10 +782,15 @@ class Problem:
             state = self.model.extrapolated_state(base.state, sens, th(xp), x0, xp)
             return self._evaluation(state, th(xp), effects, mask, lin0)
         try:
-            return self._jacobian(extrapolated, x0, base, ANALYTIC_COLUMN_STEP * np.asarray(steps, float), lo, hi,
-                                  mask)
+            J = self._jacobian(extrapolated, x0, base, ANALYTIC_COLUMN_STEP * np.asarray(steps, float), lo, hi, mask)
         except np.linalg.LinAlgError:
             return None
+        if not np.all(np.any(J != 0, axis=0)):
+            # a parameter the state does not see to first order here (a full film's end pressure, a tilt at
+            # exactly zero): its exact derivative is 0, which leaves least_squares no step and (J^T J)^-1 no
+            # variance; a difference over the fit's step sees what the parameter does across that step
+            return None
+        return J
 
     def parameter_jacobian(self, effects, theta, mask=None, sensitivities=True, analytic=False):
         """d z / d x of ``effects``' nonlinear parameters at ``theta`` (their :func:`nl_spec` order, x as in
