@@ -221,16 +221,9 @@ class DiagnosisModel:
         one :meth:`JournalBearing.forces` call each (the four velocity states share the film at r, and one whose
         start set is the film's last set costs a back-substitution; every state counts as a bearing solve)."""
         system = self.system(theta, omega)
-        h_r = self.secant_step * self.rig.radial_clearance_m
-        h_v = h_r * max(abs(omega), 1.0)
         # the 8 states in the order (+r_x, -r_x, +v_x, -v_x, +r_y, -r_y, +v_y, -v_y), one batch per bearing
-        q, qd = [], []
-        for j in range(2):
-            e = np.zeros(2)
-            e[j] = 1.0
-            q += [r + e * h_r, r - e * h_r, r, r]
-            qd += [np.zeros(2), np.zeros(2), e * h_v, -e * h_v]
-        F = system.generalized_fluid_forces(np.array(q), np.array(qd)).reshape(2, 4, 2)
+        q, qd, h_r, h_v = self._secant_states(r, omega)
+        F = system.generalized_fluid_forces(q[1:], qd[1:]).reshape(2, 4, 2)
         self.n_force_evaluations += system.n_force_evaluations
         K = -np.column_stack([(F[j, 0] - F[j, 1]) / (2 * h_r) for j in range(2)])
         D = -np.column_stack([(F[j, 2] - F[j, 3]) / (2 * h_v) for j in range(2)])
@@ -459,52 +452,64 @@ class DiagnosisModel:
         # the kernel's directions: position and velocity (4), the tilt (6), the viscosity (7), the end pressures (9)
         moved = np.flatnonzero(np.any(dinputs != 0, axis=(0, 1)))
         directions = (4, 6, 6, 7, 9, 9)[1 + int(moved.max())] if moved.size else 4
-        h_r = self.secant_step * self.rig.radial_clearance_m
         out = {}
         for s in sorted(state.r, reverse=True):
-            omega = 2 * math.pi * s
-            r = state.r[s]
-            secant = s in state.coefficient_speeds
-            h_v = h_r * max(abs(omega), 1.0)
-            q, qd = [r], [np.zeros(2)]
-            if secant:
-                for j in range(2):
-                    e = np.zeros(2)
-                    e[j] = 1.0
-                    q += [r + e * h_r, r - e * h_r, r, r]
-                    qd += [np.zeros(2), np.zeros(2), e * h_v, -e * h_v]
-            q, qd = np.array(q), np.array(qd)
-            system = self.system(theta, omega)
-            self._set_warm_start(theta, s)
-            dF_dq = np.zeros((len(q), 2, 2))  # d F_pair / d q (the states' common shift), per state
-            dF_dth = np.zeros((len(q), 2, p))  # d F_pair / d theta at fixed q
-            solved = {}
-            for k, T in enumerate(system.rotor.bearing_ports):
-                src = system.force_sources[k]
-                if src == k:
-                    solved[k] = system.bearings[k].force_derivatives(q @ T.T, qd @ T.T, omega, system.a,
-                                                                     directions)[1]
-                    self.n_force_evaluations += len(q)
-                    g = solved[k]
-                else:
-                    g = _mirrored_derivatives(solved[src], system.bearings[src], system.bearings[k])
-                dr_rows = g[:, 0:2, :]  # (n, 2 dirs, 2 comps): dF_k/dr_k
-                dF_dq += np.einsum("ca,nic,ib->nab", T, dr_rows, T)
-                # at fixed q: the bearing inputs' moves, and the misalignment's (e0 = r - a: -d/dr)
-                dk = np.einsum("nic,pi->ncp", g[:, 4:9, :], dinputs[k]) - np.einsum("nic,ip->ncp", dr_rows, da)
-                dF_dth += np.einsum("ca,ncp->nap", T, dk)
-            K_t = -dF_dq[0]
-            dr = np.linalg.solve(self.c * np.eye(2) + K_t, dF_dth[0])
-            dK = np.zeros((2, 2, p))
-            dD = np.zeros((2, 2, p))
-            if secant:
-                dF_total = dF_dth + np.einsum("nab,bp->nap", dF_dq, dr)  # (9, 2, p)
-                for j in range(2):
-                    base = 1 + 4 * j
-                    dK[:, j, :] = -(dF_total[base] - dF_total[base + 1]) / (2 * h_r)
-                    dD[:, j, :] = -(dF_total[base + 2] - dF_total[base + 3]) / (2 * h_v)
-            out[s] = (dr, dK, dD)
+            out[s] = self._sensitivities_at(theta, s, state.r[s], s in state.coefficient_speeds, dinputs, da,
+                                            directions)
         return out
+
+    def _secant_states(self, r, omega):
+        """The equilibrium r and the secant's 8 states (+r_x, -r_x, +v_x, -v_x, +r_y, -r_y, +v_y, -v_y) as
+        (positions (9, 2), velocities (9, 2)), the order of :meth:`secant_coefficients`; and h_r, h_v."""
+        h_r = self.secant_step * self.rig.radial_clearance_m
+        h_v = h_r * max(abs(omega), 1.0)
+        q, qd = [r], [np.zeros(2)]
+        for j in range(2):
+            e = np.zeros(2)
+            e[j] = 1.0
+            q += [r + e * h_r, r - e * h_r, r, r]
+            qd += [np.zeros(2), np.zeros(2), e * h_v, -e * h_v]
+        return np.array(q), np.array(qd), h_r, h_v
+
+    def _sensitivities_at(self, theta, speed, r, secant, dinputs, da, directions):
+        """(dr, dK, dD) of :meth:`parameter_sensitivities` at one speed: the pair's force derivatives at the
+        equilibrium r (and, if ``secant``, at the secant's 8 states) with respect to the common shift q of the
+        states and to the parameters at fixed q (``dinputs``: the bearing inputs' moves, ``da``: the
+        misalignment's), then the implicit function theorem and the secant's differences."""
+        omega = 2 * math.pi * speed
+        q, qd, h_r, h_v = self._secant_states(r, omega)
+        if not secant:
+            q, qd = q[:1], qd[:1]
+        p = da.shape[1]
+        system = self.system(theta, omega)
+        self._set_warm_start(theta, speed)
+        dF_dq = np.zeros((len(q), 2, 2))  # d F_pair / d q (the states' common shift), per state
+        dF_dth = np.zeros((len(q), 2, p))  # d F_pair / d theta at fixed q
+        solved = {}
+        for k, T in enumerate(system.rotor.bearing_ports):
+            src = system.force_sources[k]
+            if src == k:
+                solved[k] = system.bearings[k].force_derivatives(q @ T.T, qd @ T.T, omega, system.a, directions)[1]
+                self.n_force_evaluations += len(q)
+                g = solved[k]
+            else:
+                g = _mirrored_derivatives(solved[src], system.bearings[src], system.bearings[k])
+            dr_rows = g[:, 0:2, :]  # (n, 2 dirs, 2 comps): dF_k/dr_k
+            dF_dq += np.einsum("ca,nic,ib->nab", T, dr_rows, T)
+            # at fixed q: the bearing inputs' moves, and the misalignment's (e0 = r - a: -d/dr)
+            dk = np.einsum("nic,pi->ncp", g[:, 4:9, :], dinputs[k]) - np.einsum("nic,ip->ncp", dr_rows, da)
+            dF_dth += np.einsum("ca,ncp->nap", T, dk)
+        K_t = -dF_dq[0]
+        dr = np.linalg.solve(self.c * np.eye(2) + K_t, dF_dth[0])
+        dK = np.zeros((2, 2, p))
+        dD = np.zeros((2, 2, p))
+        if secant:
+            dF_total = dF_dth + np.einsum("nab,bp->nap", dF_dq, dr)  # (9, 2, p)
+            for j in range(2):
+                base = 1 + 4 * j
+                dK[:, j, :] = -(dF_total[base] - dF_total[base + 1]) / (2 * h_r)
+                dD[:, j, :] = -(dF_total[base + 2] - dF_total[base + 3]) / (2 * h_v)
+        return dr, dK, dD
 
     def extrapolated_state(self, state: ModelState, sensitivities: dict, theta, x0, x) -> ModelState:
         """The state at ``theta`` to first order from ``state`` (at the parameters x0) and its
