@@ -86,6 +86,15 @@ def _finite_vector(name, value, size=2):
     return arr
 
 
+def _state_points(r_points, v_points):
+    """Journal positions and velocities of several states as two (n, 2) float arrays of one shape."""
+    r_points = np.asarray(r_points, dtype=float).reshape(-1, 2)
+    v_points = np.asarray(v_points, dtype=float).reshape(-1, 2)
+    if r_points.shape != v_points.shape:
+        raise BearingInputError(f"r_points and v_points differ in shape: {r_points.shape}, {v_points.shape}")
+    return r_points, v_points
+
+
 class JournalBearing:
     """One hydrodynamic journal bearing (Reynolds FE, Q8 elements, Reynolds cavitation as LCP).
 
@@ -155,6 +164,9 @@ class JournalBearing:
         self.kernel = self._choose_kernel(kernel)
         if self.kernel == "compiled":  # the module itself is looked up per call: it does not pickle
             self._kernel_arrays = compiled.kernel_arrays(self.ops, mesh.elements, self.p_dirichlet)
+            # 1.0 on each film end's nodes: the end pressures' direction in force_derivatives
+            self._end_indicators = tuple(np.isin(np.arange(mesh.n_nodes), nodes).astype(float)
+                                         for nodes in (self.ops.end_1, self.ops.end_2))
 
     def _choose_kernel(self, kernel):
         applicable = self.lcp_method == "bpp"
@@ -324,10 +336,7 @@ class JournalBearing:
         position's film, and such a state whose start set is its film's last set costs a back-substitution
         with that set's factor instead of a factorisation (counted in :attr:`n_velocity_backsubstitutions`;
         the states that started from such a factor and needed more pivoting in :attr:`n_velocity_fallbacks`)."""
-        r_points = np.asarray(r_points, dtype=float).reshape(-1, 2)
-        v_points = np.asarray(v_points, dtype=float).reshape(-1, 2)
-        if r_points.shape != v_points.shape:
-            raise BearingInputError(f"r_points and v_points differ in shape: {r_points.shape}, {v_points.shape}")
+        r_points, v_points = _state_points(r_points, v_points)
         if self.kernel != "compiled":
             out = np.empty((r_points.shape[0], 2))
             for i, (r, v) in enumerate(zip(r_points, v_points)):
@@ -346,6 +355,16 @@ class JournalBearing:
                 _, e0 = self._check_film(r_, a_)
                 out[i] = self._run_compiled_kernel(e0, v_, omega_, False)[5]
             return out
+        e0, omega_, bad = self._mid_plane_eccentricities(r_points, v_points, omega, a)
+        if bad is not None:  # the states before it are solved first, as consecutive force() calls do
+            if len(e0) > 0:
+                self._run_states_kernel(e0, v_points[:len(e0)], omega_)
+            raise bad
+        return self._run_states_kernel(e0, v_points, omega_)
+
+    def _mid_plane_eccentricities(self, r_points, v_points, omega, a):
+        """(e0 of the states up to the first bad one, omega, that state's BearingInputError or None): the
+        checks of consecutive :meth:`force` calls (a non-finite value named, a closed film), once per state."""
         _, _, omega_, a_ = self._validated((0.0, 0.0), (0.0, 0.0), omega, a)
         finite = np.isfinite(r_points).all(axis=1) & np.isfinite(v_points).all(axis=1)
         e0 = np.empty_like(r_points)
@@ -354,11 +373,9 @@ class JournalBearing:
                 if not finite[i]:
                     self._validated(r_points[i], v_points[i], omega, a)  # names the bad value, as force() would
                 e0[i] = self._check_film(r_, a_)[1]
-            except BearingInputError:  # the states before it are solved first, as consecutive force() calls do
-                if i > 0:
-                    self._run_states_kernel(e0[:i], v_points[:i], omega_)
-                raise
-        return self._run_states_kernel(e0, v_points, omega_)
+            except BearingInputError as exc:
+                return e0[:i], omega_, exc
+        return e0, omega_, None
 
     def forces_at_velocities(self, r, v_points, omega, a=(0.0, 0.0)) -> np.ndarray:
         """Fluid forces F_f (eq. 13) at one position ``r`` and several velocities (rows of ``v_points``), as
@@ -410,22 +427,10 @@ class JournalBearing:
             raise ValueError(f"directions must be 4, 6, 7 or 9 (the first of DERIVATIVE_DIRECTIONS), got {directions!r}")
         if self.kernel != "compiled":
             raise BearingInputError("force_derivatives needs the compiled kernel (kernel='compiled')")
-        r_points = np.asarray(r_points, dtype=float).reshape(-1, 2)
-        v_points = np.asarray(v_points, dtype=float).reshape(-1, 2)
-        if r_points.shape != v_points.shape:
-            raise BearingInputError(f"r_points and v_points differ in shape: {r_points.shape}, {v_points.shape}")
-        _, _, omega_, a_ = self._validated((0.0, 0.0), (0.0, 0.0), omega, a)
-        finite = np.isfinite(r_points).all(axis=1) & np.isfinite(v_points).all(axis=1)
-        e0 = np.empty_like(r_points)
-        for i, r_ in enumerate(r_points.tolist()):
-            if not finite[i]:
-                self._validated(r_points[i], v_points[i], omega, a)  # names the bad value
-            e0[i] = self._check_film(r_, a_)[1]
-        if not hasattr(self, "_end_indicators"):
-            ends = np.zeros((2, self.mesh.n_nodes))
-            ends[0, self.ops.end_1] = 1.0
-            ends[1, self.ops.end_2] = 1.0
-            self._end_indicators = (ends[0].copy(), ends[1].copy())
+        r_points, v_points = _state_points(r_points, v_points)
+        e0, omega_, bad = self._mid_plane_eccentricities(r_points, v_points, omega, a)
+        if bad is not None:
+            raise bad
         active = self._start_set()
         kernel = compiled.load_kernel()
         status, n_done, forces, dF = kernel.derivatives_at_states(

@@ -354,7 +354,7 @@ class DiagnosisModel:
 
     def _predicted_equilibrium(self, theta, speed):
         """The start of :meth:`predict_equilibria` at ``speed`` for ``theta``, or None where it does not apply."""
-        prediction = getattr(self, "_prediction", None)
+        prediction = self._prediction
         if prediction is None:
             return None
         theta0, names, r0, sens = prediction

@@ -51,6 +51,43 @@ def _kinematics(e_x, e_y, de_x, de_y, omega, c, s, R1, R2):
     return R2 - h1, v1, dh_dt, normal_x, normal_y
 
 
+@njit(cache=True, inline="always")
+def _element_matrix(kq, G_flat, Ae):
+    """The element Poiseuille matrix (eq. 3) into ``Ae`` (64,): sum over the points q of k_q G_q."""
+    nq = kq.shape[0]
+    for k in range(64):
+        Ae[k] = kq[0] * G_flat[0, k]
+    for q in range(1, nq):
+        kk = kq[q]
+        for k in range(64):
+            Ae[k] += kk * G_flat[q, k]
+
+
+@njit(cache=True, inline="always")
+def _element_load(q, couette, squeeze, N, dN_dy, be):
+    """Point q's Couette and squeeze terms (eqs. 3, 8-12) into the element load vector ``be`` (8,); the first
+    point sets it."""
+    if q == 0:
+        for i in range(8):
+            be[i] = couette * dN_dy[q, i] + squeeze * N[q, i]
+    else:
+        for i in range(8):
+            be[i] += couette * dN_dy[q, i] + squeeze * N[q, i]
+
+
+@njit(cache=True, inline="always")
+def _kernel_products(G_flat, values, out):
+    """``out[q, i] = sum_j G_q[i, j] values[j]`` (nq, 8): the Poiseuille kernel at every point times an element's
+    nodal values (its pressures, or an end's indicator)."""
+    nq = G_flat.shape[0]
+    for q in range(nq):
+        for i in range(8):
+            acc = 0.0
+            for j in range(8):
+                acc += G_flat[q, i * 8 + j] * values[j]
+            out[q, i] = acc
+
+
 @njit(cache=True)
 def _cholesky_solve(L, first, ptr, x):
     """Solve L L^T X = X in place for the columns of x (m, k); L lower triangular in envelope storage:
@@ -292,20 +329,8 @@ def _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, visc
             nx[e, q] = n_x
             ny[e, q] = n_y
             kq[q] = density * hh * hh * hh * inv12
-            couette = half_rho * hh * v1 * weights[q]
-            squeeze = -density * dh_dt * weights[q]
-            if q == 0:
-                for i in range(8):
-                    be[i] = couette * dN_dy[q, i] + squeeze * N[q, i]
-            else:
-                for i in range(8):
-                    be[i] += couette * dN_dy[q, i] + squeeze * N[q, i]
-        for k in range(64):
-            Ae[k] = kq[0] * G_flat[0, k]
-        for q in range(1, nq):
-            kk = kq[q]
-            for k in range(64):
-                Ae[k] += kk * G_flat[q, k]
+            _element_load(q, half_rho * hh * v1 * weights[q], -density * dh_dt * weights[q], N, dN_dy, be)
+        _element_matrix(kq, G_flat, Ae)
         for i in range(8):
             fi = free_index[elements[e, i]]
             if fi < 0:
@@ -353,8 +378,6 @@ def _evaluate_directions(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, de
     """:func:`evaluate` with ``n_dir`` frozen-set derivative directions (0: none; 4: r_x, r_y, v_x, v_y;
     9: also tilt_x, tilt_y at fixed e0, viscosity, p_end_1, p_end_2, see :func:`_linearize`); ``end_1``,
     ``end_2``: 1.0 on the nodes of each film end, 0.0 elsewhere (used only with 9 directions)."""
-    ne, nq = z_q.shape
-    n_nodes = free_index.shape[0]
     A, b, nx, ny = _assemble(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
                              z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index,
                              env_first, env_ptr, p_dirichlet, active.shape[0])
@@ -375,24 +398,7 @@ def _evaluate_directions(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, de
     P = p_dirichlet.copy()
     if status != STATUS_OK:
         return status, iterations, murty, P, P_free, w_free, force, dF
-    for i in range(n_nodes):
-        fi = free_index[i]
-        if fi >= 0:
-            P[i] = P_b[fi]
-    p_q = np.empty((ne, nq))
-    fx = 0.0
-    fy = 0.0
-    for e in range(ne):
-        for q in range(nq):
-            acc = 0.0
-            for i in range(8):
-                acc += P[elements[e, i]] * N[q, i]
-            p_q[e, q] = acc
-            wp = acc * weights[q]
-            fx -= wp * nx[e, q]
-            fy -= wp * ny[e, q]
-    force[0] = fx
-    force[1] = fy
+    force[0], force[1], P, p_q = _film_force(P_b, p_dirichlet, free_index, elements, N, weights, nx, ny)
     if n_dir == 0:
         return status, iterations, murty, P, P_free, w_free, force, dF
     _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
@@ -437,23 +443,13 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
     for e in range(ne):
         for i in range(8):
             Pe[i] = P[elements[e, i]]
-        for q in range(nq):
-            for i in range(8):
-                acc = 0.0
-                for j in range(8):
-                    acc += G_flat[q, i * 8 + j] * Pe[j]
-                GP[q, i] = acc
+        _kernel_products(G_flat, Pe, GP)
         if n_dir > 7:
             for i in range(8):
                 Ee[0, i] = end_1[elements[e, i]]
                 Ee[1, i] = end_2[elements[e, i]]
             for t in range(2):
-                for q in range(nq):
-                    for i in range(8):
-                        acc = 0.0
-                        for j in range(8):
-                            acc += G_flat[q, i * 8 + j] * Ee[t, j]
-                        GE[t, q, i] = acc
+                _kernel_products(G_flat, Ee[t], GE[t])
         rhs_e[:, :] = 0.0
         for q in range(nq):
             c = cos_phi[e, q]
@@ -612,12 +608,7 @@ def _film(e0_x, e0_y, tilt_x, tilt_y, omega, R1, R2, density, viscosity, z_q, co
             ny[e, q] = n_y
             kq[q] = density * hh * hh * hh * inv12
         Ae = Ae_all[e]
-        for k in range(64):
-            Ae[k] = kq[0] * G_flat[0, k]
-        for q in range(1, nq):
-            kk = kq[q]
-            for k in range(64):
-                Ae[k] += kk * G_flat[q, k]
+        _element_matrix(kq, G_flat, Ae)
         for i in range(8):
             fi = free_index[elements[e, i]]
             if fi < 0:
@@ -644,14 +635,7 @@ def _load_vector(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, z
             z = z_q[e, q]
             hh, v1, dh_dt, n_x, n_y = _kinematics(e0_x + tilt_x * z, e0_y + tilt_y * z, v_x, v_y, omega,
                                                   cos_phi[e, q], sin_phi[e, q], R1, R2)
-            couette = half_rho * hh * v1 * weights[q]
-            squeeze = -density * dh_dt * weights[q]
-            if q == 0:
-                for i in range(8):
-                    be[i] = couette * dN_dy[q, i] + squeeze * N[q, i]
-            else:
-                for i in range(8):
-                    be[i] += couette * dN_dy[q, i] + squeeze * N[q, i]
+            _element_load(q, half_rho * hh * v1 * weights[q], -density * dh_dt * weights[q], N, dN_dy, be)
         for i in range(8):
             fi = free_index[elements[e, i]]
             if fi < 0:
@@ -666,13 +650,15 @@ def _load_vector(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, z
 
 @njit(cache=True)
 def _film_force(P_b, p_dirichlet, free_index, elements, N, weights, nx, ny):
-    """The force of eq. 13 from the free nodes' pressure (kernel order), as :func:`evaluate` sums it."""
+    """The force of eq. 13 from the free nodes' pressure (kernel order): (F_x, F_y, the nodal pressure P, the
+    pressure at the points p_q (ne, nq))."""
     ne, nq = nx.shape
     P = p_dirichlet.copy()
     for i in range(free_index.shape[0]):
         fi = free_index[i]
         if fi >= 0:
             P[i] = P_b[fi]
+    p_q = np.empty((ne, nq))
     fx = 0.0
     fy = 0.0
     for e in range(ne):
@@ -680,10 +666,11 @@ def _film_force(P_b, p_dirichlet, free_index, elements, N, weights, nx, ny):
             acc = 0.0
             for i in range(8):
                 acc += P[elements[e, i]] * N[q, i]
+            p_q[e, q] = acc
             wp = acc * weights[q]
             fx -= wp * nx[e, q]
             fy -= wp * ny[e, q]
-    return fx, fy
+    return fx, fy, P, p_q
 
 
 @njit(cache=True)
@@ -800,5 +787,5 @@ def forces_at_states(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity,
                 factor_ptr[f, :m + 1] = ptr[:m + 1]
         for j in range(nf):
             active[order[j]] = active_b[j]
-        forces[k, 0], forces[k, 1] = _film_force(P_b, p_dirichlet, free_index, elements, N, weights, nx, ny)
+        forces[k, 0], forces[k, 1], _, _ = _film_force(P_b, p_dirichlet, free_index, elements, N, weights, nx, ny)
     return STATUS_OK, n, forces, n_back, n_fallback, iterations
