@@ -16,6 +16,24 @@ def read_reference_csv(name):
     return [{k: (float(v) if k != "L_over_D" else v) for k, v in row.items()} for row in csv.DictReader(lines)]
 
 
+def envelope_free_matrix(omega, n_circumferential=24, n_axial=6):
+    """A bearing's free-node matrix A_ff on the kernel's RCM order (dense) and its lower envelope: (A, first, ptr,
+    lower), the kernel's storage (``compiled.envelope``) of the numpy reference's assembly at one eccentric state."""
+    import numpy as np
+
+    from rotorbearing import JournalBearing
+    from rotorbearing.reynolds import compiled
+
+    jb = JournalBearing(kernel="numpy", n_circumferential=n_circumferential, n_axial=n_axial)
+    A, _, _, _ = jb.assemble([10e-6, -70e-6], [0.0, 0.0], omega)
+    order = compiled.banded_order(jb.ops)
+    A = A.toarray()[np.ix_(jb.ops.free, jb.ops.free)][np.ix_(order, order)]
+    n = A.shape[0]
+    first, ptr = compiled.envelope(*np.nonzero(A), n)
+    lower = np.concatenate([A[i, first[i]:i + 1] for i in range(n)])
+    return A, first, ptr, lower
+
+
 @pytest.fixture
 def paper_bearing():
     from rotorbearing import JournalBearing

@@ -3,7 +3,7 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import run_py
+from conftest import envelope_free_matrix, run_py
 
 import rotorbearing
 from rotorbearing import JournalBearing
@@ -97,14 +97,9 @@ def test_compiled_lcp_murty_fallback_terminates_on_adversarial_start():
 def test_envelope_cholesky_of_a_principal_submatrix_equals_lapack():
     """The kernel's envelope storage and factor against numpy's dense Cholesky of the same submatrix,
     on the RCM order of a 24 x 6 mesh, with a scattered third of the nodes left out of the set."""
-    jb = JournalBearing(kernel="numpy", n_circumferential=24, n_axial=6)
-    A, _, _, _ = jb.assemble([10e-6, -70e-6], [0.0, 0.0], OMEGA)
-    order = compiled.banded_order(jb.ops)
-    A = A.toarray()[np.ix_(jb.ops.free, jb.ops.free)][np.ix_(order, order)]
+    A, first, ptr, lower = envelope_free_matrix(OMEGA)
     n = A.shape[0]
-    first, ptr = compiled.envelope(*np.nonzero(A), n)
     assert ptr[-1] < n * n / 4  # the band, not the square
-    lower = np.concatenate([A[i, first[i]:i + 1] for i in range(n)])
     active = np.arange(n) % 3 != 1
     idx = np.flatnonzero(active).astype(np.int64)
     L, f, p = compiled.load_kernel()._factor_subset(lower, first, ptr, active, idx, idx.size)

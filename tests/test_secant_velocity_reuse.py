@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import envelope_free_matrix
 
 from rotorbearing import JournalBearing
 from rotorbearing import bearing as bearing_module
@@ -178,13 +179,8 @@ def test_secant_coefficients_in_one_kernel_call_equal_one_call_per_state_and_cou
 def test_a_pivoting_step_refactors_from_the_lowest_moved_index_only():
     """_refactor_subset keeps the rows of the previous set's factor below the first index that changed set:
     the result equals the full factor of the new set bit for bit, and LAPACK's Cholesky of the submatrix."""
-    jb = JournalBearing(kernel="numpy", n_circumferential=24, n_axial=6)
-    A, _, _, _ = jb.assemble([10e-6, -70e-6], [0.0, 0.0], OMEGA)
-    order = compiled.banded_order(jb.ops)
-    A = A.toarray()[np.ix_(jb.ops.free, jb.ops.free)][np.ix_(order, order)]
+    A, first, ptr, lower = envelope_free_matrix(OMEGA)
     n = A.shape[0]
-    first, ptr = compiled.envelope(*np.nonzero(A), n)
-    lower = np.concatenate([A[i, first[i]:i + 1] for i in range(n)])
     kernel = compiled.load_kernel()
     old = np.arange(n) % 3 != 1
     new = old.copy()
