@@ -37,6 +37,26 @@ def test_force_derivatives_agree_with_central_differences_and_with_evaluate():
         assert np.linalg.norm(row - central) < 1e-6 * np.linalg.norm(central), name
 
 
+def test_states_on_one_film_give_consecutive_evaluations_to_the_bit():
+    """The secant's nine states (the equilibrium, four position and four velocity states; the velocity states
+    share the equilibrium's film and, where their start set is its last one, its factor) in one call give what
+    consecutive evaluate calls give: forces and -K_f, -D_f to the bit, and the same forces as forces()."""
+    options = dict(tilt_x=2e-4, tilt_y=-1e-4, z_offset=0.015, p_end_1=2e4, p_end_2=5e3)
+    bearing = JournalBearing(**options)
+    c, omega = bearing.clearance, 2 * np.pi * 30
+    r0, d = np.array([0.35 * c, -0.5 * c]), 0.004 * c
+    r = np.array([r0, r0 + [d, 0], r0 - [d, 0], r0 + [0, d], r0 - [0, d]] + [r0] * 4)
+    v = np.zeros((9, 2))
+    v[5:] = [[d * omega, 0], [-d * omega, 0], [0, d * omega], [0, -d * omega]]
+    forces, dF = bearing.force_derivatives(r, v, omega)
+    consecutive = JournalBearing(**options)
+    for k in range(9):
+        reference = consecutive.evaluate(r[k], v[k], omega)
+        assert np.array_equal(forces[k], reference.force), k
+        assert np.array_equal(-dF[k, :2].T, reference.stiffness) and np.array_equal(-dF[k, 2:4].T, reference.damping), k
+    assert np.array_equal(JournalBearing(**options).forces(r, v, omega), forces)
+
+
 def test_force_derivatives_name_a_closed_film():
     from rotorbearing.bearing import BearingInputError
 

@@ -449,7 +449,10 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
                 Ee[0, i] = end_1[elements[e, i]]
                 Ee[1, i] = end_2[elements[e, i]]
             for t in range(2):
-                _kernel_products(G_flat, Ee[t], GE[t])
+                if Ee[t].any():
+                    _kernel_products(G_flat, Ee[t], GE[t])
+                else:  # an element off that end: G times zeros, the same +0.0 without the products
+                    GE[t] = 0.0
         rhs_e[:, :] = 0.0
         for q in range(nq):
             c = cos_phi[e, q]
@@ -563,23 +566,15 @@ def derivatives_at_states(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosi
                           env_first, env_ptr, p_dirichlet, end_1, end_2, active, n_dir):
     """Forces (eq. 13) and their frozen-set derivatives in the first ``n_dir`` (4, 6, 7 or 9) directions of
     :func:`_linearize` (r_x, r_y, v_x, v_y, tilt_x, tilt_y, viscosity, p_end_1, p_end_2; the rest zero) at the
-    states (e0[k], v[k]), as consecutive :func:`evaluate` calls from the warm start ``active`` solve them (each
-    state's LCP starts from the previous state's set).  ``active``: the last converged state's set on exit.
+    states (e0[k], v[k]), as consecutive :func:`evaluate` calls from the warm start ``active`` give them, bit
+    for bit (each state's LCP starts from the previous state's set; states at a position that comes back share
+    its film, as in :func:`forces_at_states`).  ``active``: the last converged state's set on exit.
 
     Returns (status, n_converged, forces (n, 2), dF (n, 9, 2))."""
-    n = e0.shape[0]
-    forces = np.zeros((n, 2))
-    dF_all = np.zeros((n, 9, 2))
-    for k in range(n):
-        status, _, _, _, _, _, force, dF = _evaluate_directions(
-            e0[k, 0], e0[k, 1], tilt_x, tilt_y, v[k, 0], v[k, 1], omega, R1, R2, density, viscosity, z_q, cos_phi,
-            sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order, env_first, env_ptr, p_dirichlet,
-            active, n_dir, end_1, end_2)
-        if status != STATUS_OK:
-            return status, k, forces, dF_all
-        forces[k] = force
-        dF_all[k, :n_dir] = dF[:n_dir]
-    return STATUS_OK, n, forces, dF_all
+    status, n_done, forces, dF_all, _, _, _ = _states_on_films(
+        e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity, z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat,
+        elements, free_index, order, env_first, env_ptr, p_dirichlet, active, n_dir, end_1, end_2)
+    return status, n_done, forces, dF_all
 
 
 # -- one film, several velocities (the secant's velocity states) ------------------------------------------
@@ -721,10 +716,25 @@ def forces_at_states(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity,
     n_backsubstituted counts the states solved by the back-substitution alone, n_fallback those that
     started from a factor at hand and needed more pivoting steps.
     """
+    status, n_done, forces, _, n_back, n_fallback, iterations = _states_on_films(
+        e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity, z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat,
+        elements, free_index, order, env_first, env_ptr, p_dirichlet, active, 0, np.zeros(0), np.zeros(0))
+    return status, n_done, forces, n_back, n_fallback, iterations
+
+
+@njit(cache=True)
+def _states_on_films(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity, z_q, cos_phi, sin_phi, weights, N,
+                     dN_dy, G_flat, elements, free_index, order, env_first, env_ptr, p_dirichlet, active, n_dir,
+                     end_1, end_2):
+    """The loop of :func:`forces_at_states` (films shared by the states at one position), and with ``n_dir`` > 0
+    each state's frozen-set derivatives (:func:`_linearize`, with that state's final factor) too.
+    Returns (status, n_converged, forces, dF (n, 9, 2), n_backsubstituted, n_fallback, iterations)."""
     nf = active.shape[0]
     n = e0.shape[0]
     ne, nq = z_q.shape
     forces = np.zeros((n, 2))
+    dF_all = np.zeros((n, 9, 2))
+    dF = np.zeros((max(n_dir, 4), 2))
     source, slot, n_slots = _film_sources(e0)
     size = env_ptr[nf]
     films_A = np.empty((n_slots, size))
@@ -772,7 +782,7 @@ def forces_at_states(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity,
                                                                    order, L0, first0, ptr0, factored)
         iterations += its
         if status != STATUS_OK:
-            return status, k, forces, n_back, n_fallback, iterations
+            return status, k, forces, dF_all, n_back, n_fallback, iterations
         if factored:
             if its == 1:
                 n_back += 1
@@ -787,5 +797,10 @@ def forces_at_states(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity,
                 factor_ptr[f, :m + 1] = ptr[:m + 1]
         for j in range(nf):
             active[order[j]] = active_b[j]
-        forces[k, 0], forces[k, 1], _, _ = _film_force(P_b, p_dirichlet, free_index, elements, N, weights, nx, ny)
-    return STATUS_OK, n, forces, n_back, n_fallback, iterations
+        forces[k, 0], forces[k, 1], P, p_q = _film_force(P_b, p_dirichlet, free_index, elements, N, weights, nx, ny)
+        if n_dir > 0:
+            _linearize(e0[k, 0], e0[k, 1], tilt_x, tilt_y, v[k, 0], v[k, 1], omega, R1, R2, density, viscosity,
+                       z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, nx, ny, P, p_q,
+                       L, first, ptr, idx, m, dF, n_dir, end_1, end_2)
+            dF_all[k, :n_dir] = dF[:n_dir]
+    return STATUS_OK, n, forces, dF_all, n_back, n_fallback, iterations
