@@ -193,13 +193,19 @@ def test_fit_with_the_analytic_jacobian_reaches_the_difference_fits_minimum(monk
 
 
 def test_fewer_directions_give_the_same_rows():
-    """The kernel's first 4, 6 or 7 directions are the same numbers as with all 9 (the rest zero)."""
+    """The kernel's first 4, 6 or 7 directions are the same numbers as with all 9 (the rest zero), and so is
+    every direction but the velocity's without them (those rows zero)."""
     bearing = JournalBearing(tilt_x=3e-4, tilt_y=-2e-4, z_offset=-0.015, p_end_1=2e4)
     r, v = np.array([[50e-6, -60e-6], [52e-6, -60e-6]]), np.array([[0.0, 0.0], [1e-4, 0.0]])
     full = bearing.force_derivatives(r, v, 150.0)[1]
-    for n in (4, 6, 7):
+    assert np.all(np.any(full != 0, axis=2))  # every row of the reference is a number that can differ
+    for n in (4, 6, 7, 9):
         part = bearing.force_derivatives(r, v, 150.0, directions=n)[1]
         assert np.array_equal(part[:, :n], full[:, :n]) and not np.any(part[:, n:])
+        kept = [d for d in range(n) if d not in (2, 3)]
+        no_velocity = bearing.force_derivatives(r, v, 150.0, directions=n, velocity=False)[1]
+        assert np.array_equal(no_velocity[:, kept], full[:, kept]) and not np.any(no_velocity[:, 2:4])
+        assert not np.any(no_velocity[:, n:])
     with pytest.raises(ValueError, match="directions"):
         bearing.force_derivatives(r, v, 150.0, directions=5)
 

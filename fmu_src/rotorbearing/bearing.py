@@ -415,14 +415,15 @@ class JournalBearing:
     #: the directions of :meth:`force_derivatives`, in its order (SI: m, m/s, rad, Pa s, Pa)
     DERIVATIVE_DIRECTIONS = ("r_x", "r_y", "v_x", "v_y", "tilt_x", "tilt_y", "viscosity", "p_end_1", "p_end_2")
 
-    def force_derivatives(self, r_points, v_points, omega, a=(0.0, 0.0), directions=9):
+    def force_derivatives(self, r_points, v_points, omega, a=(0.0, 0.0), directions=9, velocity=True):
         """Fluid forces F_f (eq. 13) at several journal states, as consecutive :meth:`force` calls give them,
         and at each state the derivatives of the force with the cavitation set frozen (eq. 17's linear
         algebra, the state's own final factor) along :data:`DERIVATIVE_DIRECTIONS`: the journal position and
         velocity (-K_f, -D_f), the tilt at fixed r and a (``e(z) = r - a + tilt (z_offset + z)``), the
         viscosity and the two end pressures. d/da is -d/dr. Returns ``(forces (n, 2), dF (n, 9, 2))``,
         ``dF[k, i, j] = dF_j / d direction_i``. ``directions``: how many of them are computed (4, 6, 7 or 9, in
-        their order; the rows beyond are zero). Compiled kernel only (the diagnosis's parameter sensitivities)."""
+        their order; the rows beyond are zero); ``velocity`` False leaves the velocity rows zero (not computed; the
+        other rows are the same numbers). Compiled kernel only (the diagnosis's parameter sensitivities)."""
         if directions not in (4, 6, 7, 9):
             raise ValueError(f"directions must be 4, 6, 7 or 9 (the first of DERIVATIVE_DIRECTIONS), got {directions!r}")
         if self.kernel != "compiled":
@@ -436,7 +437,7 @@ class JournalBearing:
         status, n_done, forces, dF = kernel.derivatives_at_states(
             np.ascontiguousarray(e0), np.ascontiguousarray(v_points), float(self.tilt[0]), float(self.tilt[1]),
             omega_, self.journal_radius, self.radius, self.density, self.viscosity, *self._kernel_arrays,
-            *self._end_indicators, active, int(directions))
+            *self._end_indicators, active, int(directions), bool(velocity))
         if n_done > 0:
             self.warm_start = active
         if status != kernel.STATUS_OK:

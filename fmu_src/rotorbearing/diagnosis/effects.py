@@ -489,7 +489,8 @@ class DiagnosisModel:
         for k, T in enumerate(system.rotor.bearing_ports):
             src = system.force_sources[k]
             if src == k:
-                solved[k] = system.bearings[k].force_derivatives(q @ T.T, qd @ T.T, omega, system.a, directions)[1]
+                solved[k] = system.bearings[k].force_derivatives(q @ T.T, qd @ T.T, omega, system.a, directions,
+                                                                 velocity=False)[1]
                 self.n_force_evaluations += len(q)
                 g = solved[k]
             else:

@@ -403,14 +403,14 @@ def _evaluate_directions(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, de
         return status, iterations, murty, P, P_free, w_free, force, dF
     _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
                z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, nx, ny, P, p_q,
-               L, first, ptr, idx, m, dF, n_dir, end_1, end_2)
+               L, first, ptr, idx, m, dF, n_dir, end_1, end_2, True)
     return status, iterations, murty, P, P_free, w_free, force, dF
 
 
 @njit(cache=True)
 def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, viscosity,
                z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, nx, ny, P, p_q,
-               L, first, ptr, idx, m, dF, n_dir, end_1, end_2):
+               L, first, ptr, idx, m, dF, n_dir, end_1, end_2, velocity):
     """dF/d(r_x, r_y, v_x, v_y) with the cavitation set frozen (eq. 17), into dF (4, 2); with ``n_dir`` 6, 7 or 9
     also (rows 4-8, as far as ``n_dir``) dF/d(tilt_x, tilt_y) at fixed mid-plane e0, dF/d viscosity and
     dF/d(p_end_1, p_end_2) (``end_1``, ``end_2``: 1.0 on each end's nodes), the parameter sensitivities of the
@@ -422,7 +422,8 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
     point's eccentricity by z times a position's move (e(z) = e0 + tilt z), so its derivatives are
     the position's times z; the viscosity enters only the Poiseuille coefficient (dk = -k / mu); an
     end pressure moves the prescribed nodes' P (dP_d = 1 there: db_F = -A_Fd dP_d, and W dP takes
-    those nodes' dP too).
+    those nodes' dP too).  ``velocity`` False leaves the v_x, v_y rows zero (the parameter sensitivities
+    need none); every other row is the same number as with it (each direction's arithmetic is its own).
     """
     ne, nq = z_q.shape
     n_nodes = free_index.shape[0]
@@ -437,6 +438,12 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
     GE = np.zeros((2, nq, 8))  # with the end pressures: G times each end's indicator
     Ee = np.empty((2, 8))
     rhs_e = np.zeros((8, n_dir))
+    cols = np.empty(n_dir, np.int64)  # the directions solved
+    n_cols = 0
+    for d in range(n_dir):
+        if velocity or d < 2 or d > 3:
+            cols[n_cols] = d
+            n_cols += 1
     dk = np.empty(2)
     dcou = np.empty(4)
     dsqz = np.empty(4)
@@ -494,8 +501,9 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
                 gp = GP[q, i]
                 rhs_e[i, 0] += dcou[0] * dny_i + dsqz[0] * n_i - dk[0] * gp
                 rhs_e[i, 1] += dcou[1] * dny_i + dsqz[1] * n_i - dk[1] * gp
-                rhs_e[i, 2] += dcou[2] * dny_i + dsqz[2] * n_i
-                rhs_e[i, 3] += dcou[3] * dny_i + dsqz[3] * n_i
+                if velocity:
+                    rhs_e[i, 2] += dcou[2] * dny_i + dsqz[2] * n_i
+                    rhs_e[i, 3] += dcou[3] * dny_i + dsqz[3] * n_i
             if n_dir > 4:
                 k_q = density * hh * hh * hh * inv12
                 for i in range(8):
@@ -512,8 +520,8 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
         for i in range(8):
             fi = free_index[elements[e, i]]
             if fi >= 0:
-                for d in range(n_dir):
-                    rhs_free[fi, d] += rhs_e[i, d]
+                for c in range(n_cols):
+                    rhs_free[fi, cols[c]] += rhs_e[i, cols[c]]
     # solve with the final factor; free nodes outside the set stay cavitated (dP = 0)
     dP = np.zeros((n_nodes, n_dir))
     if n_dir > 7:
@@ -521,10 +529,10 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
             dP[i, 7] = end_1[i]
             dP[i, 8] = end_2[i]
     if m > 0:
-        x = np.empty((m, n_dir))
+        x = np.empty((m, n_cols))
         for k in range(m):
-            for d in range(n_dir):
-                x[k, d] = rhs_free[idx[k], d]
+            for c in range(n_cols):
+                x[k, c] = rhs_free[idx[k], cols[c]]
         _cholesky_solve(L, first, ptr, x)
         node_of_free = np.empty(nf, np.int64)
         for i in range(n_nodes):
@@ -532,8 +540,8 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
                 node_of_free[free_index[i]] = i
         for k in range(m):
             node = node_of_free[idx[k]]
-            for d in range(n_dir):
-                dP[node, d] = x[k, d]
+            for c in range(n_cols):
+                dP[node, cols[c]] = x[k, c]
     g = np.zeros((n_dir, 2))
     dp = np.empty(n_dir)
     for e in range(ne):
@@ -542,11 +550,13 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
             for i in range(8):
                 node = elements[e, i]
                 n_i = N[q, i]
-                for d in range(n_dir):
+                for c in range(n_cols):
+                    d = cols[c]
                     dp[d] += dP[node, d] * n_i
             wq = weights[q]
             pw = p_q[e, q] * wq
-            for d in range(n_dir):
+            for c in range(n_cols):
+                d = cols[c]
                 g[d, 0] -= nx[e, q] * dp[d] * wq
                 g[d, 1] -= ny[e, q] * dp[d] * wq
             for d in range(2):
@@ -563,17 +573,18 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
 @njit(cache=True)
 def derivatives_at_states(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity,
                           z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, order,
-                          env_first, env_ptr, p_dirichlet, end_1, end_2, active, n_dir):
+                          env_first, env_ptr, p_dirichlet, end_1, end_2, active, n_dir, velocity=True):
     """Forces (eq. 13) and their frozen-set derivatives in the first ``n_dir`` (4, 6, 7 or 9) directions of
     :func:`_linearize` (r_x, r_y, v_x, v_y, tilt_x, tilt_y, viscosity, p_end_1, p_end_2; the rest zero) at the
     states (e0[k], v[k]), as consecutive :func:`evaluate` calls from the warm start ``active`` give them, bit
     for bit (each state's LCP starts from the previous state's set; states at a position that comes back share
     its film, as in :func:`forces_at_states`).  ``active``: the last converged state's set on exit.
+    ``velocity`` False: the v_x, v_y rows are not computed (zero), the others are the same numbers.
 
     Returns (status, n_converged, forces (n, 2), dF (n, 9, 2))."""
     status, n_done, forces, dF_all, _, _, _ = _states_on_films(
         e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity, z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat,
-        elements, free_index, order, env_first, env_ptr, p_dirichlet, active, n_dir, end_1, end_2)
+        elements, free_index, order, env_first, env_ptr, p_dirichlet, active, n_dir, end_1, end_2, velocity)
     return status, n_done, forces, dF_all
 
 
@@ -718,14 +729,14 @@ def forces_at_states(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity,
     """
     status, n_done, forces, _, n_back, n_fallback, iterations = _states_on_films(
         e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity, z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat,
-        elements, free_index, order, env_first, env_ptr, p_dirichlet, active, 0, np.zeros(0), np.zeros(0))
+        elements, free_index, order, env_first, env_ptr, p_dirichlet, active, 0, np.zeros(0), np.zeros(0), True)
     return status, n_done, forces, n_back, n_fallback, iterations
 
 
 @njit(cache=True)
 def _states_on_films(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity, z_q, cos_phi, sin_phi, weights, N,
                      dN_dy, G_flat, elements, free_index, order, env_first, env_ptr, p_dirichlet, active, n_dir,
-                     end_1, end_2):
+                     end_1, end_2, velocity):
     """The loop of :func:`forces_at_states` (films shared by the states at one position), and with ``n_dir`` > 0
     each state's frozen-set derivatives (:func:`_linearize`, with that state's final factor) too.
     Returns (status, n_converged, forces, dF (n, 9, 2), n_backsubstituted, n_fallback, iterations)."""
@@ -801,6 +812,6 @@ def _states_on_films(e0, v, tilt_x, tilt_y, omega, R1, R2, density, viscosity, z
         if n_dir > 0:
             _linearize(e0[k, 0], e0[k, 1], tilt_x, tilt_y, v[k, 0], v[k, 1], omega, R1, R2, density, viscosity,
                        z_q, cos_phi, sin_phi, weights, N, dN_dy, G_flat, elements, free_index, nx, ny, P, p_q,
-                       L, first, ptr, idx, m, dF, n_dir, end_1, end_2)
+                       L, first, ptr, idx, m, dF, n_dir, end_1, end_2, velocity)
             dF_all[k, :n_dir] = dF[:n_dir]
     return STATUS_OK, n, forces, dF_all, n_back, n_fallback, iterations
