@@ -42,6 +42,7 @@ from ..datafolder import mean_coefficients
 from ..harmonics import orbit_harmonics
 from ..models import EquilibriumError, RotorBearingSystem, equilibrium, periodic_orbit, simulate_orbit, unbalance_force
 from ..rotors import LavalRotor
+from .covariance import correlation, identified, linear_covariance, parameter_covariance
 from .effects import NONLINEAR, DiagnosisModel, EquilibriumFailure
 
 __all__ = ["Problem", "FitResult", "Corrections", "DEFAULT_MESH", "FINE_MESH", "CHECK_MESHES"]
@@ -189,9 +190,23 @@ class FitResult:
     status: int = 1
 
     def stderr(self):
+        """Standard errors of the nonlinear parameters: nan without a covariance, inf where the data do not
+        identify a parameter (:mod:`.covariance`)."""
         if self.cov is None:
             return {n: float("nan") for n in self.names}
         return {n: float(math.sqrt(max(self.cov[i, i], 0))) for i, n in enumerate(self.names)}
+
+    def identified(self):
+        """``{name: bool}``: which nonlinear parameters the data identify (a finite variance); all True without
+        a covariance (nothing says otherwise)."""
+        if self.cov is None:
+            return {n: True for n in self.names}
+        return dict(zip(self.names, (bool(b) for b in identified(self.cov))))
+
+    def correlation(self):
+        """The nonlinear parameters' correlation matrix (:func:`.covariance.correlation`: NaN in the row and
+        column of an unidentified parameter); None without a covariance."""
+        return None if self.cov is None else correlation(self.cov)
 
     def bic(self):
         return self.chi2 + self.n_params * math.log(max(self.n_obs, 2))
@@ -349,7 +364,7 @@ class Problem:
             if solve_lin or not lin_fixed:
                 p, *_ = np.linalg.lstsq(Aw, y, rcond=None)
                 lin = dict(zip(lnames, p))
-                lin["_cov"] = np.linalg.pinv(Aw.T @ Aw)
+                lin["_cov"] = linear_covariance(Aw)
             else:
                 p = np.array([float(lin_fixed.get(n, 0.0)) for n in lnames])
             pa = np.zeros(len(lnames))
@@ -749,10 +764,7 @@ class Problem:
                 J_end = None
             if J_end is None:
                 J_end = jacobian_at(x_end, cur)
-            try:
-                cov = np.linalg.inv(J_end.T @ J_end)
-            except np.linalg.LinAlgError:
-                cov = np.linalg.pinv(J_end.T @ J_end)
+            cov = parameter_covariance(J_end)  # inf variance where the data do not see a parameter
         lnames = [n for n in lin_names(effects, self.obs.has_orbit())]
         lin = {k: v for k, v in cur.lin.items() if k != "_cov"}
         n_params = len(names) + len(lnames)

@@ -146,7 +146,8 @@ def stand_ins(signatures: dict, remaining: set) -> dict:
 
 def beyond_neutral(estimates: dict, stderr: dict, neutral: dict, k: float = NEUTRAL_SE) -> bool:
     """True if at least one parameter ``name`` of ``neutral`` has ``|estimates[name] - neutral[name]| >
-    k stderr[name]`` (a zero or missing standard error counts as a tiny one: any departure is beyond)."""
+    k stderr[name]`` (a zero or missing standard error counts as a tiny one: any departure is beyond; an infinite
+    one, a parameter the data do not identify (:mod:`.covariance`), is never beyond, nor is a nan one)."""
     return any(abs(estimates[n] - v) > k * max(stderr.get(n, 0.0) or 0.0, 1e-300) for n, v in neutral.items())
 
 
@@ -154,16 +155,25 @@ def complex_beyond_neutral(value, cov, k: float = NEUTRAL_SE) -> bool:
     """Is the complex amplitude ``value`` = (re, im), neutral 0, with 2 x 2 covariance ``cov``, beyond ``k``
     standard errors of zero? The Wald statistic ``v^T C^-1 v`` against ``(k + 1)^2`` (a radius one
     standard error wider than a single parameter's, for the two dimensions); a singular covariance
-    (an amplitude the data do not constrain in some direction) counts as beyond."""
+    (zero variance in some direction) counts as beyond, an unbounded component (:mod:`.covariance`) carries no
+    precision (:func:`complex_wald_statistic`)."""
     return complex_wald_statistic(value, cov) > (k + 1.0) ** 2
 
 
 def complex_wald_statistic(value, cov) -> float:
     """``v^T C^-1 v`` of the complex amplitude ``value`` = (re, im), neutral 0, with 2 x 2 covariance ``cov``;
-    infinite where the covariance is singular."""
+    infinite where the covariance is singular. A component with infinite variance (not identified,
+    :mod:`.covariance`: zero precision) drops out: the statistic is the identified components' alone (0 if
+    neither is identified), so an unbounded standard error never makes the amplitude beyond neutral."""
     v = np.asarray(value, float)
+    cov = np.asarray(cov, float)
+    ok = np.isfinite(np.diag(cov))
+    if not np.all(ok):
+        v, cov = v[ok], cov[np.ix_(ok, ok)]
+        if v.size == 0:
+            return 0.0
     try:
-        return float(v @ np.linalg.solve(np.asarray(cov, float), v))
+        return float(v @ np.linalg.solve(cov, v))
     except np.linalg.LinAlgError:
         return math.inf
 

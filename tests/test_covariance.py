@@ -1,0 +1,131 @@
+"""Covariances where the data do not see every parameter (diagnosis/covariance.py): an unidentified parameter
+gets an unbounded variance, never zero, and everything downstream reads that as "not identified".
+
+The identified parameters' covariance is checked against a second method (the covariance of the Jacobian
+with the unseen column removed, or with a collinear pair merged into one column); the regular path against
+``np.linalg.inv`` / ``np.linalg.pinv`` exactly.
+"""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from rotorbearing.diagnosis.covariance import (correlation, identified, linear_covariance, parameter_covariance,
+                                               variances_of)
+from rotorbearing.diagnosis.fit import FitResult
+from rotorbearing.diagnosis.result import jsonable
+from rotorbearing.diagnosis.selection import beyond_neutral, complex_beyond_neutral, complex_wald_statistic
+
+
+def _jacobian(m=40, n=4, seed=0):
+    return np.random.default_rng(seed).normal(size=(m, n))
+
+
+@pytest.mark.parametrize("column", [0, 2, 3])
+def test_a_zero_column_gets_inf_variance_and_the_others_the_reduced_jacobians_covariance(column):
+    J = _jacobian()
+    J[:, column] = 0.0
+    C = parameter_covariance(J)
+    keep = [j for j in range(J.shape[1]) if j != column]
+    assert C[column, column] == math.inf
+    assert np.all(C[column, keep] == 0) and np.all(C[keep, column] == 0)
+    Jr = J[:, keep]
+    np.testing.assert_allclose(C[np.ix_(keep, keep)], np.linalg.inv(Jr.T @ Jr), rtol=1e-10, atol=0)
+    assert list(identified(C)) == [j != column for j in range(J.shape[1])]
+
+
+def test_a_collinear_pair_is_unidentified_and_a_third_parameter_keeps_the_merged_jacobians_variance():
+    J = _jacobian(n=3, seed=1)
+    J[:, 1] = -2.0 * J[:, 0]  # only theta_0 - 2 theta_1 is seen
+    C = parameter_covariance(J)
+    assert list(identified(C)) == [False, False, True]
+    Jm = J[:, [0, 2]]  # the merged parameter and the third
+    np.testing.assert_allclose(C[2, 2], np.linalg.inv(Jm.T @ Jm)[1, 1], rtol=1e-8)
+
+
+def test_a_regular_jacobian_gives_exactly_the_inverse_and_the_linear_one_exactly_the_pseudo_inverse():
+    J = _jacobian(seed=2)
+    assert np.array_equal(parameter_covariance(J), np.linalg.inv(J.T @ J))
+    assert np.array_equal(linear_covariance(J), np.linalg.pinv(J.T @ J))
+    # ill-conditioned but regular: huge, finite, the inverse's (honest) numbers
+    J[:, 1] = J[:, 0] + 1e-6 * J[:, 1]
+    C = parameter_covariance(J)
+    assert np.array_equal(C, np.linalg.inv(J.T @ J)) and np.all(np.isfinite(C)) and C[0, 0] > 1e10
+
+
+def test_the_linear_covariance_of_an_unseen_amplitude_is_inf_not_the_pseudo_inverses_zero():
+    Aw = _jacobian(n=6, seed=3)
+    Aw[:, 4:] = 0.0  # e.g. the 3X backward force where no orbit row sees it
+    assert np.all(np.diag(np.linalg.pinv(Aw.T @ Aw))[4:] == 0)  # the defect
+    C = linear_covariance(Aw)
+    assert np.all(np.diag(C)[4:] == math.inf)
+    np.testing.assert_allclose(C[:4, :4], np.linalg.inv(Aw[:, :4].T @ Aw[:, :4]), rtol=1e-10)
+
+
+def test_an_all_zero_jacobian_identifies_nothing():
+    assert not np.any(identified(parameter_covariance(np.zeros((5, 2)))))
+
+
+def test_correlation_is_nan_in_an_unidentified_row_and_the_regular_formula_elsewhere():
+    J = _jacobian(seed=4)
+    J[:, 1] = 0.0
+    C = parameter_covariance(J)
+    R = correlation(C)
+    assert np.all(np.isnan(R[1, :])) and np.all(np.isnan(R[:, 1]))
+    keep = [0, 2, 3]
+    Cr = C[np.ix_(keep, keep)]
+    sd = np.sqrt(np.diag(Cr))
+    np.testing.assert_allclose(R[np.ix_(keep, keep)], Cr / np.outer(sd, sd), rtol=1e-14)
+    np.testing.assert_allclose(np.diag(R)[keep], 1.0, rtol=1e-14)
+    assert not np.any(np.abs(R[1]) > 0.9) and not np.any(np.abs(R[:, 1]) > 0.9)  # NaN is never "collinear"
+
+
+def test_variances_of_a_linear_function_are_inf_only_where_it_touches_an_unidentified_parameter():
+    J = _jacobian(n=3, seed=5)
+    J[:, 0] = 0.0
+    C = parameter_covariance(J)
+    G = np.array([[1.0, 0.5, 0.0], [0.0, 1.0, -1.0]])
+    var = variances_of(G, C)
+    assert var[0] == math.inf
+    g = G[1, 1:]
+    assert var[1] == pytest.approx(g @ C[1:, 1:] @ g, rel=1e-14) and math.isfinite(var[1])
+    Cr = np.linalg.inv(J[:, 1:].T @ J[:, 1:])
+    assert np.array_equal(variances_of(G[:, 1:], Cr), np.einsum("ij,jk,ik->i", G[:, 1:], Cr, G[:, 1:]))
+
+
+def test_an_unbounded_standard_error_is_never_beyond_neutral():
+    assert not beyond_neutral({"p": 1e6}, {"p": math.inf}, {"p": 0.0})
+    assert beyond_neutral({"p": 1e6, "q": 1.0}, {"p": math.inf, "q": 0.1}, {"p": 0.0, "q": 0.0})
+    # a complex amplitude: an unbounded component carries no precision; the other alone decides
+    cov = np.array([[math.inf, 0.0], [0.0, 1.0]])
+    assert complex_wald_statistic([1e6, 2.0], cov) == pytest.approx(4.0)
+    assert not complex_beyond_neutral([1e6, 2.0], cov)
+    assert complex_beyond_neutral([1e6, 20.0], cov)
+    assert complex_wald_statistic([1e6, 1e6], np.diag([math.inf, math.inf])) == 0.0
+
+
+def _fit_result(cov):
+    names = ["a_x", "a_y", "tilt_x"]
+    return FitResult(effects=("tilt",), names=names, theta=dict(zip(names, (1e-6, -2e-6, 3e-4))), lin={},
+                     chi2=12.5, z=np.zeros(4), pred=np.zeros(4), cov=cov, lin_cov=None, lin_names=[],
+                     n_params=3, n_obs=4, nfev=7, iterations=2)
+
+
+def test_a_fit_result_with_an_unidentified_parameter_reports_it_and_serialises_to_strict_json():
+    J = _jacobian(n=3, seed=6)
+    J[:, 2] = 0.0
+    fit = _fit_result(parameter_covariance(J))
+    se = fit.stderr()
+    assert se["tilt_x"] == math.inf and math.isfinite(se["a_x"]) and se["a_x"] > 0
+    assert fit.identified() == {"a_x": True, "a_y": True, "tilt_x": False}
+    assert np.all(np.isnan(fit.correlation()[2]))
+    record = dict(parameters=fit.theta, parameters_ci95={n: 1.96 * s for n, s in se.items()},
+                  parameters_identified=fit.identified(), cov=fit.cov)
+    text = json.dumps(jsonable(record), allow_nan=False)  # no Infinity token
+    back = json.loads(text)
+    assert back["parameters_ci95"]["tilt_x"] is None and back["parameters_identified"]["tilt_x"] is False
+    assert back["parameters_ci95"]["a_x"] == pytest.approx(1.96 * se["a_x"], rel=1e-15)
+    assert back["cov"][2][2] is None and back["cov"][0][0] == pytest.approx(fit.cov[0, 0], rel=1e-15)
