@@ -28,10 +28,10 @@ def run(folder, out):
     for d in v.details:
         for name, value in d["parameters"].items():
             ci = d["parameters_ci95"].get(name)
-            params[f"{d['name']}.{name}"] = (value, None if ci is None else ci / 1.96)
+            params[f"{d['name']}.{name}"] = jsonable((value, None if ci is None else ci / 1.96))  # inf SE: null
     for k, name in enumerate(("a_x", "a_y")):
         ci = r.final_misalignment_ci95_m[k]
-        params[name] = (r.final_misalignment_m[k], None if ci is None else ci / 1.96)
+        params[name] = jsonable((r.final_misalignment_m[k], None if ci is None else ci / 1.96))
     intervals = {f"{d['name']}.{name}": iv for d in v.details for name, iv in d.get("parameters_interval95", {}).items()}
     sizes = [dict(effect=t["name"], on_top_of=t.get("on_top_of"), qualifies=t.get("qualifies"), **t["size_test"])
              for rnd in r.rounds for t in rnd.tried if t.get("size_test", {}).get("profile_chi2_rise")]
@@ -93,9 +93,9 @@ def compare(a_path, b_path):
             print(f"  {name}: missing in B")
             continue
         vb, _ = b["parameters"][name]
-        n_se = abs(vb - va) / sa if sa else float("nan")
+        n_se = abs(vb - va) / sa if sa else float("nan")  # sa None: A's SE unbounded (not identified)
         worst = max(worst, n_se) if n_se == n_se else worst
-        print(f"  {name}: {va:.6g} -> {vb:.6g} (SE {sa:.3g}): {n_se:.2f} SE")
+        print(f"  {name}: {va:.6g} -> {vb:.6g} (SE {'not identified' if sa is None else format(sa, '.3g')}): {n_se:.2f} SE")
     print(f"  largest move {worst:.2f} SE; solves {a['bearing_solves']} -> {b['bearing_solves']} "
           f"({b['bearing_solves'] / a['bearing_solves']:.3f}); CPU {a['cpu_s']:.0f} s -> {b['cpu_s']:.0f} s "
           f"({a['cpu_s'] / b['cpu_s']:.2f}x faster)")

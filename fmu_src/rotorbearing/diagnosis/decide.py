@@ -37,6 +37,7 @@ import numpy as np
 
 from .. import effects as effect_registry
 from ..bearing import BearingInputError
+from .covariance import identified, variances_of
 from .effects import NONLINEAR, EquilibriumFailure, contract_parameters
 from .fit import DEFAULT_MESH, FINE_MESH, Problem
 from .gap import MODEL_FLOOR, build_observations, direct_coefficient_index, gap_map, with_coefficient_noise_at
@@ -115,21 +116,29 @@ def _cells_sigma(gm):
 
 
 def _parameters_with_ci(effect, fit):
-    """Contract parameters and 95 % half-widths: 1.96 SE of the nonlinear parameters; for the parameters
-    converted from linear ones (the registry's ``from_linear``, e.g. amplitude and phase) the delta method
-    on the linear parameters' covariance (:func:`_linear_ci95`)."""
+    """Contract parameters, 95 % half-widths and which of them the data identify: 1.96 SE of the nonlinear
+    parameters; for the parameters converted from linear ones (the registry's ``from_linear``, e.g. amplitude
+    and phase) the delta method on the linear parameters' covariance (:func:`_linear_ci95`). A parameter the
+    data do not identify (:mod:`.covariance`) has an infinite half-width (null in diagnosis.json; an angle's
+    is pi) and ``identified`` False."""
     entry = effect_registry.get(effect)
     vals = contract_parameters(effect, fit.theta, fit.lin)
     se = fit.stderr()
+    seen = fit.identified()
     ci = {p.name: 1.96 * se[p.model_name] for p in entry.nonlinear}
+    ident = {p.name: seen[p.model_name] for p in entry.nonlinear}
     if entry.linear_names:
-        ci.update(_linear_ci95(entry, fit.lin, fit.lin_names, fit.lin_cov))
-    return {k: float(v) for k, v in vals.items()}, {k: float(v) for k, v in ci.items()}
+        lin_ci, lin_ident = _linear_ci95(entry, fit.lin, fit.lin_names, fit.lin_cov)
+        ci.update(lin_ci)
+        ident.update(lin_ident)
+    return {k: float(v) for k, v in vals.items()}, {k: float(v) for k, v in ci.items()}, ident
 
 
 def _linear_ci95(entry, lin, names, cov):
     """95 % half-widths of ``entry.from_linear(lin)`` by the delta method, G C G^T with G the central
-    difference Jacobian of the conversion; an angle (unit rad) wraps, and its half-width is at most pi."""
+    difference Jacobian of the conversion (:func:`.covariance.variances_of`: infinite where a parameter that G
+    weighs is not identified); an angle (unit rad) wraps, and its half-width is at most pi. Returns
+    ({name: half-width}, {name: identified})."""
     idx = [names.index(n) for n in entry.linear_names]
     C = np.asarray(cov, float)[np.ix_(idx, idx)]
     x0 = np.array([float(lin[n]) for n in entry.linear_names])
@@ -149,12 +158,13 @@ def _linear_ci95(entry, lin, names, cov):
             if units.get(k) == "rad":
                 d = (d + math.pi) % (2 * math.pi) - math.pi
             G[i, j] = d / (2 * h)
-    var = np.einsum("ij,jk,ik->i", G, C, G)
-    out = {}
+    var = variances_of(G, C)
+    out, ident = {}, {}
     for i, k in enumerate(keys):
         half = 1.96 * math.sqrt(max(float(var[i]), 0.0))
         out[k] = min(math.pi, half) if units.get(k) == "rad" else half
-    return out
+        ident[k] = math.isfinite(half)
+    return out, ident
 
 
 def _baseline_summary(fit, rig):
@@ -166,8 +176,12 @@ def _baseline_summary(fit, rig):
         u = complex(fit.lin["u_re"], fit.lin["u_im"])
         C = fit.lin_cov[:2, :2]
         a2 = max(abs(u) ** 2, 1e-300)
-        var_a = (u.real**2 * C[0, 0] + u.imag**2 * C[1, 1] + 2 * u.real * u.imag * C[0, 1]) / a2
-        var_p = (u.imag**2 * C[0, 0] + u.real**2 * C[1, 1] - 2 * u.real * u.imag * C[0, 1]) / a2**2
+        if np.all(identified(C)):
+            var_a = (u.real**2 * C[0, 0] + u.imag**2 * C[1, 1] + 2 * u.real * u.imag * C[0, 1]) / a2
+            var_p = (u.imag**2 * C[0, 0] + u.real**2 * C[1, 1] - 2 * u.real * u.imag * C[0, 1]) / a2**2
+        else:  # an unidentified component (:mod:`.covariance`): inf where the gradient weighs it, no 0 * inf
+            grad = np.array([[u.real / math.sqrt(a2), u.imag / math.sqrt(a2)], [-u.imag / a2, u.real / a2]])
+            var_a, var_p = variances_of(grad, C)  # of |u| and of its phase
         out["unbalance_kg_m"] = abs(u)
         out["unbalance_ci95_kg_m"] = 1.96 * math.sqrt(max(var_a, 0))
         out["unbalance_phase_rad"] = float(np.angle(u))
@@ -335,7 +349,10 @@ def _parameter_intervals(problem, fit, e, half_widths):
 
 
 def _wald_interval(value, half_width):
-    """The Wald interval ``value +- half_width`` in the verdict's interval form (:meth:`.profile.Interval.to_json`)."""
+    """The Wald interval ``value +- half_width`` in the verdict's interval form (:meth:`.profile.Interval.to_json`);
+    unbounded (both ends None) where the half-width is not finite (a parameter the data do not identify)."""
+    if not math.isfinite(half_width):
+        return Interval(lower=None, upper=None, method="Wald").to_json()
     return Interval(lower=value - half_width, upper=value + half_width, method="Wald").to_json()
 
 
@@ -358,8 +375,7 @@ def _collinear(fit, current, c, limit=COLLINEAR):
     if not current or fit.cov is None:
         return None
     own = {s_[0] for s_ in NONLINEAR.get(c, ())}
-    sd = np.sqrt(np.maximum(np.diag(fit.cov), 1e-300))
-    R = fit.cov / np.outer(sd, sd)
+    R = fit.correlation()  # NaN for a parameter the data do not identify: never collinear
     for e in current:
         theirs = {s_[0] for s_ in NONLINEAR.get(e, ())}
         for i, ni in enumerate(fit.names):
@@ -561,8 +577,8 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
                                        note=f"{c} on top of {collinear[0]}: parameters correlated {collinear[1]:+.2f}, "
                                             "not separately identified by these data; not added"))
             gm = gap_map(obs, f.z, alpha)
-            params, ci = _parameters_with_ci(c, f)
-            entry = dict(name=c, parameters=params, parameters_ci95=ci, gap_before=_cells_sigma(gap_now),
+            params, ci, ident = _parameters_with_ci(c, f)
+            entry = dict(name=c, parameters=params, parameters_ci95=ci, parameters_identified=ident, gap_before=_cells_sigma(gap_now),
                          gap_after=_cells_sigma(gm), gap_after_summary=gm.words, held_out_reduction=red,
                          held_out_chi2_before=cur_ho, held_out_chi2_after=ho,
                          held_out_significant=bool(cur_ho - ho > _held_out_thr(p_add)),
@@ -646,8 +662,7 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
     # correlations between parameters of different accepted effects
     correlations = []
     if len(current) > 1 and final.cov is not None:
-        sd = np.sqrt(np.maximum(np.diag(final.cov), 1e-300))
-        R = final.cov / np.outer(sd, sd)
+        R = final.correlation()  # NaN (never reported) for a parameter the data do not identify
         for i, ni in enumerate(final.names):
             for j, nj in enumerate(final.names):
                 if j > i and abs(R[i, j]) > 0.9:
@@ -658,9 +673,9 @@ def run_diagnosis(folder, *, mesh=DEFAULT_MESH, fine_mesh=FINE_MESH, candidates=
         standing_in = stand_ins({e: _signature(problem, final, current, e) for e in current}, remaining_set)
     effects_out, stand_in_out = [], []
     for e in current:
-        params, ci = _parameters_with_ci(e, final)
+        params, ci, ident = _parameters_with_ci(e, final)
         (stand_in_out if e in standing_in else effects_out).append(dict(
-            name=e, parameters=params, parameters_ci95=ci, parameters_interval95=_parameter_intervals(problem, final, e, ci)))
+            name=e, parameters=params, parameters_ci95=ci, parameters_identified=ident, parameters_interval95=_parameter_intervals(problem, final, e, ci)))
         if e in standing_in:
             stand_in_out[-1]["gap_left_where_it_acts"] = [f"{o} at {r}" for o, r in standing_in[e]]
             say(f"{e} not named: the gap left lies where it acts ({', '.join(stand_in_out[-1]['gap_left_where_it_acts'])})")

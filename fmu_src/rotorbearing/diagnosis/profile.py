@@ -137,12 +137,16 @@ def _crossing(r, x_in, r_in, x_out, r_out, threshold):
 
 def parameter_words(detail: dict, name: str) -> str:
     """One parameter of a verdict's effect (``detail``: ``parameters``, ``parameters_ci95`` and, since the profile
-    intervals, ``parameters_interval95``) in words: ``name = v +- half-width`` where its interval is Wald's,
-    else the profile likelihood's interval, one-sided where the data bound it on one side only."""
+    intervals, ``parameters_interval95``) in words: ``name = v +- half-width`` where its interval is Wald's
+    ("not identified" where its half-width is infinite or ``parameters_identified`` says False: diagnosis.json
+    holds such a half-width as null), else the profile likelihood's interval, one-sided where the data bound it
+    on one side only."""
     v = detail["parameters"][name]
     iv = (detail.get("parameters_interval95") or {}).get(name)
     if not iv or iv.get("method") == "Wald":
         hw = detail.get("parameters_ci95", {}).get(name)
+        if hw == math.inf or (detail.get("parameters_identified") or {}).get(name) is False:
+            return f"{name} = {v:.4g} (not identified by the data: unbounded standard error)"
         return f"{name} = {v:.4g} +- {float('nan') if hw is None else hw:.2g}"
     lo, hi = iv.get("lower"), iv.get("upper")
     if lo is not None and hi is not None:

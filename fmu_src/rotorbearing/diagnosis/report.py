@@ -122,6 +122,14 @@ def _plots(out: Path, result, internals):
     return files
 
 
+def _pm(half_width, fmt, scale=1.0):
+    """``+- half-width`` (times ``scale``, formatted ``fmt``); "(not identified)" where diagnosis.json holds null or
+    the value is infinite: a parameter the data do not identify (:mod:`.covariance`)."""
+    if half_width is None or half_width == math.inf:
+        return "(not identified)"
+    return f"+- {half_width * scale:{fmt}}"
+
+
 def _size_words(size):
     """The size test a candidate met (``decide._size_record``), in words for the candidates table: the profile
     likelihood's chi^2 rise at neutral against its threshold where it decided (the Wald +- of the same row is then
@@ -149,12 +157,12 @@ def _markdown(result: DiagnosisResult, plots):
     b = result["baseline"]
     L = [f"# Diagnosis of `{result['folder']}`", "", f"**Status: {v['status']}** -- effects: "
          f"{', '.join(v['effects']) or 'none'}", "", v["summary"], "", "## Baseline calibration", "",
-         f"- parallel misalignment a = ({b['misalignment_m'][0] * 1e6:.2f} +- {b['misalignment_ci95_m'][0] * 1e6:.2f}, "
-         f"{b['misalignment_m'][1] * 1e6:.2f} +- {b['misalignment_ci95_m'][1] * 1e6:.2f}) um (95 %)"]
+         f"- parallel misalignment a = ({b['misalignment_m'][0] * 1e6:.2f} {_pm(b['misalignment_ci95_m'][0], '.2f', 1e6)}, "
+         f"{b['misalignment_m'][1] * 1e6:.2f} {_pm(b['misalignment_ci95_m'][1], '.2f', 1e6)}) um (95 %)"]
     if "unbalance_kg_m" in b:
-        L.append(f"- unbalance (nuisance, fitted to the orbit's 1X) {b['unbalance_kg_m']:.4g} +- "
-                 f"{b['unbalance_ci95_kg_m']:.2g} kg m at phase {b['unbalance_phase_rad']:.3f} +- "
-                 f"{b['unbalance_phase_ci95_rad']:.2g} rad (rig.json: {b['unbalance_rig_json_kg_m']:.4g} kg m)")
+        L.append(f"- unbalance (nuisance, fitted to the orbit's 1X) {b['unbalance_kg_m']:.4g} "
+                 f"{_pm(b['unbalance_ci95_kg_m'], '.2g')} kg m at phase {b['unbalance_phase_rad']:.3f} "
+                 f"{_pm(b['unbalance_phase_ci95_rad'], '.2g')} rad (rig.json: {b['unbalance_rig_json_kg_m']:.4g} kg m)")
     L.append(f"- chi^2 = {b['chi2']:.1f} over {b['n_obs']} observations, {b['n_params']} parameters")
     L += ["", "## Gap map (baseline)", "", result["gap_baseline"]["summary"], "",
           "| observable | speeds | n | chi^2 | sigma | rms z | significant |", "|---|---|---|---|---|---|---|"]
@@ -168,7 +176,8 @@ def _markdown(result: DiagnosisResult, plots):
         if "error" in c:
             L.append(f"| {c['name']} | failed: {c['error']} | | | | | |")
             continue
-        ps = ", ".join(f"{k} = {val:.4g} +- {c['parameters_ci95'].get(k, float('nan')):.2g}" for k, val in c["parameters"].items())
+        ps = ", ".join(f"{k} = {val:.4g} {_pm(c['parameters_ci95'].get(k, float('nan')), '.2g')}"
+                       for k, val in c["parameters"].items())
         ic = c["information_criterion"]
         name = c["name"]
         L.append(f"| {name} | {ps} | {_size_words(c.get('size_test'))} | {ic['delta_bic']:+.1f} | {ic['delta_aic']:+.1f} | {c['held_out_reduction']:+.3f} | "
