@@ -65,6 +65,23 @@ def test_the_linear_covariance_of_an_unseen_amplitude_is_inf_not_the_pseudo_inve
     np.testing.assert_allclose(C[:4, :4], np.linalg.inv(Aw[:, :4].T @ Aw[:, :4]), rtol=1e-10)
 
 
+def test_the_decision_is_scale_free_parameters_in_different_units_are_not_unseen_for_their_units():
+    """Columns scaled by 1 and 1e-9 (m next to Pa): J^T J's singular values span 1e-18, below the pseudo-inverse's
+    cut, which gave the small column zero variance; the decision on unit-norm columns identifies it, with the
+    inverse's covariance (a second method: LU, accurate on a diagonally scaled regular matrix)."""
+    Aw = _jacobian(n=3, seed=7) * np.array([1.0, 1e-9, 1.0])
+    H = Aw.T @ Aw
+    assert np.diag(np.linalg.pinv(H))[1] < 1e-30 * np.linalg.inv(H)[1, 1]  # the defect: ~0 for ~1e16
+    C = linear_covariance(Aw)
+    assert np.all(identified(C))
+    np.testing.assert_allclose(C, np.linalg.inv(H), rtol=1e-8)
+    J = Aw.copy()
+    J[:, 2] = 0.0
+    C = parameter_covariance(J)
+    assert list(identified(C)) == [True, True, False]
+    np.testing.assert_allclose(C[:2, :2], np.linalg.inv(J[:, :2].T @ J[:, :2]), rtol=1e-8)
+
+
 def test_an_all_zero_jacobian_identifies_nothing():
     assert not np.any(identified(parameter_covariance(np.zeros((5, 2)))))
 
@@ -129,3 +146,46 @@ def test_a_fit_result_with_an_unidentified_parameter_reports_it_and_serialises_t
     assert back["parameters_ci95"]["tilt_x"] is None and back["parameters_identified"]["tilt_x"] is False
     assert back["parameters_ci95"]["a_x"] == pytest.approx(1.96 * se["a_x"], rel=1e-15)
     assert back["cov"][2][2] is None and back["cov"][0][0] == pytest.approx(fit.cov[0, 0], rel=1e-15)
+
+
+@pytest.fixture(scope="module")
+def shipped_problem():
+    from pathlib import Path
+
+    from rotorbearing.datafolder import read_folder
+    from rotorbearing.diagnosis.fit import Problem
+    from rotorbearing.diagnosis.gap import build_observations
+
+    folder = read_folder(Path(__file__).resolve().parents[1] / "models" / "rig_paper_synthetic")
+    return Problem(build_observations(folder), folder.rig, fine_mesh=None)
+
+
+def test_a_3x_force_the_data_do_not_see_is_not_identified_and_not_beyond_neutral_end_to_end(shipped_problem):
+    """The shipped folder without its 3X orbit rows: the 3X force's four linear parameters have zero columns.
+    The fit reports them unidentified (the pseudo-inverse said zero variance, and the complex Wald test then
+    said "beyond neutral" for any amplitude); the 1X amplitude keeps the baseline's own covariance (a second
+    method: the fit without the 3X force, whose design matrix is the 1X columns alone)."""
+    from rotorbearing.diagnosis.decide import _parameters_with_ci, _significant_parameters
+
+    problem = shipped_problem
+    obs = problem.obs
+    no_3x = np.array([not (k == "orbit" and c[1] == 3) for k, c in zip(obs.kind, obs.component)])
+    assert 0 < np.count_nonzero(~no_3x) < obs.n
+    theta = dict(a_x=-150e-6, a_y=70e-6)
+    effect = "third_harmonic_excitation"
+    fit = problem.fit((effect,), theta, mask=no_3x, max_iter=1)
+    assert fit.lin_names[:2] == ["u_re", "u_im"] and len(fit.lin_names) == 6
+    assert list(identified(fit.lin_cov)) == [True, True, False, False, False, False]
+    base = problem.evaluate(fit.theta, (), mask=no_3x)
+    np.testing.assert_allclose(fit.lin_cov[:2, :2], base.lin["_cov"], rtol=1e-9, atol=1e-12 * base.lin["_cov"][0, 0])
+    assert np.all(identified(fit.cov))  # the misalignment is seen
+    assert complex_beyond_neutral([1.0, 0.0], np.zeros((2, 2)))  # what the pseudo-inverse's zero block said
+    assert not _significant_parameters(fit, effect)
+    params, ci, ident = _parameters_with_ci(effect, fit)
+    assert not any(ident.values())
+    assert ci["forward_amplitude_N"] == math.inf and ci["forward_phase_rad"] == pytest.approx(math.pi)
+    back = json.loads(json.dumps(jsonable(dict(parameters=params, parameters_ci95=ci, parameters_identified=ident)),
+                                 allow_nan=False))
+    assert back["parameters_ci95"]["forward_amplitude_N"] is None and back["parameters_identified"]["forward_amplitude_N"] is False
+    # with its 3X rows the same force is identified
+    assert np.all(identified(problem.evaluate(fit.theta, (effect,)).lin["_cov"]))

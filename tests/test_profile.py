@@ -190,7 +190,7 @@ def test_real_groove_plateau_named_with_a_one_sided_interval(tmp_path):
         eq = equilibrium(model.system(2 * math.pi * speed))
         assert all(res.lcp.active_set.all() for res in eq.bearing_results), speed
 
-    _, ci = _parameters_with_ci(g[0], f)
+    _, ci, _ = _parameters_with_ci(g[0], f)
     iv = _parameter_intervals(problem, f, g[0], ci)["pressure_Pa"]
     assert iv["sided"] == "lower bound" and iv["method"] == "profile likelihood", iv
     assert iv["lower"] < truth_Pa

@@ -161,7 +161,8 @@ def test_amplitude_and_phase_intervals_are_the_delta_method():
     rng = np.random.default_rng(3)
     L = rng.normal(size=(6, 6)) * 0.05
     cov = L @ L.T + np.eye(6) * 1e-3
-    ci = _linear_ci95(entry, lin, names, cov)
+    ci, identified = _linear_ci95(entry, lin, names, cov)
+    assert all(identified.values()) and set(identified) == set(ci)  # a positive definite covariance
     for stem, amp, ph in (("ff", "forward_amplitude_N", "forward_phase_rad"),
                           ("fb", "backward_amplitude_N", "backward_phase_rad")):
         i, j = names.index(f"{stem}_re"), names.index(f"{stem}_im")

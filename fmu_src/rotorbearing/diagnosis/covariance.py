@@ -11,13 +11,15 @@ The convention of the matrices returned (:func:`parameter_covariance`, :func:`li
 
 - where ``J^T J`` is regular, exactly the matrix the fit took before (``np.linalg.inv`` for the nonlinear
   parameters, ``np.linalg.pinv`` for the linear ones): bit for bit;
-- where it is singular (the directions of ``J^T J`` whose singular value is at most :data:`RCOND` times the
-  largest, the cut of ``np.linalg.pinv``), a parameter whose component along such a direction exceeds
+- where it is singular (``np.linalg.inv`` fails or gives a variance <= 0; for the linear parameters, a singular
+  value of ``J^T J`` at most :data:`RCOND` times the largest, the cut of ``np.linalg.pinv``), the decision is
+  taken on the columns scaled to unit norm (scale-free: a parameter in Pa next to one in m is not singular
+  for its units alone): a parameter whose component along a null direction exceeds
   :data:`NULL_COMPONENT` is unidentified: its variance is ``inf`` and its covariances with the others ``0``
   (the data give no covariance for it; 0 keeps a quadratic form ``g^T C g`` that touches it at ``+inf`` rather
-  than nan, see :func:`variances_of`); the identified parameters keep ``pinv(J^T J)``'s block, which is
-  their correct covariance (they are estimable: orthogonal to the null space; for a zero column it equals the
-  covariance of the Jacobian without that column).
+  than nan, see :func:`variances_of`); the identified parameters keep the pseudo-inverse's block (of the scaled
+  matrix, scaled back), which is their correct covariance (they are estimable: orthogonal to the null space;
+  for a zero column it equals the covariance of the Jacobian without that column).
 
 :func:`correlation` gives NaN in an unidentified parameter's row and column: the data fix no correlation for a
 parameter they do not see (the limit of a regularised covariance depends on the regulariser), and NaN compares
@@ -67,15 +69,20 @@ def linear_covariance(Aw) -> np.ndarray:
 
 
 def _unbounded(H) -> np.ndarray:
-    """The covariance of the module docstring for a singular ``H = J^T J``: ``pinv(H)`` on the identified
-    parameters, inf variance and zero covariances for a parameter with a component beyond
-    :data:`NULL_COMPONENT` along a null direction (singular value <= :data:`RCOND` times the largest; every
-    direction where H is zero)."""
+    """The covariance of the module docstring for a singular ``H = J^T J``, decided on the columns scaled to unit
+    norm (``Hs = S H S``, ``S = diag(1 / |J_j|)``, 1 for a zero column), so that parameters in different units
+    (m, Pa) do not look singular for their scales alone: ``S pinv(Hs) S`` on the identified parameters; inf
+    variance and zero covariances for a zero column and for a parameter with a component beyond
+    :data:`NULL_COMPONENT` along a null direction of ``Hs`` (singular value <= :data:`RCOND` times the largest;
+    every direction where H is zero)."""
     H = np.asarray(H, float)
-    _, s, vt = np.linalg.svd(H)
+    norm = np.sqrt(np.maximum(np.diag(H), 0.0))
+    scale = np.where(norm > 0, 1.0 / np.where(norm > 0, norm, 1.0), 1.0)
+    Hs = H * np.outer(scale, scale)
+    _, s, vt = np.linalg.svd(Hs)
     null = vt[s <= RCOND * np.max(s)] if np.max(s, initial=0.0) > 0 else vt
-    C = np.linalg.pinv(H, rcond=RCOND)
-    ok = np.diag(C) > 0  # a zero (or round-off negative) variance is never "known exactly" here
+    C = np.linalg.pinv(Hs, rcond=RCOND) * np.outer(scale, scale)
+    ok = (norm > 0) & (np.diag(C) > 0)  # a zero (or round-off negative) variance is never "known exactly" here
     if null.size:
         ok &= ~np.any(np.abs(null) > NULL_COMPONENT, axis=0)
     C[~ok, :] = 0.0

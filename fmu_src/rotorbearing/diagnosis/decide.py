@@ -136,15 +136,32 @@ def _parameters_with_ci(effect, fit):
 
 def _linear_ci95(entry, lin, names, cov):
     """95 % half-widths of ``entry.from_linear(lin)`` by the delta method, G C G^T with G the central
-    difference Jacobian of the conversion (:func:`.covariance.variances_of`: infinite where a parameter that G
-    weighs is not identified); an angle (unit rad) wraps, and its half-width is at most pi. Returns
-    ({name: half-width}, {name: identified})."""
+    difference Jacobian of the conversion (:func:`_conversion_jacobian`; :func:`.covariance.variances_of`:
+    infinite where G weighs a parameter the data do not identify, judged also at the unidentified parameters
+    moved off zero, where a conversion like |z| has a kink and G's column is 0); an angle (unit rad) wraps, and
+    its half-width is at most pi. Returns ({name: half-width}, {name: identified})."""
     idx = [names.index(n) for n in entry.linear_names]
     C = np.asarray(cov, float)[np.ix_(idx, idx)]
     x0 = np.array([float(lin[n]) for n in entry.linear_names])
     units = {p.name: p.unit for p in entry.parameters}
-    scale = max(float(np.max(np.abs(x0))), 1e-300)
     keys = list(entry.from_linear(dict(zip(entry.linear_names, x0))))
+    var = variances_of(_conversion_jacobian(entry, x0, keys, units), C)
+    unseen = ~identified(C)
+    if np.any(unseen):  # their values are arbitrary (the data do not fix them): 0 from lstsq's minimum norm
+        x1 = np.where(unseen & (x0 == 0), 1.0, x0)
+        var[np.any(_conversion_jacobian(entry, x1, keys, units)[:, unseen] != 0, axis=1)] = math.inf
+    out, ident = {}, {}
+    for i, k in enumerate(keys):
+        half = 1.96 * math.sqrt(max(float(var[i]), 0.0))
+        out[k] = min(math.pi, half) if units.get(k) == "rad" else half
+        ident[k] = math.isfinite(half)
+    return out, ident
+
+
+def _conversion_jacobian(entry, x0, keys, units):
+    """Central differences (step 1e-7 of the largest |x0|) of ``entry.from_linear``'s ``keys`` at the linear
+    parameters ``x0``; an angle's difference (unit rad) wrapped to (-pi, pi]."""
+    scale = max(float(np.max(np.abs(x0))), 1e-300)
     G = np.zeros((len(keys), len(x0)))
     for j in range(len(x0)):
         h = 1e-7 * scale
@@ -158,13 +175,7 @@ def _linear_ci95(entry, lin, names, cov):
             if units.get(k) == "rad":
                 d = (d + math.pi) % (2 * math.pi) - math.pi
             G[i, j] = d / (2 * h)
-    var = variances_of(G, C)
-    out, ident = {}, {}
-    for i, k in enumerate(keys):
-        half = 1.96 * math.sqrt(max(float(var[i]), 0.0))
-        out[k] = min(math.pi, half) if units.get(k) == "rad" else half
-        ident[k] = math.isfinite(half)
-    return out, ident
+    return G
 
 
 def _baseline_summary(fit, rig):

@@ -609,8 +609,9 @@ class Problem:
         into a closed film, cost one evaluation and are not counted, as the hand-written LM this replaced did
         not count them); ``success`` and ``message`` are least_squares' termination (a fit that ran out of its
         budget is not a success). The covariance
-        ``(J^T J)^-1`` uses the Jacobian at the solution that least_squares computed last;
-        ``covariance=False`` leaves it None. ``corrections``: the frozen corrections to fit with (None:
+        ``(J^T J)^-1`` uses the Jacobian at the solution that least_squares computed last
+        (:func:`.covariance.parameter_covariance`: an infinite variance for a parameter the data do not
+        identify, never the pseudo-inverse's zero); ``covariance=False`` leaves it None. ``corrections``: the frozen corrections to fit with (None:
         this problem's); the result records them.
 
         ``jacobian_updates``: ``"full"`` (a finite-difference Jacobian at every accepted step) or
