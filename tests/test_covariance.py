@@ -189,3 +189,16 @@ def test_a_3x_force_the_data_do_not_see_is_not_identified_and_not_beyond_neutral
     assert back["parameters_ci95"]["forward_amplitude_N"] is None and back["parameters_identified"]["forward_amplitude_N"] is False
     # with its 3X rows the same force is identified
     assert np.all(identified(problem.evaluate(fit.theta, (effect,)).lin["_cov"]))
+
+
+def test_the_words_say_not_identified_where_the_json_holds_null():
+    from rotorbearing.diagnosis.profile import parameter_words
+    from rotorbearing.diagnosis.report import _pm
+
+    assert _pm(None, ".2g") == _pm(math.inf, ".2g") == "(not identified)"
+    assert _pm(2.5e-7, ".2f", 1e6) == "+- 0.25"
+    wald = {"p": dict(lower=None, upper=None, method="Wald", sided="unbounded")}
+    words = parameter_words(dict(parameters={"p": 3.0}, parameters_ci95={"p": None}, parameters_identified={"p": False},
+                                 parameters_interval95=wald), "p")
+    assert "not identified" in words and "nan" not in words
+    assert parameter_words(dict(parameters={"p": 3.0}, parameters_ci95={"p": 0.5}), "p") == "p = 3 +- 0.5"
