@@ -77,7 +77,7 @@ def _unbounded(H) -> np.ndarray:
     every direction where H is zero)."""
     H = np.asarray(H, float)
     norm = np.sqrt(np.maximum(np.diag(H), 0.0))
-    scale = np.where(norm > 0, 1.0 / np.where(norm > 0, norm, 1.0), 1.0)
+    scale = 1.0 / np.where(norm > 0, norm, 1.0)
     Hs = H * np.outer(scale, scale)
     _, s, vt = np.linalg.svd(Hs)
     null = vt[s <= RCOND * np.max(s)] if np.max(s, initial=0.0) > 0 else vt
