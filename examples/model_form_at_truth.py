@@ -1,0 +1,223 @@
+"""The diagnosis's own prediction at a generated folder's TRUE parameters: is there a model-form gap at the truth?
+
+    python examples/model_form_at_truth.py FOLDER [--noise-free] [--json OUT.json]
+    python examples/model_form_at_truth.py --twin FOLDER OUT_DIR    # FOLDER's noise-free twin (from its truth.json)
+
+Evaluates the diagnosis's model (:class:`rotorbearing.diagnosis.fit.Problem`: coarse 16x3 with its frozen
+corrections) at the truth of ``FOLDER`` (truth.json: misalignment, effects) and prints the gap map there (the
+diagnosis's family-wise Holm rule, :func:`rotorbearing.diagnosis.gap.gap_map`), chi^2 / n and per observable the
+largest |z|. The parameters are set as follows:
+
+* nonlinear (a_x, a_y and the effects' model parameters): the truth's (``Effect.to_model``);
+* linear (unbalance u, 3X forces ff, fb): the truth's (``u = unbalance_kg_m`` of rig.json, real: t = 0 when the
+  unbalance points along +x; ``ff = Ff exp(i phi_f)``, ``fb = Fb exp(-i phi_b)``), printed as "lin fixed"; and,
+  as every diagnosis evaluation does, solved by weighted least squares given the rest ("lin solved");
+* corrections: :meth:`Problem.corrections_at` at the truth (fine mesh 64x12 minus coarse 16x3, and the nonlinear
+  orbit correction at the true u and 3X forces): at their own point the corrected coarse model IS the fine mesh's
+  prediction for equilibria and coefficients;
+* sigmas: as at an accepted model of the diagnosis: the model floors (:data:`.gap.MODEL_FLOOR`), the mesh
+  uncertainty of the check meshes at the truth (:meth:`Problem.with_mesh_uncertainty`; the diagnosis takes the
+  maximum over its baseline and every accepted model, so its sigmas are at least these), the coefficients' noise
+  relative to the predicted direct coefficient (:func:`.gap.with_coefficient_noise_at`).
+
+``--noise-free``: FOLDER is a noise-free twin (rig.json noise 0): the sigmas are those of the benchmark's noise
+(:data:`rotorbearing.virtual_rig.NOISE_POSITION_M`, ``NOISE_COEFFICIENT_REL``, or ``--noise-position-m``,
+``--noise-coefficient-rel``), so z is the model-form bias in units of the sigma the diagnosis states for the noisy
+folder. For each cell it also prints the expected significance with noise (chi^2 = n + lambda, lambda the
+twin's chi^2) and the probability that noise + this bias makes the cell significant at the first Holm step
+(noncentral chi^2, a lower bound of no other cell's help).
+
+Decomposition (coefficient and equilibrium cells): the data mesh's own prediction (the benchmark's truth mesh
+:data:`rotorbearing.diagnosis.blind.GEN_MESH`, same kernel, at the truth) splits ``data - prediction`` into noise
+(``data - data mesh``, zero for a twin: a check of this script) and the meshes' difference
+(``data mesh - fine mesh``), which is compared with the stated sigma_model (floor and check meshes).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.stats
+
+from rotorbearing import effects as registry
+from rotorbearing.datafolder import read_folder, read_truth, truth_effects
+from rotorbearing.diagnosis import blind, limit_blas_threads
+from rotorbearing.diagnosis.decide import ALPHA
+from rotorbearing.diagnosis.effects import DiagnosisModel
+from rotorbearing.diagnosis.fit import Problem
+from rotorbearing.diagnosis.gap import build_observations, direct_coefficient_index, gap_map, with_coefficient_noise_at
+from rotorbearing.virtual_rig import NOISE_COEFFICIENT_REL, NOISE_POSITION_M
+
+FAMILIES = {"eq": ("x", "y"), "coef": ("K", "k", "D", "d"), "orbit": None}
+
+
+def true_parameters(truth: dict, rig):
+    """(effects, theta, lin) of a truth dict: the diagnosis's nonlinear and linear parameters at the truth."""
+    eff = truth_effects(truth)
+    order = [n for n in registry.names() if n in eff]  # the registry's order (a diagnosis names them in any)
+    a = truth["misalignment_m"]
+    theta = {"a_x": float(a[0]), "a_y": float(a[1])}
+    for name in order:
+        theta.update(registry.get(name).to_model(eff[name]))
+    lin = {"u_re": float(rig.unbalance_kg_m), "u_im": 0.0}
+    if "third_harmonic_excitation" in eff:
+        p = eff["third_harmonic_excitation"]
+        ff = p["forward_amplitude_N"] * complex(math.cos(p["forward_phase_rad"]), math.sin(p["forward_phase_rad"]))
+        fb = p["backward_amplitude_N"] * complex(math.cos(p["backward_phase_rad"]), -math.sin(p["backward_phase_rad"]))
+        lin.update(ff_re=ff.real, ff_im=ff.imag, fb_re=fb.real, fb_im=fb.imag)
+    return tuple(order), theta, lin
+
+
+def problem_at_truth(folder, effects, theta, lin, noise_rel):
+    """The diagnosis's problem with its corrections and sigmas at the truth (see the module docstring)."""
+    obs = build_observations(folder)
+    problem = Problem(obs, folder.rig)
+    problem = problem.with_corrections(problem.corrections_at(theta, lin, effects))
+    first = problem.evaluate(theta, effects, lin_fixed=lin, solve_lin=False)
+    problem, _ = problem.with_mesh_uncertainty(theta)
+    if np.any(direct_coefficient_index(problem.obs) >= 0):
+        problem = problem.with_observations(with_coefficient_noise_at(problem.obs, first.pred, noise_rel))
+    return problem
+
+
+def data_mesh_prediction(problem, theta, mesh):
+    """Equilibrium and coefficient predictions of the data's own mesh at ``theta`` (NaN for the orbit)."""
+    model = DiagnosisModel(problem.rig, mesh)
+    full = np.ones(problem.obs.n, bool)
+    state = model.solve(theta, problem.obs.speeds_needed(full))
+    pred, *_ = problem._predict_state(model, state, full)
+    return pred
+
+
+def cell_rows(gm, noise_free, n_cells):
+    rows = []
+    for c in gm.cells:
+        r = dict(observable=c["observable"], range=c["range"], n=c["n"], chi2=c["chi2"], sigma=c["sigma"],
+                 rms_z=c["rms_z"], max_z=c["max_z"], significant=c["significant"])
+        if noise_free:  # the bias as a noncentrality: what noise + this bias gives
+            n, lam = c["n"], c["chi2"]
+            r["sigma_with_noise"] = float(max(0.0, scipy.stats.norm.isf(scipy.stats.chi2.sf(n + lam, n))))
+            thr = scipy.stats.chi2.isf(ALPHA / n_cells, n)
+            r["p_flagged_first_step"] = float(scipy.stats.ncx2.sf(thr, n, lam)) if lam > 0 else ALPHA / n_cells
+        rows.append(r)
+    return rows
+
+
+def family_max(obs, z):
+    out = {}
+    for i in range(obs.n):
+        fam = obs.kind[i]
+        key = obs.observable[i] if fam != "orbit" else obs.observable[i].split()[0]
+        if abs(z[i]) > abs(out.get(key, (0.0,))[0]):
+            out[key] = (float(z[i]), float(obs.speed[i]))
+    return out
+
+
+def decompose(problem, ev, data_pred, cells):
+    """Per coefficient / equilibrium observation of ``cells``: data, predictions, sigmas (in units of the scale:
+    hypot(direct, cross) for coefficients, um for positions)."""
+    obs = problem.obs
+    out = []
+    for i in range(obs.n):
+        if obs.kind[i] == "orbit" or obs.cell[i] not in cells:
+            continue
+        s, name = obs.component[i]
+        if obs.kind[i] == "coef":
+            j = [k for k in range(obs.n) if obs.kind[k] == "coef" and obs.component[k][0] == s]
+            vals = {obs.observable[k]: ev.pred[k] for k in j}
+            d, c = ("K", "k") if name in ("K", "k") else ("D", "d")
+            scale = math.hypot(vals[d], vals[c])
+        else:
+            scale = 1e-6
+        out.append(dict(obs=name, speed=float(s), scale=scale, data=float(obs.values[i]), fine=float(ev.pred[i]),
+                        data_mesh=float(data_pred[i]), z=float(ev.z[i]),
+                        sigma_noise=float(obs.sigma_noise[i]), sigma_model=float(obs.sigma_model[i]),
+                        mesh_unc=float(problem.mesh_uncertainty[i]), sigma=float(obs.sigma[i])))
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("folder")
+    p.add_argument("out_dir", nargs="?", help="with --twin: the twin's folder")
+    p.add_argument("--twin", action="store_true", help="write FOLDER's noise-free twin to OUT_DIR and stop")
+    p.add_argument("--noise-free", action="store_true")
+    p.add_argument("--noise-position-m", type=float, default=NOISE_POSITION_M)
+    p.add_argument("--noise-coefficient-rel", type=float, default=NOISE_COEFFICIENT_REL)
+    p.add_argument("--json", help="write the numbers here")
+    ns = p.parse_args(argv)
+    limit_blas_threads()
+    truth = read_truth(ns.folder)
+    if ns.twin:
+        from rotorbearing.virtual_rig import generate
+        rig = read_folder(ns.folder).rig
+        eff = truth_effects(truth)
+        generate(ns.out_dir, effect=eff or "none", misalignment_m=truth["misalignment_m"], seed=0,
+                 rig=rig,
+                 mesh=blind.GEN_MESH, orbit_mesh=blind.GEN_ORBIT_MESH, speeds=blind.GEN_SPEEDS,
+                 noise_position_m=0.0, noise_coefficient_rel=0.0)
+        print(f"wrote the noise-free twin of {ns.folder} to {ns.out_dir}")
+        return 0
+    t0, c0 = time.perf_counter(), time.process_time()
+    folder = read_folder(ns.folder)
+    if ns.noise_free:
+        folder = dataclasses.replace(folder, rig=folder.rig.replace(noise_position_m=ns.noise_position_m,
+                                                                    noise_coefficient_rel=ns.noise_coefficient_rel))
+    rig = folder.rig
+    effects, theta, lin = true_parameters(truth, rig)
+    problem = problem_at_truth(folder, effects, theta, lin, rig.noise_coefficient_rel)
+    obs = problem.obs
+    ev_fixed = problem.evaluate(theta, effects, lin_fixed=lin, solve_lin=False)
+    ev_solved = problem.evaluate(theta, effects)
+    data_pred = data_mesh_prediction(problem, theta, blind.GEN_MESH)
+    report = dict(folder=str(ns.folder), noise_free=ns.noise_free, effects=list(effects),
+                  theta={k: float(v) for k, v in theta.items()}, lin_true=lin,
+                  lin_solved={k: float(v) for k, v in ev_solved.lin.items() if k != "_cov"})
+    print(f"{ns.folder}: truth {'+'.join(effects) or 'none'}; a = ({theta['a_x'] * 1e6:.2f}, {theta['a_y'] * 1e6:.2f}) um; "
+          + ", ".join(f"{k}={v:.4g}" for k, v in theta.items() if not k.startswith("a_"))
+          + ("; noise-free twin, sigmas at noise %g m / %g rel" % (ns.noise_position_m, ns.noise_coefficient_rel)
+             if ns.noise_free else ""))
+    for label, ev in (("lin fixed", ev_fixed), ("lin solved", ev_solved)):
+        gm = gap_map(obs, ev.z, ALPHA)
+        rows = cell_rows(gm, ns.noise_free, len(gm.cells))
+        fam = family_max(obs, ev.z)
+        report[label] = dict(chi2=ev.chi2, n=obs.n, words=gm.words, cells=rows, family_max_z=fam)
+        print(f"\n[{label}] chi2/n = {ev.chi2:.1f}/{obs.n} = {ev.chi2 / obs.n:.2f}; {gm.words}")
+        print("  largest |z| per observable: " + ", ".join(f"{k} {v[0]:+.1f} ({v[1]:g})" for k, v in fam.items()))
+        if label == "lin fixed" or ns.noise_free:
+            print(f"  {'cell':<22} {'n':>3} {'chi2':>7} {'sigma':>6} {'rms z':>6} {'max z':>6}"
+                  + ("  sig+noise P(flag)" if ns.noise_free else "") + "  significant")
+            for r in rows:
+                print(f"  {r['observable'] + ' ' + r['range']:<22} {r['n']:>3} {r['chi2']:7.1f} {r['sigma']:6.2f} "
+                      f"{r['rms_z']:6.2f} {r['max_z']:+6.2f}"
+                      + (f"  {r['sigma_with_noise']:9.2f} {r['p_flagged_first_step']:6.3f}" if ns.noise_free else "")
+                      + f"  {'YES' if r['significant'] else ''}")
+    cells = {(o, r) for o, r in obs.cell if o in ("D", "d", "K", "k")}
+    dec = decompose(problem, ev_fixed, data_pred, cells)
+    report["decomposition"] = dec
+    print("\n  coefficient observations (per cent of hypot(direct, cross)): data - fine, data - data mesh "
+          f"{blind.GEN_MESH}, data mesh - fine; sigma_noise, sigma_model (floor / check meshes), z")
+    for r in dec:
+        if r["obs"] not in ("D", "K") or r["speed"] < 20:
+            continue
+        sc = 100.0 / r["scale"]
+        print(f"  {r['obs']} {r['speed']:5g}  {sc * (r['data'] - r['fine']):+6.2f} {sc * (r['data'] - r['data_mesh']):+6.2f} "
+              f"{sc * (r['data_mesh'] - r['fine']):+6.2f}   noise {sc * r['sigma_noise']:5.2f} model {sc * r['sigma_model']:5.2f}"
+              f" (mesh {sc * r['mesh_unc']:5.2f})  z {r['z']:+5.2f}")
+    report["bearing_solves"] = int(problem.bearing_solves)
+    report["cpu_s"] = time.process_time() - c0
+    print(f"\n{problem.bearing_solves} bearing solves (diagnosis model), {time.process_time() - c0:.1f} s CPU, "
+          f"{time.perf_counter() - t0:.1f} s wall")
+    if ns.json:
+        Path(ns.json).write_text(json.dumps(report, indent=1, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
