@@ -2,6 +2,9 @@
 
     python examples/model_form_at_truth.py FOLDER [--noise-free] [--json OUT.json]
     python examples/model_form_at_truth.py --twin FOLDER OUT_DIR    # FOLDER's noise-free twin (from its truth.json)
+    python examples/model_form_at_truth.py --benchmark-case S I COMBINATIONS OUT_DIR [--twin]
+        # case I of `rotorbearing blind-benchmark --seed S --combinations COMBINATIONS` (its generation settings and
+        # noise seed S + I: the benchmark's folder), or with --twin its noise-free twin; writes and stops
 
 Evaluates the diagnosis's model (:class:`rotorbearing.diagnosis.fit.Problem`: coarse 16x3 with its frozen
 corrections) at the truth of ``FOLDER`` (truth.json: misalignment, effects) and prints the gap map there (the
@@ -109,6 +112,38 @@ def cell_rows(gm, noise_free, n_cells):
     return rows
 
 
+def false_alarms(obs, bias, draws=20000, seed=1):
+    """The gap map's family-wise false-alarm rate at the truth when the rig's noise is added to the noise-free
+    twin's residuals ``bias`` (z units): z = bias + (sigma_noise / sigma) e, e standard normal per observation
+    (the data's noise; the floors and the mesh uncertainty are stated, not drawn). A folder has a significant cell
+    under Holm iff its smallest p-value is <= alpha / m. The same draws with bias 0 give the rate of a perfect
+    model. The linear parameters' refit to the noise (unbalance, 3X) is not redone: it would lower the orbit
+    cells' chi^2, so the rates are upper bounds there."""
+    rng = np.random.default_rng(seed)
+    keys = list(dict.fromkeys(obs.cell))
+    index = np.array([keys.index(c) for c in obs.cell])
+    n = np.bincount(index, minlength=len(keys))
+    r = obs.sigma_noise / obs.sigma
+    out = {}
+    first = np.zeros(len(keys))
+    for label, b in (("bias", np.asarray(bias, float)), ("zero", np.zeros(obs.n))):
+        hits = 0
+        for start in range(0, draws, 2000):
+            k = min(2000, draws - start)
+            z = b + r * rng.standard_normal((k, obs.n))
+            chi2 = np.zeros((k, len(keys)))
+            np.add.at(chi2.T, index, (z**2).T)
+            p = scipy.stats.chi2.sf(chi2, n)
+            sig = p.min(axis=1) <= ALPHA / len(keys)
+            hits += int(sig.sum())
+            if label == "bias":
+                np.add.at(first, p.argmin(axis=1)[sig], 1)
+        out[f"rate_{label}"] = hits / draws
+    top = sorted(((f"{keys[j][0]} {keys[j][1]}", first[j] / draws) for j in range(len(keys)) if first[j]),
+                 key=lambda kv: -kv[1])[:3]
+    return dict(draws=draws, rate_bias=out["rate_bias"], rate_zero=out["rate_zero"], top_cells=top)
+
+
 def family_max(obs, z):
     out = {}
     for i in range(obs.n):
@@ -135,7 +170,7 @@ def decompose(problem, ev, data_pred, cells):
             scale = math.hypot(vals[d], vals[c])
         else:
             scale = 1e-6
-        out.append(dict(obs=name, speed=float(s), scale=scale, data=float(obs.values[i]), fine=float(ev.pred[i]),
+        out.append(dict(obs=name, speed=float(s), range=obs.cell[i][1], scale=scale, data=float(obs.values[i]), fine=float(ev.pred[i]),
                         data_mesh=float(data_pred[i]), z=float(ev.z[i]),
                         sigma_noise=float(obs.sigma_noise[i]), sigma_model=float(obs.sigma_model[i]),
                         mesh_unc=float(problem.mesh_uncertainty[i]), sigma=float(obs.sigma[i])))
@@ -151,17 +186,21 @@ def main(argv=None):
     p.add_argument("--noise-position-m", type=float, default=NOISE_POSITION_M)
     p.add_argument("--noise-coefficient-rel", type=float, default=NOISE_COEFFICIENT_REL)
     p.add_argument("--json", help="write the numbers here")
+    p.add_argument("--benchmark-case", nargs=3, metavar=("S", "I", "COMBINATIONS"),
+                   help="write case I of the blind benchmark's seed S and COMBINATIONS to the folder given "
+                        "(noise seed S + I; with --twin noise-free) and stop")
+    p.add_argument("--table", nargs="+", metavar="JSON", help="print markdown tables of --json outputs (a folder's "
+                   "and its twin's: NAME.json and NAME_nf.json) and stop; FOLDER is then a label")
     ns = p.parse_args(argv)
+    if ns.table:
+        return print_tables(ns.table)
     limit_blas_threads()
+    if ns.benchmark_case:
+        return _write_benchmark_case(*ns.benchmark_case, ns.folder, ns.twin)
     truth = read_truth(ns.folder)
     if ns.twin:
-        from rotorbearing.virtual_rig import generate
         rig = read_folder(ns.folder).rig
-        eff = truth_effects(truth)
-        generate(ns.out_dir, effect=eff or "none", misalignment_m=truth["misalignment_m"], seed=0,
-                 rig=rig,
-                 mesh=blind.GEN_MESH, orbit_mesh=blind.GEN_ORBIT_MESH, speeds=blind.GEN_SPEEDS,
-                 noise_position_m=0.0, noise_coefficient_rel=0.0)
+        _generate(ns.out_dir, truth_effects(truth), truth["misalignment_m"], 0, True, rig)
         print(f"wrote the noise-free twin of {ns.folder} to {ns.out_dir}")
         return 0
     t0, c0 = time.perf_counter(), time.process_time()
@@ -198,6 +237,14 @@ def main(argv=None):
                       f"{r['rms_z']:6.2f} {r['max_z']:+6.2f}"
                       + (f"  {r['sigma_with_noise']:9.2f} {r['p_flagged_first_step']:6.3f}" if ns.noise_free else "")
                       + f"  {'YES' if r['significant'] else ''}")
+    report["observations"] = dict(cell=[list(c) for c in obs.cell], z_fixed=ev_fixed.z.tolist(),
+                                  z_solved=ev_solved.z.tolist(), noise_share=(obs.sigma_noise / obs.sigma).tolist())
+    if ns.noise_free:
+        mc = false_alarms(obs, ev_solved.z)
+        report["false_alarms"] = mc
+        print(f"\n  folders with a significant cell (Holm {ALPHA:g}) when the rig's noise is added to this bias "
+              f"({mc['draws']} draws, lin solved): {100 * mc['rate_bias']:.2f} %; without the bias {100 * mc['rate_zero']:.2f} %"
+              "; most often " + ", ".join(f"{k} {100 * v:.2f} %" for k, v in mc["top_cells"]))
     cells = {(o, r) for o, r in obs.cell if o in ("D", "d", "K", "k")}
     dec = decompose(problem, ev_fixed, data_pred, cells)
     report["decomposition"] = dec
@@ -216,6 +263,92 @@ def main(argv=None):
           f"{time.perf_counter() - t0:.1f} s wall")
     if ns.json:
         Path(ns.json).write_text(json.dumps(report, indent=1, default=float))
+    return 0
+
+
+def _truth_words(rep):
+    t = rep["theta"]
+    parts = []
+    if "tilt_x" in t:
+        parts.append(f"tilt {math.hypot(t['tilt_x'], t['tilt_y']) * 1e3:.2f} mrad")
+    if "pressure" in t:
+        parts.append(f"groove {t['pressure'] / 1e5:.2f} bar")
+    if "factor" in t:
+        parts.append(f"visc x{t['factor']:.3f}")
+    if "ff_re" in rep["lin_true"]:
+        parts.append(f"3X {abs(complex(rep['lin_true']['fb_re'], rep['lin_true']['fb_im'])):.1f} N")
+    return ", ".join(parts) or "none"
+
+
+def _cell(rep, obs, rng_prefix):
+    return next((c for c in rep["lin fixed"]["cells"] if c["observable"] == obs and c["range"].startswith(rng_prefix)),
+                None)
+
+
+def print_tables(paths):
+    """Markdown tables of this script's --json outputs: per folder the noisy folder's gap map at the truth and its
+    noise-free twin's bias; then, over the twins, the largest |data mesh - fine mesh| per coefficient cell in
+    units of the stated sigma_model, of the floor alone, and of the full sigma."""
+    reps = {Path(p).stem: json.loads(Path(p).read_text()) for p in paths}
+    names = sorted(n for n in reps if not n.endswith("_nf"))
+    print("| folder | truth | chi2/n at truth | significant cells at truth | largest cell (sigma) | D 50-100 (sigma) "
+          "| twin: chi2/n | twin: largest bias cell, lambda (sigma with noise, P flagged) | twin: max abs z |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for n in names:
+        r = reps[n]
+        lf = r["lin fixed"]
+        sig = [c for c in lf["cells"] if c["significant"]]
+        big = max(lf["cells"], key=lambda c: c["sigma"])
+        d = _cell(r, "D", "50")
+        row = [n, _truth_words(r), f"{lf['chi2'] / lf['n']:.2f}",
+               "; ".join(f"{c['observable']} {c['range']} {c['sigma']:.1f}" for c in sig) or "none",
+               f"{big['observable']} {big['range']} {big['sigma']:.1f}", f"{d['sigma']:.1f}" if d else "-"]
+        t = reps.get(n + "_nf")
+        if t:
+            tf = t["lin fixed"]
+            worst = max(tf["cells"], key=lambda c: c["chi2"] / c["n"])
+            zmax = max(tf["family_max_z"].items(), key=lambda kv: abs(kv[1][0]))
+            row += [f"{tf['chi2'] / tf['n']:.2f}", f"{worst['observable']} {worst['range']}: {worst['chi2']:.1f} / n "
+                    f"{worst['n']} ({worst['sigma_with_noise']:.1f}, {worst['p_flagged_first_step']:.3f})",
+                    f"{zmax[0]} {zmax[1][0]:+.1f} at {zmax[1][1]:g} rev/s"]
+        else:
+            row += ["-", "-", "-"]
+        print("| " + " | ".join(row) + " |")
+    twins = [reps[n] for n in sorted(reps) if n.endswith("_nf")]
+    if not twins:
+        return 0
+    print("\nOver the noise-free twins: the largest |data mesh - fine mesh| of each coefficient cell as a multiple of "
+          "the stated sigma_model (floor and check meshes), of the floor alone, and of the whole sigma (noise too)")
+    print("| cell | max / sigma_model | max / floor | max / sigma | where (folder, speed) |")
+    print("|---|---|---|---|---|")
+    floor = 0.015
+    cells = {}
+    for t in twins:
+        for d in t["decomposition"]:
+            gap = abs(d["data_mesh"] - d["fine"])
+            key = (d["obs"], d["range"])
+            vals = (gap / d["sigma_model"], gap / (floor * d["scale"]), gap / d["sigma"], f"{Path(t['folder']).name}, {d['speed']:g}")
+            if key not in cells or vals[0] > cells[key][0]:
+                cells[key] = vals
+    for (o, rg), v in sorted(cells.items(), key=lambda kv: (kv[0][0].lower(), kv[0][0], kv[0][1])):
+        print(f"| {o} {rg} | {v[0]:.2f} | {v[1]:.2f} | {v[2]:.2f} | {v[3]} |")
+    return 0
+
+
+def _generate(out, effects, a, seed, noise_free, rig=None):
+    """A folder with the blind benchmark's generation settings (:func:`.blind.run_case`)."""
+    from rotorbearing.virtual_rig import TABLE_1, generate
+    noise = dict(noise_position_m=0.0, noise_coefficient_rel=0.0) if noise_free else {}
+    generate(out, effect=effects or "none", misalignment_m=a, seed=seed, rig=rig or TABLE_1, mesh=blind.GEN_MESH,
+             orbit_mesh=blind.GEN_ORBIT_MESH, speeds=blind.GEN_SPEEDS, **noise)
+
+
+def _write_benchmark_case(seed, index, combinations, out, noise_free):
+    seed, index = int(seed), int(index)
+    effects, a = blind.draw_case(seed + index, index, blind.case_types(combinations=combinations))
+    _generate(out, effects, a, seed + index, noise_free)
+    print(f"wrote case {index} of seed {seed} ({combinations}{', noise-free' if noise_free else ''}): "
+          f"{'+'.join(effects) or 'none'} to {out}")
     return 0
 
 
