@@ -54,7 +54,7 @@ from rotorbearing.diagnosis import blind, limit_blas_threads
 from rotorbearing.diagnosis.decide import ALPHA
 from rotorbearing.diagnosis.effects import DiagnosisModel
 from rotorbearing.diagnosis.fit import Problem
-from rotorbearing.diagnosis.gap import build_observations, direct_coefficient_index, gap_map, with_coefficient_noise_at
+from rotorbearing.diagnosis.gap import MODEL_FLOOR, build_observations, direct_coefficient_index, gap_map, with_coefficient_noise_at
 from rotorbearing.virtual_rig import NOISE_COEFFICIENT_REL, NOISE_POSITION_M
 
 FAMILIES = {"eq": ("x", "y"), "coef": ("K", "k", "D", "d"), "orbit": None}
@@ -154,7 +154,7 @@ def family_max(obs, z):
     return out
 
 
-def decompose(problem, ev, data_pred, cells):
+def decompose(problem, ev, data_pred, cells, extra_pred=None):
     """Per coefficient / equilibrium observation of ``cells``: data, predictions, sigmas (in units of the scale:
     hypot(direct, cross) for coefficients, um for positions)."""
     obs = problem.obs
@@ -172,6 +172,7 @@ def decompose(problem, ev, data_pred, cells):
             scale = 1e-6
         out.append(dict(obs=name, speed=float(s), range=obs.cell[i][1], scale=scale, data=float(obs.values[i]), fine=float(ev.pred[i]),
                         data_mesh=float(data_pred[i]), z=float(ev.z[i]),
+                        extra_mesh=None if extra_pred is None else float(extra_pred[i]),
                         sigma_noise=float(obs.sigma_noise[i]), sigma_model=float(obs.sigma_model[i]),
                         mesh_unc=float(problem.mesh_uncertainty[i]), sigma=float(obs.sigma[i])))
     return out
@@ -191,6 +192,9 @@ def main(argv=None):
                         "(noise seed S + I; with --twin noise-free) and stop")
     p.add_argument("--table", nargs="+", metavar="JSON", help="print markdown tables of --json outputs (a folder's "
                    "and its twin's: NAME.json and NAME_nf.json) and stop; FOLDER is then a label")
+    p.add_argument("--extra-mesh", type=lambda t: tuple(int(v) for v in t.lower().split("x")), default=None,
+                   help="NCxNA: also the prediction of this mesh at the truth (e.g. 128x16, the virtual rig's default "
+                        "truth mesh), against the fine mesh")
     ns = p.parse_args(argv)
     if ns.table:
         return print_tables(ns.table)
@@ -215,6 +219,7 @@ def main(argv=None):
     ev_fixed = problem.evaluate(theta, effects, lin_fixed=lin, solve_lin=False)
     ev_solved = problem.evaluate(theta, effects)
     data_pred = data_mesh_prediction(problem, theta, blind.GEN_MESH)
+    extra_pred = data_mesh_prediction(problem, theta, ns.extra_mesh) if ns.extra_mesh else None
     report = dict(folder=str(ns.folder), noise_free=ns.noise_free, effects=list(effects),
                   theta={k: float(v) for k, v in theta.items()}, lin_true=lin,
                   lin_solved={k: float(v) for k, v in ev_solved.lin.items() if k != "_cov"})
@@ -246,7 +251,7 @@ def main(argv=None):
               f"({mc['draws']} draws, lin solved): {100 * mc['rate_bias']:.2f} %; without the bias {100 * mc['rate_zero']:.2f} %"
               "; most often " + ", ".join(f"{k} {100 * v:.2f} %" for k, v in mc["top_cells"]))
     cells = {(o, r) for o, r in obs.cell if o in ("D", "d", "K", "k")}
-    dec = decompose(problem, ev_fixed, data_pred, cells)
+    dec = decompose(problem, ev_fixed, data_pred, cells, extra_pred)
     report["decomposition"] = dec
     print("\n  coefficient observations (per cent of hypot(direct, cross)): data - fine, data - data mesh "
           f"{blind.GEN_MESH}, data mesh - fine; sigma_noise, sigma_model (floor / check meshes), z")
@@ -256,7 +261,8 @@ def main(argv=None):
         sc = 100.0 / r["scale"]
         print(f"  {r['obs']} {r['speed']:5g}  {sc * (r['data'] - r['fine']):+6.2f} {sc * (r['data'] - r['data_mesh']):+6.2f} "
               f"{sc * (r['data_mesh'] - r['fine']):+6.2f}   noise {sc * r['sigma_noise']:5.2f} model {sc * r['sigma_model']:5.2f}"
-              f" (mesh {sc * r['mesh_unc']:5.2f})  z {r['z']:+5.2f}")
+              f" (mesh {sc * r['mesh_unc']:5.2f})  z {r['z']:+5.2f}"
+              + (f"   {ns.extra_mesh} - fine {sc * (r['extra_mesh'] - r['fine']):+6.2f}" if ns.extra_mesh else ""))
     report["bearing_solves"] = int(problem.bearing_solves)
     report["cpu_s"] = time.process_time() - c0
     print(f"\n{problem.bearing_solves} bearing solves (diagnosis model), {time.process_time() - c0:.1f} s CPU, "
@@ -317,21 +323,33 @@ def print_tables(paths):
     twins = [reps[n] for n in sorted(reps) if n.endswith("_nf")]
     if not twins:
         return 0
-    print("\nOver the noise-free twins: the largest |data mesh - fine mesh| of each coefficient cell as a multiple of "
-          "the stated sigma_model (floor and check meshes), of the floor alone, and of the whole sigma (noise too)")
-    print("| cell | max / sigma_model | max / floor | max / sigma | where (folder, speed) |")
-    print("|---|---|---|---|---|")
-    floor = 0.015
+    print("\nOver the noise-free twins, per coefficient cell: the largest |data mesh - fine mesh| as a multiple of the "
+          "stated sigma_model (floor and check meshes), of the floor alone, of the check meshes' spread, and of the whole "
+          "sigma (noise too); the folder and speed of the first")
+    print("| cell | / sigma_model | / floor | / check meshes | / sigma | where |")
+    print("|---|---|---|---|---|---|")
     cells = {}
     for t in twins:
         for d in t["decomposition"]:
             gap = abs(d["data_mesh"] - d["fine"])
             key = (d["obs"], d["range"])
-            vals = (gap / d["sigma_model"], gap / (floor * d["scale"]), gap / d["sigma"], f"{Path(t['folder']).name}, {d['speed']:g}")
-            if key not in cells or vals[0] > cells[key][0]:
-                cells[key] = vals
-    for (o, rg), v in sorted(cells.items(), key=lambda kv: (kv[0][0].lower(), kv[0][0], kv[0][1])):
-        print(f"| {o} {rg} | {v[0]:.2f} | {v[1]:.2f} | {v[2]:.2f} | {v[3]} |")
+            row = [gap / d["sigma_model"], gap / (MODEL_FLOOR["coefficient_rel"] * d["scale"]),
+                   gap / max(d["mesh_unc"], 1e-300), gap / d["sigma"]]
+            where = f"{Path(t['folder']).name}, {d['speed']:g}"
+            old = cells.get(key)
+            if old is None:
+                cells[key] = row + [where]
+            else:
+                cells[key] = [max(a, b) for a, b in zip(row, old[:4])] + [where if row[0] > old[0] else old[4]]
+    for (o, rg), v in sorted(cells.items(), key=lambda kv: ("KkDd".index(kv[0][0]), float(kv[0][1].split("-")[0]))):
+        print(f"| {o} {rg} | {v[0]:.2f} | {v[1]:.2f} | {v[2]:.2f} | {v[3]:.2f} | {v[4]} |")
+    mc = [(Path(t["folder"]).name, t["false_alarms"]) for t in twins if "false_alarms" in t]
+    if mc:
+        print("\nFalse alarms at the truth (noise drawn onto each twin's bias, lin solved, 20,000 draws): "
+              f"rate with the bias {min(m['rate_bias'] for _, m in mc) * 100:.2f}-{max(m['rate_bias'] for _, m in mc) * 100:.2f} %,"
+              f" without {min(m['rate_zero'] for _, m in mc) * 100:.2f}-{max(m['rate_zero'] for _, m in mc) * 100:.2f} %; "
+              "largest: " + ", ".join(f"{n} {m['rate_bias'] * 100:.2f} % ({m['top_cells'][0][0] if m['top_cells'] else '-'})"
+                                      for n, m in sorted(mc, key=lambda x: -x[1]["rate_bias"])[:3]))
     return 0
 
 

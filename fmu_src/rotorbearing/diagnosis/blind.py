@@ -82,6 +82,7 @@ SEED_ROLES = {
     4242: "tuning (global search; its defaults were chosen on it)",
     7101: "tuning (single virtual-rig folders 7101-7109: the converged correction cycles, the basin screening, a look for the groove plateau failure)",
     7110: "tuning (virtual-rig folders 7110-7112 on the groove pressure's plateau, 1.0-1.5 bar: the profile size test and intervals)",
+    7300: "tuning (virtual-rig folders 7300-7309 and their noise-free twins: the model at the truth, branch modelform; nothing tuned)",
     7201: "held out, used once (virtual-rig folder 7201, groove 2 bar + tilt: the identifiability rule's likelihood-ratio form, branch pairpath)",
     9200: "held out, used once (leave-one-effect-out)",
     731000: "held out, used once (leave-one-effect-out after the likelihood-ratio identifiability rule, 2026-12-25)",
