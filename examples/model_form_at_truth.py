@@ -119,7 +119,6 @@ def false_alarms(obs, bias, draws=20000, seed=1):
     under Holm iff its smallest p-value is <= alpha / m. The same draws with bias 0 give the rate of a perfect
     model. The linear parameters' refit to the noise (unbalance, 3X) is not redone: it would lower the orbit
     cells' chi^2, so the rates are upper bounds there."""
-    rng = np.random.default_rng(seed)
     keys = list(dict.fromkeys(obs.cell))
     index = np.array([keys.index(c) for c in obs.cell])
     n = np.bincount(index, minlength=len(keys))
@@ -127,6 +126,7 @@ def false_alarms(obs, bias, draws=20000, seed=1):
     out = {}
     first = np.zeros(len(keys))
     for label, b in (("bias", np.asarray(bias, float)), ("zero", np.zeros(obs.n))):
+        rng = np.random.default_rng(seed)  # the same draws for both: the difference is the bias's
         hits = 0
         for start in range(0, draws, 2000):
             k = min(2000, draws - start)
@@ -287,7 +287,7 @@ def _truth_words(rep):
 
 
 def _cell(rep, obs, rng_prefix):
-    return next((c for c in rep["lin fixed"]["cells"] if c["observable"] == obs and c["range"].startswith(rng_prefix)),
+    return next((c for c in rep["lin solved"]["cells"] if c["observable"] == obs and c["range"].startswith(rng_prefix)),
                 None)
 
 
@@ -298,11 +298,12 @@ def print_tables(paths):
     reps = {Path(p).stem: json.loads(Path(p).read_text()) for p in paths}
     names = sorted(n for n in reps if not n.endswith("_nf"))
     print("| folder | truth | chi2/n at truth | significant cells at truth | largest cell (sigma) | D 50-100 (sigma) "
-          "| twin: chi2/n | twin: largest bias cell, lambda (sigma with noise, P flagged) | twin: max abs z |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| twin: chi2/n | twin: largest bias cell, lambda / n | twin: D 50-100 lambda / n | twin: max abs z "
+          "| twin + noise: P(folder flagged) (bias 0) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for n in names:
         r = reps[n]
-        lf = r["lin fixed"]
+        lf = r["lin solved"]
         sig = [c for c in lf["cells"] if c["significant"]]
         big = max(lf["cells"], key=lambda c: c["sigma"])
         d = _cell(r, "D", "50")
@@ -311,14 +312,16 @@ def print_tables(paths):
                f"{big['observable']} {big['range']} {big['sigma']:.1f}", f"{d['sigma']:.1f}" if d else "-"]
         t = reps.get(n + "_nf")
         if t:
-            tf = t["lin fixed"]
+            tf = t["lin solved"]
             worst = max(tf["cells"], key=lambda c: c["chi2"] / c["n"])
             zmax = max(tf["family_max_z"].items(), key=lambda kv: abs(kv[1][0]))
-            row += [f"{tf['chi2'] / tf['n']:.2f}", f"{worst['observable']} {worst['range']}: {worst['chi2']:.1f} / n "
-                    f"{worst['n']} ({worst['sigma_with_noise']:.1f}, {worst['p_flagged_first_step']:.3f})",
-                    f"{zmax[0]} {zmax[1][0]:+.1f} at {zmax[1][1]:g} rev/s"]
+            dt = next(c for c in tf["cells"] if c["observable"] == "D" and c["range"].startswith("50"))
+            fa = t.get("false_alarms")
+            row += [f"{tf['chi2'] / tf['n']:.2f}", f"{worst['observable']} {worst['range']}: {worst['chi2']:.1f} / {worst['n']}",
+                    f"{dt['chi2']:.2f} / {dt['n']}", f"{zmax[0]} {zmax[1][0]:+.1f} at {zmax[1][1]:g} rev/s",
+                    f"{100 * fa['rate_bias']:.2f} % ({100 * fa['rate_zero']:.2f} %)" if fa else "-"]
         else:
-            row += ["-", "-", "-"]
+            row += ["-"] * 5
         print("| " + " | ".join(row) + " |")
     twins = [reps[n] for n in sorted(reps) if n.endswith("_nf")]
     if not twins:
