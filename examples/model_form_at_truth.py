@@ -144,6 +144,38 @@ def false_alarms(obs, bias, draws=20000, seed=1):
     return dict(draws=draws, rate_bias=out["rate_bias"], rate_zero=out["rate_zero"], top_cells=top)
 
 
+def fit_from_truth(problem, effects, theta, lin):
+    """The fit of the true effects from the truth, as the diagnosis makes an accepted model's (a coarse fit with the
+    corrections at the truth, the correction cycles, the mesh uncertainty and the coefficients' noise sigmas at its
+    point, the cycles again with the covariance: :func:`.decide._accept`); what a perfect search would end with."""
+    from rotorbearing.diagnosis.search import corrected_fit
+
+    fit = problem.fit(effects, theta, max_iter=10, lin0=lin, covariance=False)
+    fit = corrected_fit(problem, effects, fit, max_iter=3, covariance=False)
+    problem, _ = problem.with_mesh_uncertainty(fit.theta)
+    problem = problem.with_observations(with_coefficient_noise_at(problem.obs, fit.pred,
+                                                                  problem.rig.noise_coefficient_rel))
+    fit = corrected_fit(problem, effects, fit, max_iter=3, covariance=True)
+    gm = gap_map(problem.obs, fit.z, ALPHA)
+    se = fit.stderr()
+    moves = {n: float((fit.theta[n] - theta[n]) / se[n]) if se[n] > 0 else float("nan") for n in fit.names}
+    if "tilt_x" in moves and (fit.theta["tilt_x"] * theta["tilt_x"] + fit.theta["tilt_y"] * theta["tilt_y"]) < 0:
+        moves.update({n: float((fit.theta[n] + theta[n]) / se[n]) for n in ("tilt_x", "tilt_y")})  # the sign is not seen
+    # the fine model at the truth under the fit's sigmas: corrections refreshed at the truth (the fit's chi2 is the
+    # fine model's at its point, up to its last cycle)
+    at_truth = problem.with_corrections(problem.corrections_at(theta, lin, effects))
+    chi2_truth = at_truth.evaluate(theta, effects).chi2
+    lin_fit = {k: v for k, v in fit.lin.items() if k != "_cov"}
+    chi2_fit_fine = problem.with_corrections(problem.corrections_at(fit.theta, lin_fit, effects)).evaluate(
+        fit.theta, effects).chi2
+    print(f"\n[fit from the truth] chi2 {fit.chi2:.1f}, {chi2_fit_fine:.1f} with the corrections refreshed at its point "
+          f"(the truth under the same sigmas, corrections at the truth: {chi2_truth:.1f}); {gm.words}")
+    print("  moves from the truth in SE: " + ", ".join(f"{n} {v:+.2f}" for n, v in moves.items()))
+    return dict(chi2=fit.chi2, chi2_fine_at_fit=chi2_fit_fine, chi2_truth_same_sigmas=chi2_truth, words=gm.words, significant=gm.significant,
+                cells=[{k: c[k] for k in ("observable", "range", "n", "chi2", "sigma", "significant")} for c in gm.cells],
+                moves_se=moves, theta={k: float(v) for k, v in fit.theta.items()})
+
+
 def family_max(obs, z):
     out = {}
     for i in range(obs.n):
@@ -195,6 +227,8 @@ def main(argv=None):
     p.add_argument("--extra-mesh", type=lambda t: tuple(int(v) for v in t.lower().split("x")), default=None,
                    help="NCxNA: also the prediction of this mesh at the truth (e.g. 128x16, the virtual rig's default "
                         "truth mesh), against the fine mesh")
+    p.add_argument("--fit", action="store_true", help="also the diagnosis's fit of the true effects started at the "
+                   "truth (a perfect search): its gap map and its parameters' moves from the truth in standard errors")
     ns = p.parse_args(argv)
     if ns.table:
         return print_tables(ns.table)
@@ -263,6 +297,8 @@ def main(argv=None):
               f"{sc * (r['data_mesh'] - r['fine']):+6.2f}   noise {sc * r['sigma_noise']:5.2f} model {sc * r['sigma_model']:5.2f}"
               f" (mesh {sc * r['mesh_unc']:5.2f})  z {r['z']:+5.2f}"
               + (f"   {ns.extra_mesh} - fine {sc * (r['extra_mesh'] - r['fine']):+6.2f}" if ns.extra_mesh else ""))
+    if ns.fit:
+        report["fit_from_truth"] = fit_from_truth(problem, effects, theta, lin)
     report["bearing_solves"] = int(problem.bearing_solves)
     report["cpu_s"] = time.process_time() - c0
     print(f"\n{problem.bearing_solves} bearing solves (diagnosis model), {time.process_time() - c0:.1f} s CPU, "
