@@ -359,6 +359,24 @@ def print_tables(paths):
         else:
             row += ["-"] * 5
         print("| " + " | ".join(row) + " |")
+    fits = [(n, reps[n]) for n in names if "fit_from_truth" in reps[n]]
+    if fits:
+        print("\nThe fit of the true effects started at the truth (`--fit`), under its own sigmas: chi^2 as the diagnosis "
+              "has it (plain cycles), the fine model's at its point, the truth's; significant cells; the largest move "
+              "from the truth")
+        print("| folder | truth | chi2 fit | fine at fit | truth | fine at fit - truth | significant cells at the fit "
+              "| largest cell | D 50-100 (sigma) | largest move (SE) |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for n, r in fits:
+            f = r["fit_from_truth"]
+            sig = [c for c in f["cells"] if c["significant"]]
+            big = max(f["cells"], key=lambda c: c["sigma"])
+            d = next((c for c in f["cells"] if c["observable"] == "D" and c["range"].startswith("50")), None)
+            mv = max(f["moves_se"].items(), key=lambda kv: abs(kv[1]) if kv[1] == kv[1] else -1)
+            print(f"| {n} | {_truth_words(r)} | {f['chi2']:.1f} | {f['chi2_fine_at_fit']:.1f} | "
+                  f"{f['chi2_truth_same_sigmas']:.1f} | {f['chi2_fine_at_fit'] - f['chi2_truth_same_sigmas']:+.1f} | "
+                  + ("; ".join(f"{c['observable']} {c['range']} {c['sigma']:.1f}" for c in sig) or "none")
+                  + f" | {big['observable']} {big['range']} {big['sigma']:.1f} | {d['sigma']:.1f} | {mv[0]} {mv[1]:+.2f} |")
     twins = [reps[n] for n in sorted(reps) if n.endswith("_nf")]
     if not twins:
         return 0
