@@ -1,10 +1,11 @@
 """The diagnosis's own prediction at a generated folder's TRUE parameters: is there a model-form gap at the truth?
 
-    python examples/model_form_at_truth.py FOLDER [--noise-free] [--json OUT.json]
-    python examples/model_form_at_truth.py --twin FOLDER OUT_DIR    # FOLDER's noise-free twin (from its truth.json)
-    python examples/model_form_at_truth.py --benchmark-case S I COMBINATIONS OUT_DIR [--twin]
+    python examples/model_form_at_truth.py FOLDER [--noise-free] [--fit] [--extra-mesh 128x16] [--json OUT.json]
+    python examples/model_form_at_truth.py FOLDER OUT_DIR --twin    # FOLDER's noise-free twin (from its truth.json)
+    python examples/model_form_at_truth.py OUT_DIR --benchmark-case S I COMBINATIONS [--twin]
         # case I of `rotorbearing blind-benchmark --seed S --combinations COMBINATIONS` (its generation settings and
-        # noise seed S + I: the benchmark's folder), or with --twin its noise-free twin; writes and stops
+        # noise seed S + I: the benchmark's folder, bit for bit), or with --twin its noise-free twin; writes and stops
+    python examples/model_form_at_truth.py - --table A.json A_nf.json ...   # markdown tables of --json outputs
 
 Evaluates the diagnosis's model (:class:`rotorbearing.diagnosis.fit.Problem`: coarse 16x3 with its frozen
 corrections) at the truth of ``FOLDER`` (truth.json: misalignment, effects) and prints the gap map there (the
@@ -26,11 +27,16 @@ largest |z|. The parameters are set as follows:
 ``--noise-free``: FOLDER is a noise-free twin (rig.json noise 0): the sigmas are those of the benchmark's noise
 (:data:`rotorbearing.virtual_rig.NOISE_POSITION_M`, ``NOISE_COEFFICIENT_REL``, or ``--noise-position-m``,
 ``--noise-coefficient-rel``), so z is the model-form bias in units of the sigma the diagnosis states for the noisy
-folder. For each cell it also prints the expected significance with noise (chi^2 = n + lambda, lambda the
-twin's chi^2) and the probability that noise + this bias makes the cell significant at the first Holm step
-(noncentral chi^2, a lower bound of no other cell's help).
+folder. For each cell it also prints the expected significance with unit-variance noise (chi^2 = n + lambda, lambda
+the twin's chi^2) and the probability that such noise + this bias makes the cell significant at the first Holm step
+(noncentral chi^2); both overstate the noise, whose share of sigma is below 1 where the floors are stated
+(:func:`false_alarms` draws it as it is, for the whole folder).
 
-Decomposition (coefficient and equilibrium cells): the data mesh's own prediction (the benchmark's truth mesh
+``--fit``: also the fit of the true effects started at the truth, as the diagnosis makes an accepted model
+(:func:`fit_from_truth`: what a perfect search would end with). ``--extra-mesh NCxNA``: also that mesh's prediction
+at the truth against the fine mesh (e.g. 128x16, the virtual rig's default truth mesh).
+
+Decomposition (coefficient cells): the data mesh's own prediction (the benchmark's truth mesh
 :data:`rotorbearing.diagnosis.blind.GEN_MESH`, same kernel, at the truth) splits ``data - prediction`` into noise
 (``data - data mesh``, zero for a twin: a check of this script) and the meshes' difference
 (``data mesh - fine mesh``), which is compared with the stated sigma_model (floor and check meshes).
@@ -56,9 +62,6 @@ from rotorbearing.diagnosis.effects import DiagnosisModel
 from rotorbearing.diagnosis.fit import Problem
 from rotorbearing.diagnosis.gap import MODEL_FLOOR, build_observations, direct_coefficient_index, gap_map, with_coefficient_noise_at
 from rotorbearing.virtual_rig import NOISE_COEFFICIENT_REL, NOISE_POSITION_M
-
-FAMILIES = {"eq": ("x", "y"), "coef": ("K", "k", "D", "d"), "orbit": None}
-
 
 def true_parameters(truth: dict, rig):
     """(effects, theta, lin) of a truth dict: the diagnosis's nonlinear and linear parameters at the truth."""
