@@ -72,11 +72,13 @@ def true_parameters(truth: dict, rig):
     for name in order:
         theta.update(registry.get(name).to_model(eff[name]))
     lin = {"u_re": float(rig.unbalance_kg_m), "u_im": 0.0}
-    if "third_harmonic_excitation" in eff:
-        p = eff["third_harmonic_excitation"]
-        ff = p["forward_amplitude_N"] * complex(math.cos(p["forward_phase_rad"]), math.sin(p["forward_phase_rad"]))
-        fb = p["backward_amplitude_N"] * complex(math.cos(p["backward_phase_rad"]), -math.sin(p["backward_phase_rad"]))
-        lin.update(ff_re=ff.real, ff_im=ff.imag, fb_re=fb.real, fb_im=fb.imag)
+    for name in order:
+        entry = registry.get(name)
+        if entry.linear_names:
+            if entry.to_linear is None:
+                raise SystemExit(f"effect {name!r} is fitted as linear amplitudes {entry.linear_names} but its "
+                                 "registry entry has no to_linear: its truth cannot be set")
+            lin.update(entry.to_linear({**entry.neutral, **eff[name]}))
     return tuple(order), theta, lin
 
 

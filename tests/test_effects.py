@@ -86,6 +86,8 @@ def test_third_harmonic_force_closed_form():
     lin = {"ff_re": ff.real, "ff_im": ff.imag, "fb_re": fb.real, "fb_im": fb.imag}
     back = contract_parameters("third_harmonic_excitation", {}, lin)
     assert back == pytest.approx(params, abs=1e-12)
+    # and the registry's inverse gives those amplitudes
+    assert registry.get("third_harmonic_excitation").to_linear(params) == pytest.approx(lin, abs=1e-12)
 
 
 def test_model_and_contract_parameters_round_trip():

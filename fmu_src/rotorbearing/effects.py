@@ -12,7 +12,8 @@ An effect is something the rig may do that the paper's model A does not (``docs/
 * which observables it acts on (:data:`OBSERVABLES`);
 * for effects the diagnosis fits as linear amplitudes (the 3X force): the names of those linear
   parameters, pairs ``<stem>_re``, ``<stem>_im`` of complex amplitudes (neutral 0), and
-  ``from_linear(lin)``, their conversion to the contract's parameters;
+  ``from_linear(lin)``, their conversion to the contract's parameters, and (optional) ``to_linear(params)``,
+  its inverse (the linear parameters of a known truth);
 * for the blind benchmark (:class:`BenchmarkSize`): the effect's size measure, how a random instance of
   a given size is drawn, the benchmark's size range and the error measures of a diagnosed instance;
 * ``separated_from``: for another effect whose signature resembles this one's, the measurement that
@@ -196,6 +197,7 @@ class Effect:
     starts: tuple[dict, ...] = ()
     linear_names: tuple[str, ...] = ()
     from_linear: Callable[[dict], dict] | None = None
+    to_linear: Callable[[dict], dict] | None = None
     mirror_symmetric: Callable[[dict], bool] = field(default=lambda params: True)
     benchmark: BenchmarkSize | None = None
     separated_from: dict = field(default_factory=dict)
@@ -209,6 +211,8 @@ class Effect:
             raise EffectError(f"effect '{self.name}': unknown observables {sorted(unknown)}; valid: {OBSERVABLES}")
         if bool(self.linear_names) != (self.from_linear is not None):
             raise EffectError(f"effect '{self.name}': linear_names and from_linear go together")
+        if self.to_linear is not None and not self.linear_names:
+            raise EffectError(f"effect '{self.name}': to_linear needs linear_names")
 
     @property
     def neutral(self) -> dict[str, float]:
@@ -266,6 +270,13 @@ def _third_from_linear(lin):
     fb = complex(lin["fb_re"], lin["fb_im"])
     return {"forward_amplitude_N": abs(ff), "forward_phase_rad": float(cmath.phase(ff)),
             "backward_amplitude_N": abs(fb), "backward_phase_rad": float(-cmath.phase(fb))}
+
+
+def _third_to_linear(params):
+    """The inverse of :func:`_third_from_linear`: ff = Ff e^{i phi_f}, fb = Fb e^{-i phi_b}."""
+    ff = params["forward_amplitude_N"] * cmath.exp(1j * params["forward_phase_rad"])
+    fb = params["backward_amplitude_N"] * cmath.exp(-1j * params["backward_phase_rad"])
+    return {"ff_re": ff.real, "ff_im": ff.imag, "fb_re": fb.real, "fb_im": fb.imag}
 
 
 def _tilt_size(params):
@@ -341,6 +352,7 @@ VOCABULARY = (
         add_external_force=_third_force,
         linear_names=("ff_re", "ff_im", "fb_re", "fb_im"),
         from_linear=_third_from_linear,
+        to_linear=_third_to_linear,
         benchmark=BenchmarkSize(measure="backward amplitude", unit="N",
                                 size=lambda params: float(params["backward_amplitude_N"]), draw=_third_draw,
                                 size_range=(4.0, 12.0), draw_text="forward amplitude [0, 0.3] x backward, phases uniform"),
