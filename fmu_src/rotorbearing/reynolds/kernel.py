@@ -490,11 +490,11 @@ def _linearize(e0_x, e0_y, tilt_x, tilt_y, v_x, v_y, omega, R1, R2, density, vis
                 dk[d] = 3.0 * density * hh * hh * dh * inv12
                 dcou[d] = half_rho * (dh * v1 + hh * dv1) * wq
                 dsqz[d] = -density * ddh_dt * wq
-            # velocity directions: only u1 and v1 move (du1, dv1) = (c, -s) along v_x, (s, c) along v_y
-            dcou[2] = half_rho * hh * (-s) * wq
-            dsqz[2] = -density * (-c + (-s) * g / R2) * wq
-            dcou[3] = half_rho * hh * c * wq
-            dsqz[3] = -density * (-s + c * g / R2) * wq
+            if velocity:  # velocity directions: only u1 and v1 move (du1, dv1) = (c, -s) along v_x, (s, c) along v_y
+                dcou[2] = half_rho * hh * (-s) * wq
+                dsqz[2] = -density * (-c + (-s) * g / R2) * wq
+                dcou[3] = half_rho * hh * c * wq
+                dsqz[3] = -density * (-s + c * g / R2) * wq
             for i in range(8):
                 dny_i = dN_dy[q, i]
                 n_i = N[q, i]
